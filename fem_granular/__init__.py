@@ -1,0 +1,1 @@
+"""fem-granular: finite elements for the Tsimring-Aranson model of vibrated granular layers."""

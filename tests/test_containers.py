@@ -1,0 +1,579 @@
+"""Tests for fem_granular.containers: parsing, mesh generation, caching and mesh checks.
+
+The generated meshes are checked against the analytic geometry (area, wall position,
+orientation, resolution), not against printed output.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import gmsh
+import meshio
+import numpy as np
+import pytest
+
+from fem_granular import containers
+from fem_granular.containers import (
+    SHAPES,
+    ContainerSpec,
+    Mesh2D,
+    MeshOptions,
+    build_mesh,
+    check_resolution,
+    generate_mesh,
+    load_mesh,
+    parse_container,
+    parse_mesh_options,
+)
+from fem_granular.errors import CaseError, MeshError
+
+
+@pytest.fixture(autouse=True)
+def _private_cache(tmp_path_factory, monkeypatch):
+    """Never write into the project's meshes/cache from the tests."""
+    monkeypatch.setenv(containers.CACHE_ENV, str(tmp_path_factory.mktemp("mesh-cache")))
+
+
+# --------------------------------------------------------------------------------------
+# Geometry helpers
+# --------------------------------------------------------------------------------------
+
+
+def triangle_areas(mesh: Mesh2D) -> np.ndarray:
+    p = mesh.points
+    a, b, c = (p[mesh.triangles[:, k]] for k in range(3))
+    return 0.5 * (
+        (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+    )
+
+
+def edges_of(mesh: Mesh2D) -> np.ndarray:
+    t = mesh.triangles
+    return np.unique(np.sort(np.vstack([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1), axis=0)
+
+
+def segment_distance(p: np.ndarray, a, b) -> np.ndarray:
+    """Distance of points p (N, 2) from the segment a-b."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    ab = b - a
+    s = np.clip(((p - a) @ ab) / max(ab @ ab, 1e-300), 0.0, 1.0)
+    return np.linalg.norm(p - (a + s[:, None] * ab), axis=1)
+
+
+def polygon_distance(p: np.ndarray, vertices) -> np.ndarray:
+    v = np.asarray(vertices, float)
+    return np.min([segment_distance(p, v[i], v[(i + 1) % len(v)]) for i in range(len(v))], axis=0)
+
+
+def ellipse_distance(p: np.ndarray, rx: float, ry: float) -> np.ndarray:
+    """Distance from the ellipse to first order: |F| / |grad F| with F = (x/rx)^2 + (y/ry)^2 - 1."""
+    f = (p[:, 0] / rx) ** 2 + (p[:, 1] / ry) ** 2 - 1.0
+    grad = np.hypot(2 * p[:, 0] / rx**2, 2 * p[:, 1] / ry**2)
+    return np.abs(f) / grad
+
+
+def ellipse_perimeter(rx: float, ry: float) -> float:
+    t = np.linspace(0.0, 2 * math.pi, 100_001)
+    return float(np.hypot(np.diff(rx * np.cos(t)), np.diff(ry * np.sin(t))).sum())
+
+
+# Each case: spec, its characteristic size, distance of a point from the wall, and the
+# total length and smallest radius of curvature of its curved walls (0 length: straight).
+CCW_POLY = [(0.0, 0.0), (8.0, 0.0), (8.0, 6.0), (4.0, 2.0), (0.0, 6.0)]
+CASES = {
+    "disk": (
+        ContainerSpec("disk", radius=6.0),
+        6.0,
+        lambda p: np.abs(np.hypot(p[:, 0], p[:, 1]) - 6.0),
+        2 * math.pi * 6.0,
+        6.0,
+    ),
+    "rectangle": (
+        ContainerSpec("rectangle", lx=10.0, ly=6.0),
+        10.0,
+        lambda p: polygon_distance(p, [(-5, -3), (5, -3), (5, 3), (-5, 3)]),
+        0.0,
+        math.inf,
+    ),
+    "ellipse": (
+        # ry > rx exercises the rotated OCC ellipse
+        ContainerSpec("ellipse", rx=4.0, ry=7.0),
+        7.0,
+        lambda p: ellipse_distance(p, 4.0, 7.0),
+        ellipse_perimeter(4.0, 7.0),
+        4.0**2 / 7.0,
+    ),
+    "annulus": (
+        ContainerSpec("annulus", r_inner=3.0, r_outer=7.0),
+        7.0,
+        lambda p: np.minimum(
+            np.abs(np.hypot(p[:, 0], p[:, 1]) - 3.0), np.abs(np.hypot(p[:, 0], p[:, 1]) - 7.0)
+        ),
+        2 * math.pi * (3.0 + 7.0),
+        3.0,
+    ),
+    "polygon_cw": (
+        # clockwise and non-convex: the mesh must still come out counterclockwise
+        ContainerSpec("polygon", vertices=tuple(reversed(CCW_POLY))),
+        8.0,
+        lambda p: polygon_distance(p, CCW_POLY),
+        0.0,
+        math.inf,
+    ),
+    "stadium": (
+        ContainerSpec("stadium", lx=6.0, radius=3.0),
+        12.0,
+        lambda p: np.abs(segment_distance(p, (-3.0, 0.0), (3.0, 0.0)) - 3.0),
+        2 * math.pi * 3.0,
+        3.0,
+    ),
+}
+
+
+@pytest.fixture(scope="module")
+def meshes(tmp_path_factory):
+    """Meshes of every case at h and h/2, generated once for the module."""
+    cache = tmp_path_factory.mktemp("shapes")
+    out = {}
+    for name, (spec, *_rest) in CASES.items():
+        for h in (1.0, 0.5):
+            out[name, h] = build_mesh(spec, MeshOptions(h=h), cache)
+    return out
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_mesh_area_matches_analytic_area(meshes, name):
+    spec, _size, _dist, curved_length, r_min = CASES[name]
+    h = 0.5
+    mesh = meshes[name, h]
+    area = triangle_areas(mesh).sum()
+    # A chord of length h across an arc of radius R cuts off a segment of area h^3 / (12 R),
+    # i.e. h^2 / (12 R) per unit length of wall. Wall edges are at most ~h long, so the
+    # polygonal mesh differs from the exact area by at most L_curved h^2 / (12 R_min); the
+    # factor 2 allows for edges somewhat longer than h. Straight walls are exact.
+    tol = 2.0 * curved_length * h**2 / (12.0 * r_min) + 1e-9 * spec.area()
+    assert abs(area - spec.area()) <= tol
+    # the tolerance is meaningful: it is a small fraction of the area
+    assert tol < 0.02 * spec.area()
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_boundary_nodes_lie_on_the_wall(meshes, name):
+    spec, size, distance, _, _ = CASES[name]
+    mesh = meshes[name, 1.0]
+    nodes = np.unique(mesh.boundary_edges)
+    assert distance(mesh.points[nodes]).max() < 1e-8 * size
+    # and the interior nodes do not (the boundary edges are the whole wall, nothing else)
+    interior = np.setdiff1d(np.arange(len(mesh.points)), nodes)
+    assert distance(mesh.points[interior]).min() > 1e-3
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_triangles_counterclockwise_and_mesh_checked(meshes, name):
+    mesh = meshes[name, 1.0]
+    assert mesh.points.dtype == np.float64 and mesh.points.shape[1] == 2
+    assert mesh.triangles.dtype == np.int64 and mesh.boundary_edges.dtype == np.int64
+    assert triangle_areas(mesh).min() > 0
+    # every node is used by a triangle
+    assert np.array_equal(np.unique(mesh.triangles), np.arange(len(mesh.points)))
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_node_count_scales_like_inverse_h_squared(meshes, name):
+    ratio = len(meshes[name, 0.5].points) / len(meshes[name, 1.0].points)
+    assert 3.0 <= ratio <= 5.0
+
+
+def test_boundary_edges_have_the_domain_on_their_left(meshes):
+    mesh = meshes["disk", 1.0]
+    a, b = mesh.points[mesh.boundary_edges[:, 0]], mesh.points[mesh.boundary_edges[:, 1]]
+    outward = np.column_stack([b[:, 1] - a[:, 1], a[:, 0] - b[:, 0]])  # (dy, -dx)
+    assert np.all(np.sum(outward * 0.5 * (a + b), axis=1) > 0)
+    # the wall is closed: its length is the circumference minus the chord deficit
+    length = np.linalg.norm(b - a, axis=1).sum()
+    assert length == pytest.approx(2 * math.pi * 6.0, rel=1e-2)
+
+
+def test_annulus_has_both_walls(meshes):
+    mesh = meshes["annulus", 1.0]
+    r = np.hypot(*mesh.points[np.unique(mesh.boundary_edges)].T)
+    assert np.isclose(r, 3.0).sum() > 10 and np.isclose(r, 7.0).sum() > 10
+
+
+def test_digitised_polygon_is_not_over_refined(tmp_path):
+    # 400 short wall edges (length ~0.09) must not set the size of the whole interior
+    t = np.linspace(0.0, 2 * math.pi, 400, endpoint=False)
+    spec = ContainerSpec("polygon", vertices=np.column_stack([8 * np.cos(t), 5 * np.sin(t)]))
+    mesh = build_mesh(spec, MeshOptions(h=0.5), tmp_path)
+    assert len(mesh.points) < 2 * containers.estimated_nodes(spec, MeshOptions(h=0.5))
+    assert triangle_areas(mesh).sum() == pytest.approx(spec.area(), rel=1e-12)
+
+
+def test_stadium_of_zero_length_is_a_disk(tmp_path):
+    spec = ContainerSpec("stadium", lx=0.0, radius=3.0)
+    mesh = build_mesh(spec, MeshOptions(h=0.5), tmp_path)
+    r = np.hypot(*mesh.points[np.unique(mesh.boundary_edges)].T)
+    np.testing.assert_allclose(r, 3.0, rtol=1e-10)
+
+
+# --------------------------------------------------------------------------------------
+# Refinement
+# --------------------------------------------------------------------------------------
+
+
+def edge_lengths_and_midpoints(mesh: Mesh2D) -> tuple[np.ndarray, np.ndarray]:
+    e = edges_of(mesh)
+    a, b = mesh.points[e[:, 0]], mesh.points[e[:, 1]]
+    return np.linalg.norm(b - a, axis=1), 0.5 * (a + b)
+
+
+def test_refine_wall(tmp_path):
+    spec = ContainerSpec("disk", radius=8.0)
+    mesh = build_mesh(spec, MeshOptions(h=1.0, refine_wall=(0.25, 1.0)), tmp_path)
+    length, mid = edge_lengths_and_midpoints(mesh)
+    depth = 8.0 - np.hypot(mid[:, 0], mid[:, 1])
+    near = length[depth < 0.5].mean()
+    far = length[depth > 1.0 + (1.0 - 0.25) / containers._GRADING + 0.5].mean()
+    assert near == pytest.approx(0.25, rel=0.25)
+    assert far == pytest.approx(1.0, rel=0.25)
+
+
+def test_refine_point(tmp_path):
+    spec = ContainerSpec("rectangle", lx=16.0, ly=12.0)
+    opts = MeshOptions(h=1.0, refine_point=(2.0, -1.0, 0.2, 1.5))
+    mesh = build_mesh(spec, opts, tmp_path)
+    length, mid = edge_lengths_and_midpoints(mesh)
+    dist = np.hypot(mid[:, 0] - 2.0, mid[:, 1] + 1.0)
+    near = length[dist < 1.0].mean()
+    far = length[dist > 1.5 + (1.0 - 0.2) / containers._GRADING + 1.0].mean()
+    assert near == pytest.approx(0.2, rel=0.25)
+    assert far == pytest.approx(1.0, rel=0.25)
+    # the uniform mesh is much coarser near the point
+    plain = build_mesh(spec, MeshOptions(h=1.0), tmp_path)
+    plain_length, plain_mid = edge_lengths_and_midpoints(plain)
+    assert (
+        length[dist < 1.0].mean()
+        < 0.5 * plain_length[np.hypot(plain_mid[:, 0] - 2.0, plain_mid[:, 1] + 1.0) < 1.0].mean()
+    )
+
+
+# --------------------------------------------------------------------------------------
+# Cache and gmsh session handling
+# --------------------------------------------------------------------------------------
+
+
+def test_cache_hit_does_not_run_gmsh(tmp_path, monkeypatch):
+    spec = ContainerSpec("disk", radius=5.0)
+    first = generate_mesh(spec, MeshOptions(h=1.0), tmp_path)
+    other = generate_mesh(spec, MeshOptions(h=0.8), tmp_path)
+    assert re.fullmatch(r"disk-[0-9a-f]{16}\.msh", first.name)
+    assert first.parent == tmp_path and first != other
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([first.name, other.name])
+
+    def no_gmsh(*args, **kwargs):
+        raise AssertionError("gmsh was called on a cache hit")
+
+    monkeypatch.setattr(containers, "_run_gmsh", no_gmsh)
+    again = generate_mesh(ContainerSpec("disk", radius=5), MeshOptions(h=1), tmp_path)
+    assert again == first
+    assert len(build_mesh(spec, MeshOptions(h=1.0), tmp_path).points) > 0
+
+
+def test_cache_folder_from_environment(tmp_path, monkeypatch):
+    monkeypatch.setenv(containers.CACHE_ENV, str(tmp_path / "env-cache"))
+    path = generate_mesh(ContainerSpec("rectangle", lx=4, ly=3), MeshOptions(h=1.0))
+    assert path.parent == tmp_path / "env-cache"
+
+
+def test_gmsh_is_silent_and_a_running_session_is_left_alone(tmp_path, capfd):
+    spec = ContainerSpec("disk", radius=3.0)
+    generate_mesh(spec, MeshOptions(h=1.0), tmp_path / "a")
+    assert capfd.readouterr() == ("", "")
+    assert not gmsh.isInitialized()
+
+    gmsh.initialize(readConfigFiles=False, interruptible=False)
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.model.add("caller")
+        gmsh.option.setNumber("Mesh.MeshSizeMax", 42.0)
+        generate_mesh(spec, MeshOptions(h=1.0), tmp_path / "b")
+        assert gmsh.isInitialized()
+        assert gmsh.model.getCurrent() == "caller"
+        assert gmsh.option.getNumber("Mesh.MeshSizeMax") == 42.0
+    finally:
+        gmsh.finalize()
+    assert (tmp_path / "a").iterdir().__next__().read_bytes() == (
+        (tmp_path / "b").iterdir().__next__().read_bytes()
+    )
+
+
+# --------------------------------------------------------------------------------------
+# RCM renumbering
+# --------------------------------------------------------------------------------------
+
+
+def bandwidth(mesh: Mesh2D) -> int:
+    e = edges_of(mesh)
+    return int(np.abs(e[:, 0] - e[:, 1]).max())
+
+
+def test_rcm_reduces_bandwidth(tmp_path):
+    path = generate_mesh(ContainerSpec("disk", radius=10.0), MeshOptions(h=0.5), tmp_path)
+    plain, rcm = load_mesh(path, renumber=False), load_mesh(path)
+    assert bandwidth(rcm) < 0.2 * bandwidth(plain)
+    # the same mesh, only renumbered
+    assert len(rcm.points) == len(plain.points)
+    assert triangle_areas(rcm).sum() == pytest.approx(triangle_areas(plain).sum(), rel=1e-12)
+    assert {tuple(sorted(map(tuple, rcm.points[t]))) for t in rcm.triangles[:50]} <= {
+        tuple(sorted(map(tuple, plain.points[t]))) for t in plain.triangles
+    }
+
+
+# --------------------------------------------------------------------------------------
+# Parsing
+# --------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_to_table_round_trip(name, tmp_path):
+    spec = CASES[name][0]
+    assert parse_container(spec.to_table(), tmp_path) == spec
+    assert set(spec.to_table()) == {"shape", *SHAPES[spec.shape]}
+
+
+def test_parse_container_values():
+    spec = parse_container({"shape": "disk", "radius": 20}, Path("."))
+    assert spec == ContainerSpec("disk", radius=20.0) and isinstance(spec.radius, float)
+    assert spec.describe() == "disk R=20"
+    assert spec.area() == pytest.approx(math.pi * 400)
+    rect = parse_container({"shape": "rectangle", "lx": 40, "ly": 30.0}, Path("."))
+    assert rect.describe() == "rectangle 40x30" and rect.area() == 1200
+    # a closing vertex that repeats the first is dropped
+    tri = parse_container(
+        {"shape": "polygon", "vertices": [[0, 0], [4, 0], [0, 3], [0, 0]]}, Path(".")
+    )
+    assert tri.vertices == ((0.0, 0.0), (4.0, 0.0), (0.0, 3.0)) and tri.area() == 6.0
+
+
+def test_parse_mesh_options_round_trip():
+    table = {
+        "h": 0.5,
+        "refine_wall": {"h": 0.2, "width": 2},
+        "refine_point": {"x": 0, "y": 1, "h": 0.1, "radius": 3},
+    }
+    opts = parse_mesh_options(table)
+    assert opts == MeshOptions(0.5, refine_wall=(0.2, 2.0), refine_point=(0.0, 1.0, 0.1, 3.0))
+    assert parse_mesh_options(opts.to_table()) == opts
+    assert parse_mesh_options({"h": 1}).to_table() == {"h": 1.0}
+
+
+BAD_CONTAINERS = [
+    ({"shape": "circle", "radius": 1}, ["shape", "circle", "disk", "stadium"]),
+    ({"radius": 1}, ["shape"]),
+    ({"shape": "disk", "radius": 1, "r": 2}, ["r", "radius"]),
+    ({"shape": "disk", "radius": -2}, ["radius", "> 0", "-2"]),
+    ({"shape": "disk", "radius": float("inf")}, ["radius", "finite"]),
+    ({"shape": "disk", "radius": 10**400}, ["radius", "finite"]),
+    ({"shape": "rectangle", "ly": 2}, ["lx"]),
+    ({"shape": "rectangle", "lx": "3", "ly": 2}, ["lx", "number"]),
+    ({"shape": "ellipse", "rx": True, "ry": 2}, ["rx", "boolean"]),
+    ({"shape": "annulus", "r_inner": 5, "r_outer": 5}, ["r_inner", "r_outer"]),
+    ({"shape": "stadium", "lx": -1, "radius": 2}, ["lx", ">= 0"]),
+    ({"shape": "polygon", "vertices": [[0, 0], [2, 2], [2, 0], [0, 2]]}, ["vertices", "simple"]),
+    ({"shape": "polygon", "vertices": [[0, 0], [1, 0], [2, 0]]}, ["vertices", "zero area"]),
+    ({"shape": "polygon", "vertices": [[0, 0], [1, 0]]}, ["vertices", "at least 3"]),
+    ({"shape": "polygon", "vertices": [[0, 0], [1, 0], [1]]}, ["vertices", "#3"]),
+    ({"shape": "file", "path": "nowhere.msh"}, ["path", "nowhere.msh", "looked"]),
+    ({"shape": "file", "path": "shape.stl"}, ["path", ".msh", ".geo"]),
+]
+
+
+@pytest.mark.parametrize(("table", "words"), BAD_CONTAINERS)
+def test_bad_container_tables(table, words, tmp_path):
+    with pytest.raises(CaseError) as err:
+        parse_container(table, tmp_path)
+    message = str(err.value)
+    assert message.startswith("[container]")
+    for word in words:
+        assert word in message
+    assert "\n" not in message
+
+
+BAD_MESH_TABLES = [
+    ({}, ["h", "missing"]),
+    ({"h": 0}, ["[mesh] h", "> 0"]),
+    ({"h": float("nan")}, ["[mesh] h", "finite"]),
+    ({"h": False}, ["[mesh] h", "boolean"]),
+    ({"h": 1, "size": 2}, ["size"]),
+    ({"h": 1, "refine_wall": {"h": 2, "width": 1}}, ["refine_wall.h", "<= h"]),
+    ({"h": 1, "refine_wall": {"h": 0.5}}, ["refine_wall", "width"]),
+    ({"h": 1, "refine_wall": {"h": 0.5, "width": 0}}, ["refine_wall.width"]),
+    ({"h": 1, "refine_point": {"x": 0, "y": 0, "h": 0.1, "r": 1}}, ["refine_point", "r", "radius"]),
+    ({"h": 1, "refine_point": 0.5}, ["refine_point", "table"]),
+]
+
+
+@pytest.mark.parametrize(("table", "words"), BAD_MESH_TABLES)
+def test_bad_mesh_tables(table, words):
+    with pytest.raises(CaseError) as err:
+        parse_mesh_options(table)
+    for word in words:
+        assert word in str(err.value)
+
+
+def test_resolution_limits(tmp_path, monkeypatch):
+    disk = ContainerSpec("disk", radius=10.0)
+    with pytest.raises(CaseError, match=r"\[mesh\] h = 11 is larger than the container"):
+        check_resolution(disk, MeshOptions(h=11.0))
+    with pytest.raises(CaseError, match=r"\[mesh\] h.*nodes"):
+        check_resolution(disk, MeshOptions(h=0.005))
+    # a fine wall band counts too
+    with pytest.raises(CaseError, match=r"refine_wall"):
+        check_resolution(disk, MeshOptions(h=1.0, refine_wall=(0.002, 1.0)))
+    check_resolution(disk, MeshOptions(h=0.1, refine_wall=(0.05, 1.0)))
+    # generate_mesh refuses before calling gmsh
+    monkeypatch.setattr(containers, "_run_gmsh", None)
+    with pytest.raises(CaseError):
+        generate_mesh(disk, MeshOptions(h=11.0), tmp_path)
+
+
+def test_estimated_nodes_is_close(meshes):
+    spec = CASES["disk"][0]
+    estimate = containers.estimated_nodes(spec, MeshOptions(h=0.5))
+    assert 0.7 < len(meshes["disk", 0.5].points) / estimate < 1.4
+
+
+# --------------------------------------------------------------------------------------
+# Mesh files: user files and bad meshes
+# --------------------------------------------------------------------------------------
+
+SQUARE_GEO = """\
+// 3 x 2 rectangle, built-in kernel, no mesh sizes given
+Point(1) = {0, 0, 0};
+Point(2) = {3, 0, 0};
+Point(3) = {3, 2, 0};
+Point(4) = {0, 2, 0};
+Line(1) = {1, 2}; Line(2) = {2, 3}; Line(3) = {3, 4}; Line(4) = {4, 1};
+Curve Loop(1) = {1, 2, 3, 4};
+Plane Surface(1) = {1};
+"""
+
+
+def test_user_geo_file_is_meshed_and_cached(tmp_path, monkeypatch):
+    (tmp_path / "square.geo").write_text(SQUARE_GEO)
+    spec = parse_container({"shape": "file", "path": "square.geo"}, tmp_path)
+    assert Path(spec.path).is_absolute() and spec.area() is None
+    cache = tmp_path / "cache"
+    mesh = build_mesh(spec, MeshOptions(h=0.25), cache)
+    assert triangle_areas(mesh).sum() == pytest.approx(6.0, rel=1e-12)
+    assert triangle_areas(mesh).min() > 0
+    assert np.linalg.norm(np.diff(mesh.points[mesh.boundary_edges], axis=1), axis=2).max() <= (
+        0.25 * 1.01
+    )
+    cached = generate_mesh(spec, MeshOptions(h=0.25), cache)
+    assert cached.name.startswith("file-")
+    # editing the .geo file invalidates the cache entry
+    (tmp_path / "square.geo").write_text(SQUARE_GEO.replace("{3, 2, 0}", "{3, 3, 0}"))
+    assert generate_mesh(spec, MeshOptions(h=0.25), cache) != cached
+    # a 3D geometry is refused
+    (tmp_path / "square.geo").write_text('SetFactory("OpenCASCADE");\nBox(1) = {0,0,0,1,1,1};\n')
+    with pytest.raises(MeshError, match="square.geo defines volumes"):
+        generate_mesh(spec, MeshOptions(h=0.25), cache)
+    # a broken .geo file is reported as a MeshError
+    (tmp_path / "square.geo").write_text("Point(1) = {0, 0, 0};\nLine(1) = {1, 7};\n")
+    with pytest.raises(MeshError, match="square.geo"):
+        generate_mesh(spec, MeshOptions(h=0.25), cache)
+
+
+def test_user_msh_file_is_used_as_is(tmp_path, monkeypatch):
+    source = generate_mesh(ContainerSpec("disk", radius=3.0), MeshOptions(h=1.0), tmp_path)
+    (tmp_path / "case").mkdir()
+    spec = parse_container({"shape": "file", "path": f"../{source.name}"}, tmp_path / "case")
+    monkeypatch.setattr(containers, "_run_gmsh", None)
+    assert generate_mesh(spec, MeshOptions(h=0.1)) == source
+    assert len(build_mesh(spec, MeshOptions(h=0.1)).points) == len(load_mesh(source).points)
+
+
+def write_msh(path: Path, points, cells) -> Path:
+    points = np.asarray(points, dtype=float)
+    if points.shape[1] == 2:
+        points = np.column_stack([points, np.zeros(len(points))])
+    mesh = meshio.Mesh(points, [(kind, np.asarray(data)) for kind, data in cells])
+    # meshio notes the missing gmsh tags on stderr; harmless for these test files
+    meshio.gmsh.write(path, mesh, fmt_version="2.2", binary=False)
+    return path
+
+
+SQUARE = [(0, 0), (1, 0), (1, 1), (0, 1)]
+SQUARE_TRIS = [(0, 1, 2), (0, 2, 3)]
+
+
+def test_clockwise_mesh_is_reoriented_and_unused_points_dropped(tmp_path):
+    points = [*SQUARE, (5, 5)]  # the last point belongs to no triangle
+    path = write_msh(tmp_path / "cw.msh", points, [("triangle", [(0, 2, 1), (0, 3, 2)])])
+    mesh = load_mesh(path)
+    assert len(mesh.points) == 4 and triangle_areas(mesh).min() > 0
+    assert len(mesh.boundary_edges) == 4
+
+
+BAD_MESHES = {
+    "tetra": (
+        [(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1)],
+        [("tetra", [(0, 1, 2, 3)]), ("triangle", [(0, 1, 2)])],
+        "not a 2D mesh",
+    ),
+    "surface_in_3d": (
+        [(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1)],
+        [("triangle", [(0, 1, 2), (0, 1, 3)])],
+        "not a 2D mesh",
+    ),
+    "lines_only": (SQUARE, [("line", [(0, 1), (1, 2), (2, 3), (3, 0)])], "no triangle"),
+    "quadratic": (
+        [(0, 0), (1, 0), (0, 1), (0.5, 0), (0.5, 0.5), (0, 0.5)],
+        [("triangle6", [(0, 1, 2, 3, 4, 5)])],
+        "only linear",
+    ),
+    "degenerate": (
+        [*SQUARE, (2, 0), (3, 0)],
+        [("triangle", [*SQUARE_TRIS, (1, 4, 5)])],
+        "1 degenerate",
+    ),
+    "mixed_orientation": (SQUARE, [("triangle", [(0, 1, 2), (0, 3, 2)])], "inverted"),
+    "disconnected": (
+        [*SQUARE, (3, 0), (4, 0), (4, 1)],
+        [("triangle", [*SQUARE_TRIS, (4, 5, 6)])],
+        "2 disconnected pieces",
+    ),
+    "overlapping": (
+        [*SQUARE, (0.5, -1)],
+        [("triangle", [*SQUARE_TRIS, (0, 4, 1), (0, 1, 2)])],
+        "more than two triangles",
+    ),
+}
+
+
+@pytest.mark.parametrize("name", BAD_MESHES)
+def test_bad_meshes(name, tmp_path):
+    points, cells, reason = BAD_MESHES[name]
+    path = write_msh(tmp_path / f"{name}.msh", points, cells)
+    with pytest.raises(MeshError) as err:
+        load_mesh(path)
+    assert reason in str(err.value)
+    assert f"{name}.msh" in str(err.value)
+
+
+def test_truncated_and_missing_files(tmp_path):
+    good = generate_mesh(ContainerSpec("disk", radius=3.0), MeshOptions(h=0.5), tmp_path)
+    data = good.read_bytes()
+    broken = tmp_path / "broken.msh"
+    broken.write_bytes(data[: len(data) // 2])
+    with pytest.raises(MeshError, match="broken.msh.*cannot be read"):
+        load_mesh(broken)
+    (tmp_path / "text.msh").write_text("hello\n")
+    with pytest.raises(MeshError, match="text.msh"):
+        load_mesh(tmp_path / "text.msh")
+    with pytest.raises(MeshError, match="does not exist"):
+        load_mesh(tmp_path / "absent.msh")

@@ -1,0 +1,732 @@
+"""Case files: the TOML description of one simulation, validated into frozen dataclasses.
+
+A case file has the sections ``[model]``, ``[container]``, ``[mesh]`` and ``[time]``
+(required) and ``[initial]``, ``[output]`` (optional). ``[container]`` and ``[mesh]`` are
+validated by :mod:`fem_granular.containers`; everything else here. Every mistake a user can
+make in a case file raises :class:`~fem_granular.errors.CaseError` whose message names the
+field as ``[section] key``, says what is allowed and what was given.
+
+Examples
+--------
+>>> case = load_case("cases/oscillon.toml")                          # doctest: +SKIP
+>>> longer = with_overrides(case, time={"t_end": 400.0})              # doctest: +SKIP
+>>> print(case_to_toml(longer))                                       # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+import tomllib
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NoReturn
+
+from fem_granular.containers import (
+    ContainerSpec,
+    MeshOptions,
+    parse_container,
+    parse_mesh_options,
+)
+from fem_granular.errors import CaseError
+
+__all__ = [
+    "Bump",
+    "Case",
+    "InitialSpec",
+    "ModelParams",
+    "OutputSpec",
+    "TimeSpec",
+    "as_case",
+    "case_to_toml",
+    "load_case",
+    "parse_case",
+    "with_overrides",
+]
+
+SECTIONS = ("model", "container", "mesh", "initial", "time", "output")
+REQUIRED_SECTIONS = ("model", "container", "mesh", "time")
+PSI_KINDS = ("flat", "noise", "gaussians", "eigenmode", "file")
+RHO_KINDS = ("uniform", "equilibrium")
+SCHEMES = ("sbdf1", "sbdf2")
+UNSTABLE = "unstable"
+# Containers whose Neumann eigenfunctions are known in closed form.
+EIGENMODE_SHAPES = ("rectangle", "disk")
+
+# The [initial] keys each kind of psi reads; any other key is a mistake worth reporting.
+_INITIAL_KEYS = {
+    "flat": ("psi", "rho"),
+    "noise": ("psi", "amplitude", "seed", "rho"),
+    "gaussians": ("psi", "bumps", "phase", "rho"),
+    "eigenmode": ("psi", "mode", "amplitude", "phase", "rho"),
+}
+_BUMP_KEYS = ("x", "y", "amplitude", "width", "phase")
+# The key that selects what the rest of a section means (used when merging overrides).
+_KIND_KEYS = {"container": "shape", "initial": "psi"}
+
+
+# ----------------------------------------------------------------------------- dataclasses
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    """Parameters of the Tsimring-Aranson equations (see ``/work/shared/model.md``).
+
+    Attributes
+    ----------
+    gamma : float
+        Drive amplitude, >= 0.
+    omega : float
+        Frequency detuning.
+    b : float
+        Dispersion.
+    alpha : float
+        Drift strength, >= 0.
+    beta : float
+        Granular diffusion, > 0.
+    mu : float
+        Mean density over the container, >= 0.
+    given_eta : bool
+        True when the case file gave ``eta`` rather than ``beta``; only used to write the
+        case back the way the user wrote it.
+    """
+
+    gamma: float
+    omega: float
+    b: float
+    alpha: float
+    beta: float
+    mu: float
+    given_eta: bool = False
+
+    @property
+    def eta(self) -> float:
+        """Ratio ``alpha / beta`` that sets the equilibrium density ``exp(-eta |psi|^2)``."""
+        return self.alpha / self.beta
+
+
+@dataclass(frozen=True)
+class Bump:
+    """One Gaussian bump ``amplitude exp(-|x - x0|^2 / width^2) exp(i phase)`` of psi.
+
+    ``phase`` is in radians, or ``"unstable"`` for the phase of the growing linear mode,
+    which the solver resolves from the model parameters.
+    """
+
+    x: float
+    y: float
+    amplitude: float
+    width: float
+    phase: float | str = UNSTABLE
+
+
+@dataclass(frozen=True)
+class InitialSpec:
+    """Initial state: the kind of psi, its parameters, and how rho is set.
+
+    Only the fields that belong to ``psi`` are meaningful; the others keep their defaults.
+
+    Attributes
+    ----------
+    psi : str
+        ``"flat"``, ``"noise"``, ``"gaussians"`` or ``"eigenmode"``.
+    amplitude : float
+        Noise: standard deviation of u and v. Eigenmode: amplitude of the mode.
+    seed : int
+        Noise: seed of the random generator.
+    bumps : tuple of Bump
+        Gaussians: the bumps, each with its phase resolved (its own or ``phase``).
+    mode : tuple of int or None
+        Eigenmode: ``(m, n)`` on a rectangle, ``(m, j)`` on a disk.
+    phase : float or str
+        Eigenmode phase, and the default phase of bumps; ``"unstable"`` or radians.
+    rho : str
+        ``"uniform"`` (rho = mu) or ``"equilibrium"`` (rho = rho0 exp(-eta |psi|^2), mean mu).
+    """
+
+    psi: str = "noise"
+    amplitude: float = 0.01
+    seed: int = 0
+    bumps: tuple[Bump, ...] = ()
+    mode: tuple[int, int] | None = None
+    phase: float | str = UNSTABLE
+    rho: str = "equilibrium"
+
+
+@dataclass(frozen=True)
+class TimeSpec:
+    """Time stepping: IMEX scheme, step, final time and implicit shift ``s``."""
+
+    dt: float
+    t_end: float
+    scheme: str = "sbdf2"
+    shift: float = 1.0
+
+
+@dataclass(frozen=True)
+class OutputSpec:
+    """Where results go (as given; relative to the working directory at run time) and how
+    much simulated time separates saved frames."""
+
+    folder: str
+    save_every: float
+
+
+@dataclass(frozen=True)
+class Case:
+    """A fully validated case. ``source`` is the file it was read from, if any."""
+
+    name: str
+    model: ModelParams
+    container: ContainerSpec
+    mesh: MeshOptions
+    initial: InitialSpec
+    time: TimeSpec
+    output: OutputSpec
+    source: str | None = None
+
+
+# ----------------------------------------------------------------------------- validation
+
+_MISSING = object()
+
+
+def _show(value: Any) -> str:
+    """The given value as a physicist would recognise it from the TOML file."""
+    if isinstance(value, bool):
+        return f"{str(value).lower()} (a boolean)"
+    if isinstance(value, dict):
+        return "a table"
+    if isinstance(value, str):
+        text = f"{_toml_string(value)} (a string)"
+    elif isinstance(value, int | float | list):
+        text = repr(value)
+    else:
+        return f"a value of type {type(value).__name__}"
+    return text if len(text) <= 60 else f"{text[:50]}... (cut)"
+
+
+def _options(options: Iterable[str]) -> str:
+    return ", ".join(f'"{o}"' for o in options)
+
+
+class _Table:
+    """A TOML table being validated: reads typed values and raises CaseError on misuse."""
+
+    def __init__(self, data: Any, label: str, prefix: str):
+        self.label = label
+        self.prefix = prefix
+        if not isinstance(data, dict):
+            self.fail(f"{label} must be a table of keys, given {_show(data)}.")
+        self.data = data
+
+    def fail(self, message: str) -> NoReturn:
+        raise CaseError(self.prefix + message)
+
+    def name(self, key: str) -> str:
+        return f"{self.label} {key}"
+
+    def check_keys(self, allowed: Iterable[str], context: str = "") -> None:
+        allowed = tuple(allowed)
+        for key in self.data:
+            if key not in allowed:
+                self.fail(
+                    f"Unknown key {self.name(key)}{context}; the allowed keys are "
+                    f"{', '.join(allowed)}."
+                )
+
+    def get(self, key: str, default: Any, what: str) -> Any:
+        if key in self.data:
+            return self.data[key]
+        if default is _MISSING:
+            self.fail(f"Missing required key {self.name(key)}: give {what}.")
+        return default
+
+    def real(
+        self,
+        key: str,
+        default: Any = _MISSING,
+        *,
+        low: float | None = None,
+        strict: bool = False,
+        nonzero: bool = False,
+    ) -> float:
+        """A finite float; ``low`` is a lower bound (exclusive when ``strict``)."""
+        what = "a finite number"
+        if low is not None:
+            what += f" {'>' if strict else '>='} {low:g}"
+        if nonzero:
+            what += " other than 0"
+        value = self.get(key, default, what)
+        number = _as_float(value)
+        if (
+            number is None
+            or (low is not None and (number < low or (strict and number == low)))
+            or (nonzero and number == 0)
+        ):
+            self.fail(f"{self.name(key)} must be {what}; given {_show(value)}.")
+        return number
+
+    def integer(self, key: str, default: Any = _MISSING, *, low: int = 0) -> int:
+        what = f"a whole number >= {low}"
+        value = self.get(key, default, what)
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            self.fail(f"{self.name(key)} must be {what}; given {_show(value)}.")
+        return value
+
+    def choice(self, key: str, options: Iterable[str], default: Any = _MISSING) -> str:
+        options = tuple(options)
+        what = f"one of {_options(options)}"
+        value = self.get(key, default, what)
+        if not isinstance(value, str) or value not in options:
+            self.fail(f"{self.name(key)} must be {what}; given {_show(value)}.")
+        return value
+
+    def phase(self, key: str, default: Any) -> float | str:
+        value = self.get(key, default, "")
+        if value == UNSTABLE and isinstance(value, str):
+            return UNSTABLE
+        number = _as_float(value)
+        if number is None:
+            self.fail(
+                f'{self.name(key)} must be a finite number (radians) or "{UNSTABLE}" (the '
+                f"phase of the growing linear mode); given {_show(value)}."
+            )
+        return number
+
+
+def _as_float(value: Any) -> float | None:
+    """``value`` as a finite float, or None if it is not a finite real number."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    try:
+        number = float(value)
+    except OverflowError:  # a Python int beyond the float range
+        return None
+    return number if math.isfinite(number) else None
+
+
+def _parse_model(data: Any, prefix: str) -> ModelParams:
+    t = _Table(data, "[model]", prefix)
+    t.check_keys(("gamma", "omega", "b", "alpha", "beta", "eta", "mu"))
+    gamma = t.real("gamma", low=0)
+    omega = t.real("omega")
+    b = t.real("b")
+    alpha = t.real("alpha", low=0)
+    mu = t.real("mu", low=0)
+    if ("beta" in t.data) == ("eta" in t.data):
+        given = "both were given" if "beta" in t.data else "neither was given"
+        t.fail(
+            "Give exactly one of [model] beta (granular diffusion, a finite number > 0) and "
+            f"[model] eta (= alpha/beta, a finite number > 0); {given}."
+        )
+    if "beta" in t.data:
+        return ModelParams(gamma, omega, b, alpha, t.real("beta", low=0, strict=True), mu)
+    eta = t.real("eta", low=0, strict=True)
+    if alpha == 0:
+        t.fail(
+            "[model] eta = alpha/beta needs [model] alpha > 0, but alpha = 0; "
+            "give [model] beta (a finite number > 0) instead."
+        )
+    beta = alpha / eta
+    if not (math.isfinite(beta) and beta > 0):
+        t.fail(
+            f"[model] eta = {eta!r} with alpha = {alpha!r} gives beta = alpha/eta = {beta!r}, "
+            "which must be a finite number > 0; give [model] beta directly."
+        )
+    return ModelParams(gamma, omega, b, alpha, beta, mu, given_eta=True)
+
+
+def _parse_initial(data: Any, container: ContainerSpec, prefix: str) -> InitialSpec:
+    t = _Table(data, "[initial]", prefix)
+    psi = t.choice("psi", PSI_KINDS, "noise")
+    if psi == "file":
+        kinds = _options(_INITIAL_KEYS)
+        t.fail(f'[initial] psi = "file" is not implemented yet; use one of {kinds}.')
+    t.check_keys(_INITIAL_KEYS[psi], f' (not used with psi = "{psi}")')
+    rho = t.choice("rho", RHO_KINDS, "equilibrium")
+    if psi == "flat":
+        return InitialSpec(psi=psi, rho=rho)
+    if psi == "noise":
+        return InitialSpec(
+            psi=psi,
+            amplitude=t.real("amplitude", 0.01, low=0),
+            seed=t.integer("seed", 0),
+            rho=rho,
+        )
+    phase = t.phase("phase", UNSTABLE)
+    if psi == "gaussians":
+        bumps = t.get("bumps", _MISSING, "an array of tables {x, y, amplitude, width, phase}")
+        if not isinstance(bumps, list) or not bumps:
+            t.fail(
+                "[initial] bumps must be a non-empty array of tables "
+                f"{{x, y, amplitude, width, phase}}; given {_show(bumps)}."
+            )
+        parsed = tuple(_parse_bump(bump, i, phase, prefix) for i, bump in enumerate(bumps, 1))
+        return InitialSpec(psi=psi, bumps=parsed, phase=phase, rho=rho)
+    return InitialSpec(
+        psi=psi,
+        amplitude=t.real("amplitude", 0.01),
+        mode=_parse_mode(t, container),
+        phase=phase,
+        rho=rho,
+    )
+
+
+def _parse_bump(data: Any, index: int, phase: float | str, prefix: str) -> Bump:
+    t = _Table(data, f"[initial] bumps #{index}", prefix)
+    t.check_keys(_BUMP_KEYS)
+    return Bump(
+        x=t.real("x"),
+        y=t.real("y"),
+        amplitude=t.real("amplitude", nonzero=True),
+        width=t.real("width", low=0, strict=True),
+        phase=t.phase("phase", phase),
+    )
+
+
+def _parse_mode(t: _Table, container: ContainerSpec) -> tuple[int, int]:
+    shape = container.shape
+    if shape not in EIGENMODE_SHAPES:
+        t.fail(
+            '[initial] psi = "eigenmode" needs a container whose Neumann eigenmodes are known '
+            f"exactly, one of {_options(EIGENMODE_SHAPES)}; [container] shape is "
+            f'"{shape}". Use psi = "noise" or "gaussians" there.'
+        )
+    if shape == "disk":
+        what = (
+            "[m, j] for J_m(k r) cos(m theta) with k R the j-th positive zero of J_m' "
+            "(m >= 0, j >= 1)"
+        )
+        lows = (0, 1)
+    else:
+        what = "[m, n] for cos(m pi x/lx) cos(n pi y/ly) (m, n >= 0)"
+        lows = (0, 0)
+    mode = t.get("mode", _MISSING, what)
+    if not (
+        isinstance(mode, list)
+        and len(mode) == 2
+        and all(
+            isinstance(k, int) and not isinstance(k, bool) and k >= low
+            for k, low in zip(mode, lows, strict=True)
+        )
+    ):
+        t.fail(
+            f"[initial] mode on a {shape} must be two whole numbers {what}; given {_show(mode)}."
+        )
+    return (mode[0], mode[1])
+
+
+def _parse_time(data: Any, prefix: str) -> TimeSpec:
+    t = _Table(data, "[time]", prefix)
+    t.check_keys(("scheme", "dt", "t_end", "shift"))
+    scheme = t.choice("scheme", SCHEMES, "sbdf2")
+    dt = t.real("dt", low=0, strict=True)
+    t_end = t.real("t_end", low=0, strict=True)
+    if t_end < dt:
+        t.fail(f"[time] t_end must be >= [time] dt = {dt!r}; given {t_end!r}.")
+    return TimeSpec(dt=dt, t_end=t_end, scheme=scheme, shift=t.real("shift", 1.0, low=0))
+
+
+def _parse_output(data: Any, name: str, time: TimeSpec, prefix: str) -> OutputSpec:
+    t = _Table(data, "[output]", prefix)
+    t.check_keys(("folder", "save_every"))
+    folder = t.get("folder", f"runs/{name}", "")
+    if not isinstance(folder, str) or not folder.strip():
+        t.fail(f"[output] folder must be a non-empty string (a path); given {_show(folder)}.")
+    save_every = t.real("save_every", time.t_end / 20, low=0, strict=True)
+    if save_every > time.t_end:
+        t.fail(
+            f"[output] save_every must be <= [time] t_end = {time.t_end!r}; given {save_every!r}."
+        )
+    return OutputSpec(folder=folder, save_every=save_every)
+
+
+def _delegate(parse: Callable[..., Any], *args: Any, prefix: str) -> Any:
+    """Run a parser of :mod:`fem_granular.containers`, adding the file name to its errors."""
+    try:
+        return parse(*args)
+    except CaseError as err:
+        raise CaseError(prefix + str(err)) from err
+
+
+def parse_case(
+    data: dict,
+    name: str = "case",
+    base_dir: Path | None = None,
+    source: str | None = None,
+) -> Case:
+    """Validate a parsed TOML structure into a :class:`Case`.
+
+    Parameters
+    ----------
+    data : dict
+        The case as ``tomllib`` returns it: one table per section.
+    name : str
+        Name of the case; the default output folder is ``runs/<name>``.
+    base_dir : Path, optional
+        Directory that relative file names in ``[container]`` are relative to; defaults
+        to the directory of ``source``, else the current working directory.
+    source : str, optional
+        The file the data came from; it prefixes every error message.
+
+    Returns
+    -------
+    Case
+
+    Raises
+    ------
+    CaseError
+        On the first problem found: unknown or missing sections or keys, wrong types,
+        values out of range, contradictory keys.
+    """
+    prefix = f"{source}: " if source else ""
+    if base_dir is None:
+        base_dir = Path(source).parent if source else Path.cwd()
+    if not isinstance(data, dict):
+        raise CaseError(f"{prefix}A case must be a table of sections; given {_show(data)}.")
+    allowed = ", ".join(f"[{s}]" for s in SECTIONS)
+    for key, value in data.items():
+        if key not in SECTIONS:
+            kind = "section" if isinstance(value, dict) else "top-level key"
+            raise CaseError(
+                f"{prefix}Unknown {kind} [{key}]; a case file has only the sections {allowed}."
+            )
+    for section in REQUIRED_SECTIONS:
+        if section not in data:
+            raise CaseError(
+                f"{prefix}Missing required section [{section}]; the sections are {allowed}, "
+                f"of which [initial] and [output] are optional."
+            )
+    model = _parse_model(data["model"], prefix)
+    container_table = _Table(data["container"], "[container]", prefix).data
+    container = _delegate(parse_container, container_table, base_dir, prefix=prefix)
+    mesh_table = _Table(data["mesh"], "[mesh]", prefix).data
+    mesh = _delegate(parse_mesh_options, mesh_table, prefix=prefix)
+    initial = _parse_initial(data.get("initial", {}), container, prefix)
+    time = _parse_time(data["time"], prefix)
+    output = _parse_output(data.get("output", {}), name, time, prefix)
+    return Case(name, model, container, mesh, initial, time, output, source)
+
+
+def load_case(path: str | Path) -> Case:
+    """Read and validate a case file.
+
+    The case is named after the file's stem, and relative file names in ``[container]``
+    are relative to the file's directory.
+
+    Parameters
+    ----------
+    path : str or Path
+        The TOML case file.
+
+    Returns
+    -------
+    Case
+
+    Raises
+    ------
+    CaseError
+        If the file cannot be read, is not valid TOML (the message gives the line and the
+        parser's reason), or does not describe a valid case.
+    """
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise CaseError(f"{path}: case file not found.") from None
+    except UnicodeDecodeError as err:
+        raise CaseError(f"{path}: a case file must be UTF-8 text ({err.reason}).") from None
+    except OSError as err:
+        raise CaseError(f"{path}: cannot read the case file ({err.strerror}).") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise CaseError(f"{path}: not valid TOML: {_describe_toml_error(err, text)}") from None
+    return parse_case(data, name=path.stem, base_dir=path.absolute().parent, source=str(path))
+
+
+def _describe_toml_error(err: tomllib.TOMLDecodeError, text: str) -> str:
+    """The parser's reason, with the offending line quoted when the parser names one."""
+    reason = str(err)
+    found = re.search(r"\(at line (\d+), column (\d+)\)", reason)
+    if not found:
+        return reason + "."
+    lineno = int(found.group(1))
+    lines = text.splitlines()
+    quoted = f": {lines[lineno - 1].strip()!r}" if 0 < lineno <= len(lines) else ""
+    return f"line {lineno}, column {found.group(2)}{quoted}: {reason[: found.start()].strip()}."
+
+
+def as_case(obj: Case | dict | str | Path) -> Case:
+    """A :class:`Case` from a case, a parsed TOML structure, or the path of a case file."""
+    if isinstance(obj, Case):
+        return obj
+    if isinstance(obj, dict):
+        return parse_case(obj)
+    if isinstance(obj, str | Path):
+        return load_case(obj)
+    raise TypeError(f"as_case needs a Case, a dict or a path, not {type(obj).__name__}")
+
+
+# ----------------------------------------------------------------------------- writing
+
+
+def _eta_for(alpha: float, beta: float) -> float:
+    """An eta that parses back to exactly ``beta = alpha / eta``.
+
+    ``alpha / (alpha / eta)`` can miss the user's eta by an ulp or two, which would change
+    beta on re-reading; the wanted eta lies within a few ulps, so step through them.
+    """
+    guess = alpha / beta
+    candidates = [guess]
+    up = down = guess
+    for _ in range(8):
+        up, down = math.nextafter(up, math.inf), math.nextafter(down, 0.0)
+        candidates += [up, down]
+    return next((e for e in candidates if alpha / e == beta), guess)
+
+
+def _case_tables(case: Case) -> dict[str, dict[str, Any]]:
+    """The case as TOML tables that :func:`parse_case` turns back into an equal case."""
+    m = case.model
+    model: dict[str, Any] = {"gamma": m.gamma, "omega": m.omega, "b": m.b, "alpha": m.alpha}
+    if m.given_eta:
+        model["eta"] = _eta_for(m.alpha, m.beta)
+    else:
+        model["beta"] = m.beta
+    model["mu"] = m.mu
+    ini = case.initial
+    full = {
+        "psi": ini.psi,
+        "amplitude": ini.amplitude,
+        "seed": ini.seed,
+        "bumps": [dataclasses.asdict(b) for b in ini.bumps],
+        "mode": list(ini.mode) if ini.mode is not None else None,
+        "phase": ini.phase,
+        "rho": ini.rho,
+    }
+    t = case.time
+    return {
+        "model": model,
+        "container": case.container.to_table(),
+        "mesh": case.mesh.to_table(),
+        "initial": {key: full[key] for key in _INITIAL_KEYS[ini.psi]},
+        "time": {"scheme": t.scheme, "dt": t.dt, "t_end": t.t_end, "shift": t.shift},
+        "output": {"folder": case.output.folder, "save_every": case.output.save_every},
+    }
+
+
+def case_to_toml(case: Case) -> str:
+    """Write a case as TOML text that :func:`parse_case` reads back into an equal case.
+
+    ``name`` and ``source`` are not part of the text (they come from the file's name and
+    location); pass them to :func:`parse_case` to restore them.
+
+    Parameters
+    ----------
+    case : Case
+
+    Returns
+    -------
+    str
+        The case file, with a header comment.
+    """
+    origin = f" (read from {case.source})" if case.source else ""
+    lines = [f"# fem-granular case {case.name!r}{origin}, written by case_to_toml."]
+    for section, table in _case_tables(case).items():
+        lines += ["", f"[{section}]"]
+        lines += [f"{_toml_key(k)} = {_toml_value(v, multiline=True)}" for k, v in table.items()]
+    return "\n".join(lines) + "\n"
+
+
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
+
+
+def _toml_key(key: str) -> str:
+    return key if _BARE_KEY.fullmatch(key) else _toml_string(key)
+
+
+def _toml_string(text: str) -> str:
+    # TOML basic strings forbid raw control characters and DEL; escape them as \uXXXX.
+    escaped = text.replace("\\", "\\\\").replace('"', '\\"')
+    escaped = re.sub(r"[\x00-\x1f\x7f]", lambda c: f"\\u{ord(c.group()):04x}", escaped)
+    return f'"{escaped}"'
+
+
+def _toml_value(value: Any, multiline: bool = False) -> str:
+    """One TOML value; arrays of tables go one entry per line when ``multiline``."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)  # repr round-trips floats and spells inf/nan the TOML way
+    if isinstance(value, str):
+        return _toml_string(value)
+    if isinstance(value, list | tuple):
+        items = [_toml_value(v) for v in value]
+        if multiline and any(isinstance(v, dict) for v in value):
+            return "[\n" + "".join(f"    {item},\n" for item in items) + "]"
+        return "[" + ", ".join(items) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items()) + "}"
+    raise TypeError(f"cannot write a {type(value).__name__} as TOML")
+
+
+# ----------------------------------------------------------------------------- overrides
+
+
+def with_overrides(case: Case, **sections: dict[str, Any]) -> Case:
+    """A copy of ``case`` with some keys changed, validated like a case file.
+
+    Each keyword is a section name whose dict is merged into that section's table, e.g.
+    ``with_overrides(case, model={"gamma": 1.9}, time={"t_end": 10})``. Three rules keep
+    the merge from producing contradictions: giving ``beta`` or ``eta`` drops the other;
+    an override that changes ``[container] shape`` or ``[initial] psi`` replaces that
+    section instead of merging into it; and a ``save_every`` equal to its default
+    ``t_end/20`` follows a new ``t_end`` unless ``save_every`` is overridden too.
+
+    Parameters
+    ----------
+    case : Case
+        The case to start from; its ``name`` and ``source`` are kept.
+    **sections : dict
+        Keys to change, by section.
+
+    Returns
+    -------
+    Case
+
+    Raises
+    ------
+    CaseError
+        If the result is not a valid case; the message says it came from overrides.
+    """
+    tables: dict[str, Any] = _case_tables(case)
+    time, output = sections.get("time"), sections.get("output")
+    if (
+        isinstance(time, dict)
+        and "t_end" in time
+        and not (isinstance(output, dict) and "save_every" in output)
+        and case.output.save_every == case.time.t_end / 20
+    ):
+        del tables["output"]["save_every"]
+    for section, override in sections.items():
+        base = tables.get(section, {})
+        kind = _KIND_KEYS.get(section)
+        if not isinstance(override, dict):
+            tables[section] = override  # parse_case reports it
+            continue
+        if kind in override and override[kind] != base.get(kind):
+            base = {}
+        if section == "model" and override.keys() & {"beta", "eta"}:
+            base = {k: v for k, v in base.items() if k not in ("beta", "eta")}
+        tables[section] = {**base, **override}
+    base_dir = Path(case.source).absolute().parent if case.source else None
+    try:
+        new = parse_case(tables, name=case.name, base_dir=base_dir)
+    except CaseError as err:
+        label = case.source or f"case {case.name!r}"
+        raise CaseError(f"{label} with overrides: {err}") from err
+    return dataclasses.replace(new, source=case.source)

@@ -1,0 +1,64 @@
+"""The state of a run: everything needed to continue it, in one explicit object."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Level:
+    """One earlier time level kept for a two-step scheme: fields and their explicit terms."""
+
+    U: np.ndarray
+    rho: np.ndarray
+    F_psi: np.ndarray
+    F_rho: np.ndarray
+
+
+@dataclass(frozen=True)
+class State:
+    """Fields at time ``t`` after ``step`` steps, with the history a multistep scheme needs.
+
+    Attributes
+    ----------
+    t
+        Simulated time.
+    step
+        Number of steps taken since t = 0.
+    U
+        Interleaved real parts of psi, ``U[0::2] = Re psi``, ``U[1::2] = Im psi`` (nodal).
+    rho
+        Nodal density.
+    prev
+        The previous time level (``None`` at the start, or for one-step schemes).
+    """
+
+    t: float
+    step: int
+    U: np.ndarray
+    rho: np.ndarray
+    prev: Level | None = None
+
+    @property
+    def u(self) -> np.ndarray:
+        """Re psi at the nodes."""
+        return self.U[0::2]
+
+    @property
+    def v(self) -> np.ndarray:
+        """Im psi at the nodes."""
+        return self.U[1::2]
+
+    @property
+    def psi(self) -> np.ndarray:
+        """Complex psi at the nodes (a copy)."""
+        return self.U[0::2] + 1j * self.U[1::2]
+
+    @classmethod
+    def initial(cls, psi: np.ndarray, rho: np.ndarray, t: float = 0.0) -> State:
+        """A fresh state from nodal complex ``psi`` and ``rho``."""
+        U = np.empty(2 * psi.size)
+        U[0::2], U[1::2] = psi.real, psi.imag
+        return cls(t=t, step=0, U=U, rho=np.array(rho, dtype=float))

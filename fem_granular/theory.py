@@ -1,0 +1,146 @@
+r"""Linear theory of the flat state :math:`\psi = 0,\ \rho = \rho_0`.
+
+For a perturbation :math:`(u, v) \propto e^{i k\cdot x}` of the flat state the linearised
+Tsimring-Aranson equations reduce to the 2x2 system
+
+.. math::
+
+    \frac{d}{dt}\begin{pmatrix}u\\ v\end{pmatrix} =
+    \begin{pmatrix}\gamma - a & -c\\ c & -\gamma - a\end{pmatrix}
+    \begin{pmatrix}u\\ v\end{pmatrix},
+    \qquad a = 1 + \rho_0 + k^2,\quad c = \omega - b k^2,
+
+with eigenvalues :math:`\lambda_\pm(k) = -a \pm \sqrt{\gamma^2 - c^2}` (complex when
+:math:`\gamma^2 < c^2`). The flat state first loses stability where
+:math:`\min_k (a^2 + c^2) = \gamma^2`:
+
+* if :math:`\omega b > 1 + \rho_0`: :math:`k_c^2 = (\omega b - 1 - \rho_0)/(1 + b^2)`,
+  :math:`\gamma_c^2 = (\omega + b(1 + \rho_0))^2/(1 + b^2)`;
+* otherwise :math:`k_c = 0` and :math:`\gamma_c^2 = (1 + \rho_0)^2 + \omega^2`. (The paper
+  prints :math:`1 + \rho + \omega^2`; the square is missing there.)
+
+The density does not enter the linear problem beyond the constant :math:`\rho_0`: a
+perturbation of :math:`\rho` obeys pure diffusion, decaying at rate :math:`\beta k^2`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from .case import ModelParams
+
+
+
+def _a_c(k: np.ndarray | float, p: ModelParams, rho0: float) -> tuple[np.ndarray, np.ndarray]:
+    k2 = np.asarray(k, dtype=float) ** 2
+    return 1.0 + rho0 + k2, p.omega - p.b * k2
+
+
+def growth_rates(
+    k: np.ndarray | float, p: ModelParams, rho0: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    r"""Eigenvalues :math:`\lambda_+(k), \lambda_-(k)` of the flat state, complex in general.
+
+    Parameters
+    ----------
+    k
+        Wavenumber(s) :math:`|k|`.
+    p
+        Model parameters.
+    rho0
+        Density of the flat state; defaults to the mean density :math:`\mu`.
+
+    Returns
+    -------
+    (lambda_plus, lambda_minus)
+        :math:`-a \pm \sqrt{\gamma^2 - c^2}` as complex arrays; the real part is the growth rate.
+    """
+    rho0 = p.mu if rho0 is None else rho0
+    a, c = _a_c(k, p, rho0)
+    root = np.sqrt(np.asarray(p.gamma**2 - c**2, dtype=complex))
+    return -a + root, -a - root
+
+
+def growth_rate(k: np.ndarray | float, p: ModelParams, rho0: float | None = None) -> np.ndarray:
+    r"""Largest real growth rate :math:`\mathrm{Re}\,\lambda_+(k)`."""
+    return growth_rates(k, p, rho0)[0].real
+
+
+def neutral_gamma(k: np.ndarray | float, p: ModelParams, rho0: float | None = None) -> np.ndarray:
+    r"""Drive :math:`\gamma_0(k) = \sqrt{a^2 + c^2}` at which the mode :math:`k` is neutral."""
+    rho0 = p.mu if rho0 is None else rho0
+    a, c = _a_c(k, p, rho0)
+    return np.sqrt(a**2 + c**2)
+
+
+def unstable_phase(k: float, p: ModelParams, rho0: float | None = None) -> float:
+    r"""Phase :math:`\phi` of the growing eigenvector :math:`(u, v) \propto (\cos\phi, \sin\phi)`.
+
+    From :math:`(\gamma - a - \lambda_+) u = c v` with real :math:`\lambda_+`:
+    :math:`\tan\phi = (\gamma - \sqrt{\gamma^2 - c^2})/c`. Where :math:`\gamma^2 < c^2` the
+    eigenvector is complex (the mode oscillates); the phase of its real part at
+    :math:`t = 0` is returned, which is still a sensible seed.
+    """
+    rho0 = p.mu if rho0 is None else rho0
+    _, c = _a_c(k, p, rho0)
+    c = float(c)
+    if c == 0.0:
+        return 0.0
+    ev = (p.gamma - np.sqrt(complex(p.gamma**2 - c**2))) / c
+    return float(np.arctan2(ev.real, 1.0))
+
+
+@dataclass(frozen=True)
+class Threshold:
+    """Onset of the parametric instability of the flat state.
+
+    Attributes
+    ----------
+    k_c
+        Critical wavenumber (0 for a uniform instability).
+    gamma_c
+        Critical drive.
+    branch
+        ``"finite-k"`` when :math:`\\omega b > 1 + \\rho_0`, else ``"uniform"``.
+    """
+
+    k_c: float
+    gamma_c: float
+    branch: str
+
+
+def threshold(p: ModelParams, rho0: float | None = None) -> Threshold:
+    r"""Critical wavenumber and drive :math:`(k_c, \gamma_c)` of the flat state."""
+    rho0 = p.mu if rho0 is None else rho0
+    if p.omega * p.b > 1.0 + rho0:
+        k_c2 = (p.omega * p.b - 1.0 - rho0) / (1.0 + p.b**2)
+        g_c = abs(p.omega + p.b * (1.0 + rho0)) / np.sqrt(1.0 + p.b**2)
+        return Threshold(float(np.sqrt(k_c2)), float(g_c), "finite-k")
+    return Threshold(0.0, float(np.hypot(1.0 + rho0, p.omega)), "uniform")
+
+
+def supercriticality(p: ModelParams, rho0: float | None = None) -> float:
+    r"""The paper's :math:`\varepsilon = \gamma_c(\gamma - \gamma_c)/(1 + \mu + k_c^2)`."""
+    rho0 = p.mu if rho0 is None else rho0
+    th = threshold(p, rho0)
+    return th.gamma_c * (p.gamma - th.gamma_c) / (1.0 + rho0 + th.k_c**2)
+
+
+def summary(p: ModelParams) -> dict[str, float | str]:
+    """The linear-theory numbers of a parameter set, for printing or a table."""
+    th = threshold(p)
+    return {
+        "branch": th.branch,
+        "k_c": th.k_c,
+        "wavelength": 2 * np.pi / th.k_c if th.k_c > 0 else float("inf"),
+        "gamma_c": th.gamma_c,
+        "gamma": p.gamma,
+        "epsilon": supercriticality(p),
+        "lambda_plus(k_c)": float(growth_rate(th.k_c, p)),
+        "eta": p.eta,
+        "mu*eta": p.mu * p.eta,
+    }

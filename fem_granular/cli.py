@@ -1,0 +1,64 @@
+"""Command line: ``fem-granular run|theory``; each command is a thin layer over a function.
+
+Exit codes: 0 success, 2 bad input (a one-paragraph message, no traceback), 3 blow-up
+(last good state kept), 130 interrupted by Ctrl-C (what was computed is kept).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from .case import load_case
+from .errors import InputError
+from .simulation import RunBlewUp, run
+from .theory import summary
+
+EXIT_INPUT, EXIT_BLOWUP, EXIT_INTERRUPTED = 2, 3, 130
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    r = run(load_case(args.case), folder=args.output, overwrite=args.overwrite,
+            progress=not args.quiet)
+    d = r.diagnostics
+    print(f"{r.status}: t = {r.state.t:g} after {r.state.step} steps in {r.wall_time:.1f} s; "
+          f"{len(r.frames)} frames in {r.folder}")
+    print(f"max|psi| = {d['max_abs_psi'][-1]:.6g}, rho in [{d['min_rho'][-1]:.4g}, "
+          f"{d['max_rho'][-1]:.4g}], mass drift {d['mass_drift'][-1]:.2e}")
+    return EXIT_INTERRUPTED if r.status == "interrupted" else 0
+
+
+def _cmd_theory(args: argparse.Namespace) -> int:
+    case = load_case(args.case)
+    for key, value in summary(case.model).items():
+        print(f"{key:>18}: {value:.6g}" if isinstance(value, float) else f"{key:>18}: {value}")
+    return 0
+
+
+def parser() -> argparse.ArgumentParser:
+    """The argument parser of ``fem-granular``."""
+    p = argparse.ArgumentParser(prog="fem-granular", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run a case file, writing VTU/PVD frames and diagnostics")
+    r.add_argument("case", help="TOML case file")
+    r.add_argument("-o", "--output", help="run folder (default: [output] folder)")
+    r.add_argument("--overwrite", action="store_true", help="replace an existing run folder")
+    r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=_cmd_run)
+    t = sub.add_parser("theory", help="print the linear theory (k_c, gamma_c, epsilon) of a case")
+    t.add_argument("case", help="TOML case file")
+    t.set_defaults(func=_cmd_theory)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``fem-granular`` console script."""
+    args = parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except InputError as err:
+        print(f"fem-granular: error: {err}", file=sys.stderr)
+        return EXIT_INPUT
+    except RunBlewUp as err:
+        print(f"fem-granular: {err}", file=sys.stderr)
+        return EXIT_BLOWUP

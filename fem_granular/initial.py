@@ -1,0 +1,107 @@
+r"""Initial states: nodal :math:`\psi` and :math:`\rho` from the ``[initial]`` section.
+
+:math:`\psi` is one of
+
+* ``flat``: :math:`\psi = 0`;
+* ``noise``: independent normal :math:`u, v` at every node with standard deviation
+  ``amplitude`` (a seeded generator, so a run repeats bit for bit on the same mesh);
+* ``gaussians``: :math:`\psi = \sum_j A_j e^{i\phi_j} \exp(-|x - x_j|^2/w_j^2)`;
+* ``eigenmode``: an exact eigenfunction of the Neumann Laplacian,
+  :math:`\cos(m\pi x'/L_x)\cos(n\pi y'/L_y)` on a rectangle (:math:`x' = x + L_x/2`), or
+  :math:`J_m(kr)\cos(m\theta)` on a disk of radius *R* with :math:`J_m'(kR) = 0`, times
+  ``amplitude`` :math:`e^{i\phi}`.
+
+A phase ``"unstable"`` is the phase of the growing eigenvector of the flat state
+(:func:`fem_granular.theory.unstable_phase`) at the mode's wavenumber, or at :math:`k_c`
+for Gaussians, so that a small seed grows without first rotating.
+
+:math:`\rho` is either ``uniform`` (:math:`\rho = \mu`) or ``equilibrium``,
+:math:`\rho = \rho_0 e^{-\eta|\psi|^2}` with :math:`\rho_0` set so that the discrete mean
+(lumped mass) is exactly :math:`\mu`: the zero-flux state of the density equation for that
+:math:`\psi`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.special import jnp_zeros, jv
+
+from .case import Case, InitialSpec, ModelParams
+from .containers import ContainerSpec
+from .errors import CaseError
+from .operators import Operators
+from .theory import threshold, unstable_phase
+
+
+def eigenmode_wavenumber(container: ContainerSpec, mode: tuple[int, int]) -> float:
+    r"""Wavenumber *k* of the Neumann eigenmode ``mode`` of a rectangle or a disk.
+
+    Rectangle: :math:`k^2 = (m\pi/L_x)^2 + (n\pi/L_y)^2`. Disk: :math:`kR` is the
+    *j*-th positive zero of :math:`J_m'` (``mode = (m, j)``, *j* >= 1).
+    """
+    m, n = mode
+    if container.shape == "rectangle":
+        return float(np.hypot(m * np.pi / container.lx, n * np.pi / container.ly))
+    if container.shape == "disk":
+        return float(jnp_zeros(m, n)[-1] / container.radius)
+    raise CaseError(
+        f"[initial] mode: exact eigenmodes exist for a rectangle or a disk, "
+        f"not for the container shape {container.shape!r}"
+    )
+
+
+def eigenmode_shape(container: ContainerSpec, mode: tuple[int, int], xy: np.ndarray) -> np.ndarray:
+    """The real eigenfunction of ``mode`` at the points ``xy`` (N, 2), maximum 1 in modulus."""
+    m, n = mode
+    x, y = xy[:, 0], xy[:, 1]
+    if container.shape == "rectangle":
+        return np.cos(m * np.pi * (x / container.lx + 0.5)) * np.cos(
+            n * np.pi * (y / container.ly + 0.5)
+        )
+    k = eigenmode_wavenumber(container, mode)
+    r, theta = np.hypot(x, y), np.arctan2(y, x)
+    f = jv(m, k * r) * np.cos(m * theta)
+    return f / np.max(np.abs(f))
+
+
+def _phase(phase: float | str, k: float, p: ModelParams) -> float:
+    return unstable_phase(k, p) if phase == "unstable" else float(phase)
+
+
+def initial_psi(spec: InitialSpec, container: ContainerSpec, p: ModelParams,
+                xy: np.ndarray) -> np.ndarray:
+    """Nodal complex psi of an ``[initial]`` section at the mesh nodes ``xy`` (N, 2)."""
+    n = xy.shape[0]
+    if spec.psi == "flat":
+        return np.zeros(n, dtype=complex)
+    if spec.psi == "noise":
+        rng = np.random.default_rng(spec.seed)
+        return spec.amplitude * (rng.standard_normal(n) + 1j * rng.standard_normal(n))
+    if spec.psi == "gaussians":
+        k_c = threshold(p).k_c
+        psi = np.zeros(n, dtype=complex)
+        for bump in spec.bumps:
+            r2 = (xy[:, 0] - bump.x) ** 2 + (xy[:, 1] - bump.y) ** 2
+            psi += bump.amplitude * np.exp(1j * _phase(bump.phase, k_c, p)) * np.exp(
+                -r2 / bump.width**2
+            )
+        return psi
+    if spec.psi == "eigenmode":
+        k = eigenmode_wavenumber(container, spec.mode)
+        shape = eigenmode_shape(container, spec.mode, xy)
+        return spec.amplitude * np.exp(1j * _phase(spec.phase, k, p)) * shape
+    raise CaseError(f"[initial] psi: {spec.psi!r} is not implemented yet")
+
+
+def equilibrium_rho(psi: np.ndarray, p: ModelParams, ops: Operators) -> np.ndarray:
+    r""":math:`\rho_0 e^{-\eta|\psi|^2}`, :math:`\rho_0` making the lumped mean :math:`\mu`."""
+    g = np.exp(-p.eta * np.abs(psi) ** 2)
+    return g * (p.mu * ops.m.sum() / (ops.m @ g))
+
+
+def initial_fields(case: Case, ops: Operators) -> tuple[np.ndarray, np.ndarray]:
+    """Nodal ``(psi, rho)`` of a case on the mesh of ``ops``."""
+    psi = initial_psi(case.initial, case.container, case.model, ops.points)
+    if case.initial.rho == "uniform":
+        return psi, np.full(ops.n_nodes, case.model.mu)
+    return psi, equilibrium_rho(psi, case.model, ops)

@@ -48,6 +48,7 @@ __all__ = [
     "Mesh2D",
     "MeshOptions",
     "build_mesh",
+    "check_triangulation",
     "check_resolution",
     "default_cache_dir",
     "estimated_nodes",
@@ -55,6 +56,7 @@ __all__ = [
     "load_mesh",
     "parse_container",
     "parse_mesh_options",
+    "refined",
 ]
 
 SHAPES: dict[str, tuple[str, ...]] = {
@@ -1083,6 +1085,19 @@ def load_mesh(path: Path, renumber: bool = True) -> Mesh2D:
     if triangles.min() < 0 or triangles.max() >= len(points):
         raise MeshError(f"Mesh file {name} has triangles that refer to missing nodes.")
 
+    return check_triangulation(points, triangles, name, renumber)
+
+
+def check_triangulation(points: np.ndarray, triangles: np.ndarray, name: str = "mesh",
+                        renumber: bool = True) -> Mesh2D:
+    """Check node and triangle arrays and make them a :class:`Mesh2D`.
+
+    Drops unused nodes, refuses 3D, degenerate, inverted, non-manifold or disconnected
+    meshes with a :class:`~fem_granular.errors.MeshError` naming ``name``, orients the
+    triangles counterclockwise, finds the wall edges and, with ``renumber``, orders the
+    nodes by reverse Cuthill-McKee (a small bandwidth makes the sparse LU 10-40x faster).
+    """
+    triangles = np.asarray(triangles)
     # Keep only nodes used by triangles (e.g. a geometric centre point) and reindex.
     used, triangles = np.unique(triangles, return_inverse=True)
     triangles = triangles.reshape(-1, 3).astype(np.int64)
@@ -1091,7 +1106,7 @@ def load_mesh(path: Path, renumber: bool = True) -> Mesh2D:
         extent = float(np.ptp(points[:, :2], axis=0).max())
         if np.ptp(points[:, 2]) > 1e-10 * max(extent, 1e-300):
             raise MeshError(
-                f"Mesh file {name} is not a 2D mesh: its nodes span z = {points[:, 2].min():g} "
+                f"Mesh {name} is not a 2D mesh: its nodes span z = {points[:, 2].min():g} "
                 f"to {points[:, 2].max():g}. The mesh must lie in a plane z = const."
             )
     points = np.ascontiguousarray(points[:, :2])
@@ -1102,7 +1117,7 @@ def load_mesh(path: Path, renumber: bool = True) -> Mesh2D:
     degenerate = np.abs(areas) <= 1e-12 * mean_edge**2
     if np.any(degenerate):
         raise MeshError(
-            f"Mesh file {name} has {int(degenerate.sum())} degenerate triangle(s) (zero area: "
+            f"Mesh {name} has {int(degenerate.sum())} degenerate triangle(s) (zero area: "
             "collinear or repeated nodes) out of "
             f"{len(triangles)}; re-mesh the geometry."
         )
@@ -1112,7 +1127,7 @@ def load_mesh(path: Path, renumber: bool = True) -> Mesh2D:
         edges = np.stack([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]], axis=1)
     elif clockwise.any():
         raise MeshError(
-            f"Mesh file {name} has inverted elements: {int(clockwise.sum())} of "
+            f"Mesh {name} has inverted elements: {int(clockwise.sum())} of "
             f"{len(triangles)} triangles are clockwise and the rest counterclockwise. A "
             "valid mesh has all triangles in one orientation."
         )
@@ -1125,7 +1140,7 @@ def load_mesh(path: Path, renumber: bool = True) -> Mesh2D:
     multiplicity = counts[inverse.ravel()]
     if np.any(multiplicity > 2):
         raise MeshError(
-            f"Mesh file {name} has {int((counts > 2).sum())} edge(s) shared by more than two "
+            f"Mesh {name} has {int((counts > 2).sum())} edge(s) shared by more than two "
             "triangles (overlapping or duplicated elements)."
         )
     boundary = edges[multiplicity == 1]
@@ -1139,7 +1154,7 @@ def load_mesh(path: Path, renumber: bool = True) -> Mesh2D:
     if pieces > 1:
         sizes = np.bincount(labels)
         raise MeshError(
-            f"Mesh file {name} consists of {pieces} disconnected pieces (with "
+            f"Mesh {name} consists of {pieces} disconnected pieces (with "
             f"{', '.join(str(s) for s in sorted(sizes, reverse=True))} nodes); the container "
             "must be one connected domain."
         )
@@ -1157,6 +1172,22 @@ def load_mesh(path: Path, renumber: bool = True) -> Mesh2D:
         triangles=np.ascontiguousarray(triangles, dtype=np.int64),
         boundary_edges=np.ascontiguousarray(boundary, dtype=np.int64),
     )
+
+
+def refined(mesh: Mesh2D) -> Mesh2D:
+    """Uniform refinement (every triangle split in four), RCM-renumbered.
+
+    The refined mesh covers exactly the same polygon, so a sequence of refinements is the
+    nested family that convergence studies need.
+    """
+    from .operators import skfem_mesh
+
+    fine = skfem_mesh(mesh.points, mesh.triangles).refined()
+    points, triangles = fine.p.T, fine.t.T.copy()
+    # scikit-fem does not keep the orientation of the children: make them all positive
+    cw = _signed_areas(points, triangles) < 0
+    triangles[cw] = triangles[cw][:, [0, 2, 1]]
+    return check_triangulation(points, triangles, "refined mesh")
 
 
 def build_mesh(spec: ContainerSpec, opts: MeshOptions, cache_dir: Path | None = None) -> Mesh2D:

@@ -108,8 +108,15 @@ def integrate(
                                     refresh=False)
     except KeyboardInterrupt:
         status = "interrupted"
+    except BlowUp:
+        _flush(trackers, state)
+        raise
     finally:
         bar.close()
-        for tr in trackers:
-            tr(state, final=True)
+    _flush(trackers, state)
     return state, status
+
+
+def _flush(trackers: Sequence[Tracker], state: State) -> None:
+    for tr in trackers:
+        tr(state, final=True)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .case import Case, as_case, case_to_toml
+from .case import Case, as_case, case_to_toml, with_overrides
 from .containers import Mesh2D, build_mesh
 from .controller import BlowUp, Tracker, integrate
 from .diagnostics import diagnostics
@@ -24,17 +24,45 @@ from .pde import TsimringAranson
 from .state import State
 from .stepper import IMEXStepper
 from .storage import FrameStore, prepare_folder, write_atomic, write_mesh
+from .theory import max_growth_rate
+
+#: The implicit part may amplify a mode by at most this much per step (dt * rate).
+MAX_IMPLICIT_GROWTH = 0.5
 
 
-def whole_steps(duration: float, dt: float, field_name: str) -> int:
+def _where(case: Case) -> str:
+    return f"{case.source}: " if case.source else ""
+
+
+def whole_steps(case: Case, duration: float, field_name: str) -> int:
     """``duration / dt`` as a whole number of steps, or a CaseError naming ``field_name``."""
+    dt = case.time.dt
     n = round(duration / dt)
     if n < 1 or abs(n * dt - duration) > 1e-9 * max(duration, dt):
         raise CaseError(
-            f"{field_name}: must be a whole number of steps [time] dt = {dt:g}; "
-            f"{duration:g} / {dt:g} = {duration / dt:.6g}"
+            f"{_where(case)}{field_name}: must be a whole number of time steps; "
+            f"{duration:g} / dt = {duration:g} / {dt:g} = {duration / dt:.6g}. Choose a "
+            f"value that is a multiple of [time] dt, or a dt that divides it."
         )
     return n
+
+
+def check_step_size(case: Case) -> None:
+    r"""Refuse a dt at which the implicit part would turn a growing mode into a decaying one.
+
+    The implicit operator holds the drive and the shift, so its fastest mode grows at
+    :math:`\lambda_I = \max_k \lambda_+(k; \rho_0 = 0) - s`. BDF steps with
+    :math:`\Delta t\,\lambda_I` near 1 (SBDF1) or 3/2 (SBDF2) are singular, and beyond that
+    they damp what should grow; :data:`MAX_IMPLICIT_GROWTH` keeps well clear of both.
+    """
+    rate = max_growth_rate(case.model, rho0=0.0) - case.time.shift
+    if case.time.dt * rate > MAX_IMPLICIT_GROWTH:
+        raise CaseError(
+            f"{_where(case)}[time] dt: {case.time.dt:g} is too large for this drive: the "
+            f"implicit part grows at rate {rate:.3g}, and dt * rate must stay below "
+            f"{MAX_IMPLICIT_GROWTH:g}, or the scheme damps modes that should grow. Use "
+            f"dt <= {MAX_IMPLICIT_GROWTH / rate:.3g}, or a larger [time] shift."
+        )
 
 
 @dataclass
@@ -52,18 +80,23 @@ class Simulation:
     save_stride: int
 
 
-def build(case: Case | dict | str | Path) -> Simulation:
-    """Mesh the container, assemble the operators, factorize, and set the initial state.
+def build(case: Case | dict | str | Path, mesh: Mesh2D | None = None) -> Simulation:
+    """Mesh the container, assemble the operators, and set the initial state.
 
     Parameters
     ----------
     case
         A :class:`~fem_granular.case.Case`, a case dictionary, or the path of a TOML case.
+    mesh
+        Use this mesh instead of meshing ``[container]`` with ``[mesh]`` (for example a
+        :func:`~fem_granular.containers.refined` one, in a convergence study). It must
+        cover the container: the initial state is evaluated at its nodes.
     """
     case = as_case(case)
-    n_steps = whole_steps(case.time.t_end, case.time.dt, "[time] t_end")
-    save_stride = whole_steps(case.output.save_every, case.time.dt, "[output] save_every")
-    mesh = build_mesh(case.container, case.mesh)
+    n_steps = whole_steps(case, case.time.t_end, "[time] t_end")
+    save_stride = whole_steps(case, case.output.save_every, "[output] save_every")
+    check_step_size(case)
+    mesh = mesh if mesh is not None else build_mesh(case.container, case.mesh)
     ops = assemble(mesh.points, mesh.triangles)
     pde = TsimringAranson(case.model, ops, shift=case.time.shift)
     stepper = IMEXStepper(pde, case.time.scheme, case.time.dt)
@@ -160,7 +193,9 @@ def run(
     if write:
         out = prepare_folder(Path(folder if folder is not None else case.output.folder),
                              overwrite)
-        write_atomic(out / "case.toml", case_to_toml(case))
+        # the case as run names the folder it was run into
+        as_run = with_overrides(case, output={"folder": str(out)}) if folder else case
+        write_atomic(out / "case.toml", case_to_toml(as_run))
         write_mesh(out / "mesh.msh", sim.mesh)
     store = FrameStore(out, sim.mesh) if out is not None else None
     rows: list[dict[str, float]] = []

@@ -89,7 +89,7 @@ class IMEXStepper:
         lu_psi, lu_rho = self._factors(c0)
         prev = Level(state.U, state.rho, F_psi, F_rho) if self.order == 2 else None
         return State(
-            t=state.t + dt,
+            t=(state.step + 1) * dt,  # not a running sum: saved times stay k * save_every
             step=state.step + 1,
             U=lu_psi.solve(rhs_psi),
             rho=lu_rho.solve(rhs_rho),

@@ -43,6 +43,9 @@ def prepare_folder(folder: Path, overwrite: bool = False) -> Path:
     mistyped ``[output] folder`` cannot delete unrelated files.
     """
     folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise RunFolderError(f"{folder}: the output path exists and is a file, not a folder; "
+                             "choose another [output] folder (or -o)")
     if folder.exists() and any(folder.iterdir()):
         if not overwrite:
             raise RunFolderError(

@@ -94,6 +94,15 @@ def unstable_phase(k: float, p: ModelParams, rho0: float | None = None) -> float
     return float(np.arctan2(ev.real, 1.0))
 
 
+def max_growth_rate(p: ModelParams, rho0: float | None = None, k_max: float = 10.0) -> float:
+    r""":math:`\max_k \mathrm{Re}\,\lambda_+(k)` over :math:`0 \le k \le k_{max}` (a fine grid
+    refined around its best point; :math:`\lambda_+ \to -k^2` beyond a few units of k)."""
+    k = np.linspace(0.0, k_max, 4001)
+    i = int(np.argmax(growth_rate(k, p, rho0)))
+    k = np.linspace(k[max(i - 1, 0)], k[min(i + 1, k.size - 1)], 2001)
+    return float(np.max(growth_rate(k, p, rho0)))
+
+
 @dataclass(frozen=True)
 class Threshold:
     """Onset of the parametric instability of the flat state.

@@ -35,8 +35,8 @@ def test_drift_operator_equals_the_assembled_weak_form(mesh):
 
 def test_mass_and_stiffness(mesh):
     ops = assemble(mesh.points, mesh.triangles)
-    area = 0.5 * np.abs(np.cross(*(mesh.points[mesh.triangles[:, 1:]]
-                                   - mesh.points[mesh.triangles[:, :1]]).transpose(1, 0, 2)))
+    e1, e2 = (mesh.points[mesh.triangles[:, i]] - mesh.points[mesh.triangles[:, 0]] for i in (1, 2))
+    area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
     assert ops.m.sum() == pytest.approx(area.sum(), rel=1e-13)
     assert ops.area.sum() == pytest.approx(area.sum(), rel=1e-13)
     assert np.abs(ops.K @ np.ones(ops.n_nodes)).max() < 1e-12

@@ -48,6 +48,7 @@ def parser() -> argparse.ArgumentParser:
     t = sub.add_parser("theory", help="print the linear theory (k_c, gamma_c, epsilon) of a case")
     t.add_argument("case", help="TOML case file")
     t.set_defaults(func=_cmd_theory)
+    # further commands register here, one block each
     return p
 
 

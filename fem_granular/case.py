@@ -167,11 +167,15 @@ class TimeSpec:
 
 @dataclass(frozen=True)
 class OutputSpec:
-    """Where results go (as given; relative to the working directory at run time) and how
-    much simulated time separates saved frames."""
+    """Where results go (as given; relative to the working directory at run time), how
+    much simulated time separates saved frames, and when checkpoints are written: every
+    ``checkpoint_every`` of simulated time and at least every ``checkpoint_wall`` seconds
+    of wall time."""
 
     folder: str
     save_every: float
+    checkpoint_every: float | None = None   # None: at every saved frame
+    checkpoint_wall: float = 600.0
 
 
 @dataclass(frozen=True)
@@ -432,7 +436,7 @@ def _parse_time(data: Any, prefix: str) -> TimeSpec:
 
 def _parse_output(data: Any, name: str, time: TimeSpec, prefix: str) -> OutputSpec:
     t = _Table(data, "[output]", prefix)
-    t.check_keys(("folder", "save_every"))
+    t.check_keys(("folder", "save_every", "checkpoint_every", "checkpoint_wall"))
     folder = t.get("folder", f"runs/{name}", "")
     if not isinstance(folder, str) or not folder.strip():
         t.fail(f"[output] folder must be a non-empty string (a path); given {_show(folder)}.")
@@ -441,7 +445,12 @@ def _parse_output(data: Any, name: str, time: TimeSpec, prefix: str) -> OutputSp
         t.fail(
             f"[output] save_every must be <= [time] t_end = {time.t_end!r}; given {save_every!r}."
         )
-    return OutputSpec(folder=folder, save_every=save_every)
+    checkpoint_every = t.get("checkpoint_every", None, "")
+    if checkpoint_every is not None:
+        checkpoint_every = t.real("checkpoint_every", low=0, strict=True)
+    checkpoint_wall = t.real("checkpoint_wall", 600.0, low=0, strict=True)
+    return OutputSpec(folder=folder, save_every=save_every, checkpoint_every=checkpoint_every,
+                      checkpoint_wall=checkpoint_wall)
 
 
 def _delegate(parse: Callable[..., Any], *args: Any, prefix: str) -> Any:
@@ -615,7 +624,10 @@ def _case_tables(case: Case) -> dict[str, dict[str, Any]]:
         "mesh": case.mesh.to_table(),
         "initial": {key: full[key] for key in _INITIAL_KEYS[ini.psi]},
         "time": {"scheme": t.scheme, "dt": t.dt, "t_end": t.t_end, "shift": t.shift},
-        "output": {"folder": case.output.folder, "save_every": case.output.save_every},
+        "output": {"folder": case.output.folder, "save_every": case.output.save_every,
+                   "checkpoint_wall": case.output.checkpoint_wall}
+        | ({"checkpoint_every": case.output.checkpoint_every}
+           if case.output.checkpoint_every is not None else {}),
     }
 
 

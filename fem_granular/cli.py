@@ -1,7 +1,9 @@
-"""Command line: ``fem-granular run|theory``; each command is a thin layer over a function.
+"""Command line: ``fem-granular run|resume|theory|...``; each command is a thin layer
+over a documented function.
 
 Exit codes: 0 success, 2 bad input (a one-paragraph message, no traceback), 3 blow-up
-(last good state kept), 130 interrupted by Ctrl-C (what was computed is kept).
+(last good state and a checkpoint kept), 130 stopped by SIGINT (Ctrl-C) and 143 by
+SIGTERM (a final frame and checkpoint written: ``fem-granular resume`` continues).
 """
 
 from __future__ import annotations
@@ -11,21 +13,32 @@ import sys
 
 from .case import load_case
 from .errors import InputError
-from .simulation import RunBlewUp, run
+from .simulation import Run, RunBlewUp, resume, run
 from .theory import summary
 
-EXIT_INPUT, EXIT_BLOWUP, EXIT_INTERRUPTED = 2, 3, 130
+EXIT_INPUT, EXIT_BLOWUP = 2, 3
+EXIT_STOPPED = {"interrupted": 130, "terminated": 143}
 
 
-def _cmd_run(args: argparse.Namespace) -> int:
-    r = run(load_case(args.case), folder=args.output, overwrite=args.overwrite,
-            progress=not args.quiet)
+def _report(r: Run) -> int:
     d = r.diagnostics
     print(f"{r.status}: t = {r.state.t:g} after {r.state.step} steps in {r.wall_time:.1f} s; "
           f"{len(r.frames)} frames in {r.folder}")
     print(f"max|psi| = {d['max_abs_psi'][-1]:.6g}, rho in [{d['min_rho'][-1]:.4g}, "
           f"{d['max_rho'][-1]:.4g}], mass drift {d['mass_drift'][-1]:.2e}")
-    return EXIT_INTERRUPTED if r.status == "interrupted" else 0
+    if r.status in EXIT_STOPPED:
+        print(f"fem-granular: {r.status} at t = {r.state.t:g}; the last state is saved. "
+              f"Continue with: fem-granular resume {r.folder}", file=sys.stderr)
+    return EXIT_STOPPED.get(r.status, 0)
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    return _report(run(load_case(args.case), folder=args.output, overwrite=args.overwrite,
+                       progress=not args.quiet, catch_signals=True))
+
+
+def _cmd_resume(args: argparse.Namespace) -> int:
+    return _report(resume(args.folder, progress=not args.quiet, catch_signals=True))
 
 
 def _cmd_theory(args: argparse.Namespace) -> int:
@@ -45,6 +58,10 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--overwrite", action="store_true", help="replace an existing run folder")
     r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=_cmd_run)
+    c = sub.add_parser("resume", help="continue an interrupted run from its last checkpoint")
+    c.add_argument("folder", help="run folder")
+    c.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    c.set_defaults(func=_cmd_resume)
     t = sub.add_parser("theory", help="print the linear theory (k_c, gamma_c, epsilon) of a case")
     t.add_argument("case", help="TOML case file")
     t.set_defaults(func=_cmd_theory)

@@ -655,16 +655,21 @@ def estimated_nodes(spec: ContainerSpec, opts: MeshOptions) -> float | None:
     area = spec.area()
     if area is None:
         return None
-    n = area / opts.h**2
+    n = _per_h2(area, opts.h)
     if opts.refine_wall is not None:
         hw, width = opts.refine_wall
         band = min(_perimeter(spec) * (width + 0.5 * _transition(opts.h, hw)), area)
-        n += band / hw**2
+        n += _per_h2(band, hw)
     if opts.refine_point is not None:
         _, _, hp, radius = opts.refine_point
         disc = min(math.pi * (radius + 0.5 * _transition(opts.h, hp)) ** 2, area)
-        n += disc / hp**2
+        n += _per_h2(disc, hp)
     return _NODES_PER_H2 * n
+
+
+def _per_h2(area: float, h: float) -> float:
+    # h**2 underflows to 0 for h below ~1e-154: that is infinitely many nodes, not an error
+    return area / h**2 if h**2 > 0 else math.inf
 
 
 def check_resolution(spec: ContainerSpec, opts: MeshOptions) -> None:

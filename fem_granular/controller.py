@@ -1,7 +1,10 @@
-"""The controller: the time loop, its guard against blow-ups, trackers, progress and Ctrl-C.
+"""The controller: the time loop, its guard against blow-ups, trackers, progress and stops.
 
-The loop knows nothing of files: what is watched or written each few steps is a
-:class:`Tracker`. A step whose result is not finite, whose :math:`|\\psi|` exceeds
+The loop knows nothing of files: what is watched or written is a tracker, any callable
+``tracker(state, final=False)`` called after every step and once more with
+``final=True`` on the last state (:class:`Tracker` is the every-n-steps kind). SIGINT and
+SIGTERM, when caught, end the loop cleanly at the next step boundary, never in the middle
+of a step or of a write. A step whose result is not finite, whose :math:`|\\psi|` exceeds
 :data:`PSI_MAX`, or whose density falls below :math:`-` :data:`RHO_NEGATIVE_TOL` (relative
 to :math:`\\mu`) is rejected: the loop stops at once with :class:`BlowUp`, which carries the
 last good state.
@@ -9,8 +12,11 @@ last good state.
 
 from __future__ import annotations
 
+import signal
+import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,36 +66,81 @@ class Tracker:
             self.last_step = state.step
 
 
+class _StopFlag:
+    """Signal handler that only records which signal arrived."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def __call__(self, signum: int, _frame: object) -> None:
+        self.signum = signum
+
+
+@contextmanager
+def _caught_signals(enabled: bool) -> Iterator[_StopFlag]:
+    flag = _StopFlag()
+    if not enabled or threading.current_thread() is not threading.main_thread():
+        yield flag
+        return
+    old = {s: signal.signal(s, flag) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield flag
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+
+
+STOP_STATUS = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated"}
+
+
 def integrate(
     stepper: IMEXStepper,
     state: State,
     n_steps: int,
-    trackers: Sequence[Tracker] = (),
+    trackers: Sequence[Callable[..., None]] = (),
     mu: float = 1.0,
     progress: bool = False,
+    catch_signals: bool = False,
 ) -> tuple[State, str]:
     """Take ``n_steps`` steps from ``state``.
+
+    Parameters
+    ----------
+    catch_signals
+        Turn SIGINT and SIGTERM into a clean stop after the current step (main thread
+        only). Otherwise Ctrl-C raises KeyboardInterrupt, which is still caught.
 
     Returns
     -------
     (state, status)
         The final state and ``"completed"``, or the last state and ``"interrupted"``
-        after Ctrl-C. Trackers have seen every ``interval``-th step and the last state,
-        also when the loop ends by an interrupt or a blow-up.
+        (SIGINT, Ctrl-C) or ``"terminated"`` (SIGTERM). Trackers have seen every step and,
+        with ``final=True``, the last state, also when the loop ends by a stop or a blow-up.
 
     Raises
     ------
     BlowUp
         When a step fails :func:`check_step`; its ``state`` is the last good one.
     """
-    dt = stepper.dt
-    bar = tqdm(total=n_steps * dt, initial=0.0, unit="t", disable=not progress,
+    bar = tqdm(total=state.t + n_steps * stepper.dt, initial=state.t, unit="t",
+               disable=not progress,
                bar_format="{l_bar}{bar}| t={n:.4g}/{total:.4g} [{elapsed}<{remaining}{postfix}]")
-    status, start, done = "completed", time.perf_counter(), 0
+    with _caught_signals(catch_signals) as flag:
+        return _loop(stepper, state, n_steps, trackers, mu, bar, flag)
+
+
+def _loop(stepper: IMEXStepper, state: State, n_steps: int,
+          trackers: Sequence[Callable[..., None]], mu: float, bar: tqdm,
+          flag: _StopFlag) -> tuple[State, str]:
+    dt, status, start, done = stepper.dt, "completed", time.perf_counter(), 0
     try:
         for _ in range(n_steps):
-            new = stepper.step(state)
-            reason = check_step(new, mu)
+            if flag.signum is not None:
+                status = STOP_STATUS[flag.signum]
+                break
+            with np.errstate(over="ignore", invalid="ignore"):   # the guard reports it
+                new = stepper.step(state)
+                reason = check_step(new, mu)
             if reason is not None:
                 raise BlowUp(
                     f"blow-up at t = {new.t:.6g} (step {new.step}): {reason}. The last good "
@@ -117,6 +168,6 @@ def integrate(
     return state, status
 
 
-def _flush(trackers: Sequence[Tracker], state: State) -> None:
+def _flush(trackers: Sequence[Callable[..., None]], state: State) -> None:
     for tr in trackers:
         tr(state, final=True)

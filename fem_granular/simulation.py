@@ -7,14 +7,24 @@
 
 from __future__ import annotations
 
+import shutil
 import time
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .case import Case, as_case, case_to_toml, with_overrides
-from .containers import Mesh2D, build_mesh
+from .case import Case, as_case, case_to_toml, load_case, with_overrides
+from .checkpoint import FOLDER as CHECKPOINTS
+from .checkpoint import (
+    Checkpointer,
+    case_fingerprint,
+    list_checkpoints,
+    mesh_fingerprint,
+    read_checkpoint,
+)
+from .containers import Mesh2D, build_mesh, load_mesh
 from .controller import BlowUp, Tracker, integrate
 from .diagnostics import diagnostics
 from .errors import CaseError
@@ -23,7 +33,15 @@ from .operators import Operators, assemble
 from .pde import TsimringAranson
 from .state import State
 from .stepper import IMEXStepper
-from .storage import FrameStore, prepare_folder, write_atomic, write_mesh
+from .storage import (
+    FrameStore,
+    RunFolderError,
+    check_disk_space,
+    prepare_folder,
+    write_atomic,
+    write_mesh,
+    write_status,
+)
 from .theory import max_growth_rate
 
 #: The implicit part may amplify a mode by at most this much per step (dt * rate).
@@ -34,9 +52,16 @@ def _where(case: Case) -> str:
     return f"{case.source}: " if case.source else ""
 
 
+#: More steps than this is a typo, not a run (a billion steps take days).
+MAX_STEPS = 10**9
+
+
 def whole_steps(case: Case, duration: float, field_name: str) -> int:
     """``duration / dt`` as a whole number of steps, or a CaseError naming ``field_name``."""
     dt = case.time.dt
+    if duration / dt > MAX_STEPS:
+        raise CaseError(f"{_where(case)}{field_name}: {duration:g} is {duration / dt:.3g} "
+                        f"steps of dt = {dt:g}, more than the {MAX_STEPS:.0e} allowed")
     n = round(duration / dt)
     if n < 1 or abs(n * dt - duration) > 1e-9 * max(duration, dt):
         raise CaseError(
@@ -78,6 +103,7 @@ class Simulation:
     mass0: float
     n_steps: int
     save_stride: int
+    checkpoint_stride: int
 
 
 def build(case: Case | dict | str | Path, mesh: Mesh2D | None = None) -> Simulation:
@@ -95,6 +121,8 @@ def build(case: Case | dict | str | Path, mesh: Mesh2D | None = None) -> Simulat
     case = as_case(case)
     n_steps = whole_steps(case, case.time.t_end, "[time] t_end")
     save_stride = whole_steps(case, case.output.save_every, "[output] save_every")
+    checkpoint_stride = whole_steps(case, case.output.checkpoint_every or case.output.save_every,
+                                    "[output] checkpoint_every")
     check_step_size(case)
     mesh = mesh if mesh is not None else build_mesh(case.container, case.mesh)
     ops = assemble(mesh.points, mesh.triangles)
@@ -103,7 +131,7 @@ def build(case: Case | dict | str | Path, mesh: Mesh2D | None = None) -> Simulat
     psi, rho = initial_fields(case, ops)
     state = State.initial(psi, rho)
     return Simulation(case, mesh, ops, pde, stepper, state, ops.integrate(rho), n_steps,
-                      save_stride)
+                      save_stride, checkpoint_stride)
 
 
 @dataclass
@@ -163,6 +191,7 @@ def run(
     overwrite: bool = False,
     write: bool = True,
     progress: bool = False,
+    catch_signals: bool = False,
 ) -> Run:
     """Run a case from t = 0 to ``[time] t_end`` and return the :class:`Run`.
 
@@ -175,50 +204,130 @@ def run(
     overwrite
         Replace an existing run folder (never done silently).
     write
-        Write the run folder (VTU frames, PVD, CSV, case, mesh). With ``False`` only the
-        returned object holds the results.
+        Write the run folder (VTU frames, PVD, CSV, case, mesh, checkpoints). With
+        ``False`` only the returned object holds the results.
     progress
         Show a progress bar with simulated time, steps per second and the time left.
+    catch_signals
+        Stop cleanly on SIGINT/SIGTERM (status ``"interrupted"``/``"terminated"``), with
+        a final frame and checkpoint; the CLI turns this on.
 
     Raises
     ------
     fem_granular.errors.InputError
         A bad case, mesh or output folder, before anything is written.
     RunBlewUp
-        The solution blew up; the last good state was kept (and written).
+        The solution blew up; the last good state was kept (and written, with a
+        checkpoint).
     """
     sim = build(case)
     case = sim.case
-    out = None
-    if write:
-        out = prepare_folder(Path(folder if folder is not None else case.output.folder),
-                             overwrite)
-        # the case as run names the folder it was run into
-        as_run = with_overrides(case, output={"folder": str(out)}) if folder else case
-        write_atomic(out / "case.toml", case_to_toml(as_run))
-        write_mesh(out / "mesh.msh", sim.mesh)
-    store = FrameStore(out, sim.mesh) if out is not None else None
-    rows: list[dict[str, float]] = []
-    start = time.perf_counter()
+    if not write:
+        return _execute(sim, sim.state, None, [], progress, catch_signals)
+    out = prepare_folder(Path(folder if folder is not None else case.output.folder), overwrite)
+    try:
+        check_disk_space(out, sim.n_steps // sim.save_stride + 2, sim.ops.n_nodes,
+                         len(sim.mesh.triangles))
+    except RunFolderError:
+        shutil.rmtree(out)      # created empty a moment ago: leave nothing behind
+        raise
+    # the case as run names the folder it was run into
+    as_run = with_overrides(case, output={"folder": str(out)}) if folder else case
+    write_atomic(out / "case.toml", case_to_toml(as_run))
+    write_mesh(out / "mesh.msh", sim.mesh)
+    return _execute(sim, sim.state, FrameStore(out, sim.mesh), [], progress, catch_signals)
 
-    def save(state: State) -> None:
-        row = diagnostics(state, sim.ops, case.model.mu, sim.mass0)
+
+def resume(folder: str | Path, *, progress: bool = False, catch_signals: bool = False) -> Run:
+    """Continue an interrupted run from its newest checkpoint, appending to its frames.
+
+    The case and mesh are read back from the run folder and must be the ones the
+    checkpoint was made with (their fingerprints are compared); frames written after the
+    checkpoint are dropped and written again, so none is duplicated. The result is the same,
+    to the last bit, as a run that was never interrupted.
+
+    Raises
+    ------
+    fem_granular.errors.InputError
+        Not a run folder, no checkpoint, or a case or mesh that changed since.
+    RunBlewUp
+        As :func:`run`.
+    """
+    folder = Path(folder)
+    if not (folder / "case.toml").is_file() or not (folder / "mesh.msh").is_file():
+        raise RunFolderError(f"{folder}: not a fem-granular run folder (no case.toml and "
+                             "mesh.msh); give the folder a run wrote")
+    found = list_checkpoints(folder)
+    if not found:
+        raise RunFolderError(f"{folder}: has no checkpoint to resume from "
+                             f"(nothing in {folder / CHECKPOINTS})")
+    state, meta = read_checkpoint(found[-1])
+    case = load_case(folder / "case.toml")
+    mesh = load_mesh(folder / "mesh.msh", renumber=False)
+    reasons = []
+    if case_fingerprint(case) != meta["case_hash"]:
+        reasons.append("case.toml differs from the case the run started with "
+                       f"({_changed_keys(meta['case_toml'], case)})")
+    if mesh_fingerprint(mesh) != meta["mesh_hash"]:
+        reasons.append("mesh.msh differs from the mesh the run started with")
+    if reasons:
+        raise RunFolderError(f"{folder}: refusing to resume: {'; '.join(reasons)}. Restore "
+                             "the original files, or start a new run.")
+    sim = build(case, mesh=mesh)
+    sim.mass0 = meta["mass0"]
+    store, rows = FrameStore.reopen(folder, mesh, meta["n_frames"], sim.save_stride)
+    return _execute(sim, state, store, rows, progress, catch_signals)
+
+
+def _changed_keys(before_toml: str, after: Case) -> str:
+    before, now = tomllib.loads(before_toml), tomllib.loads(case_to_toml(after))
+    changed = [f"[{sec}] {key}" for sec in sorted(set(before) | set(now)) if sec != "output"
+               for key in sorted(set(before.get(sec, {})) | set(now.get(sec, {})))
+               if before.get(sec, {}).get(key) != now.get(sec, {}).get(key)]
+    out_b, out_n = before.get("output", {}), now.get("output", {})
+    changed += [f"[output] {k}" for k in sorted(set(out_b) | set(out_n))
+                if k != "folder" and out_b.get(k) != out_n.get(k)]
+    return "changed: " + ", ".join(changed) if changed else "formatting only"
+
+
+def _execute(sim: Simulation, state: State, store: FrameStore | None, rows: list[dict],
+             progress: bool, catch_signals: bool) -> Run:
+    """The loop of :func:`run` and :func:`resume`: frames, diagnostics, checkpoints, status."""
+    case = sim.case
+    start = time.perf_counter() - (rows[-1]["wall_time"] if rows else 0.0)
+
+    def save(s: State) -> None:
+        row = diagnostics(s, sim.ops, case.model.mu, sim.mass0)
         row["wall_time"] = time.perf_counter() - start
         rows.append(row)
         if store is not None:
-            store.write_frame(state, row)
+            store.write_frame(s, row)
 
-    save(sim.state)
+    if not rows:
+        save(state)
+    trackers = [Tracker(sim.save_stride, save, last_step=state.step)]
+    if store is not None:
+        case_hash, mesh_hash = case_fingerprint(case), mesh_fingerprint(sim.mesh)
+        case_toml = (store.folder / "case.toml").read_text()
+        trackers.append(Checkpointer(store.folder, sim.checkpoint_stride,
+                                     case.output.checkpoint_wall, lambda: {
+            "dt": case.time.dt, "scheme": case.time.scheme, "mass0": sim.mass0,
+            "n_frames": len(store.frames), "case_hash": case_hash, "mesh_hash": mesh_hash,
+            "case_toml": case_toml}))
+        write_status(store.folder, status="running", t=state.t, step=state.step)
     message = ""
     try:
-        state, status = integrate(sim.stepper, sim.state, sim.n_steps,
-                                  [Tracker(sim.save_stride, save, last_step=0)], mu=case.model.mu,
-                                  progress=progress)
+        state, status = integrate(sim.stepper, state, sim.n_steps - state.step, trackers,
+                                  mu=case.model.mu, progress=progress,
+                                  catch_signals=catch_signals)
     except BlowUp as err:
         state, status, message = err.state, "blew-up", str(err)
+    if store is not None:
+        write_status(store.folder, status=status, t=state.t, step=state.step, message=message)
     result = Run(case, sim.mesh, sim.ops, state, status,
-                 {k: np.array([r[k] for r in rows]) for k in rows[0]}, out, message,
-                 time.perf_counter() - start, store.frames if store else [])
+                 {k: np.array([r[k] for r in rows]) for k in rows[0]},
+                 store.folder if store else None, message, time.perf_counter() - start,
+                 store.frames if store else [])
     if status == "blew-up":
         raise RunBlewUp(message, result)
     return result

@@ -7,6 +7,8 @@ A run folder holds::
     frames/frame_NNNNNN.vtu   one VTU file per saved frame: re_psi, im_psi, abs_psi, rho
     run.pvd            the time series index that ParaView and pyvista open
     diagnostics.csv    one row per saved frame (fem_granular.diagnostics.COLUMNS)
+    status.json        running / completed / interrupted / terminated / blew-up, t, step
+    checkpoints/       the last two checkpoints (fem_granular.checkpoint)
 
 Every file that is rewritten (the PVD index) goes through a temporary file and a rename,
 so an interrupted run never leaves it half written.
@@ -15,7 +17,9 @@ so an interrupted run never leaves it half written.
 from __future__ import annotations
 
 import csv
+import json
 import os
+import re
 import shutil
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
@@ -60,9 +64,43 @@ def prepare_folder(folder: Path, overwrite: bool = False) -> Path:
         shutil.rmtree(folder)
     try:
         (folder / "frames").mkdir(parents=True, exist_ok=True)
+        probe = folder / ".write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
     except OSError as err:
-        raise RunFolderError(f"{folder}: cannot create the output folder ({err.strerror})") from err
+        raise RunFolderError(
+            f"{folder}: cannot create or write the output folder ({err.strerror})") from err
     return folder
+
+
+def check_disk_space(folder: Path, n_frames: int, n_nodes: int, n_triangles: int) -> None:
+    """Refuse to start when the frames and checkpoints would not fit on the disk.
+
+    The estimate is uncompressed (frames are zlib-compressed, so it errs on the safe
+    side): per frame 3 coordinates and 4 fields of 8 bytes per node and 3 int64 indices
+    plus an offset and a type per triangle; per checkpoint about 10 doubles per node.
+    """
+    frame = 8 * 7 * n_nodes + 33 * n_triangles
+    need = n_frames * frame + 2 * 80 * n_nodes + (1 << 20)
+    free = shutil.disk_usage(folder).free
+    if need > free:
+        raise RunFolderError(
+            f"{folder}: not enough disk space: the run writes about {need / 1e6:.1f} MB "
+            f"({n_frames} frames of {frame / 1e6:.2f} MB) and {free / 1e6:.1f} MB are free. "
+            "Free space, choose another [output] folder, or save fewer frames "
+            "([output] save_every)."
+        )
+
+
+def write_status(folder: Path, **fields: object) -> None:
+    """Record the run's status (running, completed, ...) in ``status.json``, atomically."""
+    write_atomic(Path(folder) / "status.json", json.dumps(fields, indent=1) + "\n")
+
+
+def read_status(folder: Path) -> dict:
+    """The content of ``status.json`` (empty if there is none)."""
+    path = Path(folder) / "status.json"
+    return json.loads(path.read_text()) if path.exists() else {}
 
 
 def write_atomic(path: Path, text: str) -> None:
@@ -82,7 +120,7 @@ def write_mesh(path: Path, mesh: Mesh2D) -> None:
     data = {"gmsh:physical": physical, "gmsh:geometrical": physical}
     m = meshio.Mesh(pts, cells, cell_data=data,
                     field_data={"domain": np.array([1, 2]), "wall": np.array([2, 1])})
-    meshio.write(path, m, file_format="gmsh22", binary=False)
+    meshio.write(path, m, file_format="gmsh22", binary=True)  # binary: exact coordinates
 
 
 def point_fields(state: State) -> dict[str, np.ndarray]:
@@ -100,6 +138,42 @@ class FrameStore:
         self._cells = [("triangle", mesh.triangles)]
         self.frames: list[tuple[float, str]] = []
         self._csv = self.folder / "diagnostics.csv"
+
+    @classmethod
+    def reopen(cls, folder: Path, mesh: Mesh2D, n_frames: int,
+               stride: int) -> tuple[FrameStore, list[dict]]:
+        """A store that continues after the first ``n_frames`` frames of an existing run.
+
+        Frames written after those (by a run killed before its next checkpoint) are
+        dropped from the PVD index and the CSV, so a resumed run writes each frame once;
+        so is a last frame off the save ``stride`` (written when the run was stopped), which
+        makes the resumed series the same as an uninterrupted one. Returns the store and
+        the kept diagnostics rows.
+        """
+        store = cls(folder, mesh)
+        pvd = (store.folder / "run.pvd").read_text() if (store.folder / "run.pvd").exists() else ""
+        found = re.findall(r'timestep="([^"]+)"[^>]*file="([^"]+)"', pvd)
+        store.frames = [(float(t), f) for t, f in found][:n_frames]
+        rows: list[dict] = []
+        if store._csv.exists():
+            with store._csv.open() as fh:
+                rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+        rows = rows[:n_frames]
+        if len(store.frames) != n_frames or len(rows) != n_frames:
+            raise RunFolderError(
+                f"{folder}: the run folder holds {len(store.frames)} frames in run.pvd and "
+                f"{len(rows)} rows in diagnostics.csv, but its checkpoint expects "
+                f"{n_frames}; it cannot be resumed consistently."
+            )
+        while rows and int(rows[-1]["step"]) % stride:
+            rows.pop()
+            store.frames.pop()
+        store._write_pvd()
+        header = [*COLUMNS, "wall_time"]
+        write_atomic(store._csv, ",".join(header) + "\n" + "".join(
+            ",".join(repr(r[k]) if k != "step" else str(int(r[k])) for k in header) + "\n"
+            for r in rows))
+        return store, rows
 
     def write_frame(self, state: State, row: dict[str, float]) -> Path:
         """Write the VTU of ``state``, add it to the PVD index and append ``row`` to the CSV."""

@@ -74,8 +74,8 @@ def write_checkpoint(folder: Path, state: State, *, dt: float, scheme: str, mass
         fh.flush()
         os.fsync(fh.fileno())
     os.replace(tmp, path)
-    for old in list_checkpoints(folder)[:-KEEP]:
-        old.unlink()
+    for old in list_checkpoints(folder)[:-KEEP] + list(target.glob("*.tmp")):
+        old.unlink()   # older checkpoints, and half-written ones of a killed run
     return path
 
 

@@ -4,6 +4,7 @@ output safety, and malformed inputs that never end in a traceback."""
 from __future__ import annotations
 
 import json
+import os
 import random
 import shutil
 import signal
@@ -270,7 +271,7 @@ def malformed_cases(draw):
     return kind, to_toml(case)
 
 
-@settings(max_examples=150, deadline=None,
+@settings(max_examples=int(os.environ.get("FEM_GRANULAR_FUZZ_EXAMPLES", 150)), deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(malformed_cases())
 def test_malformed_case_files_never_traceback(tmp_path, capsys, example):
@@ -296,7 +297,8 @@ def test_malformed_case_files_never_traceback(tmp_path, capsys, example):
 def test_report_how_many_inputs_were_tried():
     """Printed with -s; the counts go into docs/reliability.md."""
     print("malformed case files tried:", sum(RESULTS.values()), RESULTS)
-    assert sum(RESULTS.values()) >= 100
+    assert sum(RESULTS.values()) >= min(100, int(os.environ.get("FEM_GRANULAR_FUZZ_EXAMPLES",
+                                                                150)))
 
 
 BAD_MESHES = {

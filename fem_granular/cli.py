@@ -48,6 +48,38 @@ def _cmd_theory(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_render(args: argparse.Namespace) -> int:
+    from .render import render_frames
+
+    paths = render_frames(args.run, args.field, args.frames, args.output, size=args.size,
+                          mesh=args.mesh, progress=not args.quiet)
+    print(paths[0] if len(paths) == 1 else f"{len(paths)} images: {paths[0]} ... {paths[-1]}")
+    return 0
+
+
+def _cmd_movie(args: argparse.Namespace) -> int:
+    from .render import make_movie
+
+    print(make_movie(args.run, args.output, args.field, fps=args.fps, frames=args.frames,
+                     size=args.size, mesh=args.mesh, progress=not args.quiet))
+    return 0
+
+
+def _cmd_montage(args: argparse.Namespace) -> int:
+    from .render import montage
+
+    print(montage(args.runs, args.output, args.field, args.frame, size=args.size,
+                  mesh=args.mesh).path)
+    return 0
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from .plots import plot_diagnostics
+
+    print(plot_diagnostics(args.run, args.output))
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     """The argument parser of ``fem-granular``."""
     p = argparse.ArgumentParser(prog="fem-granular", description=__doc__.splitlines()[0])
@@ -66,6 +98,40 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("case", help="TOML case file")
     t.set_defaults(func=_cmd_theory)
     # further commands register here, one block each
+    g = sub.add_parser("render", help="render frames of a run folder to PNG images")
+    g.add_argument("run", help="run folder")
+    g.add_argument("--field", default="re_psi", help=f"{fields} (default re_psi)")
+    g.add_argument("--frames", default="last",
+                   help="all, first, last (default) or a frame number N (-1 = last)")
+    g.add_argument("-o", "--output", help="image file, or folder for several frames "
+                   "(default RUN/images/FIELD_NNNNNN.png)")
+    g.add_argument("--mesh", action="store_true", help="draw the mesh edges")
+    g.add_argument("--size", type=int, default=800, help="panel size in pixels (default 800)")
+    g.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    g.set_defaults(func=_cmd_render)
+    m = sub.add_parser("movie", help="make an MP4 or GIF movie of a run's frames")
+    m.add_argument("run", help="run folder")
+    m.add_argument("--field", default="re_psi", help=f"{fields} (default re_psi)")
+    m.add_argument("-o", "--output", help="movie file, .mp4 or .gif "
+                   "(default RUN/images/FIELD.mp4)")
+    m.add_argument("--fps", type=float, default=10.0, help="frames per second (default 10)")
+    m.add_argument("--frames", default="all", help="all (default), or a frame number")
+    m.add_argument("--mesh", action="store_true", help="draw the mesh edges")
+    m.add_argument("--size", type=int, default=600, help="panel size in pixels (default 600)")
+    m.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    m.set_defaults(func=_cmd_movie)
+    n = sub.add_parser("montage", help="several runs side by side on one colour scale")
+    n.add_argument("runs", nargs="+", help="run folders")
+    n.add_argument("-o", "--output", required=True, help="image file (.png)")
+    n.add_argument("--field", default="re_psi", help=f"{fields} (default re_psi)")
+    n.add_argument("--frame", default="last", help="first, last (default) or a frame number")
+    n.add_argument("--mesh", action="store_true", help="draw the mesh edges")
+    n.add_argument("--size", type=int, default=500, help="largest panel's size (default 500)")
+    n.set_defaults(func=_cmd_montage)
+    d = sub.add_parser("plot", help="plot a run's diagnostics over time")
+    d.add_argument("run", help="run folder")
+    d.add_argument("-o", "--output", help="image file (default RUN/images/diagnostics.png)")
+    d.set_defaults(func=_cmd_plot)
     return p
 
 

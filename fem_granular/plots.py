@@ -1,0 +1,142 @@
+"""Plots of a run's diagnostics over time (matplotlib, drawn without a display).
+
+The figure is made with :class:`matplotlib.figure.Figure` and the Agg canvas directly, not
+through ``pyplot``, so it works on a machine with no display and leaves the backend of a
+notebook alone.
+
+>>> from fem_granular.plots import plot_diagnostics, diagnostics_figure  # doctest: +SKIP
+>>> plot_diagnostics("runs/oscillon_disk", "diagnostics.png")            # doctest: +SKIP
+>>> fig = diagnostics_figure("runs/oscillon_disk")                       # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from .errors import InputError
+from .storage import read_diagnostics
+
+__all__ = ["DiagnosticsError", "diagnostics_figure", "plot_diagnostics"]
+
+#: The columns each panel draws (fem_granular.diagnostics.COLUMNS).
+PANELS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("relative mass drift", ("mass_drift",)),
+    ("largest |ψ|", ("max_abs_psi",)),
+    ("density extremes", ("min_rho", "max_rho")),
+    ("L2 norms", ("l2_psi", "l2_rho_dev")),
+)
+LABELS = {"mass_drift": "(M − M₀) / M₀", "max_abs_psi": "max |ψ|", "min_rho": "min ρ",
+          "max_rho": "max ρ", "l2_psi": "‖ψ‖", "l2_rho_dev": "‖ρ − μ‖"}
+IMAGE_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg")
+
+
+class DiagnosticsError(InputError):
+    """The run folder has no usable diagnostics table."""
+
+
+def _table(run_folder: str | Path) -> dict[str, np.ndarray]:
+    folder = Path(run_folder)
+    hint = "give a folder written by `fem-granular run`, such as runs/oscillon_disk"
+    if not folder.is_dir():
+        what = "is a file, not" if folder.exists() else "no such"
+        raise DiagnosticsError(f"{folder}: {what} run folder; {hint}.")
+    csv = folder / "diagnostics.csv"
+    if not csv.is_file():
+        raise DiagnosticsError(f"{folder}: has no diagnostics.csv; {hint}.")
+    try:
+        table = read_diagnostics(folder)
+    except (ValueError, KeyError) as err:
+        raise DiagnosticsError(f"{csv}: cannot be read as a diagnostics table ({err}).") from err
+    needed = {"t", *(c for _, cols in PANELS for c in cols)}
+    missing = sorted(needed - set(table))
+    if not table or missing:
+        raise DiagnosticsError(f"{csv}: " + ("has no rows." if not table else
+                               f"lacks the column(s) {', '.join(missing)}."))
+    return table
+
+
+def diagnostics_figure(run_folder: str | Path, *, title: str | None = None) -> Figure:
+    """A 2x2 figure of the diagnostics of a run against time.
+
+    Panels: the relative mass drift (M - M0)/M0 (round-off sized for this scheme), the
+    largest |psi|, the smallest and largest density, and the L2 norms of psi and of
+    rho - mu (fem_granular.diagnostics).
+
+    Parameters
+    ----------
+    run_folder : str or Path
+        A run folder holding ``diagnostics.csv``.
+    title : str, optional
+        Figure title; default the folder's name.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        With an Agg canvas attached (``fig.savefig`` works with no display).
+
+    Raises
+    ------
+    DiagnosticsError
+        No such folder, no ``diagnostics.csv``, or a table without rows or columns.
+    """
+    table = _table(run_folder)
+    t = table["t"]
+    fig = Figure(figsize=(9.0, 6.0), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(2, 2, sharex=True)
+    for ax, (name, columns) in zip(axes.flat, PANELS, strict=True):
+        for col in columns:
+            ax.plot(t, table[col], marker="." if len(t) < 60 else None, label=LABELS[col])
+        ax.set_title(name)
+        ax.grid(True, alpha=0.3)
+        if len(columns) > 1:
+            ax.legend(loc="best", fontsize="small")
+        else:
+            ax.set_ylabel(LABELS[columns[0]])
+    axes[0, 0].ticklabel_format(axis="y", style="sci", scilimits=(-3, 3))
+    for ax in axes[1]:
+        ax.set_xlabel("t")
+    fig.suptitle(title if title is not None else Path(run_folder).resolve().name)
+    return fig
+
+
+def plot_diagnostics(run_folder: str | Path, out: str | Path | None = None, *,
+                     dpi: int = 100) -> Path:
+    """Write the diagnostics figure of a run (:func:`diagnostics_figure`) to a file.
+
+    Parameters
+    ----------
+    run_folder : str or Path
+        A run folder holding ``diagnostics.csv``.
+    out : str or Path, optional
+        The image to write (``.png``, ``.pdf``, ``.svg``, ...); its folder is created.
+        Default: ``RUN/images/diagnostics.png``.
+    dpi : int
+        Resolution of raster images (the figure is 9 x 6 inches).
+
+    Returns
+    -------
+    Path
+        The file written.
+
+    Raises
+    ------
+    DiagnosticsError
+        A bad run folder or diagnostics table, or an unknown image type.
+    """
+    path = Path(out) if out is not None else Path(run_folder) / "images" / "diagnostics.png"
+    if path.suffix.lower() not in IMAGE_SUFFIXES:
+        raise DiagnosticsError(f"{path}: unknown image type {path.suffix or '(none)'!r}; "
+                               f"give a file name ending in {', '.join(IMAGE_SUFFIXES)}.")
+    fig = diagnostics_figure(run_folder)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=dpi)
+    except OSError as err:
+        raise DiagnosticsError(f"{path}: cannot write the plot ({err.strerror or err}); "
+                               "choose another output (-o).") from err
+    return path

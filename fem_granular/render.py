@@ -1,0 +1,1047 @@
+"""Pictures of a run folder: frames, movies and montages of the VTU/PVD series, with pyvista.
+
+Every picture is a top-down orthographic (parallel projection) view of the container,
+which fills its panel up to a margin of :data:`PAD`; the container's walls are drawn as an
+outline, the mesh optionally on top, a colour bar with the field's name on the right and
+the time in a corner. Rendering is off screen and needs no display (see
+:func:`configure_headless` and ``docs/rendering.md``).
+
+Colour conventions (:data:`COLORMAPS`):
+
+* ``re_psi`` and ``im_psi``: the paper's gray code, black = maximum, white = minimum, with
+  limits symmetric about 0 (so 0 is mid gray);
+* ``abs_psi``: a sequential map from light (0) to dark (the maximum), limits [0, max];
+* ``rho``: ``cividis`` between the smallest and largest density.
+
+A picture of several frames (:func:`render_frames`, :func:`make_movie`) or of several runs
+(:func:`montage`) uses one pair of colour limits for all of them, the global minimum and
+maximum over what is shown (:func:`color_limits`), so that shades compare.
+
+>>> from fem_granular.render import render_frame, make_movie, montage    # doctest: +SKIP
+>>> pic = render_frame("runs/oscillon_disk", "re_psi", frame=-1, out="a.png")  # doctest: +SKIP
+>>> pic.image.shape, pic.clim                                            # doctest: +SKIP
+>>> make_movie("runs/oscillon_disk", "oscillon.mp4", fps=10)             # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import ctypes.util
+import dataclasses
+import functools
+import math
+import os
+import sys
+import xml.etree.ElementTree as ET
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import imageio.v3 as iio
+import numpy as np
+import pyvista as pv
+from tqdm.auto import tqdm
+from vtkmodules.vtkRenderingAnnotation import vtkScalarBarActor
+from vtkmodules.vtkRenderingCore import vtkTextActor
+
+from .case import load_case
+from .errors import InputError
+
+__all__ = [
+    "BACKGROUND",
+    "COLORMAPS",
+    "FIELDS",
+    "FrameSeries",
+    "HeadlessRenderError",
+    "Panel",
+    "Picture",
+    "RenderOptionError",
+    "RunFolderInvalid",
+    "UnknownField",
+    "color_limits",
+    "configure_headless",
+    "make_movie",
+    "montage",
+    "open_run",
+    "render_backend",
+    "render_frame",
+    "render_frames",
+    "render_series",
+    "select_frames",
+]
+
+#: Background colour of every picture (8-bit RGB), outside the container and behind the
+#: colour bar. Tests check the corners of a disk's frame against it.
+BACKGROUND: tuple[int, int, int] = (255, 255, 255)
+#: Colour of the container outline (the mesh's boundary edges) and of all text.
+OUTLINE_COLOR: tuple[int, int, int] = (0, 0, 0)
+TEXT_COLOR: tuple[int, int, int] = (0, 0, 0)
+#: Colour of the mesh edges drawn with ``mesh=True``: red, visible on the gray code.
+MESH_COLOR: tuple[int, int, int] = (204, 40, 40)
+#: The fields a run folder's frames hold (fem_granular.storage.point_fields).
+FIELDS: tuple[str, ...] = ("re_psi", "im_psi", "abs_psi", "rho")
+#: Default matplotlib colour map of each field; other point arrays get DEFAULT_COLORMAP.
+#: ``gray_r`` maps the minimum to white and the maximum to black (the paper's gray code).
+COLORMAPS: dict[str, str] = {"re_psi": "gray_r", "im_psi": "gray_r", "abs_psi": "magma_r",
+                             "rho": "cividis"}
+DEFAULT_COLORMAP = "viridis"
+#: Fields whose colour limits are symmetric about zero (diverging).
+SYMMETRIC: frozenset[str] = frozenset({"re_psi", "im_psi"})
+#: Fields whose colour limits start at zero.
+FROM_ZERO: frozenset[str] = frozenset({"abs_psi"})
+#: Number of colours in the lookup table (8-bit gray has 256 levels).
+N_COLORS = 256
+#: Margin around the container, as a fraction of its extent on each side.
+PAD = 0.03
+#: Image formats a picture can be written to, and movie formats.
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
+MOVIE_SUFFIXES = (".mp4", ".gif")
+#: Environment variable through which VTK (>= 9.4) picks its OpenGL render window.
+VTK_WINDOW_ENV = "VTK_DEFAULT_OPENGL_WINDOW"
+#: A series keeps the frames' values in memory between the colour-limit pass and the
+#: rendering pass up to this many values (8 bytes each); beyond, frames are read twice.
+CACHE_VALUES = 20_000_000
+
+
+# ------------------------------------------------------------------------------- errors
+
+
+class RunFolderInvalid(InputError):
+    """The path is not a run folder with frames (missing, a file, no or a broken run.pvd)."""
+
+
+class UnknownField(InputError):
+    """The field asked for is not a point array of the frames."""
+
+
+class RenderOptionError(InputError):
+    """A frame selection, size, frame rate or output path that cannot be used."""
+
+
+class HeadlessRenderError(RuntimeError):
+    """No way to render without a display was found (no EGL and no OSMesa library)."""
+
+
+# ----------------------------------------------------------------------------- headless
+
+
+@functools.cache
+def _find_library(name: str) -> str | None:
+    return ctypes.util.find_library(name)
+
+
+def configure_headless() -> str | None:
+    """Make VTK render off screen without trying an X server when there is no display.
+
+    VTK wheels (9.4 and newer) choose their OpenGL window at run time: X first, then EGL,
+    then OSMesa. With no ``DISPLAY`` the X attempt fails with the warning "bad X server
+    connection" before EGL takes over. When neither ``DISPLAY`` nor ``WAYLAND_DISPLAY`` is
+    set, and the user has not chosen a window through ``VTK_DEFAULT_OPENGL_WINDOW``, this
+    sets that variable to ``vtkEGLRenderWindow`` if the EGL library (``libEGL``, Debian's
+    ``libegl1`` with ``libegl-mesa0`` and ``libgl1-mesa-dri``) is installed, else to
+    ``vtkOSOpenGLRenderWindow`` if OSMesa (``libosmesa6``) is. It is called before every
+    plotter this module makes; calling it again does nothing new.
+
+    Returns
+    -------
+    str or None
+        The window class chosen or found in the environment, or None where a display is
+        used (or on a platform other than Linux).
+
+    Raises
+    ------
+    HeadlessRenderError
+        There is no display and neither EGL nor OSMesa is installed (VTK would crash).
+    """
+    chosen = os.environ.get(VTK_WINDOW_ENV)
+    if chosen or sys.platform != "linux":
+        return chosen
+    if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
+        return None
+    if _find_library("EGL"):
+        chosen = "vtkEGLRenderWindow"
+    elif _find_library("OSMesa"):
+        chosen = "vtkOSOpenGLRenderWindow"
+    else:
+        raise HeadlessRenderError(
+            "cannot render: there is no display (DISPLAY is not set) and neither the EGL nor "
+            "the OSMesa library is installed. On Debian/Ubuntu install one of them "
+            "(apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri, or libosmesa6), or run "
+            "under a virtual X server (xvfb-run fem-granular ...)."
+        )
+    os.environ[VTK_WINDOW_ENV] = chosen
+    return chosen
+
+
+def render_backend() -> str:
+    """The class of VTK render window used here, e.g. ``"vtkEGLRenderWindow"``.
+
+    Opens (and closes) a tiny off-screen window; useful to check a machine's set-up.
+
+    Returns
+    -------
+    str
+        The VTK class name of the render window.
+    """
+    configure_headless()
+    plotter = pv.Plotter(off_screen=True, window_size=(16, 16))
+    try:
+        plotter.screenshot(return_img=True)
+        return type(plotter.ren_win).__name__
+    finally:
+        plotter.close()
+
+
+# --------------------------------------------------------------------------- run folders
+
+
+@dataclass(frozen=True)
+class FrameSeries:
+    """The saved frames of one run folder, as listed by its ``run.pvd``.
+
+    Attributes
+    ----------
+    folder : Path
+        The run folder.
+    times : tuple of float
+        Simulated time of each frame.
+    files : tuple of Path
+        The VTU file of each frame.
+    fields : tuple of str
+        The point arrays of the frames (those of the first frame).
+    n_points : int
+        Number of mesh nodes (the same in every frame).
+    """
+
+    folder: Path
+    times: tuple[float, ...]
+    files: tuple[Path, ...]
+    fields: tuple[str, ...]
+    n_points: int
+
+    def __len__(self) -> int:
+        return len(self.files)
+
+    def grid(self, k: int) -> pv.UnstructuredGrid:
+        """The mesh and all fields of frame ``k`` as a pyvista grid."""
+        grid = _read_vtu(self.files[k])
+        if grid.n_points != self.n_points:
+            raise RunFolderInvalid(
+                f"{self.folder}: frame {k} ({self.files[k].name}) has {grid.n_points} nodes, "
+                f"frame 0 has {self.n_points}; the run folder is inconsistent."
+            )
+        return grid
+
+    def values(self, k: int, field: str) -> np.ndarray:
+        """The nodal values of ``field`` in frame ``k``."""
+        grid = self.grid(k)
+        if field not in grid.point_data:
+            raise RunFolderInvalid(f"{self.folder}: frame {k} ({self.files[k].name}) has no "
+                                   f"point field {field!r}.")
+        return np.asarray(grid.point_data[field], dtype=float)
+
+    def title(self) -> str:
+        """The container of the run, e.g. ``"disk R=20"``, from its ``case.toml``.
+
+        Falls back to the folder's name when the case cannot be read.
+        """
+        try:
+            return load_case(self.folder / "case.toml").container.describe()
+        except InputError:
+            return self.folder.name
+
+
+def _read_vtu(path: Path) -> pv.UnstructuredGrid:
+    try:
+        grid = pv.read(path)
+    except Exception as err:  # vtk readers raise many kinds; the message is what matters
+        raise RunFolderInvalid(f"{path}: cannot read this frame ({err}).") from err
+    if not isinstance(grid, pv.UnstructuredGrid) or grid.n_points == 0:
+        raise RunFolderInvalid(f"{path}: not a VTU frame with points (empty or corrupt file).")
+    return grid
+
+
+def open_run(run_folder: str | Path) -> FrameSeries:
+    """Open the frame series of a run folder written by ``fem-granular run``.
+
+    Parameters
+    ----------
+    run_folder : str or Path
+        A folder holding ``run.pvd`` and ``frames/*.vtu`` (fem_granular.storage).
+
+    Returns
+    -------
+    FrameSeries
+        Times, files and field names of the frames.
+
+    Raises
+    ------
+    RunFolderInvalid
+        The folder does not exist, is a file, has no ``run.pvd``, or its ``run.pvd`` is not
+        valid, lists no frames or lists a missing file.
+    """
+    folder = Path(run_folder)
+    hint = "give a folder written by `fem-granular run`, such as runs/oscillon_disk"
+    if not folder.exists():
+        raise RunFolderInvalid(f"{folder}: no such run folder; {hint}.")
+    if not folder.is_dir():
+        raise RunFolderInvalid(f"{folder}: is a file, not a run folder; {hint}.")
+    pvd = folder / "run.pvd"
+    if not pvd.is_file():
+        if (folder / "case.toml").exists():
+            raise RunFolderInvalid(
+                f"{folder}: holds a case.toml but no run.pvd, so no frame was written (was "
+                "the run stopped before its first frame?); run the case again.")
+        raise RunFolderInvalid(f"{folder}: not a fem-granular run folder (it has no "
+                               f"run.pvd); {hint}.")
+    try:
+        root = ET.parse(pvd).getroot()
+        sets = root.iter("DataSet")
+        entries = [(float(d.attrib["timestep"]), d.attrib["file"]) for d in sets]
+    except (ET.ParseError, KeyError, ValueError) as err:
+        raise RunFolderInvalid(f"{pvd}: not a valid PVD index ({err}).") from err
+    if not entries:
+        raise RunFolderInvalid(f"{pvd}: lists no frames.")
+    files = []
+    for _, name in entries:
+        path = folder / name
+        if not path.is_file():
+            raise RunFolderInvalid(f"{pvd}: lists the frame {name}, which is missing.")
+        files.append(path)
+    first = _read_vtu(files[0])
+    return FrameSeries(folder=folder, times=tuple(t for t, _ in entries), files=tuple(files),
+                       fields=tuple(first.point_data.keys()), n_points=first.n_points)
+
+
+def _check_field(series: FrameSeries, field: str) -> None:
+    if field not in series.fields:
+        raise UnknownField(f"unknown field {field!r}: the frames of {series.folder} hold "
+                           f"{', '.join(series.fields)} (choose one with --field).")
+
+
+def select_frames(n_frames: int, frames: str | int | Sequence[int]) -> list[int]:
+    """The frame indices a selection means.
+
+    Parameters
+    ----------
+    n_frames : int
+        Number of frames in the run.
+    frames : str, int or sequence of int
+        ``"all"``, ``"first"``, ``"last"``, a frame index (the number in
+        ``frame_NNNNNN.vtu``; negative counts from the end, -1 being the last), the same
+        as a string (``"3"``), or a sequence of indices.
+
+    Returns
+    -------
+    list of int
+        Non-negative frame indices, in the order given.
+
+    Raises
+    ------
+    RenderOptionError
+        An index out of range, or a selection that is none of the above.
+    """
+    if isinstance(frames, str):
+        key = frames.strip().lower()
+        if key == "all":
+            return list(range(n_frames))
+        if key in ("last", "first"):
+            return [n_frames - 1 if key == "last" else 0]
+        try:
+            frames = int(key)
+        except ValueError:
+            raise RenderOptionError(f"frames {frames!r}: give all, first, last or a frame "
+                                    f"number (0..{n_frames - 1}, or -1 for the last).") from None
+    items = [frames] if isinstance(frames, int | np.integer) else list(frames)
+    out = []
+    for k in items:
+        if isinstance(k, bool) or not isinstance(k, int | np.integer):
+            raise RenderOptionError(f"frames: {k!r} is not a frame number.")
+        if not -n_frames <= k < n_frames:
+            raise RenderOptionError(f"frames {k}: the run has {n_frames} frames, numbered 0.."
+                                    f"{n_frames - 1} (negative numbers count from the end).")
+        out.append(int(k) % n_frames)
+    if not out:
+        raise RenderOptionError("frames: the selection is empty.")
+    return out
+
+
+def color_limits(field: str, arrays: Sequence[np.ndarray]) -> tuple[float, float]:
+    """Colour limits of ``field`` shared by all ``arrays`` (one per frame or per run).
+
+    ``re_psi`` and ``im_psi`` get ``(-m, m)`` with m the largest absolute value,
+    ``abs_psi`` ``(0, max)``, any other field ``(min, max)``. A constant field gets limits
+    widened around its value (by 1 if it is 0, else by half its magnitude) so that it maps to
+    the middle of the colour map.
+
+    Returns
+    -------
+    tuple of float
+        ``(low, high)`` with ``low < high``.
+    """
+    lo = float(min(np.min(a) for a in arrays))
+    hi = float(max(np.max(a) for a in arrays))
+    if field in SYMMETRIC:
+        m = max(abs(lo), abs(hi))
+        lo, hi = -m, m
+    elif field in FROM_ZERO:
+        lo = 0.0
+    if not hi > lo:
+        pad = 0.5 * abs(lo) if lo else 1.0
+        lo, hi = lo - pad, hi + pad
+    return lo, hi
+
+
+def _colormap(field: str, cmap: str | None) -> str:
+    return cmap or COLORMAPS.get(field, DEFAULT_COLORMAP)
+
+
+# ------------------------------------------------------------------------------ pictures
+
+
+@dataclass(frozen=True)
+class Panel:
+    """Where one run's container is in a :class:`Picture`.
+
+    The camera looks down the z axis with a parallel projection; ``parallel_scale`` is half
+    the panel's height in world units, so one pixel is ``2 * parallel_scale / height``
+    world units, and world (x, y) is at column
+    ``col0 + (col1 - col0) / 2 + (x - focal[0]) / px`` and row
+    ``height / 2 - (y - focal[1]) / px`` (row 0 at the top; :meth:`world_to_pixel`).
+
+    Attributes
+    ----------
+    run_folder : Path
+    frame : int
+        Frame index shown.
+    t : float
+        Simulated time of the frame.
+    title : str or None
+        The title drawn above the panel (the container), if any.
+    col0, col1 : int
+        The panel's pixel columns are ``col0 <= c < col1``; it spans all rows.
+    focal : tuple of float
+        World (x, y) at the panel's centre.
+    parallel_scale : float
+        Half the panel height in world units.
+    """
+
+    run_folder: Path
+    frame: int
+    t: float
+    title: str | None
+    col0: int
+    col1: int
+    focal: tuple[float, float]
+    parallel_scale: float
+
+    def world_to_pixel(self, x: float, y: float, height: int) -> tuple[float, float]:
+        """(row, column) of world point (x, y) in an image ``height`` pixels high.
+
+        Pixel (r, c) covers [r, r + 1) x [c, c + 1); its centre is (r + 0.5, c + 0.5).
+        """
+        px = 2.0 * self.parallel_scale / height
+        col = self.col0 + 0.5 * (self.col1 - self.col0) + (x - self.focal[0]) / px
+        row = 0.5 * height - (y - self.focal[1]) / px
+        return row, col
+
+
+@dataclass(frozen=True)
+class Picture:
+    """A rendered image and what is in it.
+
+    Attributes
+    ----------
+    image : numpy.ndarray
+        (height, width, 3) uint8 RGB, row 0 at the top.
+    field : str
+        The field shown.
+    clim : tuple of float
+        Colour limits (the colour map's ends).
+    cmap : str
+        The matplotlib colour map.
+    panels : tuple of Panel
+        One per run shown, left to right.
+    colorbar : tuple of int or None
+        Pixel columns ``(c0, c1)`` of the colour bar strip, or None without one.
+    path : Path or None
+        The file written, if any.
+    """
+
+    image: np.ndarray
+    field: str
+    clim: tuple[float, float]
+    cmap: str
+    panels: tuple[Panel, ...]
+    colorbar: tuple[int, int] | None
+    path: Path | None = None
+
+
+def _even(x: float) -> int:
+    return max(2, 2 * math.ceil(x / 2 - 1e-9))
+
+
+@dataclass(frozen=True)
+class _Layout:
+    width: int
+    height: int
+    columns: tuple[tuple[int, int], ...]
+    px: float  # world units per pixel
+    title_band: int
+    colorbar: tuple[int, int] | None
+
+
+def _layout(boxes: Sequence[tuple[float, float, float, float]], size: int, titled: bool,
+            colorbar: bool) -> _Layout:
+    """Panel sizes: one world scale for all panels, the largest container's longer side
+    ``size`` pixels (plus margins); every dimension even, so MP4 frames need no padding."""
+    grow = 1.0 + 2.0 * PAD
+    extents = [(b[1] - b[0], b[3] - b[2]) for b in boxes]
+    px = max(max(w, h) for w, h in extents) * grow / size
+    band = _even(0.07 * size) if titled else 0
+    content = max(max(h for _, h in extents) * grow / px, size / 4)
+    height = _even(content + band)
+    columns, c = [], 0
+    for w, _ in extents:
+        wide = _even(max(w * grow / px, size / 4))
+        columns.append((c, c + wide))
+        c += wide
+    bar = None
+    if colorbar:
+        bar = (c, c + _even(max(96.0, 0.2 * height)))
+        c = bar[1]
+    return _Layout(c, height, tuple(columns), px, band, bar)
+
+
+def _text_actor(text: str, size: int, x: float, y: float, *, halign: str = "left",
+                valign: str = "top") -> vtkTextActor:
+    actor = vtkTextActor()
+    actor.SetInput(text)
+    prop = actor.GetTextProperty()
+    prop.SetFontSize(size)
+    prop.SetColor(*(c / 255 for c in TEXT_COLOR))
+    prop.SetFontFamilyToArial()
+    {"left": prop.SetJustificationToLeft, "center": prop.SetJustificationToCentered,
+     "right": prop.SetJustificationToRight}[halign]()
+    {"top": prop.SetVerticalJustificationToTop,
+     "bottom": prop.SetVerticalJustificationToBottom}[valign]()
+    actor.SetPosition(x, y)  # pixels within the renderer's viewport
+    return actor
+
+
+class _Scene:
+    """One plotter with a panel per grid; frames are swapped in by :meth:`show`."""
+
+    def __init__(self, grids: Sequence[pv.UnstructuredGrid], field: str,
+                 clim: tuple[float, float], cmap: str, *, size: int, mesh: bool,
+                 colorbar: bool, time_label: bool, titles: Sequence[str | None],
+                 time_corner: str = "upper_left") -> None:
+        configure_headless()
+        boxes = [g.bounds[:4] for g in grids]
+        lay = _layout(boxes, size, titled=any(titles), colorbar=colorbar)
+        self.layout, self.field, self.clim, self.cmap = lay, field, clim, cmap
+        n = len(grids) + (1 if colorbar else 0)
+        self.plotter = p = pv.Plotter(off_screen=True, window_size=(lay.width, lay.height),
+                                      shape=(1, n), border=False)
+        p.set_background([c / 255 for c in BACKGROUND])
+        # no anti-aliasing: pixels inside the container are exactly the colour map's, and
+        # MSAA (the default, 8 samples) leaves 1-pixel gaps in wide lines with Mesa llvmpipe
+        p.disable_anti_aliasing()
+        font = max(10, round(lay.height / 36))
+        self.grids, self.time_actors, self.focals = [], [], []
+        mapper = None
+        for i, (grid, box, title) in enumerate(zip(grids, boxes, titles, strict=True)):
+            c0, c1 = lay.columns[i]
+            p.subplot(0, i)
+            ren = p.renderer
+            ren.SetViewport(c0 / lay.width, 0.0, c1 / lay.width, 1.0)
+            shown = pv.UnstructuredGrid(grid.cells, grid.celltypes, grid.points)
+            shown.point_data["values"] = np.asarray(grid.point_data[field], dtype=float)
+            actor = p.add_mesh(shown, scalars="values", cmap=cmap, clim=clim,
+                               n_colors=N_COLORS, lighting=False, show_scalar_bar=False,
+                               show_edges=mesh, edge_color=[c / 255 for c in MESH_COLOR],
+                               line_width=1.0)
+            mapper = actor.mapper
+            extent = max(box[1] - box[0], box[3] - box[2])
+            walls = grid.extract_feature_edges(boundary_edges=True, feature_edges=False,
+                                               manifold_edges=False, non_manifold_edges=False)
+            if walls.n_points:
+                # joined into polylines (separate segments leave 1-pixel gaps at joints),
+                # just above the field as seen from the camera
+                walls = walls.strip()
+                walls.points[:, 2] = 1e-3 * extent
+                p.add_mesh(walls, color=[c / 255 for c in OUTLINE_COLOR], lighting=False,
+                           line_width=max(2, round(lay.height / 400)))
+            cx, cy = 0.5 * (box[0] + box[1]), 0.5 * (box[2] + box[3])
+            focal = (cx, cy + 0.5 * lay.title_band * lay.px)
+            cam = ren.camera
+            cam.focal_point = (*focal, 0.0)
+            cam.position = (*focal, 10.0 * extent + 1.0)
+            cam.up = (0.0, 1.0, 0.0)
+            cam.parallel_projection = True
+            cam.parallel_scale = 0.5 * lay.height * lay.px
+            cam.clipping_range = (1.0, 20.0 * extent + 2.0)
+            ren.camera_set = True
+            margin = 0.4 * font
+            if title:
+                label = _text_actor(title, round(1.1 * font), 0.5 * (c1 - c0),
+                                    lay.height - 0.25 * lay.title_band, halign="center")
+                ren.add_actor(label, reset_camera=False, pickable=False)
+            text = None
+            if time_label:
+                top = time_corner.startswith("upper")
+                text = _text_actor("", font, margin,
+                                   lay.height - margin if top else margin,
+                                   valign="top" if top else "bottom")
+                ren.add_actor(text, reset_camera=False, pickable=False)
+            self.grids.append(shown)
+            self.time_actors.append(text)
+            self.focals.append(focal)
+        if colorbar and mapper is not None:
+            p.subplot(0, n - 1)
+            c0, c1 = lay.colorbar
+            p.renderer.SetViewport(c0 / lay.width, 0.0, 1.0, 1.0)
+            p.renderer.add_actor(self._colorbar(mapper, font), reset_camera=False,
+                                 pickable=False)
+
+    def _colorbar(self, mapper: pv.DataSetMapper, font: int) -> vtkScalarBarActor:
+        bar = vtkScalarBarActor()
+        bar.SetLookupTable(mapper.lookup_table)
+        bar.SetMaximumNumberOfColors(N_COLORS)
+        bar.SetTitle(self.field)
+        bar.SetNumberOfLabels(5)
+        bar.SetLabelFormat("%.3g")
+        bar.SetOrientationToVertical()
+        bar.SetPosition(0.12, 0.08)
+        bar.SetWidth(0.6)  # of the strip; the bar itself is 0.35 of that, labels beside it
+        bar.SetHeight(0.82)
+        bar.SetBarRatio(0.35)
+        bar.UnconstrainedFontSizeOn()
+        bar.SetTextPad(4)
+        for prop, fs in ((bar.GetLabelTextProperty(), font * 0.85),
+                         (bar.GetTitleTextProperty(), font)):
+            prop.SetColor(*(c / 255 for c in TEXT_COLOR))
+            prop.SetFontSize(round(fs))
+            prop.SetFontFamilyToArial()
+            prop.ShadowOff()
+            prop.BoldOff()
+            prop.ItalicOff()
+        return bar
+
+    def show(self, i: int, values: np.ndarray, t: float) -> None:
+        """Put ``values`` (nodal) into panel ``i`` and label it with time ``t``."""
+        self.grids[i].point_data["values"][:] = values
+        if self.time_actors[i] is not None:
+            self.time_actors[i].SetInput(f"t = {t:g}")
+
+    def panel(self, i: int, series: FrameSeries, k: int, title: str | None = None) -> Panel:
+        """The :class:`Panel` record of panel ``i`` showing frame ``k`` of ``series``."""
+        lay = self.layout
+        return Panel(series.folder, k, series.times[k], title, *lay.columns[i], self.focals[i],
+                     0.5 * lay.height * lay.px)
+
+    def image(self) -> np.ndarray:
+        self.plotter.render()  # screenshot() renders by itself only the first time
+        img = self.plotter.screenshot(return_img=True)
+        return np.ascontiguousarray(img[..., :3])
+
+    def close(self) -> None:
+        self.plotter.close()
+
+
+def _check_size(size: int) -> int:
+    if isinstance(size, bool) or not isinstance(size, int | np.integer) or not 32 <= size <= 8192:
+        raise RenderOptionError(f"size {size!r}: give the picture's size in pixels, a whole "
+                                "number from 32 to 8192.")
+    return int(size)
+
+
+def _image_out(out: str | Path) -> Path:
+    path = Path(out)
+    if path.suffix.lower() not in IMAGE_SUFFIXES:
+        raise RenderOptionError(f"{path}: unknown image type {path.suffix or '(none)'!r}; "
+                                f"give a file name ending in {', '.join(IMAGE_SUFFIXES)}.")
+    return path
+
+
+def _write_image(path: Path, image: np.ndarray) -> Path:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        iio.imwrite(path, image)
+    except OSError as err:
+        raise RenderOptionError(f"{path}: cannot write the image ({err.strerror or err}); "
+                                "choose another output (-o).") from err
+    return path
+
+
+def render_series(run_folder: str | Path, field: str = "re_psi",
+                  frames: str | int | Sequence[int] = "all", *, size: int = 800,
+                  mesh: bool = False, colorbar: bool = True, time_label: bool = True,
+                  clim: tuple[float, float] | None = None,
+                  cmap: str | None = None) -> Iterator[Picture]:
+    """Render frames of one run one after the other, on one colour scale.
+
+    Parameters
+    ----------
+    run_folder : str or Path
+        A run folder (see :func:`open_run`).
+    field : str
+        ``re_psi``, ``im_psi``, ``abs_psi`` or ``rho`` (any point array of the frames).
+    frames : str, int or sequence of int
+        Which frames (see :func:`select_frames`).
+    size : int
+        Longer side of the container's panel in pixels (margins included); the colour bar
+        adds a strip on the right. Every image dimension is even.
+    mesh : bool
+        Draw the mesh edges on top of the field.
+    colorbar, time_label : bool
+        Draw the colour bar (right) and the time (upper left).
+    clim : tuple of float, optional
+        Colour limits; default :func:`color_limits` over the selected frames (read once
+        more for that, before rendering).
+    cmap : str, optional
+        A matplotlib colour map; default :data:`COLORMAPS`.
+
+    Returns
+    -------
+    iterator of Picture
+        One per selected frame, in order, rendered as the iterator is advanced (not
+        written to a file). The arguments are checked when this function is called.
+
+    Raises
+    ------
+    RunFolderInvalid, UnknownField, RenderOptionError
+        A bad run folder, field, frame selection or size; raised before anything renders.
+    """
+    series = open_run(run_folder)
+    _check_field(series, field)
+    ks = select_frames(len(series), frames)
+    size = _check_size(size)
+    first = series.grid(ks[0])
+    cache = {ks[0]: np.asarray(first.point_data[field], dtype=float)}
+    keep = series.n_points * len(ks) <= CACHE_VALUES
+    if clim is None:
+        lows, highs = [], []
+        for k in dict.fromkeys(ks):
+            values = cache[k] if k in cache else series.values(k, field)
+            lows.append(values.min())
+            highs.append(values.max())
+            if keep:
+                cache[k] = values
+        clim = color_limits(field, [np.array(lows), np.array(highs)])
+    return _render_series(series, first, ks, cache, field, clim, _colormap(field, cmap), size,
+                          mesh, colorbar, time_label)
+
+
+def _render_series(series: FrameSeries, first: pv.UnstructuredGrid, ks: list[int],
+                   cache: dict[int, np.ndarray], field: str, clim: tuple[float, float],
+                   cmap: str, size: int, mesh: bool, colorbar: bool,
+                   time_label: bool) -> Iterator[Picture]:
+    scene = _Scene([first], field, clim, cmap, size=size, mesh=mesh, colorbar=colorbar,
+                   time_label=time_label, titles=[None])
+    try:
+        for k in ks:
+            values = cache.get(k)
+            if values is None:
+                values = series.values(k, field)
+            scene.show(0, values, series.times[k])
+            yield Picture(scene.image(), field, clim, cmap, (scene.panel(0, series, k),),
+                          scene.layout.colorbar)
+    finally:
+        scene.close()
+
+
+def render_frame(run_folder: str | Path, field: str = "re_psi", frame: int | str = -1,
+                 out: str | Path | None = None, *, size: int = 800, mesh: bool = False,
+                 colorbar: bool = True, time_label: bool = True,
+                 clim: tuple[float, float] | None = None, cmap: str | None = None) -> Picture:
+    """Render one frame of a run, and write it to ``out`` if given.
+
+    Parameters
+    ----------
+    run_folder : str or Path
+        A run folder (see :func:`open_run`).
+    field : str
+        ``re_psi`` (default), ``im_psi``, ``abs_psi`` or ``rho``.
+    frame : int or str
+        Frame index (-1, the default, is the last; see :func:`select_frames`).
+    out : str or Path, optional
+        Image file to write (``.png``, ``.jpg``, ...); its folder is created.
+    size, mesh, colorbar, time_label, clim, cmap
+        As for :func:`render_series`; by default the colour limits are this frame's.
+
+    Returns
+    -------
+    Picture
+        The image with its colour limits and camera; ``path`` is ``out`` or None.
+
+    Raises
+    ------
+    RunFolderInvalid, UnknownField, RenderOptionError
+        A bad run folder, field, frame, size or output file name.
+    """
+    path = _image_out(out) if out is not None else None
+    if isinstance(frame, str) and frame.strip().lower() == "all":
+        raise RenderOptionError("render_frame draws one frame; use render_frames for all.")
+    (pic,) = render_series(run_folder, field, frame, size=size, mesh=mesh, colorbar=colorbar,
+                           time_label=time_label, clim=clim, cmap=cmap)
+    if path is None:
+        return pic
+    return dataclasses.replace(pic, path=_write_image(path, pic.image))
+
+
+def _frame_paths(series: FrameSeries, field: str, ks: list[int],
+                 out: str | Path | None) -> list[Path]:
+    """File names for frames ``ks``: ``out`` itself for one frame and an image name;
+    ``STEM_NNNNNN.SUFFIX`` beside it for several; ``FIELD_NNNNNN.png`` inside ``out`` if
+    it is a folder (no image suffix), by default ``RUN/images/``."""
+    if out is None:
+        out = series.folder / "images"
+    out = Path(out)
+    if out.suffix.lower() in IMAGE_SUFFIXES:
+        if len(ks) == 1:
+            return [out]
+        return [out.with_name(f"{out.stem}_{k:06d}{out.suffix}") for k in ks]
+    if out.suffix and not out.is_dir():
+        _image_out(out)  # raises: an unknown suffix is more likely a typo than a folder name
+    return [out / f"{field}_{k:06d}.png" for k in ks]
+
+
+def render_frames(run_folder: str | Path, field: str = "re_psi",
+                  frames: str | int | Sequence[int] = "last", out: str | Path | None = None,
+                  *, size: int = 800, mesh: bool = False, colorbar: bool = True,
+                  time_label: bool = True, clim: tuple[float, float] | None = None,
+                  cmap: str | None = None, progress: bool = False) -> list[Path]:
+    """Render frames of a run to image files, all on one colour scale.
+
+    Parameters
+    ----------
+    run_folder : str or Path
+        A run folder (see :func:`open_run`).
+    field : str
+        ``re_psi`` (default), ``im_psi``, ``abs_psi`` or ``rho``.
+    frames : str, int or sequence of int
+        ``"last"`` (default), ``"all"``, an index, ... (see :func:`select_frames`).
+    out : str or Path, optional
+        An image file name (one frame: that file; several: ``STEM_NNNNNN.png`` beside it)
+        or a folder (``FIELD_NNNNNN.png`` inside it). Default: the run's ``images/``.
+    size, mesh, colorbar, time_label, clim, cmap
+        As for :func:`render_series`.
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    list of Path
+        The files written, in frame order.
+
+    Raises
+    ------
+    RunFolderInvalid, UnknownField, RenderOptionError
+        A bad run folder, field, frame selection, size or output name.
+    """
+    series = open_run(run_folder)
+    _check_field(series, field)
+    ks = select_frames(len(series), frames)
+    paths = _frame_paths(series, field, ks, out)
+    pictures = render_series(run_folder, field, ks, size=size, mesh=mesh, colorbar=colorbar,
+                             time_label=time_label, clim=clim, cmap=cmap)
+    bar = tqdm(total=len(ks), unit="frame", desc="render", disable=not progress or len(ks) < 2)
+    with bar:
+        for path, pic in zip(paths, pictures, strict=True):
+            _write_image(path, pic.image)
+            bar.update()
+    return paths
+
+
+def _pad_even(image: np.ndarray) -> np.ndarray:
+    """Pad an image with background to even height and width (libx264 needs them even)."""
+    h, w = image.shape[:2]
+    if h % 2 == 0 and w % 2 == 0:
+        return image
+    out = np.empty((h + h % 2, w + w % 2, 3), dtype=np.uint8)
+    out[...] = BACKGROUND
+    out[:h, :w] = image
+    return out
+
+
+def make_movie(run_folder: str | Path, out: str | Path | None = None, field: str = "re_psi", *,
+               fps: float = 10.0, frames: str | Sequence[int] = "all", size: int = 600,
+               mesh: bool = False, clim: tuple[float, float] | None = None,
+               cmap: str | None = None, progress: bool = True) -> Path:
+    """Make an MP4 (H.264, through imageio-ffmpeg) or GIF movie of a run's frames.
+
+    All frames share the colour limits (the global min/max over the frames, see
+    :func:`color_limits`) and are labelled with their time. Frame sizes are even
+    (:func:`_layout` makes them so, and odd ones are padded), as libx264 needs.
+
+    Parameters
+    ----------
+    run_folder : str or Path
+        A run folder (see :func:`open_run`).
+    out : str or Path, optional
+        The movie file, ending in ``.mp4`` or ``.gif``; written through a temporary file
+        beside it, so an interrupted movie leaves no partial file under this name.
+        Default: ``RUN/images/FIELD.mp4``.
+    field : str
+        ``re_psi`` (default), ``im_psi``, ``abs_psi`` or ``rho``.
+    fps : float
+        Frames per second.
+    frames : str or sequence of int
+        ``"all"`` (default) or a selection (see :func:`select_frames`).
+    size, mesh, clim, cmap
+        As for :func:`render_series`.
+    progress : bool
+        Show a progress bar (tqdm) of the frames written.
+
+    Returns
+    -------
+    Path
+        ``out``.
+
+    Raises
+    ------
+    RunFolderInvalid, UnknownField, RenderOptionError
+        A bad run folder, field, frame selection, size, frame rate or output name.
+    """
+    path = Path(out) if out is not None else Path(run_folder) / "images" / f"{field}.mp4"
+    kind = path.suffix.lower()
+    if kind not in MOVIE_SUFFIXES:
+        raise RenderOptionError(f"{path}: a movie must end in .mp4 or .gif.")
+    if not (isinstance(fps, int | float) and not isinstance(fps, bool) and 0 < fps <= 240):
+        raise RenderOptionError(f"fps {fps!r}: give a frame rate between 0 and 240.")
+    series = open_run(run_folder)
+    _check_field(series, field)
+    ks = select_frames(len(series), frames)
+    pictures = render_series(run_folder, field, ks, size=size, mesh=mesh, clim=clim, cmap=cmap)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise RenderOptionError(f"{path}: cannot create its folder ({err.strerror}); choose "
+                                "another output (-o).") from err
+    tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
+    bar = tqdm(total=len(ks), unit="frame", desc="movie", disable=not progress)
+    writer, done = _MovieWriter(tmp, kind, fps), False
+    try:
+        with bar:
+            for pic in pictures:
+                writer.write(_pad_even(pic.image))
+                bar.update()
+        done = True
+    finally:
+        writer.close()
+        if done:
+            os.replace(tmp, path)
+        else:
+            tmp.unlink(missing_ok=True)
+    return path
+
+
+def montage(run_folders: Sequence[str | Path], out: str | Path | None = None,
+            field: str = "re_psi", frame: int | str = -1, *, size: int = 500,
+            mesh: bool = False, colorbar: bool = True, time_label: bool = True,
+            titles: Sequence[str] | None = None, clim: tuple[float, float] | None = None,
+            cmap: str | None = None) -> Picture:
+    """Several runs side by side, on one colour scale with one colour bar.
+
+    Each panel is titled with its container (``case.container.describe()`` of the run's
+    ``case.toml``) and labelled with its time (lower left). All panels share one world
+    scale (pixels per unit length), so containers appear at their relative sizes; the
+    largest container's longer side is ``size`` pixels.
+
+    Parameters
+    ----------
+    run_folders : sequence of str or Path
+        One or more run folders (see :func:`open_run`), shown left to right.
+    out : str or Path, optional
+        Image file to write (``.png``, ...).
+    field : str
+        ``re_psi`` (default), ``im_psi``, ``abs_psi`` or ``rho``; the same for all runs.
+    frame : int or str
+        The frame shown of every run: ``-1``/``"last"`` (default), ``"first"``, an index.
+    size, mesh, colorbar, time_label, cmap
+        As for :func:`render_series`.
+    titles : sequence of str, optional
+        Panel titles instead of the containers.
+    clim : tuple of float, optional
+        Colour limits; default :func:`color_limits` over the frames shown.
+
+    Returns
+    -------
+    Picture
+        The image, with one :class:`Panel` per run; ``path`` is ``out`` or None.
+
+    Raises
+    ------
+    RunFolderInvalid, UnknownField, RenderOptionError
+        A bad run folder, field (in any run), frame, size or output name.
+    """
+    path = _image_out(out) if out is not None else None
+    folders = [run_folders] if isinstance(run_folders, str | Path) else list(run_folders)
+    if not folders:
+        raise RenderOptionError("montage: give at least one run folder.")
+    if titles is not None and len(titles) != len(folders):
+        raise RenderOptionError(f"montage: {len(titles)} titles for {len(folders)} runs.")
+    size = _check_size(size)
+    runs, grids, ks = [], [], []
+    for folder in folders:
+        series = open_run(folder)
+        _check_field(series, field)
+        (k,) = select_frames(len(series), frame)
+        runs.append(series)
+        ks.append(k)
+        grids.append(series.grid(k))
+    arrays = [np.asarray(g.point_data[field], dtype=float) for g in grids]
+    clim = clim if clim is not None else color_limits(field, arrays)
+    cmap = _colormap(field, cmap)
+    names = list(titles) if titles is not None else [s.title() for s in runs]
+    scene = _Scene(grids, field, clim, cmap, size=size, mesh=mesh, colorbar=colorbar,
+                   time_label=time_label, titles=names, time_corner="lower_left")
+    try:
+        for i, (series, k) in enumerate(zip(runs, ks, strict=True)):
+            scene.show(i, arrays[i], series.times[k])
+        panels = tuple(scene.panel(i, s, k, names[i])
+                       for i, (s, k) in enumerate(zip(runs, ks, strict=True)))
+        pic = Picture(scene.image(), field, clim, cmap, panels, scene.layout.colorbar)
+    finally:
+        scene.close()
+    if path is None:
+        return pic
+    return dataclasses.replace(pic, path=_write_image(path, pic.image))
+
+
+class _MovieWriter:
+    """Writes RGB frames to an MP4 (libx264 through imageio-ffmpeg) or a GIF (Pillow)."""
+
+    def __init__(self, path: Path, kind: str, fps: float) -> None:
+        self.path, self.kind, self.fps = path, kind, fps
+        self._gen = None
+        self._gif = None
+        self.n_frames = 0
+
+    def write(self, image: np.ndarray) -> None:
+        """Append one (height, width, 3) uint8 frame."""
+        image = np.ascontiguousarray(image)
+        if self.kind == ".mp4":
+            if self._gen is None:
+                import imageio_ffmpeg
+
+                h, w = image.shape[:2]
+                self._gen = imageio_ffmpeg.write_frames(
+                    str(self.path), (w, h), fps=self.fps, codec="libx264",
+                    pix_fmt_in="rgb24", pix_fmt_out="yuv420p", quality=8, macro_block_size=1,
+                    ffmpeg_log_level="error", output_params=["-movflags", "+faststart"])
+                self._gen.send(None)  # start ffmpeg
+            self._gen.send(image)
+        else:
+            if self._gif is None:
+                self._gif = iio.imopen(self.path, "w", plugin="pillow", extension=".gif")
+            # duration is in milliseconds per frame; loop=0 repeats for ever
+            self._gif.write(image, duration=1000.0 / self.fps, loop=0)
+        self.n_frames += 1
+
+    def close(self) -> None:
+        """Finish the file."""
+        if self._gen is not None:
+            self._gen.close()
+        if self._gif is not None:
+            self._gif.close()

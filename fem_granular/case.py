@@ -157,12 +157,19 @@ class InitialSpec:
 
 @dataclass(frozen=True)
 class TimeSpec:
-    """Time stepping: IMEX scheme, step, final time and implicit shift ``s``."""
+    """Time stepping: IMEX scheme, step, final time and implicit shift ``s``.
+
+    With ``tol`` set the step adapts on the ladder ``dt * 2**k`` between ``dt_min``
+    (default dt/64) and ``dt_max`` (default 16 dt), both ``dt`` times a power of two.
+    """
 
     dt: float
     t_end: float
     scheme: str = "sbdf2"
     shift: float = 1.0
+    tol: float | None = None
+    dt_min: float | None = None
+    dt_max: float | None = None
 
 
 @dataclass(frozen=True)
@@ -425,13 +432,25 @@ def _parse_mode(t: _Table, container: ContainerSpec) -> tuple[int, int]:
 
 def _parse_time(data: Any, prefix: str) -> TimeSpec:
     t = _Table(data, "[time]", prefix)
-    t.check_keys(("scheme", "dt", "t_end", "shift"))
+    t.check_keys(("scheme", "dt", "t_end", "shift", "tol", "dt_min", "dt_max"))
     scheme = t.choice("scheme", SCHEMES, "sbdf2")
     dt = t.real("dt", low=0, strict=True)
     t_end = t.real("t_end", low=0, strict=True)
     if t_end < dt:
         t.fail(f"[time] t_end must be >= [time] dt = {dt!r}; given {t_end!r}.")
-    return TimeSpec(dt=dt, t_end=t_end, scheme=scheme, shift=t.real("shift", 1.0, low=0))
+    adaptive = {}
+    for key in ("tol", "dt_min", "dt_max"):
+        if t.get(key, None, "") is not None:
+            adaptive[key] = t.real(key, low=0, strict=True)
+    if adaptive and "tol" not in adaptive:
+        t.fail("[time] dt_min and dt_max need [time] tol (which turns on the adaptive step).")
+    for key, ratio, side in (("dt_min", dt / adaptive.get("dt_min", dt), "at most"),
+                             ("dt_max", adaptive.get("dt_max", dt) / dt, "at least")):
+        if not (ratio >= 1 and math.log2(ratio).is_integer()):
+            t.fail(f"[time] {key} must be dt times a power of two, {side} dt = {dt!r} (the "
+                   f"step ladder dt * 2**k); given {adaptive[key]!r}.")
+    return TimeSpec(dt=dt, t_end=t_end, scheme=scheme, shift=t.real("shift", 1.0, low=0),
+                    **adaptive)
 
 
 def _parse_output(data: Any, name: str, time: TimeSpec, prefix: str) -> OutputSpec:
@@ -623,7 +642,8 @@ def _case_tables(case: Case) -> dict[str, dict[str, Any]]:
         "container": case.container.to_table(),
         "mesh": case.mesh.to_table(),
         "initial": {key: full[key] for key in _INITIAL_KEYS[ini.psi]},
-        "time": {"scheme": t.scheme, "dt": t.dt, "t_end": t.t_end, "shift": t.shift},
+        "time": {"scheme": t.scheme, "dt": t.dt, "t_end": t.t_end, "shift": t.shift}
+        | {k: getattr(t, k) for k in ("tol", "dt_min", "dt_max") if getattr(t, k) is not None},
         "output": {"folder": case.output.folder, "save_every": case.output.save_every,
                    "checkpoint_wall": case.output.checkpoint_wall}
         | ({"checkpoint_every": case.output.checkpoint_every}

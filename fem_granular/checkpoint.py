@@ -22,9 +22,10 @@ import numpy as np
 
 from .case import Case, case_to_toml
 from .containers import Mesh2D
-from .state import Level, State
+from .state import Level, State, StepControl
+from .storage import RunFolderError
 
-FORMAT = 1
+FORMAT = 2
 KEEP = 2
 FOLDER = "checkpoints"
 
@@ -64,7 +65,9 @@ def write_checkpoint(folder: Path, state: State, *, dt: float, scheme: str, mass
     }
     if prev is not None:
         arrays |= {"prev_U": prev.U, "prev_rho": prev.rho, "prev_F_psi": prev.F_psi,
-                   "prev_F_rho": prev.F_rho}
+                   "prev_F_rho": prev.F_rho, "prev_dt": np.array(prev.dt)}
+    if state.control is not None:
+        arrays["control"] = np.array(dataclasses.astuple(state.control))
     path = target / f"ckpt_{state.step:09d}.npz"
     tmp = path.with_name(path.name + ".tmp")
     buf = io.BytesIO()
@@ -87,30 +90,40 @@ def list_checkpoints(folder: Path) -> list[Path]:
 def read_checkpoint(path: Path) -> tuple[State, dict]:
     """The state stored in a checkpoint, and its metadata (dt, scheme, hashes, ...)."""
     with np.load(path, allow_pickle=False) as z:
+        if int(z["format"]) != FORMAT:
+            raise RunFolderError(f"{path}: checkpoint format {int(z['format'])}, this version "
+                                 f"reads format {FORMAT}; resume with the version that wrote it")
         prev = None
         if bool(z["has_prev"]):
-            prev = Level(z["prev_U"], z["prev_rho"], z["prev_F_psi"], z["prev_F_rho"])
-        state = State(t=float(z["t"]), step=int(z["step"]), U=z["U"], rho=z["rho"], prev=prev)
+            prev = Level(z["prev_U"], z["prev_rho"], z["prev_F_psi"], z["prev_F_rho"],
+                         float(z["prev_dt"]))
+        control = StepControl(*(int(x) for x in z["control"])) if "control" in z else None
+        state = State(t=float(z["t"]), step=int(z["step"]), U=z["U"], rho=z["rho"], prev=prev,
+                      control=control)
         meta = {k: z[k].item() for k in ("format", "dt", "scheme", "mass0", "n_frames",
                                          "case_hash", "mesh_hash", "case_toml", "written")}
     return state, meta
 
 
 class Checkpointer:
-    """Tracker that checkpoints every ``stride`` steps, after ``wall_seconds`` of wall time
-    since the last checkpoint, and on the final state (a stop, a blow-up, the end).
+    """Tracker that checkpoints each time the simulated time passes a multiple of
+    ``every``, after ``wall_seconds`` of wall time since the last checkpoint, and on the
+    final state (a stop, a blow-up, the end).
 
     ``meta()`` supplies the keyword arguments of :func:`write_checkpoint` other than the
     folder and the state (the frame count changes as the run goes).
     """
 
-    def __init__(self, folder: Path, stride: int, wall_seconds: float, meta) -> None:
-        self.folder, self.stride, self.wall_seconds, self.meta = folder, stride, wall_seconds, meta
-        self.last_step, self._last_time = -1, time.monotonic()
+    def __init__(self, folder: Path, every: float, wall_seconds: float, meta) -> None:
+        self.folder, self.every, self.wall_seconds, self.meta = folder, every, wall_seconds, meta
+        self.last_step, self._last_time, self._last_t = -1, time.monotonic(), None
 
     def __call__(self, state: State, final: bool = False) -> None:
-        due = state.step % self.stride == 0 or (
+        # a relative slack of 1e-9 so that t = k * every counts as reaching the k-th multiple
+        k = np.floor(state.t / self.every * (1 + 1e-9))
+        due = (self._last_t is not None and k > self._last_t) or (
             time.monotonic() - self._last_time >= self.wall_seconds)
+        self._last_t = k
         # the final one is always (re)written: a last frame may have been added since
         if final or (due and state.step != self.last_step):
             write_checkpoint(self.folder, state, **self.meta())

@@ -12,6 +12,8 @@ last good state.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import signal
 import threading
 import time
@@ -22,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm import tqdm
 
-from .state import State
+from .state import State, StepControl, on_grid
 from .stepper import IMEXStepper
 
 #: |psi| beyond this is a blow-up: saturated states have |psi|^2 of order gamma - 1.
@@ -62,6 +64,22 @@ class Tracker:
 
     def __call__(self, state: State, final: bool = False) -> None:
         if state.step != self.last_step and (final or state.step % self.interval == 0):
+            self.handle(state)
+            self.last_step = state.step
+
+
+@dataclass
+class TimeTracker:
+    """Calls ``handle(state)`` when ``t`` is a multiple of ``every``, and once on the last
+    state. Steps land on those times exactly (fixed dt divides ``every``; the adaptive
+    ladder aligns to it), so a relative slack of 1e-9 only absorbs round-off."""
+
+    every: float
+    handle: Callable[[State], None]
+    last_step: int = -1
+
+    def __call__(self, state: State, final: bool = False) -> None:
+        if state.step != self.last_step and (final or on_grid(state.t, self.every)):
             self.handle(state)
             self.last_step = state.step
 
@@ -171,3 +189,143 @@ def _loop(stepper: IMEXStepper, state: State, n_steps: int,
 def _flush(trackers: Sequence[Callable[..., None]], state: State) -> None:
     for tr in trackers:
         tr(state, final=True)
+
+
+@dataclass(frozen=True)
+class Ladder:
+    """The adaptive steps ``dt0 * 2**k`` for ``k_min <= k <= k_max``, on a grid of ticks
+    ``dt0 * 2**k_min``: every time is a whole number of ticks, so no rounding accumulates
+    and saved times are hit exactly. Powers of two scale a float exactly."""
+
+    dt0: float
+    k_min: int
+    k_max: int
+
+    def dt(self, k: int) -> float:
+        return self.dt0 * 2.0**k
+
+    def level(self, dt: float) -> int:
+        """The k of a step ``dt`` on the ladder."""
+        return round(math.log2(dt / self.dt0))
+
+    def ticks(self, k: int) -> int:
+        return 2 ** (k - self.k_min)
+
+    @property
+    def tick(self) -> float:
+        return self.dt(self.k_min)
+
+
+#: Grow the step only after this many accepted steps at the current one.
+GROW_AFTER = 4
+#: Double when the error estimate is below this (it scales as dt^3: doubling ~ x8).
+GROW_BELOW = 1.0 / 16.0
+
+
+def error_estimate(state: State, new: State, dt: float, mu: float,
+                   rate: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+                                  tuple[np.ndarray, np.ndarray]]) -> float:
+    r"""Max-norm of :math:`y^{n+1} - y_p`, with the Hermite predictor
+
+    .. math:: y_p = y^n + \Delta t f^n + \frac{\Delta t^2}{\Delta t_{n-1}^2}
+              \left(y^{n-1} - y^n + \Delta t_{n-1} f^n\right)
+
+    (quadratic through :math:`y^{n-1}, y^n` with slope :math:`f^n` at :math:`t_n`). Its
+    error is :math:`\approx \Delta t^3 y^{(3)}/3` at a fixed step, that of SBDF2
+    :math:`\approx \tfrac29 \Delta t^3 y^{(3)}`, so the difference measures the local error
+    of the step to within a factor 2, at the cost of two sparse products (``rate`` gives
+    :math:`f^n` from the fields and the explicit terms stored with the new state). rho is
+    measured relative to ``mu``.
+    """
+    p, lev = state.prev, new.prev
+    f_U, f_rho = rate(state.U, state.rho, lev.F_psi, lev.F_rho)
+    w2 = (dt / p.dt) ** 2
+
+    def gap(y_new, y, y_old, f):
+        return np.max(np.abs(y_new - y - dt * f - w2 * (y_old - y + p.dt * f)))
+
+    return float(max(gap(new.U, state.U, p.U, f_U),
+                     gap(new.rho, state.rho, p.rho, f_rho) / max(mu, 1e-300)))
+
+
+def integrate_adaptive(
+    stepper: IMEXStepper,
+    state: State,
+    t_end: float,
+    ladder: Ladder,
+    tol: float,
+    trackers: Sequence[Callable[..., None]] = (),
+    mu: float = 1.0,
+    progress: bool = False,
+    catch_signals: bool = False,
+    align: float | None = None,
+) -> tuple[State, str]:
+    """Step from ``state`` to ``t_end`` with an adaptive dt on ``ladder``.
+
+    A step whose :func:`error_estimate` exceeds ``tol``, or that fails
+    :func:`check_step`, is rejected and retried at half the step; after
+    :data:`GROW_AFTER` accepted steps with an estimate below ``GROW_BELOW * tol`` the step
+    doubles. Steps never cross ``t_end`` or a multiple of ``align`` (the save interval),
+    and change by a factor of 2 at a time, within the zero-stability bound of
+    variable-step BDF2. Accepted and rejected counts are kept in ``state.control``.
+    Returns and raises as :func:`integrate`.
+    """
+    bar = tqdm(total=t_end, initial=state.t, unit="t", disable=not progress,
+               bar_format="{l_bar}{bar}| t={n:.4g}/{total:.4g} [{elapsed}<{remaining}{postfix}]")
+    end = round(t_end / ladder.tick)
+    grid = round(align / ladder.tick) if align else end
+    # a fresh run starts at the smallest step: its first (SBDF1) step has no error estimate
+    ctrl = state.control or StepControl(level=ladder.k_min)
+    state = dataclasses.replace(state, control=ctrl)
+    status = "completed"
+    with _caught_signals(catch_signals) as flag:
+        try:
+            now = round(state.t / ladder.tick)
+            while now < end:
+                if flag.signum is not None:
+                    status = STOP_STATUS[flag.signum]
+                    break
+                k = ctrl.level
+                if state.prev is not None:      # at most double: BDF2 needs omega < 1 + sqrt 2
+                    k = min(k, ladder.level(state.prev.dt) + 1)
+                while k > ladder.k_min and (now % ladder.ticks(k) or (now // grid + 1) * grid
+                                            < now + ladder.ticks(k) or now + ladder.ticks(k)
+                                            > end):
+                    k -= 1
+                dt = ladder.dt(k)
+                with np.errstate(over="ignore", invalid="ignore"):
+                    new = stepper.step(state, dt)
+                    reason = check_step(new, mu)
+                    err = (error_estimate(state, new, dt, mu, stepper.rate) / tol
+                           if reason is None and state.prev is not None else 0.0)
+                if (reason is not None or err > 1) and k > ladder.k_min:
+                    ctrl = dataclasses.replace(ctrl, level=k - 1, since_change=0,
+                                               rejected=ctrl.rejected + 1)
+                    state = dataclasses.replace(state, control=ctrl)
+                    continue
+                if reason is not None:
+                    raise BlowUp(
+                        f"blow-up at t = {new.t:.6g} (step {new.step}) even at the smallest "
+                        f"step dt_min = {dt:g}: {reason}. The last good state, t = "
+                        f"{state.t:.6g}, was kept. Try a smaller [time] dt_min or tol, a "
+                        f"larger [time] shift, or a finer [mesh] h.", state)
+                # a step shortened only to land on a save time keeps the level it aimed at
+                level, since = ctrl.level, ctrl.since_change + 1
+                if err < GROW_BELOW and since >= GROW_AFTER and level < ladder.k_max:
+                    level, since = level + 1, 0
+                ctrl = StepControl(level, since, ctrl.accepted + 1, ctrl.rejected)
+                now += ladder.ticks(k)
+                state = dataclasses.replace(new, t=now * ladder.tick, control=ctrl)
+                for tr in trackers:
+                    tr(state)
+                bar.update(dt)
+                bar.set_postfix_str(f"dt={dt:.3g}, {ctrl.rejected} rejected", refresh=False)
+        except KeyboardInterrupt:
+            status = "interrupted"
+        except BlowUp:
+            _flush(trackers, state)
+            raise
+        finally:
+            bar.close()
+    _flush(trackers, state)
+    return state, status

@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import math
 import shutil
 import time
 import tomllib
@@ -25,7 +26,7 @@ from .checkpoint import (
     read_checkpoint,
 )
 from .containers import Mesh2D, build_mesh, load_mesh
-from .controller import BlowUp, Tracker, integrate
+from .controller import BlowUp, Ladder, TimeTracker, integrate, integrate_adaptive
 from .diagnostics import diagnostics
 from .errors import CaseError
 from .initial import initial_fields
@@ -103,7 +104,7 @@ class Simulation:
     mass0: float
     n_steps: int
     save_stride: int
-    checkpoint_stride: int
+    ladder: Ladder | None = None
 
 
 def build(case: Case | dict | str | Path, mesh: Mesh2D | None = None) -> Simulation:
@@ -121,8 +122,6 @@ def build(case: Case | dict | str | Path, mesh: Mesh2D | None = None) -> Simulat
     case = as_case(case)
     n_steps = whole_steps(case, case.time.t_end, "[time] t_end")
     save_stride = whole_steps(case, case.output.save_every, "[output] save_every")
-    checkpoint_stride = whole_steps(case, case.output.checkpoint_every or case.output.save_every,
-                                    "[output] checkpoint_every")
     check_step_size(case)
     mesh = mesh if mesh is not None else build_mesh(case.container, case.mesh)
     ops = assemble(mesh.points, mesh.triangles)
@@ -131,7 +130,24 @@ def build(case: Case | dict | str | Path, mesh: Mesh2D | None = None) -> Simulat
     psi, rho = initial_fields(case, ops)
     state = State.initial(psi, rho)
     return Simulation(case, mesh, ops, pde, stepper, state, ops.integrate(rho), n_steps,
-                      save_stride, checkpoint_stride)
+                      save_stride, ladder(case))
+
+
+def ladder(case: Case) -> Ladder | None:
+    """The adaptive step ladder of a case (``None`` for a fixed step).
+
+    From ``dt_min`` (default dt/64) to ``dt_max`` (default 16 dt), capped where the
+    implicit part would grow a mode by more than :data:`MAX_IMPLICIT_GROWTH` per step.
+    """
+    t = case.time
+    if t.tol is None:
+        return None
+    k_min = -round(math.log2(t.dt / (t.dt_min or t.dt / 64)))
+    k_max = round(math.log2((t.dt_max or 16 * t.dt) / t.dt))
+    rate = max_growth_rate(case.model, rho0=0.0) - t.shift
+    while k_max > 0 and t.dt * 2.0**k_max * rate > MAX_IMPLICIT_GROWTH:
+        k_max -= 1
+    return Ladder(t.dt, k_min, k_max)
 
 
 @dataclass
@@ -275,7 +291,7 @@ def resume(folder: str | Path, *, progress: bool = False, catch_signals: bool = 
                              "the original files, or start a new run.")
     sim = build(case, mesh=mesh)
     sim.mass0 = meta["mass0"]
-    store, rows = FrameStore.reopen(folder, mesh, meta["n_frames"], sim.save_stride)
+    store, rows = FrameStore.reopen(folder, mesh, meta["n_frames"], case.output.save_every)
     return _execute(sim, state, store, rows, progress, catch_signals)
 
 
@@ -298,6 +314,8 @@ def _execute(sim: Simulation, state: State, store: FrameStore | None, rows: list
 
     def save(s: State) -> None:
         row = diagnostics(s, sim.ops, case.model.mu, sim.mass0)
+        row["dt"] = s.prev.dt if s.prev is not None else case.time.dt
+        row["rejected"] = s.control.rejected if s.control is not None else 0
         row["wall_time"] = time.perf_counter() - start
         rows.append(row)
         if store is not None:
@@ -305,21 +323,27 @@ def _execute(sim: Simulation, state: State, store: FrameStore | None, rows: list
 
     if not rows:
         save(state)
-    trackers = [Tracker(sim.save_stride, save, last_step=state.step)]
+    trackers = [TimeTracker(case.output.save_every, save, last_step=state.step)]
     if store is not None:
         case_hash, mesh_hash = case_fingerprint(case), mesh_fingerprint(sim.mesh)
         case_toml = (store.folder / "case.toml").read_text()
-        trackers.append(Checkpointer(store.folder, sim.checkpoint_stride,
+        trackers.append(Checkpointer(store.folder,
+                                     case.output.checkpoint_every or case.output.save_every,
                                      case.output.checkpoint_wall, lambda: {
             "dt": case.time.dt, "scheme": case.time.scheme, "mass0": sim.mass0,
             "n_frames": len(store.frames), "case_hash": case_hash, "mesh_hash": mesh_hash,
             "case_toml": case_toml}))
         write_status(store.folder, status="running", t=state.t, step=state.step)
     message = ""
+    loop = dict(mu=case.model.mu, progress=progress, catch_signals=catch_signals)
     try:
-        state, status = integrate(sim.stepper, state, sim.n_steps - state.step, trackers,
-                                  mu=case.model.mu, progress=progress,
-                                  catch_signals=catch_signals)
+        if sim.ladder is None:
+            state, status = integrate(sim.stepper, state, sim.n_steps - state.step, trackers,
+                                      **loop)
+        else:
+            state, status = integrate_adaptive(sim.stepper, state, case.time.t_end, sim.ladder,
+                                               case.time.tol, trackers,
+                                               align=case.output.save_every, **loop)
     except BlowUp as err:
         state, status, message = err.state, "blew-up", str(err)
     if store is not None:

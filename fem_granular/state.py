@@ -7,14 +7,33 @@ from dataclasses import dataclass
 import numpy as np
 
 
+def on_grid(t: float, every: float) -> bool:
+    """Whether ``t`` is a whole multiple of ``every``, up to round-off (1e-9 relative)."""
+    k = t / every
+    return abs(k - round(k)) <= 1e-9 * max(1.0, abs(k))
+
+
 @dataclass(frozen=True)
 class Level:
-    """One earlier time level kept for a two-step scheme: fields and their explicit terms."""
+    """One earlier time level kept for a two-step scheme: fields, their explicit terms, and
+    the step ``dt`` that led from this level to the current one."""
 
     U: np.ndarray
     rho: np.ndarray
     F_psi: np.ndarray
     F_rho: np.ndarray
+    dt: float
+
+
+@dataclass(frozen=True)
+class StepControl:
+    """The adaptive step's own state: ladder level (dt = dt0 * 2**level), steps taken at
+    that level, and the accepted and rejected steps so far."""
+
+    level: int = 0
+    since_change: int = 0
+    accepted: int = 0
+    rejected: int = 0
 
 
 @dataclass(frozen=True)
@@ -33,6 +52,8 @@ class State:
         Nodal density.
     prev
         The previous time level (``None`` at the start, or for one-step schemes).
+    control
+        The adaptive step controller's state (``None`` for a fixed step).
     """
 
     t: float
@@ -40,6 +61,7 @@ class State:
     U: np.ndarray
     rho: np.ndarray
     prev: Level | None = None
+    control: StepControl | None = None
 
     @property
     def u(self) -> np.ndarray:

@@ -5,8 +5,15 @@ For :math:`m\dot y = L y + F(y)` the semi-implicit backward differentiation sche
 .. math::
 
     \text{SBDF1:}\quad (m - \Delta t L)\, y^{n+1} &= m y^n + \Delta t F^n \\
-    \text{SBDF2:}\quad (\tfrac32 m - \Delta t L)\, y^{n+1} &=
-        m(2 y^n - \tfrac12 y^{n-1}) + \Delta t (2F^n - F^{n-1})
+    \text{SBDF2:}\quad (c_0 m - \Delta t L)\, y^{n+1} &=
+        m\big((1 + \omega) y^n - \tfrac{\omega^2}{1 + \omega} y^{n-1}\big)
+        + \Delta t \big((1 + \omega) F^n - \omega F^{n-1}\big),
+    \quad c_0 = \frac{1 + 2\omega}{1 + \omega}
+
+with the step ratio :math:`\omega = \Delta t_n/\Delta t_{n-1}` (at a fixed step
+:math:`\omega = 1`: :math:`\tfrac32, 2, -\tfrac12, 2, -1`). Variable-step BDF2 is
+zero-stable for :math:`\omega < 1 + \sqrt 2`; the adaptive controller only halves or
+doubles.
 
 applied to :math:`\psi` (the real 2N block) and to :math:`\rho` (an N block) side by side,
 both with explicit terms from level *n*. SBDF2 takes its first step with SBDF1, whose local
@@ -21,18 +28,23 @@ Mass: with :math:`\mathbf 1^T K = 0` and :math:`\mathbf 1^T F_\rho = 0` every st
 
 from __future__ import annotations
 
+import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from .pde import TsimringAranson
 from .state import Level, State
 
-#: Order -> (c0, weights of y^n, y^{n-1}, weights of F^n, F^{n-1}).
-SCHEMES = {
-    1: (1.0, (1.0, 0.0), (1.0, 0.0)),
-    2: (1.5, (2.0, -0.5), (2.0, -1.0)),
-}
 SCHEME_ORDER = {"sbdf1": 1, "sbdf2": 2}
+#: Factorizations kept at once: the adaptive ladder visits a few (c0, dt) pairs.
+CACHE = 6
+
+
+def coefficients(order: int, omega: float = 1.0) -> tuple[float, float, float, float, float]:
+    """``(c0, a0, a1, b0, b1)``: weights of y^{n+1}; y^n, y^{n-1}; F^n, F^{n-1}."""
+    if order == 1:
+        return 1.0, 1.0, 0.0, 1.0, 0.0
+    return (1 + 2 * omega) / (1 + omega), 1 + omega, -omega**2 / (1 + omega), 1 + omega, -omega
 
 
 def factorize(A: sp.spmatrix):
@@ -41,7 +53,7 @@ def factorize(A: sp.spmatrix):
 
 
 class IMEXStepper:
-    """SBDF1 or SBDF2 for the Tsimring-Aranson model at a fixed step ``dt``.
+    """SBDF1 or SBDF2 for the Tsimring-Aranson model, at a base step ``dt`` or any other.
 
     Parameters
     ----------
@@ -50,7 +62,12 @@ class IMEXStepper:
     scheme
         ``"sbdf1"`` or ``"sbdf2"``.
     dt
-        Time step.
+        The (base) time step.
+
+    Attributes
+    ----------
+    factorizations
+        How many pairs of LU factorizations have been made (each new (c0, dt) costs one).
     """
 
     def __init__(self, pde: TsimringAranson, scheme: str, dt: float) -> None:
@@ -59,44 +76,61 @@ class IMEXStepper:
         self.dt = float(dt)
         self._L_psi = pde.linear_psi()
         self._L_rho = pde.linear_rho()
-        self._lu: dict[float, tuple] = {}
+        self._lu: dict[tuple[float, float], tuple] = {}
+        self.factorizations = 0
 
-    def _factors(self, c0: float) -> tuple:
-        if c0 not in self._lu:
-            m, dt = self.pde.ops.m, self.dt
-            self._lu[c0] = (
+    def _factors(self, c0: float, dt: float) -> tuple:
+        key = (c0, dt)
+        if key not in self._lu:
+            if len(self._lu) >= CACHE:
+                self._lu.pop(next(iter(self._lu)))      # the oldest
+            self._lu[key] = (
                 factorize(sp.diags(c0 * self.pde.m2) - dt * self._L_psi),
-                factorize(sp.diags(c0 * m) - dt * self._L_rho),
+                factorize(sp.diags(c0 * self.pde.ops.m) - dt * self._L_rho),
             )
-        return self._lu[c0]
+            self.factorizations += 1
+        else:
+            self._lu[key] = self._lu.pop(key)           # most recently used last
+        return self._lu[key]
 
     def prepare(self) -> None:
-        """Factorize up front (otherwise done on the first step that needs it)."""
-        self._factors(SCHEMES[self.order][0])
+        """Factorize for the base step up front (otherwise done when first needed)."""
+        self._factors(coefficients(self.order)[0], self.dt)
 
-    def step(self, state: State) -> State:
-        """Advance ``state`` by one step ``dt`` and return the new state."""
-        pde, dt = self.pde, self.dt
+    def step(self, state: State, dt: float | None = None) -> State:
+        """Advance ``state`` by one step and return the new state.
+
+        With ``dt`` None the base step is taken and the new time is ``(step + 1) * dt``,
+        not a running sum, so saved times stay exact multiples; otherwise ``state.t + dt``.
+        """
+        pde = self.pde
         F_psi, F_rho = pde.explicit(state.U, state.rho)
         order = 1 if state.prev is None else self.order
-        c0, (a0, a1), (b0, b1) = SCHEMES[order]
-        rhs_psi = pde.m2 * (a0 * state.U) + dt * (b0 * F_psi)
-        rhs_rho = pde.ops.m * (a0 * state.rho) + dt * (b0 * F_rho)
+        h = self.dt if dt is None else dt
+        p = state.prev
+        c0, a0, a1, b0, b1 = coefficients(order, h / p.dt if order == 2 else 1.0)
+        rhs_psi = pde.m2 * (a0 * state.U) + h * (b0 * F_psi)
+        rhs_rho = pde.ops.m * (a0 * state.rho) + h * (b0 * F_rho)
         if order == 2:
-            p = state.prev
-            rhs_psi += pde.m2 * (a1 * p.U) + dt * (b1 * p.F_psi)
-            rhs_rho += pde.ops.m * (a1 * p.rho) + dt * (b1 * p.F_rho)
-        lu_psi, lu_rho = self._factors(c0)
-        prev = Level(state.U, state.rho, F_psi, F_rho) if self.order == 2 else None
+            rhs_psi += pde.m2 * (a1 * p.U) + h * (b1 * p.F_psi)
+            rhs_rho += pde.ops.m * (a1 * p.rho) + h * (b1 * p.F_rho)
+        lu_psi, lu_rho = self._factors(c0, h)
         return State(
-            t=(state.step + 1) * dt,  # not a running sum: saved times stay k * save_every
+            t=(state.step + 1) * h if dt is None else state.t + h,
             step=state.step + 1,
             U=lu_psi.solve(rhs_psi),
             rho=lu_rho.solve(rhs_rho),
-            prev=prev,
+            prev=Level(state.U, state.rho, F_psi, F_rho, h) if self.order == 2 else None,
+            control=state.control,
         )
+
+    def rate(self, U: np.ndarray, rho: np.ndarray, F_psi: np.ndarray,
+             F_rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Time derivatives :math:`m^{-1}(L y + F)` of both fields, from given explicit terms."""
+        pde = self.pde
+        return ((self._L_psi @ U + F_psi) / pde.m2, (self._L_rho @ rho + F_rho) / pde.ops.m)
 
     def release_startup(self) -> None:
         """Drop the SBDF1 start-up factors of an SBDF2 stepper once they are no longer needed."""
         if self.order == 2:
-            self._lu.pop(SCHEMES[1][0], None)
+            self._lu.pop((1.0, self.dt), None)

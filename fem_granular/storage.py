@@ -6,7 +6,7 @@ A run folder holds::
     mesh.msh           the mesh in the node order of the frames (Gmsh 2.2, "wall" lines tagged)
     frames/frame_NNNNNN.vtu   one VTU file per saved frame: re_psi, im_psi, abs_psi, rho
     run.pvd            the time series index that ParaView and pyvista open
-    diagnostics.csv    one row per saved frame (fem_granular.diagnostics.COLUMNS)
+    diagnostics.csv    one row per saved frame (CSV_COLUMNS)
     status.json        running / completed / interrupted / terminated / blew-up, t, step
     checkpoints/       the last two checkpoints (fem_granular.checkpoint)
 
@@ -30,9 +30,12 @@ import numpy as np
 from .containers import Mesh2D
 from .diagnostics import COLUMNS
 from .errors import InputError
-from .state import State
+from .state import State, on_grid
 
 MARKERS = ("case.toml", "run.pvd")
+#: The diagnostics of a state, then the step that led to it, the steps rejected so far by
+#: the adaptive controller, and the wall time since the start of the run.
+CSV_COLUMNS = (*COLUMNS, "dt", "rejected", "wall_time")
 
 
 class RunFolderError(InputError):
@@ -141,12 +144,13 @@ class FrameStore:
 
     @classmethod
     def reopen(cls, folder: Path, mesh: Mesh2D, n_frames: int,
-               stride: int) -> tuple[FrameStore, list[dict]]:
+               every: float) -> tuple[FrameStore, list[dict]]:
         """A store that continues after the first ``n_frames`` frames of an existing run.
 
         Frames written after those (by a run killed before its next checkpoint) are
         dropped from the PVD index and the CSV, so a resumed run writes each frame once;
-        so is a last frame off the save ``stride`` (written when the run was stopped), which
+        so is a last frame at a time that is no multiple of the save interval ``every``
+        (written when the run was stopped), which
         makes the resumed series the same as an uninterrupted one. Returns the store and
         the kept diagnostics rows.
         """
@@ -165,13 +169,14 @@ class FrameStore:
                 f"{len(rows)} rows in diagnostics.csv, but its checkpoint expects "
                 f"{n_frames}; it cannot be resumed consistently."
             )
-        while rows and int(rows[-1]["step"]) % stride:
+        while rows and not on_grid(rows[-1]["t"], every):
             rows.pop()
             store.frames.pop()
         store._write_pvd()
-        header = [*COLUMNS, "wall_time"]
+        header = list(CSV_COLUMNS)
         write_atomic(store._csv, ",".join(header) + "\n" + "".join(
-            ",".join(repr(r[k]) if k != "step" else str(int(r[k])) for k in header) + "\n"
+            ",".join(str(int(r[k])) if k in ("step", "rejected") else repr(r[k])
+                     for k in header) + "\n"
             for r in rows))
         return store, rows
 
@@ -185,7 +190,7 @@ class FrameStore:
         self._write_pvd()
         new = not self._csv.exists()
         with self._csv.open("a", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=[*COLUMNS, "wall_time"])
+            writer = csv.DictWriter(fh, fieldnames=CSV_COLUMNS)
             if new:
                 writer.writeheader()
             writer.writerow({k: row[k] for k in writer.fieldnames})

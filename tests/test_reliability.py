@@ -187,6 +187,25 @@ def test_unwritable_output_location(tmp_path, capsys):
     assert "cannot create or write" in capsys.readouterr().err
 
 
+ADAPTIVE = CASE.replace("t_end = 500.0", "t_end = 500.0\ntol = 1e-5\ndt_max = 4.0")
+
+
+def test_adaptive_run_stopped_and_resumed_is_bit_identical(tmp_path):
+    """The step controller's state (ladder level, counters) and the previous step are in
+    the checkpoint, so an adaptive run resumes onto the same sequence of steps."""
+    (tmp_path / "case.toml").write_text(ADAPTIVE)
+    ref = cli("run", "case.toml", "-o", "ref", cwd=tmp_path)
+    assert ref.wait(timeout=300) == 0, ref.stderr.read()
+    p = cli("run", "case.toml", "-o", "run", cwd=tmp_path)
+    wait_for_checkpoint(tmp_path / "run", p)
+    p.send_signal(signal.SIGTERM)
+    assert p.wait(timeout=60) == 143
+    r = cli("resume", "run", cwd=tmp_path)
+    assert r.wait(timeout=300) == 0, r.stderr.read()
+    assert_same_run(tmp_path / "ref", tmp_path / "run")
+    assert "rejected" in (tmp_path / "run" / "diagnostics.csv").read_text().splitlines()[0]
+
+
 def test_pvd_is_always_readable(reference):
     """The index is replaced by rename: no temporary files remain and it parses."""
     assert not list(reference.glob("*.tmp"))

@@ -31,6 +31,7 @@ from fem_granular.containers import CACHE_ENV, build_mesh, load_mesh
 from fem_granular.controller import PSI_MAX, RHO_NEGATIVE_TOL, check_step
 from fem_granular.diagnostics import COLUMNS
 from fem_granular.stepper import IMEXStepper
+from fem_granular.storage import CSV_COLUMNS
 
 FIELDS = ("re_psi", "im_psi", "abs_psi", "rho")
 
@@ -172,7 +173,7 @@ def check_run_folder(folder: Path, case_file: Path, case: dict) -> None:
 
     # diagnostics: the documented columns, one row per frame, same times as the PVD
     header, diag = read_csv(folder)
-    assert header == [*COLUMNS, "wall_time"]
+    assert header == list(CSV_COLUMNS)
     assert diag["t"].tolist() == times
     stride = round(save_every / dt)
     assert diag["step"].tolist() == [k * stride for k in range(count)]
@@ -542,7 +543,7 @@ def test_api_run_without_writing(tmp_path, monkeypatch):
     assert r.status == "completed"
     assert r.folder is None and r.frames == []
     count = n_frames(case)
-    assert set(r.diagnostics) == {*COLUMNS, "wall_time"}
+    assert set(r.diagnostics) == set(CSV_COLUMNS)
     for name, values in r.diagnostics.items():
         assert len(values) == count, name
     n_steps = round(case["time"]["t_end"] / case["time"]["dt"])

@@ -49,7 +49,7 @@ __all__ = [
 SECTIONS = ("model", "container", "mesh", "initial", "time", "output")
 REQUIRED_SECTIONS = ("model", "container", "mesh", "time")
 PSI_KINDS = ("flat", "noise", "gaussians", "eigenmode", "file")
-RHO_KINDS = ("uniform", "equilibrium")
+RHO_KINDS = ("uniform", "equilibrium", "file")
 SCHEMES = ("sbdf1", "sbdf2")
 UNSTABLE = "unstable"
 # Containers whose Neumann eigenfunctions are known in closed form.
@@ -61,6 +61,7 @@ _INITIAL_KEYS = {
     "noise": ("psi", "amplitude", "seed", "rho"),
     "gaussians": ("psi", "bumps", "phase", "rho"),
     "eigenmode": ("psi", "mode", "amplitude", "phase", "rho"),
+    "file": ("psi", "path", "rho"),
 }
 _BUMP_KEYS = ("x", "y", "amplitude", "width", "phase")
 # The key that selects what the rest of a section means (used when merging overrides).
@@ -143,7 +144,11 @@ class InitialSpec:
     phase : float or str
         Eigenmode phase, and the default phase of bumps; ``"unstable"`` or radians.
     rho : str
-        ``"uniform"`` (rho = mu) or ``"equilibrium"`` (rho = rho0 exp(-eta |psi|^2), mean mu).
+        ``"uniform"`` (rho = mu), ``"equilibrium"`` (rho = rho0 exp(-eta |psi|^2), mean mu),
+        or ``"file"`` (psi = "file" only: the file's rho, rescaled to mean mu).
+    path : str or None
+        File: a VTU frame (or a run folder, meaning its last frame), resolved to an
+        absolute path.
     """
 
     psi: str = "noise"
@@ -153,6 +158,7 @@ class InitialSpec:
     mode: tuple[int, int] | None = None
     phase: float | str = UNSTABLE
     rho: str = "equilibrium"
+    path: str | None = None
 
 
 @dataclass(frozen=True)
@@ -350,14 +356,34 @@ def _parse_model(data: Any, prefix: str) -> ModelParams:
     return ModelParams(gamma, omega, b, alpha, beta, mu, given_eta=True)
 
 
-def _parse_initial(data: Any, container: ContainerSpec, prefix: str) -> InitialSpec:
+def _frame_path(t: _Table, value: Any, base_dir: Path) -> str:
+    """A VTU file, or a run folder's last frame, looked up beside the case, then the cwd."""
+    if not isinstance(value, str) or not value.strip():
+        t.fail(f"[initial] path must be the path of a .vtu frame or a run folder; given "
+               f"{_show(value)}.")
+    for root in (base_dir, Path.cwd()):
+        p = (root / value).resolve()
+        if p.is_dir():
+            frames = sorted((p / "frames").glob("frame_*.vtu"))
+            if frames:
+                return str(frames[-1])
+        elif p.is_file() and p.suffix == ".vtu":
+            return str(p)
+    t.fail(f"[initial] path: {value!r} is neither a .vtu file nor a run folder with frames "
+           f"(looked in {base_dir} and {Path.cwd()}).")
+
+
+def _parse_initial(data: Any, container: ContainerSpec, prefix: str,
+                   base_dir: Path) -> InitialSpec:
     t = _Table(data, "[initial]", prefix)
     psi = t.choice("psi", PSI_KINDS, "noise")
-    if psi == "file":
-        kinds = _options(_INITIAL_KEYS)
-        t.fail(f'[initial] psi = "file" is not implemented yet; use one of {kinds}.')
     t.check_keys(_INITIAL_KEYS[psi], f' (not used with psi = "{psi}")')
-    rho = t.choice("rho", RHO_KINDS, "equilibrium")
+    rho = t.choice("rho", RHO_KINDS, "file" if psi == "file" else "equilibrium")
+    if rho == "file" and psi != "file":
+        t.fail('[initial] rho = "file" needs psi = "file" (a frame to read rho from).')
+    if psi == "file":
+        path = t.get("path", _MISSING, "the path of a VTU frame or of a run folder")
+        return InitialSpec(psi=psi, rho=rho, path=_frame_path(t, path, base_dir))
     if psi == "flat":
         return InitialSpec(psi=psi, rho=rho)
     if psi == "noise":
@@ -533,7 +559,7 @@ def parse_case(
     container = _delegate(parse_container, container_table, base_dir, prefix=prefix)
     mesh_table = _Table(data["mesh"], "[mesh]", prefix).data
     mesh = _delegate(parse_mesh_options, mesh_table, prefix=prefix)
-    initial = _parse_initial(data.get("initial", {}), container, prefix)
+    initial = _parse_initial(data.get("initial", {}), container, prefix, base_dir)
     time = _parse_time(data["time"], prefix)
     output = _parse_output(data.get("output", {}), name, time, prefix)
     return Case(name, model, container, mesh, initial, time, output, source)
@@ -635,6 +661,7 @@ def _case_tables(case: Case) -> dict[str, dict[str, Any]]:
         "mode": list(ini.mode) if ini.mode is not None else None,
         "phase": ini.phase,
         "rho": ini.rho,
+        "path": ini.path,
     }
     t = case.time
     return {

@@ -9,13 +9,19 @@ r"""Initial states: nodal :math:`\psi` and :math:`\rho` from the ``[initial]`` s
 * ``eigenmode``: an exact eigenfunction of the Neumann Laplacian,
   :math:`\cos(m\pi x'/L_x)\cos(n\pi y'/L_y)` on a rectangle (:math:`x' = x + L_x/2`), or
   :math:`J_m(kr)\cos(m\theta)` on a disk of radius *R* with :math:`J_m'(kR) = 0`, times
-  ``amplitude`` :math:`e^{i\phi}`.
+  ``amplitude`` :math:`e^{i\phi}`;
+* ``file``: the re_psi, im_psi (and rho) of a saved VTU frame, for example the last state
+  of another run, to continue at new parameters. On the same mesh the values are copied
+  exactly; on another mesh they are interpolated linearly (scipy's Delaunay-based
+  ``LinearNDInterpolator``), and nodes outside the old nodes' convex hull take the nearest
+  old value.
 
 A phase ``"unstable"`` is the phase of the growing eigenvector of the flat state
 (:func:`fem_granular.theory.unstable_phase`) at the mode's wavenumber, or at :math:`k_c`
 for Gaussians, so that a small seed grows without first rotating.
 
-:math:`\rho` is either ``uniform`` (:math:`\rho = \mu`) or ``equilibrium``,
+:math:`\rho` is ``uniform`` (:math:`\rho = \mu`), ``file`` (the frame's :math:`\rho`,
+scaled to mean :math:`\mu`), or ``equilibrium``,
 :math:`\rho = \rho_0 e^{-\eta|\psi|^2}` with :math:`\rho_0` set so that the discrete mean
 (lumped mass) is exactly :math:`\mu`: the zero-flux state of the density equation for that
 :math:`\psi`.
@@ -23,7 +29,9 @@ for Gaussians, so that a small seed grows without first rotating.
 
 from __future__ import annotations
 
+import meshio
 import numpy as np
+from scipy.interpolate import LinearNDInterpolator, NearestNDInterpolator
 from scipy.special import jnp_zeros, jv
 
 from .case import Case, InitialSpec, ModelParams
@@ -99,9 +107,32 @@ def equilibrium_rho(psi: np.ndarray, p: ModelParams, ops: Operators) -> np.ndarr
     return g * (p.mu * ops.m.sum() / (ops.m @ g))
 
 
+def frame_fields(path: str, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Complex psi and rho of a VTU frame at the points ``xy`` (N, 2) (module docstring)."""
+    try:
+        frame = meshio.read(path)
+        data = np.column_stack([frame.point_data[k] for k in ("re_psi", "im_psi", "rho")])
+    except (OSError, KeyError, ValueError) as err:
+        raise CaseError(f"[initial] path: cannot read re_psi, im_psi and rho from {path} "
+                        f"({err})") from err
+    old = frame.points[:, :2]
+    if old.shape == xy.shape and np.array_equal(old, xy):
+        values = data
+    else:
+        values = LinearNDInterpolator(old, data)(xy)
+        outside = np.isnan(values[:, 0])
+        values[outside] = NearestNDInterpolator(old, data)(xy[outside])
+    return values[:, 0] + 1j * values[:, 1], values[:, 2]
+
+
 def initial_fields(case: Case, ops: Operators) -> tuple[np.ndarray, np.ndarray]:
     """Nodal ``(psi, rho)`` of a case on the mesh of ``ops``."""
-    psi = initial_psi(case.initial, case.container, case.model, ops.points)
+    if case.initial.psi == "file":
+        psi, rho = frame_fields(case.initial.path, ops.points)
+    else:
+        psi = initial_psi(case.initial, case.container, case.model, ops.points)
     if case.initial.rho == "uniform":
         return psi, np.full(ops.n_nodes, case.model.mu)
+    if case.initial.rho == "file":
+        return psi, rho * (case.model.mu * ops.m.sum() / ops.integrate(rho))
     return psi, equilibrium_rho(psi, case.model, ops)

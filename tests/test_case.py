@@ -246,7 +246,7 @@ BAD = [
     # [initial]
     ([("initial", "psi", "waves")], ["[initial] psi", '"noise"', '"eigenmode"', "waves"]),
     ([("initial", "psi", 1)], ["[initial] psi", '"flat"', "given 1"]),
-    ([("initial", "psi", "file")], ["[initial] psi", "not implemented"]),
+    ([("initial", "psi", "file")], ["[initial] phase", "path"]),
     ([("initial", None, {"psi": "noise", "bumps": []})], ["[initial] bumps", "not used", "seed"]),
     ([("initial", None, {"psi": "flat", "amplitude": 0.1})], ["[initial] amplitude", "rho"]),
     ([("initial", None, {"psi": "eigenmode", "mode": [1, 0], "seed": 1})], ["[initial] seed"]),

@@ -1,0 +1,62 @@
+"""Initial states that depend on the mesh: eigenmodes and frames read from a file."""
+
+import numpy as np
+import pytest
+from conftest import make_case
+
+import fem_granular as fg
+from fem_granular.case import parse_case
+from fem_granular.errors import CaseError
+from fem_granular.initial import eigenmode_shape
+from fem_granular.simulation import build
+
+DISK = {"shape": "disk", "radius": 8.0}
+BUMP = {"psi": "gaussians", "bumps": [{"x": 1.0, "y": 0.5, "amplitude": 1.2, "width": 3.0}]}
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("src") / "run"
+    fg.run(make_case(DISK, 0.8, dt=0.5, t_end=5.0, initial=BUMP), folder=folder)
+    return folder
+
+
+def test_file_on_the_same_mesh_is_copied_exactly(finished):
+    src = fg.run(make_case(DISK, 0.8, dt=0.5, t_end=5.0, initial=BUMP), write=False)
+    sim = build(make_case(DISK, 0.8, dt=0.5, t_end=1.0,
+                          initial={"psi": "file", "path": str(finished)}))
+    assert np.array_equal(sim.state.psi, src.psi)
+    # rho = "file" keeps the frame's density (already of mean mu, so unchanged to round-off)
+    assert np.allclose(sim.state.rho, src.rho, rtol=1e-13, atol=0)
+
+
+def test_file_on_another_mesh_is_interpolated(finished):
+    """P1 interpolation of a smooth field: the error is O(h^2 |psi''|), below 2e-2 here
+    (h = 0.8 source, |psi''| ~ 2 A / w^2 = 0.27)."""
+    src = fg.run(make_case(DISK, 0.8, dt=0.5, t_end=5.0, initial=BUMP), write=False)
+    case = make_case(DISK, 0.5, dt=0.5, t_end=1.0, gamma=1.9, mu=0.6,
+                     initial={"psi": "file", "path": str(finished)})
+    sim = build(case)
+    x, y = sim.ops.points.T
+    near = np.argmin((src.points[:, 0] - 1.0) ** 2 + (src.points[:, 1] - 0.5) ** 2)
+    here = np.argmin((x - src.points[near, 0]) ** 2 + (y - src.points[near, 1]) ** 2)
+    assert abs(sim.state.psi[here] - src.psi[near]) < 2e-2
+    assert sim.ops.integrate(sim.state.rho) / sim.ops.m.sum() == pytest.approx(0.6, rel=1e-13)
+
+
+def test_file_errors_name_the_key(tmp_path):
+    with pytest.raises(CaseError, match=r"\[initial\] path"):
+        parse_case(make_case(DISK, 0.8, dt=0.5, t_end=1.0,
+                             initial={"psi": "file", "path": str(tmp_path / "nope.vtu")}))
+    with pytest.raises(CaseError, match=r'rho = "file" needs psi = "file"'):
+        parse_case(make_case(DISK, 0.8, dt=0.5, t_end=1.0, initial={"psi": "flat",
+                                                                    "rho": "file"}))
+
+
+def test_disk_eigenmode_satisfies_the_neumann_condition():
+    """J_2(kr) cos(2 theta) with J_2'(kR) = 0: the radial derivative vanishes at the wall."""
+    case = parse_case(make_case(DISK, 0.8, dt=0.5, t_end=1.0, initial={"psi": "flat"}))
+    r = np.array([8.0 - 1e-4, 8.0])
+    xy = np.column_stack([r, np.zeros(2)])
+    f = eigenmode_shape(case.container, (2, 2), xy)
+    assert abs(f[1] - f[0]) / 1e-4 < 1e-3

@@ -356,3 +356,63 @@ def test_mesh_without_physical_tags_is_accepted(tmp_path):
                     "initial": {"psi": "flat"}})
     (tmp_path / "case.toml").write_text(text)
     assert main(["run", str(tmp_path / "case.toml"), "-o", str(tmp_path / "out"), "-q"]) == 0
+
+
+@pytest.fixture(scope="module")
+def good_msh(tmp_path_factory):
+    from fem_granular.containers import ContainerSpec, MeshOptions, generate_mesh
+    d = tmp_path_factory.mktemp("msh")
+    src = generate_mesh(ContainerSpec("disk", radius=3.0), MeshOptions(h=1.0))
+    m = meshio.read(src)
+    path = d / "good.msh"
+    meshio.write(path, m, file_format="gmsh22", binary=False)
+    return path
+
+
+MESH_RESULTS: dict[str, int] = {}
+
+
+@settings(max_examples=60, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(st.data())
+def test_generated_broken_meshes_never_traceback(tmp_path, capsys, good_msh, data):
+    """Broken variants of a real mesh file: truncated at a random byte, nodes lifted out of
+    the plane, triangles collapsed onto an edge, triangles flipped, or elements dropped.
+    Each either still is a usable mesh (exit 0) or is refused with exit 2."""
+    text = good_msh.read_text()
+    kind = data.draw(st.sampled_from(["truncate", "lift", "collapse", "flip", "drop"]))
+    if kind == "truncate":
+        text = text[:data.draw(st.integers(0, len(text) - 1))]
+        (tmp_path / "bad.msh").write_text(text)
+    else:
+        m = meshio.read(good_msh)
+        tri = m.cells_dict["triangle"].copy()
+        idx = data.draw(st.lists(st.integers(0, len(tri) - 1), min_size=1, max_size=4))
+        if kind == "lift":
+            m.points[tri[idx, 0], 2] += data.draw(st.floats(0.01, 10.0))
+        elif kind == "collapse":
+            tri[idx, 2] = tri[idx, 1]
+        elif kind == "flip":
+            tri[idx] = tri[idx][:, ::-1]
+        else:
+            tri = np.delete(tri, idx, axis=0)
+        meshio.write(tmp_path / "bad.msh", meshio.Mesh(m.points, [("triangle", tri)]),
+                     file_format="gmsh22")
+    (tmp_path / "case.toml").write_text(to_toml(
+        {**TINY, "container": {"shape": "file", "path": "bad.msh"}, "initial": {"psi": "flat"}}))
+    out = tmp_path / "out"
+    if out.exists():
+        shutil.rmtree(out)
+    code = main(["run", str(tmp_path / "case.toml"), "-o", str(out), "-q"])
+    err = capsys.readouterr().err
+    MESH_RESULTS[f"{kind}: exit {code}"] = MESH_RESULTS.get(f"{kind}: exit {code}", 0) + 1
+    assert code in (0, 2) and "Traceback" not in err, err
+    if code == 2:
+        assert "bad.msh" in err and not out.exists()
+    if kind in ("lift", "collapse", "flip"):
+        assert code == 2
+
+
+def test_report_broken_meshes_tried():
+    print("broken meshes tried:", sum(MESH_RESULTS.values()), MESH_RESULTS)
+    assert sum(MESH_RESULTS.values()) >= 30

@@ -48,7 +48,7 @@ __all__ = [
 
 SECTIONS = ("model", "container", "mesh", "initial", "time", "output")
 REQUIRED_SECTIONS = ("model", "container", "mesh", "time")
-PSI_KINDS = ("flat", "noise", "gaussians", "eigenmode", "file")
+PSI_KINDS = ("flat", "noise", "gaussians", "eigenmode", "oscillons", "file")
 RHO_KINDS = ("uniform", "equilibrium", "file")
 SCHEMES = ("sbdf1", "sbdf2")
 UNSTABLE = "unstable"
@@ -62,8 +62,10 @@ _INITIAL_KEYS = {
     "gaussians": ("psi", "bumps", "phase", "rho"),
     "eigenmode": ("psi", "mode", "amplitude", "phase", "rho"),
     "file": ("psi", "path", "rho"),
+    "oscillons": ("psi", "oscillons", "radial_extent", "radial_h", "rho"),
 }
 _BUMP_KEYS = ("x", "y", "amplitude", "width", "phase")
+_OSCILLON_KEYS = ("x", "y", "polarity", "phase")
 # The key that selects what the rest of a section means (used when merging overrides).
 _KIND_KEYS = {"container": "shape", "initial": "psi"}
 
@@ -124,6 +126,17 @@ class Bump:
 
 
 @dataclass(frozen=True)
+class Oscillon:
+    """One stationary oscillon placed at ``(x, y)``: ``polarity`` (+1 or -1, the symmetry
+    psi -> -psi) times the radial solution, turned by ``phase`` radians (0: as solved)."""
+
+    x: float
+    y: float
+    polarity: int = 1
+    phase: float = 0.0
+
+
+@dataclass(frozen=True)
 class InitialSpec:
     """Initial state: the kind of psi, its parameters, and how rho is set.
 
@@ -146,6 +159,9 @@ class InitialSpec:
     rho : str
         ``"uniform"`` (rho = mu), ``"equilibrium"`` (rho = rho0 exp(-eta |psi|^2), mean mu),
         or ``"file"`` (psi = "file" only: the file's rho, rescaled to mean mu).
+    oscillons : tuple of Oscillon
+        Oscillons: where, with which polarity and phase; the radial profile is solved on
+        0 < r < ``radial_extent`` with elements of ``radial_h`` (fem_granular.oscillon).
     path : str or None
         File: a VTU frame (or a run folder, meaning its last frame), resolved to an
         absolute path.
@@ -159,6 +175,9 @@ class InitialSpec:
     phase: float | str = UNSTABLE
     rho: str = "equilibrium"
     path: str | None = None
+    oscillons: tuple[Oscillon, ...] = ()
+    radial_extent: float = 40.0
+    radial_h: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -325,9 +344,18 @@ def _as_float(value: Any) -> float | None:
     return number if math.isfinite(number) else None
 
 
+#: The model is scaled so that its parameters are of order one; beyond this they are typos.
+MODEL_BOUND = 1e6
+
+
 def _parse_model(data: Any, prefix: str) -> ModelParams:
     t = _Table(data, "[model]", prefix)
     t.check_keys(("gamma", "omega", "b", "alpha", "beta", "eta", "mu"))
+    for key, value in t.data.items():
+        number = _as_float(value)
+        if number is not None and abs(number) > MODEL_BOUND:
+            t.fail(f"[model] {key} = {value!r} is beyond the range of this scaled model "
+                   f"(|{key}| <= {MODEL_BOUND:g}); the parameters are of order one.")
     gamma = t.real("gamma", low=0)
     omega = t.real("omega")
     b = t.real("b")
@@ -386,6 +414,16 @@ def _parse_initial(data: Any, container: ContainerSpec, prefix: str,
         return InitialSpec(psi=psi, rho=rho, path=_frame_path(t, path, base_dir))
     if psi == "flat":
         return InitialSpec(psi=psi, rho=rho)
+    if psi == "oscillons":
+        items = t.get("oscillons", _MISSING, "an array of tables {x, y, polarity, phase}")
+        if not isinstance(items, list) or not items:
+            t.fail("[initial] oscillons must be a non-empty array of tables "
+                   f"{{x, y, polarity, phase}}; given {_show(items)}.")
+        return InitialSpec(
+            psi=psi, rho=rho,
+            oscillons=tuple(_parse_oscillon(o, i, prefix) for i, o in enumerate(items, 1)),
+            radial_extent=t.real("radial_extent", 40.0, low=0, strict=True),
+            radial_h=t.real("radial_h", 0.1, low=0, strict=True))
     if psi == "noise":
         return InitialSpec(
             psi=psi,
@@ -422,6 +460,16 @@ def _parse_bump(data: Any, index: int, phase: float | str, prefix: str) -> Bump:
         width=t.real("width", low=0, strict=True),
         phase=t.phase("phase", phase),
     )
+
+
+def _parse_oscillon(data: Any, index: int, prefix: str) -> Oscillon:
+    t = _Table(data, f"[initial] oscillons #{index}", prefix)
+    t.check_keys(_OSCILLON_KEYS)
+    polarity = t.get("polarity", 1, "+1 or -1")
+    if isinstance(polarity, bool) or polarity not in (1, -1):
+        t.fail(f"{t.name('polarity')} must be +1 or -1; given {_show(polarity)}.")
+    return Oscillon(x=t.real("x"), y=t.real("y"), polarity=int(polarity),
+                    phase=t.real("phase", 0.0))
 
 
 def _parse_mode(t: _Table, container: ContainerSpec) -> tuple[int, int]:
@@ -662,6 +710,9 @@ def _case_tables(case: Case) -> dict[str, dict[str, Any]]:
         "phase": ini.phase,
         "rho": ini.rho,
         "path": ini.path,
+        "oscillons": [dataclasses.asdict(o) for o in ini.oscillons],
+        "radial_extent": ini.radial_extent,
+        "radial_h": ini.radial_h,
     }
     t = case.time
     return {

@@ -80,6 +80,85 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_analyze(args: argparse.Namespace) -> int:
+    from .analysis import analyze_run, write_analysis
+
+    summary, rows = analyze_run(args.run, args.frame)
+    paths = write_analysis(args.run, summary, rows, args.output)
+    k_star = summary["spectrum"]["k_star"]
+    print(f"t = {summary['t']:g}: {summary['classification']}, "
+          f"{summary['oscillons']['count']} oscillons, max|psi| = {summary['max_abs_psi']:.4g}, "
+          f"k* = {'-' if k_star is None else f'{k_star:.4g}'} (k_c = {summary['k_c']:.4g}); "
+          f"{len(rows)} frames")
+    print(f"{paths[0]}\n{paths[1]}")
+    return 0
+
+
+def _cmd_phase_diagram(args: argparse.Namespace) -> int:
+    from . import amplitude, oscillon
+
+    diagram = amplitude.phase_diagram(mu=args.mu)
+    dots = [] if args.no_oscillons else oscillon.stable_points()
+    amplitude.plot_phase_diagram(diagram, args.output,
+                                 [(d["mu_eta"], d["eps"], d["label"]) for d in dots])
+    if args.table:
+        oscillon.write_csv(diagram.table(), args.table)
+    for d in dots:
+        print(f"stable oscillon ({d['label']}): gamma = {d['gamma']:.5f}, mu eta = "
+              f"{d['mu_eta']:.4f}, eps = {d['eps']:.5f}, lambda = {d['lambda']:.2e}")
+    print(args.output)
+    return 0
+
+
+def _cmd_oscillon(args: argparse.Namespace) -> int:
+    from . import oscillon
+
+    p = oscillon.model_params(args.gamma, args.mu, args.b, args.omega, args.alpha, args.eta)
+    try:
+        sol = oscillon.solve(p, R=args.R, h=args.h, order=args.order, mode=args.mode)
+    except oscillon.ConvergenceError as err:
+        print(f"fem-granular: no oscillon found: {err}", file=sys.stderr)
+        return 1
+    tail = oscillon.tail_fit(sol)
+    lam = oscillon.stability(sol).largest
+    print(f"|psi(0)| = {sol.psi0:.10f}, m = {sol.mass_deficit:.8f}, rho0 = {sol.rho0:.8f} "
+          f"({sol.mode}), residual {sol.residual:.1e} after {sol.iterations} iterations")
+    print(f"tail p: measured {tail.p:.6f} (K0 fit on r in [{tail.window[0]:g}, "
+          f"{tail.window[1]:g}]), r^-1/2 exp(pr) fit {tail.p_asymptotic:.6f}, "
+          f"predicted {tail.p_predicted:.6f}")
+    print(f"largest eigenvalue {lam.real:.3e}: {'stable' if lam.real < 0 else 'unstable'}")
+    oscillon.plot_profile(sol, args.output, tail)
+    print(args.output)
+    return 0
+
+
+def _cmd_oscillon_branch(args: argparse.Namespace) -> int:
+    from . import oscillon
+
+    if args.convergence:
+        rows = oscillon.convergence_study(mode=args.mode)
+        for row in rows:
+            print("  ".join(f"{k} = {v:.10g}" for k, v in row.items()))
+        if args.table:
+            oscillon.write_csv(rows, args.table)
+        return 0
+    space = oscillon.radial_space(args.R, args.h)
+    fig2 = oscillon.solve(oscillon.FIG2, space=space, mode=args.mode)
+    start = oscillon.solve(oscillon.fig3_params(1.8), space=space, mode=args.mode, guess=fig2.X)
+    branch = oscillon.continue_branch(start)
+    for name, fold in zip(("gamma_c1", "gamma_c2"), branch.bounding_folds(), strict=True):
+        if fold is not None:
+            print(f"{name} = {fold.gamma:.7f} (|psi(0)| = {fold.psi0:.5f}, m = "
+                  f"{fold.mass_deficit:.4f})")
+    print("all folds: " + ", ".join(f"{f.gamma:.7f}" for f in branch.folds))
+    print("lambda = 0 at: " + ", ".join(f"{g:.7f}" for g in branch.crossings))
+    oscillon.plot_branch(branch, args.output)
+    if args.table:
+        oscillon.write_csv(branch.table(), args.table)
+    print(args.output)
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     """The argument parser of ``fem-granular``."""
     p = argparse.ArgumentParser(prog="fem-granular", description=__doc__.splitlines()[0])
@@ -98,6 +177,45 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("case", help="TOML case file")
     t.set_defaults(func=_cmd_theory)
     # further commands register here, one block each
+    z = sub.add_parser("analyze", help="oscillons, structure factor and pattern class of a "
+                       "run's frames (analysis.json, analysis.csv)")
+    z.add_argument("run", help="run folder")
+    z.add_argument("--frame", default="all", help="all (default), last, first or a frame "
+                   "number N; the JSON describes the last one analysed, the CSV has a row each")
+    z.add_argument("-o", "--output", help="JSON file (default RUN/analysis.json); the CSV "
+                   "goes beside it with the suffix .csv")
+    z.set_defaults(func=_cmd_analyze)
+    a = sub.add_parser("phase-diagram", help="Fig. 1: rolls and squares from Eq. (A), with "
+                       "stable oscillons")
+    a.add_argument("-o", "--output", default="fig1.png", help="image file (default fig1.png)")
+    a.add_argument("--table", help="also write the region of every grid point as CSV")
+    a.add_argument("--mu", type=float, default=0.527, help="fixed mu; eta varies (default 0.527)")
+    a.add_argument("--no-oscillons", action="store_true", help="skip the oscillon dots")
+    a.set_defaults(func=_cmd_phase_diagram)
+    o = sub.add_parser("oscillon", help="Fig. 2: the stationary axisymmetric oscillon")
+    for name, default in (("gamma", 1.8), ("mu", 0.527), ("b", 2.0), ("omega", 1.0),
+                          ("alpha", 1.0), ("eta", 2.78)):
+        o.add_argument(f"--{name}", type=float, default=default, help=f"(default {default:g})")
+    o.add_argument("--R", type=float, default=60.0, help="disk radius (default 60)")
+    o.add_argument("--h", type=float, default=0.1, help="element length (default 0.1)")
+    o.add_argument("--order", type=int, choices=(1, 2), default=2, help="P1 or P2 (default 2)")
+    o.add_argument("--mode", choices=("far-field", "mass"), default="far-field",
+                   help="fix rho0 = mu (far-field, default) or the mean density (mass)")
+    o.add_argument("-o", "--output", default="fig2.png", help="image file (default fig2.png)")
+    o.set_defaults(func=_cmd_oscillon)
+    b = sub.add_parser("oscillon-branch", help="Fig. 3: the oscillon branch for eta = 5/gamma, "
+                       "its stability and folds")
+    b.add_argument("-o", "--output", default="fig3.png", help="image file (default fig3.png)")
+    b.add_argument("--table", help="also write the branch (or the convergence table) as CSV")
+    b.add_argument("--R", type=float, default=60.0, help="disk radius (default 60)")
+    b.add_argument("--h", type=float, default=0.1, help="element length (default 0.1)")
+    b.add_argument("--mode", choices=("far-field", "mass"), default="far-field",
+                   help="fix rho0 = mu (far-field, default) or the mean density (mass)")
+    b.add_argument("--convergence", action="store_true",
+                   help="instead: |psi(0)|, m and the folds for R = 40, 60, 80, h = 0.2, 0.1, "
+                   "0.05")
+    b.set_defaults(func=_cmd_oscillon_branch)
+    fields = "re_psi, im_psi, abs_psi or rho"
     g = sub.add_parser("render", help="render frames of a run folder to PNG images")
     g.add_argument("run", help="run folder")
     g.add_argument("--field", default="re_psi", help=f"{fields} (default re_psi)")

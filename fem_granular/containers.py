@@ -696,7 +696,10 @@ def check_resolution(spec: ContainerSpec, opts: MeshOptions) -> None:
             f"{what} {_fmt(width)}); the mesh would have hardly an element across it. Use "
             f"h <= {_fmt(width)}, typically a tenth of that or less."
         )
-    nodes = estimated_nodes(spec, opts)
+    try:
+        nodes = estimated_nodes(spec, opts)
+    except OverflowError:      # sizes near the float range: certainly too many nodes
+        nodes = math.inf
     if nodes > MAX_NODES:
         sizes = f"h = {_fmt(opts.h)}"
         if opts.refine_wall is not None:

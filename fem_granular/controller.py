@@ -120,7 +120,7 @@ def integrate(
     progress: bool = False,
     catch_signals: bool = False,
 ) -> tuple[State, str]:
-    """Take ``n_steps`` steps from ``state``.
+    """Take ``n_steps`` steps of the stepper's fixed dt from ``state``.
 
     Parameters
     ----------
@@ -140,48 +140,58 @@ def integrate(
     BlowUp
         When a step fails :func:`check_step`; its ``state`` is the last good one.
     """
-    bar = tqdm(total=state.t + n_steps * stepper.dt, initial=state.t, unit="t",
-               disable=not progress,
+    return _drive(_fixed_steps(stepper, state, n_steps, mu), state,
+                  state.t + n_steps * stepper.dt, trackers, progress, catch_signals)
+
+
+def _fixed_steps(stepper: IMEXStepper, state: State, n_steps: int,
+                 mu: float) -> Iterator[tuple[State, str]]:
+    start = time.perf_counter()
+    for done in range(1, n_steps + 1):
+        with np.errstate(over="ignore", invalid="ignore"):   # the guard reports it
+            new = stepper.step(state)
+            reason = check_step(new, mu)
+        if reason is not None:
+            raise BlowUp(
+                f"blow-up at t = {new.t:.6g} (step {new.step}): {reason}. The last good "
+                f"state, t = {state.t:.6g}, was kept. Try a smaller [time] dt "
+                f"(now {stepper.dt:g}), a larger [time] shift, or a finer [mesh] h.", state)
+        if new.step == 1:
+            stepper.release_startup()
+        state = new
+        yield state, f"{done / (time.perf_counter() - start):.1f} steps/s"
+
+
+def _drive(steps: Iterator[tuple[State, str]], state: State, t_end: float,
+           trackers: Sequence[Callable[..., None]], progress: bool,
+           catch_signals: bool) -> tuple[State, str]:
+    """The loop shared by both step kinds: trackers, progress bar, stops and blow-ups.
+
+    ``steps`` yields each accepted state with a progress note, and raises BlowUp."""
+    bar = tqdm(total=t_end, initial=state.t, unit="t", disable=not progress,
                bar_format="{l_bar}{bar}| t={n:.4g}/{total:.4g} [{elapsed}<{remaining}{postfix}]")
+    status = "completed"
     with _caught_signals(catch_signals) as flag:
-        return _loop(stepper, state, n_steps, trackers, mu, bar, flag)
-
-
-def _loop(stepper: IMEXStepper, state: State, n_steps: int,
-          trackers: Sequence[Callable[..., None]], mu: float, bar: tqdm,
-          flag: _StopFlag) -> tuple[State, str]:
-    dt, status, start, done = stepper.dt, "completed", time.perf_counter(), 0
-    try:
-        for _ in range(n_steps):
-            if flag.signum is not None:
+        try:
+            while flag.signum is None:
+                previous = state
+                try:
+                    state, note = next(steps)
+                except StopIteration:
+                    break
+                for tr in trackers:
+                    tr(state)
+                bar.update(state.t - previous.t)
+                bar.set_postfix_str(note, refresh=False)
+            else:
                 status = STOP_STATUS[flag.signum]
-                break
-            with np.errstate(over="ignore", invalid="ignore"):   # the guard reports it
-                new = stepper.step(state)
-                reason = check_step(new, mu)
-            if reason is not None:
-                raise BlowUp(
-                    f"blow-up at t = {new.t:.6g} (step {new.step}): {reason}. The last good "
-                    f"state, t = {state.t:.6g}, was kept. Try a smaller [time] dt "
-                    f"(now {dt:g}), a larger [time] shift, or a finer [mesh] h.",
-                    state,
-                )
-            state, done = new, done + 1
-            if state.step == 1:
-                stepper.release_startup()
-            for tr in trackers:
-                tr(state)
-            bar.update(dt)
-            if done % 20 == 0:
-                bar.set_postfix_str(f"{done / (time.perf_counter() - start):.1f} steps/s",
-                                    refresh=False)
-    except KeyboardInterrupt:
-        status = "interrupted"
-    except BlowUp:
-        _flush(trackers, state)
-        raise
-    finally:
-        bar.close()
+        except KeyboardInterrupt:
+            status = "interrupted"
+        except BlowUp:
+            _flush(trackers, state)
+            raise
+        finally:
+            bar.close()
     _flush(trackers, state)
     return state, status
 
@@ -270,62 +280,46 @@ def integrate_adaptive(
     variable-step BDF2. Accepted and rejected counts are kept in ``state.control``.
     Returns and raises as :func:`integrate`.
     """
-    bar = tqdm(total=t_end, initial=state.t, unit="t", disable=not progress,
-               bar_format="{l_bar}{bar}| t={n:.4g}/{total:.4g} [{elapsed}<{remaining}{postfix}]")
+    # a fresh run starts at the smallest step: its first (SBDF1) step has no error estimate
+    state = dataclasses.replace(state, control=state.control or StepControl(level=ladder.k_min))
+    return _drive(_adaptive_steps(stepper, state, t_end, ladder, tol, mu, align), state,
+                  t_end, trackers, progress, catch_signals)
+
+
+def _adaptive_steps(stepper: IMEXStepper, state: State, t_end: float, ladder: Ladder,
+                    tol: float, mu: float, align: float | None) -> Iterator[tuple[State, str]]:
     end = round(t_end / ladder.tick)
     grid = round(align / ladder.tick) if align else end
-    # a fresh run starts at the smallest step: its first (SBDF1) step has no error estimate
-    ctrl = state.control or StepControl(level=ladder.k_min)
-    state = dataclasses.replace(state, control=ctrl)
-    status = "completed"
-    with _caught_signals(catch_signals) as flag:
-        try:
-            now = round(state.t / ladder.tick)
-            while now < end:
-                if flag.signum is not None:
-                    status = STOP_STATUS[flag.signum]
-                    break
-                k = ctrl.level
-                if state.prev is not None:      # at most double: BDF2 needs omega < 1 + sqrt 2
-                    k = min(k, ladder.level(state.prev.dt) + 1)
-                while k > ladder.k_min and (now % ladder.ticks(k) or (now // grid + 1) * grid
-                                            < now + ladder.ticks(k) or now + ladder.ticks(k)
-                                            > end):
-                    k -= 1
-                dt = ladder.dt(k)
-                with np.errstate(over="ignore", invalid="ignore"):
-                    new = stepper.step(state, dt)
-                    reason = check_step(new, mu)
-                    err = (error_estimate(state, new, dt, mu, stepper.rate) / tol
-                           if reason is None and state.prev is not None else 0.0)
-                if (reason is not None or err > 1) and k > ladder.k_min:
-                    ctrl = dataclasses.replace(ctrl, level=k - 1, since_change=0,
-                                               rejected=ctrl.rejected + 1)
-                    state = dataclasses.replace(state, control=ctrl)
-                    continue
-                if reason is not None:
-                    raise BlowUp(
-                        f"blow-up at t = {new.t:.6g} (step {new.step}) even at the smallest "
-                        f"step dt_min = {dt:g}: {reason}. The last good state, t = "
-                        f"{state.t:.6g}, was kept. Try a smaller [time] dt_min or tol, a "
-                        f"larger [time] shift, or a finer [mesh] h.", state)
-                # a step shortened only to land on a save time keeps the level it aimed at
-                level, since = ctrl.level, ctrl.since_change + 1
-                if err < GROW_BELOW and since >= GROW_AFTER and level < ladder.k_max:
-                    level, since = level + 1, 0
-                ctrl = StepControl(level, since, ctrl.accepted + 1, ctrl.rejected)
-                now += ladder.ticks(k)
-                state = dataclasses.replace(new, t=now * ladder.tick, control=ctrl)
-                for tr in trackers:
-                    tr(state)
-                bar.update(dt)
-                bar.set_postfix_str(f"dt={dt:.3g}, {ctrl.rejected} rejected", refresh=False)
-        except KeyboardInterrupt:
-            status = "interrupted"
-        except BlowUp:
-            _flush(trackers, state)
-            raise
-        finally:
-            bar.close()
-    _flush(trackers, state)
-    return state, status
+    now, ctrl = round(state.t / ladder.tick), state.control
+    while now < end:
+        k = ctrl.level
+        if state.prev is not None:      # at most double: BDF2 needs omega < 1 + sqrt 2
+            k = min(k, ladder.level(state.prev.dt) + 1)
+        while k > ladder.k_min and (now % ladder.ticks(k) or (now // grid + 1) * grid
+                                    < now + ladder.ticks(k) or now + ladder.ticks(k) > end):
+            k -= 1
+        dt = ladder.dt(k)
+        with np.errstate(over="ignore", invalid="ignore"):
+            new = stepper.step(state, dt)
+            reason = check_step(new, mu)
+            err = (error_estimate(state, new, dt, mu, stepper.rate) / tol
+                   if reason is None and state.prev is not None else 0.0)
+        if (reason is not None or err > 1) and k > ladder.k_min:
+            ctrl = dataclasses.replace(ctrl, level=k - 1, since_change=0,
+                                       rejected=ctrl.rejected + 1)
+            state = dataclasses.replace(state, control=ctrl)
+            continue
+        if reason is not None:
+            raise BlowUp(
+                f"blow-up at t = {new.t:.6g} (step {new.step}) even at the smallest "
+                f"step dt_min = {dt:g}: {reason}. The last good state, t = "
+                f"{state.t:.6g}, was kept. Try a smaller [time] dt_min or tol, a "
+                f"larger [time] shift, or a finer [mesh] h.", state)
+        # a step shortened only to land on a save time keeps the level it aimed at
+        level, since = ctrl.level, ctrl.since_change + 1
+        if err < GROW_BELOW and since >= GROW_AFTER and level < ladder.k_max:
+            level, since = level + 1, 0
+        ctrl = StepControl(level, since, ctrl.accepted + 1, ctrl.rejected)
+        now += ladder.ticks(k)
+        state = dataclasses.replace(new, t=now * ladder.tick, control=ctrl)
+        yield state, f"dt={dt:.3g}, {ctrl.rejected} rejected"

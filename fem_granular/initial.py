@@ -10,6 +10,11 @@ r"""Initial states: nodal :math:`\psi` and :math:`\rho` from the ``[initial]`` s
   :math:`\cos(m\pi x'/L_x)\cos(n\pi y'/L_y)` on a rectangle (:math:`x' = x + L_x/2`), or
   :math:`J_m(kr)\cos(m\theta)` on a disk of radius *R* with :math:`J_m'(kR) = 0`, times
   ``amplitude`` :math:`e^{i\phi}`;
+* ``oscillons``: :math:`\psi = \sum_j s_j e^{i\phi_j} \psi_o(|x - x_j|)`, the stationary
+  axisymmetric oscillon :math:`\psi_o(r)` of the case's parameters
+  (:func:`fem_granular.oscillon.solve`, far field at density :math:`\mu`) placed at
+  :math:`x_j` with polarity :math:`s_j = \pm 1` and an extra phase :math:`\phi_j`. A sum
+  of oscillons is a seed, not a stationary state; where the tails overlap it relaxes;
 * ``file``: the re_psi, im_psi (and rho) of a saved VTU frame, for example the last state
   of another run, to continue at new parameters. On the same mesh the values are copied
   exactly; on another mesh they are interpolated linearly (scipy's Delaunay-based
@@ -28,6 +33,8 @@ scaled to mean :math:`\mu`), or ``equilibrium``,
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import meshio
 import numpy as np
@@ -98,7 +105,29 @@ def initial_psi(spec: InitialSpec, container: ContainerSpec, p: ModelParams,
         k = eigenmode_wavenumber(container, spec.mode)
         shape = eigenmode_shape(container, spec.mode, xy)
         return spec.amplitude * np.exp(1j * _phase(spec.phase, k, p)) * shape
-    raise CaseError(f"[initial] psi: {spec.psi!r} is not implemented yet")
+    if spec.psi == "oscillons":
+        profile = oscillon_profile(p, spec.radial_extent, spec.radial_h)
+        psi = np.zeros(n, dtype=complex)
+        for o in spec.oscillons:
+            r = np.hypot(xy[:, 0] - o.x, xy[:, 1] - o.y)
+            psi += o.polarity * np.exp(1j * o.phase) * profile(r)[0]
+        return psi
+    raise CaseError(f"[initial] psi: {spec.psi!r} is not implemented")
+
+
+def oscillon_profile(p: ModelParams, extent: float,
+                     h: float) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """``r -> (psi, rho)`` of the stationary oscillon at ``p``, or a CaseError if none."""
+    from . import oscillon  # the radial solver is only needed for this kind of seed
+
+    try:
+        sol = oscillon.solve(p, R=extent, h=h)
+    except oscillon.ConvergenceError as err:
+        raise CaseError(f"[initial] psi = \"oscillons\": no stationary oscillon was found at "
+                        f"gamma = {p.gamma:g}, mu = {p.mu:g}, eta = {p.eta:g} ({err}); "
+                        "seed with gaussians instead, or choose parameters in the oscillon "
+                        "range (fem-granular oscillon-branch)") from err
+    return oscillon.profile_function(sol)
 
 
 def equilibrium_rho(psi: np.ndarray, p: ModelParams, ops: Operators) -> np.ndarray:

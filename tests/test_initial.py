@@ -60,3 +60,23 @@ def test_disk_eigenmode_satisfies_the_neumann_condition():
     xy = np.column_stack([r, np.zeros(2)])
     f = eigenmode_shape(case.container, (2, 2), xy)
     assert abs(f[1] - f[0]) / 1e-4 < 1e-3
+
+
+def test_oscillon_seeds_take_the_radial_solution_with_polarity():
+    """At each centre psi is +-psi_o(0) plus the other oscillon's tail at distance 16
+    (|psi_o(16)| < 2e-2 measured), and the phase of the radial solution is kept."""
+    from fem_granular.oscillon import FIG2, profile_function, solve
+
+    sol = solve(FIG2, R=40.0, h=0.1)
+    psi0 = profile_function(sol)(np.array([0.0]))[0][0]
+    case = make_case({"shape": "rectangle", "lx": 40.0, "ly": 24.0}, 0.5, dt=0.5, t_end=1.0,
+                     initial={"psi": "oscillons", "oscillons": [
+                         {"x": -8.0, "y": 0.0, "polarity": 1},
+                         {"x": 8.0, "y": 0.0, "polarity": -1}]})
+    sim = build(case)
+    for x, s in ((-8.0, 1), (8.0, -1)):
+        i = np.argmin((sim.ops.points[:, 0] - x) ** 2 + sim.ops.points[:, 1] ** 2)
+        assert abs(sim.state.psi[i] - s * psi0) < 2e-2 + 1e-2   # + the P2 -> node offset
+    with pytest.raises(CaseError, match="polarity"):
+        parse_case({**case, "initial": {"psi": "oscillons",
+                                        "oscillons": [{"x": 0.0, "y": 0.0, "polarity": 2}]}})

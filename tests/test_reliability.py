@@ -315,6 +315,8 @@ def test_malformed_case_files_never_traceback(tmp_path, capsys, example):
 
 def test_report_how_many_inputs_were_tried():
     """Printed with -s; the counts go into docs/reliability.md."""
+    if not RESULTS:
+        pytest.skip("the property test was deselected")
     print("malformed case files tried:", sum(RESULTS.values()), RESULTS)
     assert sum(RESULTS.values()) >= min(100, int(os.environ.get("FEM_GRANULAR_FUZZ_EXAMPLES",
                                                                 150)))
@@ -414,5 +416,7 @@ def test_generated_broken_meshes_never_traceback(tmp_path, capsys, good_msh, dat
 
 
 def test_report_broken_meshes_tried():
+    if not MESH_RESULTS:
+        pytest.skip("the property test was deselected")
     print("broken meshes tried:", sum(MESH_RESULTS.values()), MESH_RESULTS)
     assert sum(MESH_RESULTS.values()) >= 30

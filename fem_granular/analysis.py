@@ -1,0 +1,775 @@
+r"""Pattern analysis of a frame or a run: oscillons, structure factor, pattern class.
+
+Everything is computed from nodal P1 fields on the solver's own mesh; the rules, thresholds
+and their reasons are in ``docs/analysis.md``. In short, with :math:`k_c` the critical
+wavenumber of the flat state, :math:`\lambda_c = 2\pi/k_c` (the container's largest extent
+when :math:`k_c = 0`) and :math:`\phi_u` the phase of the growing linear mode at :math:`k_c`
+(:func:`fem_granular.theory.unstable_phase`):
+
+* **oscillons** are nodes *i* with :math:`|\psi_i| \ge \max(0.2, 0.5\max|\psi|)` that beat
+  every node within :math:`r_s = 0.8\,\pi/k_c` (ties go to the lower node index); polarity
+  :math:`\mathrm{sign}\,\mathrm{Re}(\psi_i e^{-i\phi_u})`; neighbours of an oscillon are the
+  others within 1.3 times its nearest-neighbour distance;
+* the **structure factor** :math:`S(k)` is the radial mean of :math:`|\hat f(\mathbf k)|^2`,
+  :math:`f` being :math:`\mathrm{Re}\,\psi` sampled on a uniform grid over the bounding box
+  (0 outside the container), minus its window-weighted mean, times a window that rises as
+  :math:`\sin^2` over the quarter of the container's inradius next to the wall;
+  :math:`k^*` is its maximum for :math:`k \ge 2\pi/L_{max}`;
+* the **ring** :math:`||\mathbf k| - k^*| \le \pi/L_{min}` gives the angular spectrum; up to
+  three dominant directions are taken greedily as the sectors of half-width
+  :math:`\max(15^\circ, \lambda^*/L_{min})` that hold the most ring power;
+* the **patterned fraction** is the area where the local mean of :math:`|\psi|^2` (a
+  Gaussian of width :math:`\lambda_c/3`) exceeds half its maximum;
+* the **class** is the first rule that holds of flat, uniform, localized, (broad band:
+  disordered), rolls, squares, hexagons, disordered (:func:`classify`).
+
+>>> from fem_granular.analysis import analyze_run, write_analysis     # doctest: +SKIP
+>>> summary, rows = analyze_run("runs/oscillon_disk")                  # doctest: +SKIP
+>>> summary["classification"], summary["oscillons"]["count"]           # doctest: +SKIP
+>>> write_analysis("runs/oscillon_disk", summary, rows)                # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import meshio
+import numpy as np
+import scipy.sparse as sp
+from matplotlib.tri import Triangulation
+from scipy import fft, ndimage
+from scipy.interpolate import RegularGridInterpolator
+from scipy.spatial import cKDTree
+
+from .case import ModelParams, load_case
+from .containers import ContainerSpec
+from .errors import InputError
+from .render import RunFolderInvalid, open_run, select_frames
+from .storage import read_diagnostics, write_atomic
+from .theory import supercriticality, threshold, unstable_phase
+
+__all__ = [
+    "CLASSES",
+    "AnalysisError",
+    "ROW_KEYS",
+    "Directions",
+    "GridSampler",
+    "Oscillon",
+    "Spectrum",
+    "analyze_frame",
+    "analyze_run",
+    "classify",
+    "dominant_directions",
+    "find_oscillons",
+    "lumped_mass",
+    "patterned_fraction",
+    "structure_factor",
+    "write_analysis",
+]
+
+#: The flat state psi = 0 within this: |psi|^2 < 1 % keeps the cubic terms negligible.
+FLAT_MAX = 0.1
+#: Oscillon threshold max(OSCILLON_FLOOR, OSCILLON_RELATIVE * max|psi|).
+OSCILLON_FLOOR = 0.2
+OSCILLON_RELATIVE = 0.5
+#: Separation radius in units of pi/k_c: above the core's half width (5.4 at Fig. 2), below
+#: the first tail lobe where an opposite-phase partner binds (12.4 = 1.21 pi/k_c).
+SEPARATION = 0.8
+#: Neighbours are within this factor of an oscillon's nearest-neighbour distance.
+COORDINATION_FACTOR = 1.3
+#: The uniform grid has at most this many cells along the container's longer side.
+GRID_CELLS = 256
+#: Zero-padding factor of the FFT (samples S(k) at half the natural bin 2 pi / L).
+PAD = 2
+#: The window rises over this fraction of the container's inradius.
+TAPER = 0.25
+#: Envelope width in units of the reference wavelength: the narrowest that keeps the local
+#: mean of ideal hexagons above half its maximum (its minimum is 0.57 of it; 0.40 at 1/4).
+ENVELOPE_WIDTH = 1.0 / 3.0
+#: Localized: oscillons found and a patterned fraction below this; it lies in the gap
+#: between measured oscillon states (up to 0.55, Fig. 4b's cluster in a 40 x 40 square)
+#: and cellular patterns (at least 0.9, hexagons on a 100 x 100 square at k_c).
+LOCALIZED_FRACTION = 0.7
+#: Smallest half-width of a direction's sector, degrees.
+SECTOR_DEG = 15.0
+#: A direction is dominant when its sector holds at least this share of the ring power.
+DOMINANT_SHARE = 0.15
+#: Rolls, squares, hexagons: the contrast of their 1, 2, 3 sectors must exceed this.
+CONTRAST = 0.5
+#: Cellular classes need this many wavelengths 2 pi / k* across the container.
+MIN_WAVELENGTHS = 2.0
+#: A cellular class needs this share of all spectral power in the ring (narrow band):
+#: windowed cosines give 0.68-0.79 on a 60 x 60 square, nodal white noise 0.005.
+RING_SHARE = 0.25
+#: Allowed error, degrees, on the 90 (squares) and 60 (hexagons) degree angles.
+ANGLE_TOL_DEG = 15.0
+#: Bins of the angular histogram written out, over [0, 180) degrees.
+HISTOGRAM_BINS = 36
+
+#: The values of ``classification`` (:func:`classify`).
+CLASSES = ("flat", "uniform", "localized", "rolls", "squares", "hexagons", "disordered")
+
+#: Columns of ``analysis.csv``, one row per analysed frame.
+ROW_KEYS = ("frame", "t", "classification", "max_abs_psi", "psi_variation", "n_oscillons",
+            "n_positive", "n_negative", "mean_nn_distance", "max_coordination", "k_star",
+            "k_ratio", "ring_share", "n_directions", "top_share", "patterned_fraction",
+            "peak_fraction", "mass", "mass_drift")
+
+
+class AnalysisError(InputError):
+    """An output path that the analysis cannot write to."""
+
+
+# ----------------------------------------------------------------------------- the mesh
+
+
+def lumped_mass(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    r"""Lumped P1 mass :math:`m_i = \sum_{T \ni i} |T|/3`, the quadrature of the solver."""
+    p0, p1, p2 = (points[triangles[:, j]] for j in range(3))
+    d1, d2 = p1 - p0, p2 - p0
+    area = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+    return np.bincount(triangles.ravel(), np.repeat(area / 3.0, 3), minlength=len(points))
+
+
+def _edges(triangles: np.ndarray) -> np.ndarray:
+    e = np.sort(triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    return np.unique(e, axis=0)
+
+
+@dataclass(frozen=True, eq=False)
+class GridSampler:
+    r"""A mesh, its lumped mass, and a uniform grid over its bounding box, built once.
+
+    The grid has square cells of side ``dx`` = max(median edge length, longer side /
+    :data:`GRID_CELLS`), sampled at the cell centres; ``interp`` is the sparse P1
+    interpolation from the nodes to the centres (barycentric weights in the mesh's own
+    triangles, a zero row outside the container, so holes stay holes), and ``window`` the
+    taper :math:`w = \sin^2(\tfrac{\pi}{2}\min(d/d_t, 1))`, :math:`d` the distance to the
+    wall and :math:`d_t` = :data:`TAPER` times the largest :math:`d` (the inradius).
+
+    Attributes
+    ----------
+    points, triangles
+        The mesh, (N, 2) and (E, 3).
+    mass
+        Lumped nodal mass (N,).
+    edges
+        Unique mesh edges (M, 2), for mesh-local maxima.
+    x, y
+        Cell-centre coordinates, (nx,) and (ny,).
+    dx
+        Cell side.
+    inside
+        (ny, nx) bool, the centre lies in a triangle.
+    window
+        (ny, nx) taper, 0 outside.
+    interp
+        (ny * nx, N) sparse interpolation matrix.
+    extent
+        (Lx, Ly) of the bounding box.
+    """
+
+    points: np.ndarray
+    triangles: np.ndarray
+    mass: np.ndarray
+    edges: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    dx: float
+    inside: np.ndarray
+    window: np.ndarray
+    interp: sp.csr_matrix
+    extent: tuple[float, float]
+
+    @classmethod
+    def from_mesh(cls, points: np.ndarray, triangles: np.ndarray) -> GridSampler:
+        """Build the grid, its interpolation and its window for a P1 mesh."""
+        points = np.asarray(points, dtype=float)[:, :2]
+        triangles = np.asarray(triangles, dtype=np.int64)
+        edges = _edges(triangles)
+        lo, hi = points.min(axis=0), points.max(axis=0)
+        lx, ly = hi - lo
+        h = float(np.median(np.linalg.norm(points[edges[:, 1]] - points[edges[:, 0]], axis=1)))
+        dx = max(h, max(lx, ly) / GRID_CELLS)
+        nx, ny = (math.ceil(length / dx) for length in (lx, ly))
+        # cell centres, the grid centred on the box
+        x = lo[0] + (lx - nx * dx) / 2 + dx * (np.arange(nx) + 0.5)
+        y = lo[1] + (ly - ny * dx) / 2 + dx * (np.arange(ny) + 0.5)
+        qx, qy = (a.ravel() for a in np.meshgrid(x, y))
+        tri = Triangulation(points[:, 0], points[:, 1], triangles)
+        found = tri.get_trifinder()(qx, qy)
+        rows = np.flatnonzero(found >= 0)
+        t = triangles[found[rows]]
+        p0, p1, p2 = (points[t[:, j]] for j in range(3))
+        d1, d2 = p1 - p0, p2 - p0
+        det = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
+        rx, ry = qx[rows] - p0[:, 0], qy[rows] - p0[:, 1]
+        l1 = (rx * d2[:, 1] - ry * d2[:, 0]) / det
+        l2 = (d1[:, 0] * ry - d1[:, 1] * rx) / det
+        weights = np.column_stack([1.0 - l1 - l2, l1, l2])
+        interp = sp.csr_matrix((weights.ravel(), (np.repeat(rows, 3), t.ravel())),
+                               shape=(qx.size, len(points)))
+        inside = (found >= 0).reshape(ny, nx)
+        # distance to the wall: the nearest outside cell centre (one ring of padding), less
+        # the half cell between a wall and the first centre inside it
+        edt = ndimage.distance_transform_edt(np.pad(inside, 1))[1:-1, 1:-1]
+        dist = np.where(inside, np.maximum(edt - 0.5, 0.0) * dx, 0.0)
+        taper = TAPER * dist.max()
+        window = np.where(inside, np.sin(0.5 * np.pi * np.minimum(dist / taper, 1.0)) ** 2, 0.0)
+        return cls(points, triangles, lumped_mass(points, triangles), edges, x, y, dx, inside,
+                   window, interp, (float(lx), float(ly)))
+
+    def sample(self, f: np.ndarray) -> np.ndarray:
+        """The P1 interpolant of the nodal field ``f`` at the cell centres, (ny, nx), 0 outside."""
+        return (self.interp @ f).reshape(self.inside.shape)
+
+    def at_nodes(self, grid: np.ndarray) -> np.ndarray:
+        """Bilinear interpolation of a grid field back to the nodes (extrapolated at the edge)."""
+        spline = RegularGridInterpolator((self.y, self.x), grid, bounds_error=False,
+                                         fill_value=None)
+        return spline(self.points[:, ::-1])
+
+
+# ----------------------------------------------------------------------------- oscillons
+
+
+@dataclass(frozen=True)
+class Oscillon:
+    r"""One detected oscillon.
+
+    Attributes
+    ----------
+    x, y
+        Position: the node of the local maximum of :math:`|\psi|` (within a mesh size).
+    amplitude
+        :math:`|\psi|` there.
+    polarity
+        +1 or -1: the sign of :math:`\mathrm{Re}(\psi e^{-i\phi_u})`.
+    nn_distance
+        Distance to the nearest other oscillon (None if it is alone).
+    coordination
+        Number of other oscillons within :data:`COORDINATION_FACTOR` times ``nn_distance``.
+    """
+
+    x: float
+    y: float
+    amplitude: float
+    polarity: int
+    nn_distance: float | None
+    coordination: int
+
+
+def _rank(a: np.ndarray) -> np.ndarray:
+    """Rank of each node in the order (|psi| ascending, then index descending): a higher rank
+    beats a lower one, so equal values go to the lower index and the order is total."""
+    order = np.lexsort((-np.arange(a.size), a))
+    rank = np.empty(a.size, dtype=np.int64)
+    rank[order] = np.arange(a.size)
+    return rank
+
+
+def find_oscillons(points: np.ndarray, edges: np.ndarray, psi: np.ndarray, level: float,
+                   separation: float, phase: float) -> list[Oscillon]:
+    r"""Local maxima of :math:`|\psi|` on the mesh, with polarity and neighbours.
+
+    Node *i* is an oscillon when :math:`|\psi_i| \ge` ``level`` and it beats every node
+    *j* with :math:`|x_j - x_i| \le` ``separation``: :math:`|\psi_i| > |\psi_j|`, or equal
+    and :math:`i < j`. That order is total, so two oscillons are always more than
+    ``separation`` apart. Candidates are first cut to the maxima over mesh edges.
+
+    Parameters
+    ----------
+    points
+        (N, 2) node coordinates.
+    edges
+        (M, 2) mesh edges.
+    psi
+        (N,) complex nodal :math:`\psi`.
+    level
+        Smallest amplitude of an oscillon.
+    separation
+        Radius of the neighbourhood a maximum must dominate.
+    phase
+        :math:`\phi_u`; the polarity is :math:`\mathrm{sign}\,\mathrm{Re}(\psi e^{-i\phi_u})`.
+
+    Returns
+    -------
+    list of Oscillon
+        By decreasing amplitude.
+    """
+    a = np.abs(psi)
+    rank = _rank(a)
+    top = a >= level
+    lose = np.where(rank[edges[:, 0]] < rank[edges[:, 1]], edges[:, 0], edges[:, 1])
+    top[lose] = False
+    cand = np.flatnonzero(top)
+    if cand.size:
+        balls = cKDTree(points).query_ball_point(points[cand], separation)
+        cand = np.array([c for c, ball in zip(cand, balls, strict=True)
+                         if rank[c] == rank[ball].max()], dtype=np.int64)
+    cand = cand[np.argsort(-a[cand], kind="stable")]
+    xy = points[cand]
+    nn: list[float | None] = [None] * cand.size
+    coord = [0] * cand.size
+    if cand.size > 1:
+        tree = cKDTree(xy)
+        d, _ = tree.query(xy, k=2)
+        nn = [float(v) for v in d[:, 1]]
+        # each ball holds the oscillon itself
+        coord = [len(b) - 1 for b in tree.query_ball_point(xy, COORDINATION_FACTOR * d[:, 1])]
+    polarity = np.where((psi[cand] * np.exp(-1j * phase)).real >= 0, 1, -1)
+    return [Oscillon(float(p[0]), float(p[1]), float(a[c]), int(s), d, n)
+            for c, p, s, d, n in zip(cand, xy, polarity, nn, coord, strict=True)]
+
+
+# ----------------------------------------------------------------------------- spectra
+
+
+@dataclass(frozen=True, eq=False)
+class Spectrum:
+    r"""The 2D power spectrum of a windowed field and its radial average.
+
+    Attributes
+    ----------
+    k
+        Radial bin centres :math:`j\,\delta k`, :math:`\delta k = 2\pi/(n\,dx)` (n the
+        padded FFT size), up to the grid's Nyquist wavenumber :math:`\pi/dx`.
+    S
+        Radially averaged power, normalised to 1 at :math:`k^*` (zeros for a zero field).
+    k_star
+        Dominant wavenumber (parabolic refinement of the largest bin at
+        :math:`k \ge 2\pi/L_{max}`), or None when the windowed field vanishes.
+    k_resolution
+        The natural bin width :math:`2\pi/L_{min}` of the container.
+    kabs, theta, power
+        Flattened :math:`|\mathbf k|`, direction in degrees in [0, 180), :math:`|\hat f|^2`.
+    """
+
+    k: np.ndarray
+    S: np.ndarray
+    k_star: float | None
+    k_resolution: float
+    kabs: np.ndarray
+    theta: np.ndarray
+    power: np.ndarray
+
+
+def structure_factor(sampler: GridSampler, f: np.ndarray) -> Spectrum:
+    r"""Structure factor of the nodal real field ``f`` (see :class:`Spectrum`).
+
+    With :math:`g` the grid samples and :math:`w` the window,
+    :math:`\hat f = \mathrm{FFT}[w(g - \bar g_w)]`, :math:`\bar g_w = \sum wg/\sum w`
+    (removing the weighted mean keeps the window's own spectrum out of the low bins), on a
+    square :data:`PAD` times larger than the longer side, so both axes share one
+    :math:`\delta k`; :math:`S(k_j)` is the mean of :math:`|\hat f|^2` over
+    :math:`|\,|\mathbf k| - k_j| < \delta k/2`.
+    """
+    g = sampler.sample(f)
+    w = sampler.window
+    gw = w * (g - np.sum(w * g) / np.sum(w))
+    n = fft.next_fast_len(PAD * max(gw.shape))
+    power = np.abs(fft.fft2(gw, s=(n, n))) ** 2
+    kk = 2 * np.pi * fft.fftfreq(n, sampler.dx)
+    kx, ky = np.meshgrid(kk, kk)
+    kabs = np.hypot(kx, ky).ravel()
+    dk = kk[1]
+    j = np.rint(kabs / dk).astype(np.int64)
+    n_bins = int(np.pi / sampler.dx / dk) + 1
+    keep = j < n_bins
+    counts = np.bincount(j[keep], minlength=n_bins)
+    S = np.bincount(j[keep], power.ravel()[keep], minlength=n_bins) / np.maximum(counts, 1)
+    k = dk * np.arange(n_bins)
+    lx, ly = sampler.extent
+    search = np.flatnonzero((k >= 2 * np.pi / max(lx, ly)) & (counts > 0))
+    k_star = None
+    top = search[np.argmax(S[search])] if search.size else 0
+    if search.size and S[top] > 0:
+        delta = 0.0
+        if 0 < top < n_bins - 1:
+            s0, s1, s2 = S[top - 1], S[top], S[top + 1]
+            curv = s0 - 2 * s1 + s2
+            delta = float(np.clip(0.5 * (s0 - s2) / curv, -0.5, 0.5)) if curv < 0 else 0.0
+        k_star = float((top + delta) * dk)
+        S = S / S[top]
+    theta = np.degrees(np.arctan2(ky, kx)).ravel() % 180.0
+    return Spectrum(k, S, k_star, 2 * np.pi / min(lx, ly), kabs, theta, power.ravel())
+
+
+def _angle_between(a: np.ndarray | float, b: np.ndarray | float) -> np.ndarray:
+    """Angle in [0, 90] degrees between directions (mod 180) ``a`` and ``b``."""
+    d = np.abs(np.asarray(a) - np.asarray(b)) % 180.0
+    return np.minimum(d, 180.0 - d)
+
+
+@dataclass(frozen=True)
+class Directions:
+    r"""Dominant directions of the ring :math:`|\mathbf k| \approx k^*`.
+
+    Attributes
+    ----------
+    half_width
+        Half-width of each sector, degrees.
+    wavelengths
+        :math:`k^* L_{min}/2\pi`, the number of wavelengths across the container.
+    ring_share
+        Share of all spectral power that lies in the ring.
+    angles
+        Direction of each pick (power-weighted mean in its sector), degrees in [0, 180).
+    shares
+        Share of the ring power in each pick's sector, in the order picked (decreasing).
+    histogram
+        Ring power share in :data:`HISTOGRAM_BINS` bins over [0, 180) degrees.
+    """
+
+    half_width: float
+    wavelengths: float
+    ring_share: float
+    angles: tuple[float, ...]
+    shares: tuple[float, ...]
+    histogram: tuple[float, ...]
+
+    @property
+    def n_dominant(self) -> int:
+        """Number of picks holding at least :data:`DOMINANT_SHARE` of the ring."""
+        return sum(s >= DOMINANT_SHARE for s in self.shares)
+
+    def contrast(self, n: int) -> float | None:
+        r"""How much the first ``n`` sectors beat an isotropic ring.
+
+        :math:`\kappa_n = (s_1 + \dots + s_n - c_n)/(1 - c_n)` with
+        :math:`c_n = 2n\Delta/180`, the share an isotropic ring puts in n sectors of
+        half-width :math:`\Delta`: 0 for an isotropic ring, 1 when the sectors hold it all.
+        None with fewer than n picks, or when n sectors could cover the whole ring.
+        """
+        c = 2 * n * self.half_width / 180.0
+        if len(self.shares) < n or c >= 1:
+            return None
+        return (sum(self.shares[:n]) - c) / (1 - c)
+
+
+def dominant_directions(spec: Spectrum, extent: tuple[float, float]) -> Directions:
+    r"""Up to three dominant directions of the ring :math:`||\mathbf k| - k^*| \le \delta/2`.
+
+    :math:`\delta` is :attr:`Spectrum.k_resolution`. The sector half-width is
+    :math:`\Delta = \max(15^\circ, \lambda^*/L_{min})` (in radians, the angular resolution
+    of the ring, :math:`\lambda^* = 2\pi/k^*`). Greedily, three times, the sector (centres
+    every 0.5 degrees) holding the most remaining ring power is picked and its pixels
+    removed. A pick's angle is the power-weighted mean direction of its pixels (a
+    doubled-angle mean, directions being defined mod 180 degrees).
+    """
+    if spec.k_star is None:
+        return Directions(SECTOR_DEG, 0.0, 0.0, (), (), (0.0,) * HISTOGRAM_BINS)
+    ring = np.abs(spec.kabs - spec.k_star) <= 0.5 * spec.k_resolution
+    theta, p = spec.theta[ring], spec.power[ring].copy()
+    total = p.sum()
+    waves = spec.k_star * min(extent) / (2 * np.pi)
+    half = max(SECTOR_DEG, math.degrees(1 / waves))
+    hist = np.bincount((theta * HISTOGRAM_BINS / 180.0).astype(np.int64) % HISTOGRAM_BINS, p,
+                       minlength=HISTOGRAM_BINS) / total
+    centres = np.arange(0.0, 180.0, 0.5)
+    member = _angle_between(centres[:, None], theta[None, :]) <= half
+    angles, shares = [], []
+    for _ in range(3):
+        sums = member @ p
+        best = int(np.argmax(sums))
+        if sums[best] <= 0:
+            break
+        sel = member[best] & (p > 0)
+        two = np.radians(2 * theta[sel])
+        mean = 0.5 * math.degrees(math.atan2(p[sel] @ np.sin(two), p[sel] @ np.cos(two)))
+        angles.append(mean % 180.0)
+        shares.append(float(sums[best] / total))
+        p[member[best]] = 0.0
+    return Directions(half, float(waves), float(total / spec.power.sum()), tuple(angles),
+                      tuple(shares), tuple(float(v) for v in hist))
+
+
+# ----------------------------------------------------------------------------- envelope
+
+
+def patterned_fraction(sampler: GridSampler, psi: np.ndarray, width: float) -> float:
+    r"""Area fraction where the local mean of :math:`|\psi|^2` exceeds half its maximum.
+
+    The local mean is the normalised Gaussian convolution
+    :math:`E = G_\sigma * (\chi|\psi|^2) / G_\sigma * \chi` on the grid (:math:`\chi` the
+    container's indicator, so the wall does not pull it down), :math:`\sigma` = ``width``,
+    interpolated back to the nodes; the area is integrated with the lumped mass,
+    :math:`\sum_i m_i [E_i > \tfrac12 \max E] / \sum_i m_i`.
+    """
+    chi = sampler.inside.astype(float)
+    q = sampler.sample(np.abs(psi) ** 2)
+    s = width / sampler.dx
+    num = ndimage.gaussian_filter(chi * q, s, mode="constant")
+    den = ndimage.gaussian_filter(chi, s, mode="constant")
+    E = sampler.at_nodes(num / np.maximum(den, 1e-300))
+    if E.max() <= 0:
+        return 0.0
+    return min(1.0, float(sampler.mass @ (E > 0.5 * E.max()) / sampler.mass.sum()))
+
+
+# ----------------------------------------------------------------------------- classes
+
+
+def classify(psi_max: float, psi_variation: float, n_oscillons: int, patterned: float,
+             directions: Directions) -> str:
+    r"""The pattern class: the first rule that holds, in this order.
+
+    1. ``flat``: :math:`\max|\psi| <` :data:`FLAT_MAX` (0.1).
+    2. ``uniform``: :math:`\max_i|\psi_i - \langle\psi\rangle| <` 0.1, a homogeneous
+       oscillation (the :math:`k_c = 0` branch).
+    3. ``localized``: at least one oscillon and a patterned fraction below 0.7.
+    4. ``disordered`` when the spectrum cannot show a cellular pattern: the ring holds less
+       than 25 % of all spectral power (broad band), or the container is less than two
+       wavelengths :math:`2\pi/k^*` across.
+    5. ``rolls``: contrast :math:`\kappa_1 > 0.5` (:meth:`Directions.contrast`; with
+       15 degree sectors: the first sector holds more than 58 % of the ring).
+    6. ``squares``: two dominant directions (each >= 15 % of the ring),
+       :math:`\kappa_2 > 0.5` (more than 67 %), at :math:`90 \pm 15` degrees.
+    7. ``hexagons``: three dominant directions, :math:`\kappa_3 > 0.5` (more than 75 %),
+       each pair at :math:`60 \pm 15` degrees.
+    8. ``disordered``: anything else.
+    """
+    if psi_max < FLAT_MAX:
+        return "flat"
+    if psi_variation < FLAT_MAX:
+        return "uniform"
+    if n_oscillons and patterned < LOCALIZED_FRACTION:
+        return "localized"
+    if directions.ring_share < RING_SHARE or directions.wavelengths < MIN_WAVELENGTHS:
+        return "disordered"
+    a, dominant = directions.angles, directions.n_dominant
+    kappa = [directions.contrast(n) or 0.0 for n in (1, 2, 3)]
+    if kappa[0] > CONTRAST:
+        return "rolls"
+    if (dominant >= 2 and kappa[1] > CONTRAST
+            and _angle_between(a[0], a[1]) >= 90.0 - ANGLE_TOL_DEG):
+        return "squares"
+    if dominant == 3 and kappa[2] > CONTRAST and all(
+            abs(_angle_between(a[i], a[j]) - 60.0) <= ANGLE_TOL_DEG
+            for i, j in ((0, 1), (0, 2), (1, 2))):
+        return "hexagons"
+    return "disordered"
+
+
+# ----------------------------------------------------------------------------- a frame
+
+
+def _reference_wavelength(params: ModelParams, extent: tuple[float, float]) -> float:
+    k_c = threshold(params).k_c
+    return 2 * np.pi / k_c if k_c > 0 else max(extent)
+
+
+def analyze_frame(points: np.ndarray, triangles: np.ndarray, psi: np.ndarray,
+                  rho: np.ndarray, container: ContainerSpec, params: ModelParams, *,
+                  sampler: GridSampler | None = None) -> dict:
+    r"""Oscillons, structure factor, directions, patterned area and class of one state.
+
+    Parameters
+    ----------
+    points, triangles
+        The P1 mesh, (N, 2) and (E, 3).
+    psi
+        (N,) complex nodal :math:`\psi`.
+    rho
+        (N,) nodal density.
+    container
+        The container (named in the result).
+    params
+        Model parameters: :math:`k_c` sets the separation and envelope scales,
+        :math:`\phi_u` the polarity.
+    sampler
+        The mesh's :class:`GridSampler`, to reuse over many frames (built if None).
+
+    Returns
+    -------
+    dict
+        JSON-ready (None for undefined values); keys in ``docs/analysis.md``.
+    """
+    s = sampler if sampler is not None else GridSampler.from_mesh(points, triangles)
+    psi = np.asarray(psi, dtype=complex)
+    k_c = threshold(params).k_c
+    phase = unstable_phase(k_c, params)
+    lam = _reference_wavelength(params, s.extent)
+    a = np.abs(psi)
+    psi_max = float(a.max())
+    mean = (s.mass @ psi) / s.mass.sum()
+    variation = float(np.abs(psi - mean).max())
+    level = max(OSCILLON_FLOOR, OSCILLON_RELATIVE * psi_max)
+    separation = SEPARATION * lam / 2
+    found = find_oscillons(s.points, s.edges, psi, level, separation, phase)
+    spec = structure_factor(s, psi.real)
+    dirs = dominant_directions(spec, s.extent)
+    patterned = patterned_fraction(s, psi, ENVELOPE_WIDTH * lam)
+    peak = min(1.0, float(s.mass @ (a > 0.5 * psi_max) / s.mass.sum())) if psi_max > 0 else 0.0
+    nn = [o.nn_distance for o in found if o.nn_distance is not None]
+    return {
+        "container": container.describe(),
+        "n_nodes": int(len(s.points)),
+        "classification": classify(psi_max, variation, len(found), patterned, dirs),
+        "max_abs_psi": psi_max,
+        "psi_variation": variation,
+        "mass": float(s.mass @ rho),
+        "patterned_fraction": patterned,
+        "peak_fraction": peak,
+        "k_c": k_c,
+        "unstable_phase": phase,
+        "oscillons": {
+            "threshold": level,
+            "separation": separation,
+            "count": len(found),
+            "n_positive": sum(o.polarity > 0 for o in found),
+            "n_negative": sum(o.polarity < 0 for o in found),
+            "mean_nn_distance": float(np.mean(nn)) if nn else None,
+            "min_nn_distance": float(np.min(nn)) if nn else None,
+            "max_coordination": max((o.coordination for o in found), default=0),
+            "items": [o.__dict__.copy() for o in found],
+        },
+        "spectrum": {
+            "k_star": spec.k_star,
+            "k_ratio": spec.k_star / k_c if spec.k_star is not None and k_c > 0 else None,
+            "k_resolution": spec.k_resolution,
+            "k": spec.k.tolist(),
+            "S": spec.S.tolist(),
+        },
+        "directions": {
+            "half_width_deg": dirs.half_width,
+            "wavelengths": dirs.wavelengths,
+            "ring_share": dirs.ring_share,
+            "angles_deg": list(dirs.angles),
+            "shares": list(dirs.shares),
+            "n_dominant": dirs.n_dominant,
+            "contrast": [dirs.contrast(n) for n in (1, 2, 3)],
+            "histogram": list(dirs.histogram),
+        },
+    }
+
+
+def _row(result: dict) -> dict:
+    """The scalars of an :func:`analyze_frame` result that go into a CSV row."""
+    osc, spec, dirs = result["oscillons"], result["spectrum"], result["directions"]
+    return {
+        "classification": result["classification"],
+        "max_abs_psi": result["max_abs_psi"],
+        "psi_variation": result["psi_variation"],
+        "n_oscillons": osc["count"],
+        "n_positive": osc["n_positive"],
+        "n_negative": osc["n_negative"],
+        "mean_nn_distance": osc["mean_nn_distance"],
+        "max_coordination": osc["max_coordination"],
+        "k_star": spec["k_star"],
+        "k_ratio": spec["k_ratio"],
+        "ring_share": dirs["ring_share"],
+        "n_directions": dirs["n_dominant"],
+        "top_share": dirs["shares"][0] if dirs["shares"] else None,
+        "patterned_fraction": result["patterned_fraction"],
+        "peak_fraction": result["peak_fraction"],
+        "mass": result["mass"],
+    }
+
+
+# ----------------------------------------------------------------------------- a run
+
+
+def _read_frame(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    try:
+        m = meshio.read(path)
+        psi = np.asarray(m.point_data["re_psi"]) + 1j * np.asarray(m.point_data["im_psi"])
+        return m.points[:, :2], m.cells_dict["triangle"], psi, np.asarray(m.point_data["rho"])
+    except (KeyError, ValueError, OSError) as err:
+        raise RunFolderInvalid(f"{path}: not a frame with triangles and the fields re_psi, "
+                               f"im_psi, rho ({err}).") from err
+
+
+def analyze_run(folder: str | Path, frames: str | int | Sequence[int] = "all"
+                ) -> tuple[dict, list[dict]]:
+    """Analyse the frames of a run folder.
+
+    Parameters
+    ----------
+    folder
+        A run folder (``run.pvd``, ``frames/``, ``case.toml``, ``diagnostics.csv``).
+    frames
+        ``"all"``, ``"last"``, ``"first"``, a frame number or a list of them
+        (:func:`fem_granular.render.select_frames`).
+
+    Returns
+    -------
+    (summary, rows)
+        ``summary``: the :func:`analyze_frame` result of the last selected frame, with
+        ``folder``, ``frame``, ``t``, ``frames_analysed``, ``gamma_c``,
+        ``epsilon``, ``mass_drift`` (that frame's, from ``diagnostics.csv``) and
+        ``max_abs_mass_drift`` (over the whole run). ``rows``: one dict per selected frame
+        with the keys :data:`ROW_KEYS`.
+
+    Raises
+    ------
+    fem_granular.errors.InputError
+        Not a run folder, a bad frame selection, or an unreadable frame or case.
+    """
+    folder = Path(folder)
+    series = open_run(folder)
+    case = load_case(folder / "case.toml")
+    ks = select_frames(len(series), frames)
+    diag = read_diagnostics(folder) if (folder / "diagnostics.csv").is_file() else {}
+    times = diag.get("t", np.array([]))
+    drift = diag.get("mass_drift", np.array([]))
+    sampler = None
+    rows, result = [], {}
+    for k in ks:
+        points, triangles, psi, rho = _read_frame(series.files[k])
+        if sampler is None:
+            sampler = GridSampler.from_mesh(points, triangles)
+        elif len(points) != len(sampler.points):
+            raise RunFolderInvalid(f"{series.files[k]}: has {len(points)} nodes, frame "
+                                   f"{ks[0]} has {len(sampler.points)}; inconsistent run.")
+        result = analyze_frame(points, triangles, psi, rho, case.container, case.model,
+                               sampler=sampler)
+        t = series.times[k]
+        match = np.flatnonzero(np.abs(times - t) <= 1e-9 * max(1.0, abs(t)))
+        rows.append({"frame": k, "t": t, **_row(result),
+                     "mass_drift": float(drift[match[0]]) if match.size else None})
+    summary = {"folder": str(folder), "frame": ks[-1], "t": rows[-1]["t"],
+               "frames_analysed": len(ks), "gamma_c": threshold(case.model).gamma_c,
+               "epsilon": supercriticality(case.model), **result,
+               "mass_drift": rows[-1]["mass_drift"],
+               "max_abs_mass_drift": float(np.abs(drift).max()) if drift.size else None}
+    return summary, rows
+
+
+def write_analysis(folder: str | Path, summary: dict, rows: list[dict],
+                   out: str | Path | None = None) -> tuple[Path, Path]:
+    """Write ``analysis.json`` (the summary) and ``analysis.csv`` (the rows).
+
+    Parameters
+    ----------
+    folder
+        The run folder: the default place of both files.
+    summary, rows
+        As :func:`analyze_run` returns them.
+    out
+        A ``.json`` path instead; the CSV goes beside it with the suffix ``.csv``.
+
+    Returns
+    -------
+    (json_path, csv_path)
+    """
+    path = Path(out) if out is not None else Path(folder) / "analysis.json"
+    if path.suffix.lower() != ".json":
+        raise AnalysisError(f"{path}: the output must be a .json file (the CSV goes beside "
+                            "it with the suffix .csv).")
+    if not path.parent.is_dir():
+        raise AnalysisError(f"{path}: the folder {path.parent} does not exist.")
+    table = path.with_suffix(".csv")
+    write_atomic(path, json.dumps(summary, indent=1) + "\n")
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=ROW_KEYS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows({k: "" if r[k] is None else r[k] for k in ROW_KEYS} for r in rows)
+    write_atomic(table, buf.getvalue())
+    return path, table

@@ -15,7 +15,9 @@ the mesh size changes: for a target node count N the edge length is
 .. math:: h = \\sqrt{2\\pi R^2 / (\\sqrt3\\, N)},
 
 from N = (2/sqrt 3) area / h^2 for near-equilateral triangles; the table prints the measured
-``N h^2 / area`` next to 2/sqrt(3) = 1.155 (it comes out 1-2 % higher, from the wall).
+``N h^2 / area`` next to 2/sqrt(3) = 1.1547. Measured: 1.181, 1.163, 1.157 at 1e4, 1e5, 1e6
+nodes, i.e. N = (2/sqrt 3) area / h^2 + 0.7 perimeter / h (the wall nodes), so the target
+is hit to 2 % at 1e4 and 0.2 % at 1e6.
 
 Each size runs in its own subprocess (the script calls itself with a hidden ``--one N``
 option and reads one line of JSON back), so that ``ru_maxrss`` is the peak of that size

@@ -166,13 +166,18 @@ def test_rolls_and_squares_are_never_both_stable():
 
 
 def test_the_paper_printed_conditions_do_not_follow():
-    """As eps -> 0 the printed squares condition reads 0 < -27; its saddle-node has 48 for 96."""
+    """As eps -> 0 the printed squares condition reads 0 < -27; its saddle-node has 48 for 96;
+    its rolls condition is always true below mu eta = 3.35."""
     s = 1.465
     eta = _eta(s)
     assert not am.paper_squares_stable(1e-9, MU, eta)
     assert "squares" in am.stable_kinds(1e-4, MU, eta)
     assert am.paper_squares_saddle_node(MU, eta) == pytest.approx(
         2 * am.squares_saddle_node(MU, eta))
+    # the printed rolls condition holds for every eps when mu eta < 3.35, even where Eq. (A)
+    # has unstable rolls (0 < eps < eps_R) or none at all (eps < 0)
+    assert all(am.paper_rolls_stable(e, MU, eta) for e in (-0.01, 0.01, 0.03))
+    assert "rolls" not in am.stable_kinds(0.01, MU, eta)
 
 
 def test_the_algebra_symbolically():

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 from scipy.special import jnp_zeros
+from skfem import Basis, ElementTriP1
 
 import fem_granular as fg
 from fem_granular import oscillon as osc
@@ -166,8 +167,6 @@ def _seed_and_run(sol, case, n_runs=1):
     sim = fg.build(case)
     xy = sim.ops.points
     r = np.hypot(xy[:, 0], xy[:, 1])
-    from skfem import Basis, ElementTriP1
-
     centre = Basis(skfem_mesh(xy, sim.ops.triangles), ElementTriP1()).probes(np.zeros((2, 1)))
     wall = np.argmax(r)
     eta = case["model"]["eta"]

@@ -156,8 +156,6 @@ def _fixed_steps(stepper: IMEXStepper, state: State, n_steps: int,
                 f"blow-up at t = {new.t:.6g} (step {new.step}): {reason}. The last good "
                 f"state, t = {state.t:.6g}, was kept. Try a smaller [time] dt "
                 f"(now {stepper.dt:g}), a larger [time] shift, or a finer [mesh] h.", state)
-        if new.step == 1:
-            stepper.release_startup()
         state = new
         yield state, f"{done / (time.perf_counter() - start):.1f} steps/s"
 

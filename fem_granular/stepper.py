@@ -17,10 +17,16 @@ doubles.
 
 applied to :math:`\psi` (the real 2N block) and to :math:`\rho` (an N block) side by side,
 both with explicit terms from level *n*. SBDF2 takes its first step with SBDF1, whose local
-error :math:`O(\Delta t^2)` keeps the global order 2. The matrices are factorized once
-(SuperLU, ``MMD_AT_PLUS_A`` ordering, which pays off only on a node numbering with a small
-bandwidth: meshes are reverse-Cuthill-McKee renumbered when loaded). A time step is then
-two triangular solves and a handful of sparse products: no assembly, no factorization.
+error :math:`O(\Delta t^2)` keeps the global order 2. That one SBDF1 system
+:math:`A_1 = m - \Delta t L` is not factorized: it is solved by iterative refinement
+preconditioned with the SBDF2 factors of :math:`A_2 = A_1 + \tfrac12 m`, which contracts by
+:math:`|\tfrac12/(\tfrac32 - \Delta t\lambda)| \le \tfrac12` per iteration where
+:math:`\Delta t\,\mathrm{Re}\,\lambda \le \tfrac12` (guaranteed by the dt check), and is
+run to round-off. A second factorization would double the peak memory. The matrices are
+factorized once (SuperLU, ``MMD_AT_PLUS_A`` ordering, which pays off only on a node
+numbering with a small bandwidth: meshes are reverse-Cuthill-McKee renumbered when loaded).
+A time step is then two triangular solves and a handful of sparse products: no assembly,
+no factorization.
 
 Mass: with :math:`\mathbf 1^T K = 0` and :math:`\mathbf 1^T F_\rho = 0` every step keeps
 :math:`\sum_i m_i\rho_i` fixed up to the round-off of the solve.
@@ -38,6 +44,8 @@ from .state import Level, State
 SCHEME_ORDER = {"sbdf1": 1, "sbdf2": 2}
 #: Factorizations kept at once: the adaptive ladder visits a few (c0, dt) pairs.
 CACHE = 6
+#: Iterations of the preconditioned start-up solve (it contracts by 1/2 or faster).
+STARTUP_ITERATIONS = 80
 
 
 def coefficients(order: int, omega: float = 1.0) -> tuple[float, float, float, float, float]:
@@ -114,12 +122,18 @@ class IMEXStepper:
         if order == 2:
             rhs_psi += pde.m2 * (a1 * p.U) + h * (b1 * p.F_psi)
             rhs_rho += pde.ops.m * (a1 * p.rho) + h * (b1 * p.F_rho)
-        lu_psi, lu_rho = self._factors(c0, h)
+        if order < self.order:       # the SBDF1 start of SBDF2: reuse the SBDF2 factors
+            lu_psi, lu_rho = self._factors(coefficients(self.order)[0], h)
+            U = _refine(sp.diags(c0 * pde.m2) - h * self._L_psi, lu_psi, rhs_psi)
+            rho = _refine(sp.diags(c0 * pde.ops.m) - h * self._L_rho, lu_rho, rhs_rho)
+        else:
+            lu_psi, lu_rho = self._factors(c0, h)
+            U, rho = lu_psi.solve(rhs_psi), lu_rho.solve(rhs_rho)
         return State(
             t=(state.step + 1) * h if dt is None else state.t + h,
             step=state.step + 1,
-            U=lu_psi.solve(rhs_psi),
-            rho=lu_rho.solve(rhs_rho),
+            U=U,
+            rho=rho,
             prev=Level(state.U, state.rho, F_psi, F_rho, h) if self.order == 2 else None,
             control=state.control,
         )
@@ -130,7 +144,18 @@ class IMEXStepper:
         pde = self.pde
         return ((self._L_psi @ U + F_psi) / pde.m2, (self._L_rho @ rho + F_rho) / pde.ops.m)
 
-    def release_startup(self) -> None:
-        """Drop the SBDF1 start-up factors of an SBDF2 stepper once they are no longer needed."""
-        if self.order == 2:
-            self._lu.pop((1.0, self.dt), None)
+
+
+def _refine(A: sp.spmatrix, lu, b: np.ndarray) -> np.ndarray:
+    """Solve ``A x = b`` by iterative refinement with the factors ``lu`` of a nearby matrix,
+    until the residual stops falling (round-off), at most :data:`STARTUP_ITERATIONS` times."""
+    x = lu.solve(b)
+    best = np.inf
+    for _ in range(STARTUP_ITERATIONS):
+        r = b - A @ x
+        size = float(np.abs(r).max())
+        if size == 0.0 or size >= best:
+            break
+        best = size
+        x = x + lu.solve(r)
+    return x

@@ -471,7 +471,7 @@ def results_table(results: list[dict]) -> None:
         row("  other (rhs, state)", lambda r: fmt_time(r["pieces"]["other"])),
         row("step spread (min..max)",
             lambda r: f"{fmt_time(min(r['step_times']))}..{fmt_time(max(r['step_times']))}"),
-        row("start-up step (SBDF1 + LU)", lambda r: fmt_time(r["startup_step"])
+        row("start-up step (SBDF1, refined)", lambda r: fmt_time(r["startup_step"])
             if "startup_step" in r else "skipped"),
         row("LU nnz psi + rho", lambda r: f"{(r['lu_nnz_psi'] + r['lu_nnz_rho']) / 1e6:.1f} M"),
         row("LU fill (psi) / matrix nnz",

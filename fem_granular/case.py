@@ -353,7 +353,7 @@ def _parse_model(data: Any, prefix: str) -> ModelParams:
     t.check_keys(("gamma", "omega", "b", "alpha", "beta", "eta", "mu"))
     for key, value in t.data.items():
         number = _as_float(value)
-        if number is not None and abs(number) > MODEL_BOUND:
+        if number is not None and abs(number) > MODEL_BOUND * (1 + 1e-9):  # round-trip slack
             t.fail(f"[model] {key} = {value!r} is beyond the range of this scaled model "
                    f"(|{key}| <= {MODEL_BOUND:g}); the parameters are of order one.")
     gamma = t.real("gamma", low=0)

@@ -182,8 +182,7 @@ class InitialSpec:
 
 @dataclass(frozen=True)
 class TimeSpec:
-    """Time stepping: IMEX scheme, step, final time and implicit shift ``s`` (default:
-    the mean density mu).
+    """Time stepping: IMEX scheme, step, final time and implicit shift ``s``.
 
     With ``tol`` set the step adapts on the ladder ``dt * 2**k`` between ``dt_min``
     (default dt/64) and ``dt_max`` (default 16 dt), both ``dt`` times a power of two.
@@ -505,7 +504,7 @@ def _parse_mode(t: _Table, container: ContainerSpec) -> tuple[int, int]:
     return (mode[0], mode[1])
 
 
-def _parse_time(data: Any, prefix: str, mu: float) -> TimeSpec:
+def _parse_time(data: Any, prefix: str) -> TimeSpec:
     t = _Table(data, "[time]", prefix)
     t.check_keys(("scheme", "dt", "t_end", "shift", "tol", "dt_min", "dt_max"))
     scheme = t.choice("scheme", SCHEMES, "sbdf2")
@@ -524,9 +523,7 @@ def _parse_time(data: Any, prefix: str, mu: float) -> TimeSpec:
         if not (ratio >= 1 and math.log2(ratio).is_integer()):
             t.fail(f"[time] {key} must be dt times a power of two, {side} dt = {dt!r} (the "
                    f"step ladder dt * 2**k); given {adaptive[key]!r}.")
-    # default shift = mu: then the explicit remainder -(|psi|^2 + rho - s) psi vanishes on
-    # the flat state and nearly so in an oscillon's core (docs/numerics.md)
-    return TimeSpec(dt=dt, t_end=t_end, scheme=scheme, shift=t.real("shift", mu, low=0),
+    return TimeSpec(dt=dt, t_end=t_end, scheme=scheme, shift=t.real("shift", 1.0, low=0),
                     **adaptive)
 
 
@@ -611,7 +608,7 @@ def parse_case(
     mesh_table = _Table(data["mesh"], "[mesh]", prefix).data
     mesh = _delegate(parse_mesh_options, mesh_table, prefix=prefix)
     initial = _parse_initial(data.get("initial", {}), container, prefix, base_dir)
-    time = _parse_time(data["time"], prefix, model.mu)
+    time = _parse_time(data["time"], prefix)
     output = _parse_output(data.get("output", {}), name, time, prefix)
     return Case(name, model, container, mesh, initial, time, output, source)
 
@@ -723,9 +720,7 @@ def _case_tables(case: Case) -> dict[str, dict[str, Any]]:
         "container": case.container.to_table(),
         "mesh": case.mesh.to_table(),
         "initial": {key: full[key] for key in _INITIAL_KEYS[ini.psi]},
-        # a shift equal to mu is left to the default, so that it follows an override of mu
-        "time": {"scheme": t.scheme, "dt": t.dt, "t_end": t.t_end}
-        | ({"shift": t.shift} if t.shift != case.model.mu else {})
+        "time": {"scheme": t.scheme, "dt": t.dt, "t_end": t.t_end, "shift": t.shift}
         | {k: getattr(t, k) for k in ("tol", "dt_min", "dt_max") if getattr(t, k) is not None},
         "output": {"folder": case.output.folder, "save_every": case.output.save_every,
                    "checkpoint_wall": case.output.checkpoint_wall}

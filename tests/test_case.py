@@ -82,8 +82,7 @@ def test_full_case_values():
         phase=0.5,
         rho="equilibrium",
     )
-    # base() gives no shift: it defaults to mu
-    assert case.time == TimeSpec(dt=0.5, t_end=200.0, scheme="sbdf2", shift=0.527)
+    assert case.time == TimeSpec(dt=0.5, t_end=200.0, scheme="sbdf2", shift=1.0)
     assert case.output == OutputSpec(folder="runs/oscillon", save_every=10.0)
     assert case.source is None
     assert isinstance(case.time.t_end, float) and isinstance(case.initial.bumps[1].x, float)

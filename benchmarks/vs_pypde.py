@@ -1,0 +1,790 @@
+"""fem-granular against py-pde on the same model, the same square and the same accuracy.
+
+Run from the project root (py-pde and numba: ``pip install -e '.[bench]'``)::
+
+    python benchmarks/vs_pypde.py --quick          # ~5-10 minutes: 129^2 only
+    python benchmarks/vs_pypde.py                  # full: 129^2 and 513^2, ~45-60 minutes
+    python benchmarks/vs_pypde.py --json out.json  # also write every measured run
+
+What is compared
+----------------
+The Tsimring-Aranson model (``/work/shared/model.md``) on the square [-20, 20]^2 (L = 40)
+with no-flux walls, Fig. 2 parameters (omega = 1, b = 2, alpha = 1, eta = 2.78, mu = 0.527),
+by two tools, one after the other in this process, both single-threaded:
+
+fem-granular
+    P1 triangles with lumped mass, IMEX SBDF2 (``fem_granular.build`` + the controller's
+    ``integrate`` / ``integrate_adaptive``). The mesh is STRUCTURED: (n+1)^2 nodes on a
+    uniform grid of spacing h = L/n, every square cut along alternating diagonals (so the
+    mesh has the square's mirror symmetries). n is even, so the centre is a node.
+py-pde
+    A cell-centred finite-volume discretisation on ``CartesianGrid`` with m x m cells,
+    m = n + 1 (odd, so the centre is a cell centre): the SAME number of unknowns per field
+    as the P1 mesh. ``TsimringAransonFV`` is a custom ``PDEBase`` whose right-hand side
+    is one numba kernel (``make_evolution_rate``, compiled by py-pde's numba backend):
+    the 5-point Laplacian with zero-derivative ghost cells (exactly py-pde's
+    ``laplace`` with ``bc={"derivative": 0}``; checked against it at start-up), and the
+    drift alpha div(rho grad|psi|^2) in conservative flux form: face fluxes
+    rho_f (q_R - q_L)/h with rho_f the mean of the two cells and zero flux through the
+    walls, so the total mass h^2 sum(rho) is conserved to round-off.
+
+Tasks
+-----
+``mode``
+    Growth of the exact Neumann cosine mode cos(4 pi x'/L) (k = 0.314, near k_c = 0.3076),
+    amplitude 1e-3 with the phase of the growing eigenvector, rho = mu uniform, at
+    gamma = gamma_c + 0.05, to t = 100.
+``oscillon``
+    The Fig. 2 oscillon (gamma = 1.8): psi = 1.5 exp(-r^2/16) with the growing phase at
+    k_c, rho = rho0 exp(-eta |psi|^2) with discrete mean mu, to t = 200.
+
+Accuracy is the relative error of |psi| at the centre at the final time, against ONE common
+reference per task (below), and the relative drift of the total mass (both tools conserve
+it to round-off; it is printed, not searched). Thresholds: 1e-3 at 129^2 and 1e-4 at 513^2
+(a few times the spatial error each grid can reach). For each tool and resolution the
+cheapest setting whose error is at or below the threshold is searched (cheap to dear,
+stopping at the first that passes); the reported cost is CPU and wall seconds per unit of
+simulated time, the median of ``--reps`` repetitions at 129^2 and one run at 513^2.
+
+Settings searched
+    fem-granular: SBDF2, shift 1, fixed dt (``OUR_DTS``), and at 129^2 the adaptive ladder
+    (``[time] tol``, one value); a supplementary row with shift = mu for ``mode``.
+    py-pde: ``EulerSolver(adaptive=True, tolerance=...)`` (what ``solver="explicit"``
+    gives by default: two half Euler steps per step, first order; ``EULER_TOLS``), and
+    ``RungeKuttaSolver(adaptive=False)`` at dt = f * dt_max (classical RK4 at a fixed
+    fraction f of its linear stability limit, computed from the discrete spectrum).
+    Screened over t in [0, 10] only (full mode): adaptive Runge-Kutta-Fehlberg and
+    ``ScipySolver(method="BDF", jac_sparsity=...)`` (implicit, sparse finite-difference
+    Jacobian). py-pde's numba compilation is excluded: the stepper is built (compiled)
+    once, run on a short warm-up interval, and then timed from t = 0 on a fresh state; the
+    compile time is printed separately. fem-granular's time includes its factorizations;
+    mesh and assembly are printed separately as setup.
+
+Reference
+    fem-granular on the structured meshes n = 256 and 512 (n = 128 and 256 with
+    ``--quick``) at dt = 0.5 (oscillon) / 0.25 (mode), Richardson-extrapolated in h (P1 is
+    second order), plus a time correction measured on the n = 128 mesh (Richardson in dt
+    from dt/2 and dt/4). For ``mode`` the reference runs use shift = mu, whose time error
+    is ~8x smaller than that of shift 1 on this task. The full mode checks the reference
+    against py-pde's own extrapolation from 129^2 and 257^2 (RK4: negligible time error).
+
+513^2
+    A full-length py-pde run does not fit (about 10 CPU-s per unit time), and neither does
+    fem-granular's ``mode`` run at the dt it needs. Those are timed on t = 0..``T_SHORT``
+    and extrapolated per unit time (fem-granular: its two start-up steps with the
+    factorizations counted once, the mean later step for all the others), and their error
+    at the final time is ESTIMATED (printed with "est."): spatial error from the finer
+    runs scaled as h^2, time error of the same setting on the 129^2 grid (fem-granular's
+    does not depend on h, checked at 257^2; RK4's is negligible; adaptive Euler's scaled
+    by its mean step). fem-granular's ``oscillon`` runs at 513^2 are full length and
+    measured (a dt is tried when its estimated error is within 1.5x the threshold).
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import platform  # noqa: E402
+import statistics  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+from dataclasses import asdict, dataclass, field  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+import fem_granular as fg  # noqa: E402
+from fem_granular.case import ModelParams  # noqa: E402
+from fem_granular.containers import Mesh2D, check_triangulation  # noqa: E402
+from fem_granular.controller import BlowUp, integrate, integrate_adaptive  # noqa: E402
+from fem_granular.theory import threshold, unstable_phase  # noqa: E402
+
+L = 40.0
+MU = 0.527
+ETA = 2.78
+FIG2 = dict(gamma=1.8, omega=1.0, b=2.0, alpha=1.0, eta=ETA, mu=MU)
+MODE = (4, 0)
+MODE_AMPLITUDE = 1e-3
+T_SHORT = 2.0           # the interval timed at 513^2 when a full run does not fit
+T_SCREEN = 10.0         # the interval of the screening runs
+N1, N2, N3 = 128, 256, 512   # mesh intervals per side: 129^2, 257^2, 513^2 unknowns/field
+THR_LO, THR_HI = 1e-3, 1e-4  # thresholds at N1 and at N3
+#: fem-granular's fixed steps, cheap to dear (each divides t_end)
+OUR_DTS = {"mode": [0.25, 0.2, 0.125, 0.1, 0.08, 0.0625, 0.05, 0.04, 0.03125, 0.025, 0.02],
+           "oscillon": [1.6, 1.25, 1.0, 0.8, 0.625, 0.5, 0.4, 0.25]}
+#: py-pde adaptive Euler tolerances, loose to tight. Looser ones than listed run at the
+#: stability limit at the same cost (the quick run shows tol 1e-3..1e-5 alike for mode).
+EULER_TOLS = {"quick": {"mode": [1e-5, 1e-7, 1e-8], "oscillon": [1e-3, 1e-4]},
+              "full": {"mode": [1e-7, 1e-8, 3e-9, 1e-9], "oscillon": [1e-3, 1e-4, 1e-5]}}
+
+
+def params(task: str) -> ModelParams:
+    p = ModelParams(gamma=FIG2["gamma"], omega=FIG2["omega"], b=FIG2["b"],
+                    alpha=FIG2["alpha"], beta=FIG2["alpha"] / ETA, mu=MU)
+    if task == "mode":
+        p = ModelParams(gamma=threshold(p).gamma_c + 0.05, omega=p.omega, b=p.b,
+                        alpha=p.alpha, beta=p.beta, mu=MU)
+    return p
+
+
+T_END = {"mode": 100.0, "oscillon": 200.0}
+K_MODE = math.hypot(MODE[0] * math.pi / L, MODE[1] * math.pi / L)
+
+
+# ------------------------------------------------------------------------------ results
+
+
+@dataclass
+class Result:
+    tool: str
+    task: str
+    n: int                  # fem-granular: mesh intervals per side; py-pde: cells - 1
+    setting: str
+    t_sim: float            # simulated interval that was timed
+    wall: float
+    cpu: float
+    psi0: float = float("nan")
+    mass_err: float = float("nan")
+    steps: int = 0
+    setup: float = 0.0      # mesh + assembly (ours) / numba compilation (py-pde), excluded
+    ok: bool = True
+    note: str = ""
+    reps: int = 1
+    err: float = float("nan")
+    estimated: bool = False
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def wall_per(self) -> float:
+        return self.wall / self.t_sim
+
+    @property
+    def cpu_per(self) -> float:
+        return self.cpu / self.t_sim
+
+
+LOG: list[Result] = []
+
+
+def say(*args) -> None:
+    print(*args, flush=True)
+
+
+def record(r: Result, ref: float | None = None) -> Result:
+    if ref is not None and r.ok and not r.estimated:
+        r.err = abs(r.psi0 - ref) / ref
+    LOG.append(r)
+    err = f"{r.err:.2e}{' est.' if r.estimated else ''}" if math.isfinite(r.err) else "-"
+    say(f"    {r.tool:12s} {r.task:8s} n={r.n:<4d} {r.setting:34s} t={r.t_sim:<6g} "
+        f"cpu/t={r.cpu_per:.4g} wall/t={r.wall_per:.4g} steps={r.steps} "
+        f"|psi0|={r.psi0:.8f} err={err} mass={r.mass_err:.1e} {r.note}")
+    return r
+
+
+# ------------------------------------------------------------------------ fem-granular
+
+
+_MESHES: dict[int, Mesh2D] = {}
+
+
+def structured_mesh(n: int) -> Mesh2D:
+    """(n+1)^2 nodes on [-L/2, L/2]^2, squares cut along alternating diagonals."""
+    if n not in _MESHES:
+        x = np.linspace(-L / 2, L / 2, n + 1)
+        X, Y = np.meshgrid(x, x, indexing="ij")
+        pts = np.column_stack([X.ravel(), Y.ravel()])
+        idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
+        a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
+        even = (np.add.outer(np.arange(n), np.arange(n)) % 2 == 0)[..., None]
+        t1 = np.where(even, np.stack([a, b, c], -1), np.stack([a, b, d], -1))
+        t2 = np.where(even, np.stack([a, c, d], -1), np.stack([b, c, d], -1))
+        tri = np.concatenate([t1.reshape(-1, 3), t2.reshape(-1, 3)])
+        _MESHES[n] = check_triangulation(pts, tri, f"structured {n}x{n}")
+    return _MESHES[n]
+
+
+def our_case(task: str, n: int, dt: float, t_end: float, shift: float,
+             tol: float | None) -> dict:
+    p = params(task)
+    model = dict(FIG2, gamma=p.gamma)
+    if task == "mode":
+        initial = dict(psi="eigenmode", mode=list(MODE), amplitude=MODE_AMPLITUDE,
+                       rho="uniform")
+    else:
+        initial = dict(psi="gaussians", rho="equilibrium",
+                       bumps=[dict(x=0.0, y=0.0, amplitude=1.5, width=4.0)])
+    t = dict(scheme="sbdf2", dt=dt, t_end=t_end, shift=shift)
+    if tol is not None:
+        t["tol"] = tol
+    return {"model": model, "container": dict(shape="rectangle", lx=L, ly=L),
+            "mesh": dict(h=L / n), "initial": initial, "time": t,
+            "output": dict(folder="runs/vs_pypde_unused", save_every=t_end)}
+
+
+def run_ours(task: str, n: int, dt: float, *, shift: float = 1.0, tol: float | None = None,
+             t_end: float | None = None, t_timed: float | None = None) -> Result:
+    """One fem-granular run; with ``t_timed`` only that interval is stepped and the cost of
+    the full run is extrapolated: the first two steps (both factorizations) once, plus the
+    mean time of the later steps for all the others."""
+    t_end = T_END[task] if t_end is None else t_end
+    setting = f"SBDF2 s={shift:g} " + (f"tol={tol:g}" if tol else f"dt={dt:g}")
+    w0 = time.perf_counter()
+    mesh = structured_mesh(n)
+    sim = fg.build(our_case(task, n, dt, t_end, shift, tol), mesh=mesh)
+    setup = time.perf_counter() - w0
+    centre = int(np.argmin(np.hypot(*sim.mesh.points.T)))
+    ok, note = True, ""
+    if t_timed is not None:
+        n_timed = max(round(t_timed / dt), 4)
+        w0, c0 = time.perf_counter(), time.process_time()
+        state, _ = integrate(sim.stepper, sim.state, 2, mu=MU)
+        w1, c1 = time.perf_counter(), time.process_time()
+        state, _ = integrate(sim.stepper, state, n_timed - 2, mu=MU)
+        w2, c2 = time.perf_counter(), time.process_time()
+        per_w, per_c = (w2 - w1) / (n_timed - 2), (c2 - c1) / (n_timed - 2)
+        wall = (w1 - w0) + per_w * (sim.n_steps - 2)
+        cpu = (c1 - c0) + per_c * (sim.n_steps - 2)
+        note = (f"stepped t = 0..{t_timed:g}, cost extrapolated to t = {t_end:g}: start-up "
+                f"(2 steps, with the factorization) {c1 - c0:.1f} CPU-s, "
+                f"{per_c * 1e3:.0f} CPU-ms/step")
+        return Result("fem-granular", task, n, setting, t_end, wall, cpu, float("nan"),
+                      abs(sim.ops.integrate(state.rho) / (MU * L * L) - 1.0), sim.n_steps,
+                      setup, True, note, extra=dict(shift=shift, dt=dt, tol=tol,
+                                                    timed=t_timed))
+    w0, c0 = time.perf_counter(), time.process_time()
+    try:
+        if tol is None:
+            state, status = integrate(sim.stepper, sim.state, sim.n_steps, mu=MU)
+        else:
+            state, status = integrate_adaptive(sim.stepper, sim.state, t_end, sim.ladder, tol,
+                                               mu=MU)
+        ok = status == "completed"
+    except BlowUp as err:
+        state, ok, note = err.state, False, "blew up"
+    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+    steps = state.step if tol is None else state.control.accepted + state.control.rejected
+    if tol is not None:
+        note += f"{state.control.rejected} rejected, {sim.stepper.factorizations} LU"
+    return Result("fem-granular", task, n, setting, t_end, wall, cpu,
+                  float(abs(state.psi[centre])) if ok else float("nan"),
+                  abs(sim.ops.integrate(state.rho) / (MU * L * L) - 1.0), steps, setup, ok,
+                  note, extra=dict(shift=shift, dt=dt, tol=tol))
+
+
+# ------------------------------------------------------------------------------ py-pde
+
+
+def _import_pde():
+    import pde  # noqa: F401  (py-pde, optional: pip install -e '.[bench]')
+
+    # make_evolution_rate(state, backend) is the numba hook from py-pde 0.59 on (it replaced
+    # _make_pde_rhs_numba); an older py-pde would silently run the slow numpy path instead
+    version = tuple(int(x) for x in pde.__version__.split(".")[:2] if x.isdigit())
+    if version < (0, 59):
+        sys.exit(f"benchmarks/vs_pypde.py needs py-pde >= 0.59 (found {pde.__version__})")
+    pde.config["backend.numba.multithreading"] = "never"
+    return pde
+
+
+def make_fv_pde(pde):
+    """The py-pde model class (defined here so that importing this file needs no py-pde)."""
+
+    class TsimringAransonFV(pde.PDEBase):
+        """Tsimring-Aranson on a Cartesian grid: (u, v, rho) as a FieldCollection.
+
+        Laplacians with zero-derivative ghost cells; the drift as a divergence of face
+        fluxes rho_f (q_R - q_L)/h, rho_f the two-cell mean, zero through the walls.
+        """
+
+        explicit_time_dependence = False
+
+        def __init__(self, p: ModelParams, h: float):
+            super().__init__()
+            self.p, self.h = p, float(h)
+
+        def evolution_rate(self, state, t=0):
+            """numpy version with py-pde's own operators (used to check the kernel)."""
+            p, bc = self.p, {"derivative": 0}
+            u, v, rho = state
+            lu, lv, lr = u.laplace(bc).data, v.laplace(bc).data, rho.laplace(bc).data
+            q = u.data**2 + v.data**2
+            r = rho.data
+            fx = 0.5 * (r[1:, :] + r[:-1, :]) * (q[1:, :] - q[:-1, :])
+            fy = 0.5 * (r[:, 1:] + r[:, :-1]) * (q[:, 1:] - q[:, :-1])
+            div = np.zeros_like(r)
+            div[:-1, :] += fx
+            div[1:, :] -= fx
+            div[:, :-1] += fy
+            div[:, 1:] -= fy
+            s = q + r
+            out = state.copy()
+            out[0].data = ((p.gamma - 1) * u.data - p.omega * v.data + lu - p.b * lv
+                           - s * u.data)
+            out[1].data = (p.omega * u.data - (p.gamma + 1) * v.data + p.b * lu + lv
+                           - s * v.data)
+            out[2].data = p.alpha * div / self.h**2 + p.beta * lr
+            return out
+
+        def make_evolution_rate(self, state, backend):
+            if getattr(backend, "implementation", "") != "numba":
+                raise NotImplementedError
+            p = self.p
+            g, om, b, al, be = p.gamma, p.omega, p.b, p.alpha, p.beta
+            ih2 = 1.0 / self.h**2
+
+            def rhs(y, t=0.0):
+                u, v, r = y[0], y[1], y[2]
+                n0, n1 = u.shape
+                out = np.empty_like(y)
+                q = u * u + v * v
+                for i in range(n0):
+                    im = i - 1 if i > 0 else 0
+                    ip = i + 1 if i < n0 - 1 else n0 - 1
+                    for j in range(n1):
+                        jm = j - 1 if j > 0 else 0
+                        jp = j + 1 if j < n1 - 1 else n1 - 1
+                        uc, vc, rc, qc = u[i, j], v[i, j], r[i, j], q[i, j]
+                        lu = (u[ip, j] + u[im, j] + u[i, jp] + u[i, jm] - 4.0 * uc) * ih2
+                        lv = (v[ip, j] + v[im, j] + v[i, jp] + v[i, jm] - 4.0 * vc) * ih2
+                        lr = (r[ip, j] + r[im, j] + r[i, jp] + r[i, jm] - 4.0 * rc) * ih2
+                        # face fluxes; at a wall the mirrored neighbour makes them zero
+                        div = ((rc + r[ip, j]) * (q[ip, j] - qc)
+                               - (rc + r[im, j]) * (qc - q[im, j])
+                               + (rc + r[i, jp]) * (q[i, jp] - qc)
+                               - (rc + r[i, jm]) * (qc - q[i, jm])) * (0.5 * ih2)
+                        s = qc + rc
+                        out[0, i, j] = (g - 1.0) * uc - om * vc + lu - b * lv - s * uc
+                        out[1, i, j] = om * uc - (g + 1.0) * vc + b * lu + lv - s * vc
+                        out[2, i, j] = al * div + be * lr
+                return out
+
+            return rhs
+
+    return TsimringAransonFV
+
+
+def pypde_state(pde, task: str, m: int):
+    grid = pde.CartesianGrid([[-L / 2, L / 2], [-L / 2, L / 2]], [m, m], periodic=False)
+    x, y = grid.cell_coords[..., 0], grid.cell_coords[..., 1]
+    p = params(task)
+    if task == "mode":
+        phase = unstable_phase(K_MODE, p)
+        shape = (np.cos(MODE[0] * math.pi * (x / L + 0.5))
+                 * np.cos(MODE[1] * math.pi * (y / L + 0.5)))
+        psi = MODE_AMPLITUDE * np.exp(1j * phase) * shape
+        rho = np.full_like(x, MU)
+    else:
+        phase = unstable_phase(threshold(p).k_c, p)
+        psi = 1.5 * np.exp(1j * phase) * np.exp(-(x**2 + y**2) / 4.0**2)
+        g = np.exp(-ETA * np.abs(psi) ** 2)
+        rho = g * (MU / g.mean())
+    fields = [pde.ScalarField(grid, psi.real, label="u"), pde.ScalarField(grid, psi.imag,
+              label="v"), pde.ScalarField(grid, rho, label="rho")]
+    return pde.FieldCollection(fields), grid
+
+
+def stability_limit(kind: str, p: ModelParams, h: float) -> float:
+    """Largest dt at which every decaying linear mode of the grid stays bounded."""
+    kappa = np.linspace(0.0, 8.0 / h**2, 4001)       # discrete -Laplacian eigenvalues
+    a, c = 1.0 + MU + kappa, p.omega - p.b * kappa
+    root = np.sqrt((p.gamma**2 - c**2).astype(complex))
+    lam = np.concatenate([-a + root, -a - root, -p.beta * kappa + 0j])
+    lam = lam[lam.real < 0]
+    if kind == "rk4":
+        def amp(z):
+            return np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24)
+    else:
+        def amp(z):
+            return np.abs(1 + z)
+    scan = np.linspace(0.0, 40.0 * h**2, 4001)[1:]
+    bad = next((i for i, dt in enumerate(scan) if amp(dt * lam).max() > 1 + 1e-12), None)
+    if bad is None:
+        return float(scan[-1])
+    lo, hi = (scan[bad - 1] if bad else 0.0), scan[bad]
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if amp(mid * lam).max() <= 1 + 1e-12 else (lo, mid)
+    return float(lo)
+
+
+class PypdeRunner:
+    """One compiled py-pde stepper (solver kind + parameter) on one grid and task."""
+
+    def __init__(self, pde, task: str, n: int, kind: str, param: float, t_end: float):
+        self.pde, self.task, self.n, self.kind, self.param = pde, task, n, kind, param
+        from pde.solvers import EulerSolver, RungeKuttaSolver, ScipySolver
+
+        m = n + 1
+        self.state0, grid = pypde_state(pde, task, m)
+        self.h = L / m
+        self.eq = make_fv_pde(pde)(params(task), self.h)
+        self.dt0 = 1e-3
+        if kind == "euler-adaptive":
+            self.solver = EulerSolver(self.eq, adaptive=True, tolerance=param,
+                                      backend="numba")
+            self.setting = f"explicit euler adaptive tol={param:g}"
+        elif kind == "rk-adaptive":
+            self.solver = RungeKuttaSolver(self.eq, adaptive=True, tolerance=param,
+                                           backend="numba")
+            self.setting = f"explicit rk45 adaptive tol={param:g}"
+        elif kind == "rk-fixed":
+            dt_max = stability_limit("rk4", params(task), self.h)
+            steps = math.ceil(t_end / (param * dt_max))
+            self.dt0 = t_end / steps
+            self.solver = RungeKuttaSolver(self.eq, adaptive=False, backend="numba")
+            self.setting = f"explicit rk4 dt={self.dt0:.4g} ({param:g} dt_max)"
+        elif kind == "scipy-bdf":
+            import scipy.sparse as sp
+
+            one = sp.identity(m, format="csr")
+            tri = sp.diags_array([1.0, 1.0, 1.0], offsets=[-1, 0, 1], shape=(m, m))
+            five = (sp.kron(tri, one) + sp.kron(one, tri)) != 0
+            pattern = sp.kron(np.ones((3, 3)), five).tocsc()
+            self.solver = ScipySolver(self.eq, backend="numba", method="BDF",
+                                      jac_sparsity=pattern, rtol=param, atol=param)
+            self.setting = f"scipy BDF rtol=atol={param:g}"
+            self.dt0 = None
+        else:
+            raise ValueError(kind)
+        w0 = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            self.stepper = self.solver.make_stepper(self.state0, dt=self.dt0)
+            warm = self.state0.copy()
+            t_warm = 0.05 if kind != "rk-fixed" else 2 * self.dt0
+            self.stepper(warm, 0.0, t_warm)      # warm-up: any remaining compilation
+        self.compile = time.perf_counter() - w0
+
+    def run(self, t_end: float) -> Result:
+        s = self.state0.copy()
+        if self.dt0 is not None:
+            self.solver.info["dt"] = self.dt0
+        self.solver.info["steps"] = 0
+        w0, c0 = time.perf_counter(), time.process_time()
+        ok, note = True, ""
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                self.stepper(s, 0.0, t_end)
+        except Exception as err:          # noqa: BLE001 (py-pde raises RuntimeError & co.)
+            ok, note = False, f"failed: {type(err).__name__}: {str(err)[:60]}"
+        wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+        d = s.data
+        if ok and not np.all(np.isfinite(d)):
+            ok, note = False, "not finite (unstable)"
+        c = (self.n + 1) // 2
+        psi0 = float(math.hypot(d[0, c, c], d[1, c, c])) if ok else float("nan")
+        if ok and psi0 > 10:
+            ok, note, psi0 = False, "diverged", float("nan")
+        mass = float(d[2].sum() * self.h**2) if ok else float("nan")
+        steps = int(self.solver.info.get("steps", 0))
+        extra = {"kind": self.kind, "param": self.param}
+        if steps and self.kind != "scipy-bdf":
+            extra["mean_dt"] = t_end / steps
+            note = note or f"mean dt {t_end / steps:.3g}"
+        if self.kind == "scipy-bdf":
+            note = note or f"{steps} rhs evaluations"
+        return Result("py-pde", self.task, self.n, self.setting, t_end, wall, cpu, psi0,
+                      abs(mass / (MU * L * L) - 1.0), steps, self.compile, ok,
+                      note + f" (compile {self.compile:.0f} s)", extra=extra)
+
+
+def check_kernel(pde) -> float:
+    """Largest difference between the numba kernel and py-pde's own operators (numpy)."""
+    state, _ = pypde_state(pde, "oscillon", 65)
+    state[0].data += 0.1 * np.random.default_rng(1).standard_normal(state[0].data.shape)
+    eq = make_fv_pde(pde)(params("oscillon"), L / 65)
+    ref = eq.evolution_rate(state).data
+    rhs = eq.make_pde_rhs(state, backend="numba")
+    got = rhs(state.data.copy(), 0.0)
+    return float(np.max(np.abs(got - ref)) / np.max(np.abs(ref)))
+
+
+# ------------------------------------------------------------------------------ driver
+
+
+def median_of(results: list[Result]) -> Result:
+    best = sorted(results, key=lambda r: r.cpu)[len(results) // 2]
+    best.wall = statistics.median(r.wall for r in results)
+    best.cpu = statistics.median(r.cpu for r in results)
+    best.reps = len(results)
+    return best
+
+
+def search(candidates, ref: float, thr: float, reps: int, label: str) -> Result | None:
+    """Try (make, run) candidates cheap to dear; the first within ``thr``, repeated."""
+    for make in candidates:
+        runner, r = make()
+        record(r, ref)
+        if r.ok and r.err <= thr:
+            more = [record(runner(), ref) for _ in range(reps - 1)]
+            best = median_of([r] + more)
+            best.err = r.err
+            say(f"  -> {label}: {best.setting}, err {best.err:.2e}, cpu/t {best.cpu_per:.4g}, "
+                f"wall/t {best.wall_per:.4g} (median of {best.reps})")
+            return best
+    say(f"  -> {label}: no candidate reached {thr:g}")
+    return None
+
+
+def ours_candidate(task, n, dt, **kw):
+    def make():
+        r = run_ours(task, n, dt, **kw)
+        return (lambda: run_ours(task, n, dt, **kw)), r
+    return make
+
+
+def pypde_candidate(pde, task, n, kind, param, t_end=None):
+    t_end = T_END[task] if t_end is None else t_end
+
+    def make():
+        runner = PypdeRunner(pde, task, n, kind, param, t_end)
+        return (lambda: runner.run(t_end)), runner.run(t_end)
+    return make
+
+
+def reference(task: str, coarse: int, fine: int) -> dict:
+    """Richardson in h of fem-granular at a small dt, plus a time correction at n = 128."""
+    shift, dt = (MU, 0.25) if task == "mode" else (1.0, 0.5)
+    say(f"  reference for {task}: n = {coarse}, {fine} at dt = {dt:g}, shift = {shift:g}; "
+        f"time correction at n = 128 from dt/2, dt/4")
+    runs = {n: record(run_ours(task, n, dt, shift=shift)) for n in sorted({N1, coarse, fine})}
+    half = record(run_ours(task, N1, dt / 2, shift=shift))
+    quarter = record(run_ours(task, N1, dt / 4, shift=shift))
+    f0 = quarter.psi0 + (quarter.psi0 - half.psi0) / 3.0
+    c_time = f0 - runs[N1].psi0
+    r2 = (fine / coarse) ** 2
+    c_space = (runs[fine].psi0 - runs[coarse].psi0) / (r2 - 1.0)
+    value = runs[fine].psi0 + c_space + c_time
+    info = dict(task=task, value=value, shift=shift, dt=dt, coarse=coarse, fine=fine,
+                psi={n: r.psi0 for n, r in runs.items()}, c_space=c_space, c_time=c_time,
+                time_series_128={dt: runs[N1].psi0, dt / 2: half.psi0, dt / 4: quarter.psi0},
+                time_extrap_128=f0)
+    say(f"  reference |psi0|({task}) = {value:.9f}  (space correction {c_space:+.2e}, "
+        f"time correction {c_time:+.2e})")
+    return info
+
+
+def time_error_128(task: str, dt: float, shift: float, f0_128: float) -> float:
+    """fem-granular's time error at (dt, shift) on the n = 128 mesh (run if not in the log)."""
+    r = next((x for x in LOG if x.tool == "fem-granular" and x.task == task and x.n == N1
+              and x.extra.get("dt") == dt and x.extra.get("shift") == shift
+              and x.extra.get("tol") is None and x.t_sim == T_END[task] and x.ok), None)
+    if r is None:
+        r = record(run_ours(task, N1, dt, shift=shift))
+    return r.psi0 - f0_128
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="129^2 only, one repetition")
+    ap.add_argument("--reps", type=int, default=None, help="repetitions at 129^2 (3; quick 1)")
+    ap.add_argument("--tasks", nargs="+", default=["mode", "oscillon"],
+                    choices=["mode", "oscillon"])
+    ap.add_argument("--json", help="write every run and the summary to this file")
+    args = ap.parse_args(argv)
+    reps = args.reps or (1 if args.quick else 3)
+    pde = _import_pde()
+    import numba
+    import scipy
+    import skfem
+
+    t_start = time.perf_counter()
+    say(f"# fem-granular vs py-pde ({'quick' if args.quick else 'full'} mode)")
+    say(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"{_cpu_model()}; load average at start {os.getloadavg()[0]:.2f}")
+    say(f"python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}"
+        f", scikit-fem {skfem.__version__}, py-pde {pde.__version__}, numba {numba.__version__}"
+        "; single-threaded (OMP/BLAS/numba threads = 1, py-pde multithreading 'never')")
+    say(f"kernel check: numba rhs vs py-pde operators (numpy), relative max difference "
+        f"{check_kernel(pde):.1e}")
+    summary = []
+    for task in args.tasks:
+        p = params(task)
+        say(f"\n## task {task}: gamma = {p.gamma:.6g}, t = 0..{T_END[task]:g}")
+        ref = reference(task, *((N1, N2) if args.quick else (N2, N3)))
+        f0 = ref["time_extrap_128"]
+        # ---- 129^2
+        n, thr = N1, THR_LO
+        say(f"  n = {n} (129^2 unknowns per field), threshold {thr:g}")
+        dts = OUR_DTS[task]
+        ours = search([ours_candidate(task, n, dt) for dt in dts], ref["value"], thr, reps,
+                      "fem-granular")
+        extra_rows = []
+        if not args.quick:
+            tols = [1e-3] if task == "oscillon" else [1e-7]
+            ad = search([ours_candidate(task, n, 0.5, tol=t) for t in tols], ref["value"],
+                        thr, 1, "fem-granular adaptive")
+            if ad is not None and ours is not None and ad.cpu_per < ours.cpu_per:
+                ours = ad
+            if task == "mode":
+                row = search([ours_candidate(task, n, dt, shift=MU) for dt in
+                              (0.5, 0.25, 0.2, 0.125)], ref["value"], thr, reps,
+                             "fem-granular shift=mu (supplementary)")
+                extra_rows.append(row)
+        tols = EULER_TOLS["quick" if args.quick else "full"][task]
+        eul = search([pypde_candidate(pde, task, n, "euler-adaptive", t) for t in tols],
+                     ref["value"], thr, reps, "py-pde euler adaptive")
+        rk = search([pypde_candidate(pde, task, n, "rk-fixed", f) for f in
+                     ((0.98,) if args.quick else (0.98, 0.9, 0.75))], ref["value"], thr, reps,
+                    "py-pde rk4 fixed")
+        theirs = min((x for x in (eul, rk) if x is not None), key=lambda x: x.cpu_per,
+                     default=None)
+        if not args.quick and task == "oscillon":
+            say("  screening (t = 0..10, not searched):")
+            for kind, par in (("rk-adaptive", 1e-4), ("scipy-bdf", 1e-4)):
+                record(pypde_candidate(pde, task, n, kind, par, T_SCREEN)()[1])
+        summary.append(_row(task, n, thr, ours, theirs, extra_rows))
+        if args.quick:
+            continue
+        # ---- 257^2: py-pde RK4 for the cross-check and the spatial error at 513^2
+        say("  n = 256: py-pde RK4 (cross-check of the reference; spatial error scaling)")
+        pp = {N1: rk if rk is not None else _rk4_run(pde, task, N1, ref["value"]),
+              N2: _rk4_run(pde, task, N2, ref["value"])}
+        r2 = ((N2 + 1) / (N1 + 1)) ** 2
+        pp_extrap = pp[N2].psi0 + (pp[N2].psi0 - pp[N1].psi0) / (r2 - 1.0)
+        ref["pypde_129"], ref["pypde_257"], ref["pypde_extrap"] = (pp[N1].psi0, pp[N2].psi0,
+                                                                    pp_extrap)
+        say(f"  cross-check: py-pde extrapolated |psi0| = {pp_extrap:.9f}, reference "
+            f"{ref['value']:.9f}: relative difference {abs(pp_extrap / ref['value'] - 1):.1e}")
+        # fem-granular's time error does not depend on h: check at 257^2 with one setting
+        if ours is not None and ours.extra.get("tol") is None:
+            dt = ours.extra["dt"]
+            chk = record(run_ours(task, N2, dt), ref["value"])
+            pred = ref["psi"][N2] + ref["c_time"] + time_error_128(task, dt, 1.0, f0)
+            say(f"  additivity check at n = 256, dt = {dt:g}: measured {chk.psi0:.9f}, "
+                f"predicted {pred:.9f} (difference {abs(chk.psi0 / pred - 1):.1e} relative)")
+        # ---- 513^2
+        n, thr = N3, THR_HI
+        say(f"  n = {n} (513^2 unknowns per field), threshold {thr:g}")
+        space_512 = ref["psi"][N3] + ref["c_time"] - ref["value"]     # = -c_space
+        ours512 = _ours_512(task, thr, ref, f0, space_512)
+        extra512 = []
+        if task == "mode":
+            extra512.append(_ours_512(task, thr, ref, f0, space_512, shift=MU))
+        theirs512 = _pypde_512(pde, task, thr, ref, pp, eul)
+        summary.append(_row(task, n, thr, ours512, theirs512, extra512))
+    say(f"\nload average at end {os.getloadavg()[0]:.2f}; total wall "
+        f"{(time.perf_counter() - t_start) / 60:.1f} min")
+    _print_summary(summary)
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"runs": [asdict(r) for r in LOG], "summary": summary}, fh, indent=1,
+                      default=str)
+    return 0
+
+
+def _rk4_run(pde, task: str, n: int, ref: float) -> Result:
+    """py-pde RK4 at 0.9 of its stability limit, or 0.75 if that was not stable."""
+    for frac in (0.9, 0.75):
+        r = record(pypde_candidate(pde, task, n, "rk-fixed", frac)()[1], ref)
+        if r.ok:
+            break
+    return r
+
+
+def _ours_512(task, thr, ref, f0, space_512, shift=1.0) -> Result | None:
+    """The cheapest dt at 513^2. The error is estimated first (513^2 spatial error plus the
+    time error of the same dt on the 129^2 mesh); oscillon: the first dt whose estimate is
+    within 1.5x the threshold is run full length and measured (smaller dt if it fails);
+    mode: the first dt whose estimate passes is timed on t = 0..T_SHORT."""
+    label = "fem-granular" + ("" if shift == 1.0 else " shift=mu")
+    dts = OUR_DTS[task] if shift == 1.0 else (0.5, 0.25, 0.2, 0.125, 0.1)
+    for dt in dts:
+        est = abs(space_512 + time_error_128(task, dt, shift, f0)) / ref["value"]
+        say(f"    {label} dt={dt:g}: estimated error at 513^2 {est:.2e}")
+        if task == "oscillon" and est <= 1.5 * thr:
+            r = record(run_ours(task, N3, dt, shift=shift), ref["value"])
+            if r.ok and r.err <= thr:
+                say(f"  -> {label} 513^2: {r.setting}, measured err {r.err:.2e}")
+                return r
+        elif task == "mode" and est <= thr:
+            r = run_ours(task, N3, dt, shift=shift, t_timed=T_SHORT)
+            r.err, r.estimated = est, True
+            say(f"  -> {label} 513^2: {r.setting}, estimated err {r.err:.2e}")
+            return record(r)
+    return None
+
+
+def _pypde_512(pde, task, thr, ref, pp, eul) -> Result | None:
+    """py-pde at 513^2: short-interval timings, errors estimated from 129^2 and 257^2."""
+    space_257 = pp[N2].psi0 - ref["value"]
+    space_513 = space_257 * ((N2 + 1) / (N3 + 1)) ** 2
+    cands = []
+    rk = PypdeRunner(pde, task, N3, "rk-fixed", 0.9, T_END[task])
+    r = rk.run(T_SHORT)
+    r.err, r.estimated = abs(space_513) / ref["value"], True
+    r.note += f" timed on t = 0..{T_SHORT:g}, error = spatial (257^2 scaled by h^2)"
+    cands.append(record(r))
+    if eul is not None:
+        tol = eul.extra["param"]
+        run = PypdeRunner(pde, task, N3, "euler-adaptive", tol, T_END[task]).run(T_SHORT)
+        base = next(x for x in LOG if x.tool == "py-pde" and x.task == task and x.n == N1
+                    and x.extra.get("kind") == "rk-fixed")
+        t_err_129 = eul.psi0 - base.psi0
+        scale = run.extra["mean_dt"] / eul.extra["mean_dt"]
+        run.err = abs(space_513 + t_err_129 * scale) / ref["value"]
+        run.estimated = True
+        run.note += (f" timed on t = 0..{T_SHORT:g}; error = spatial + 129^2 time error "
+                     f"x {scale:.3f} (mean-dt ratio)")
+        cands.append(record(run))
+    ok = [c for c in cands if c.ok and c.err <= thr]
+    return min(ok, key=lambda c: c.cpu_per) if ok else None
+
+
+def _row(task, n, thr, ours, theirs, extra) -> dict:
+    def d(r):
+        if r is None:
+            return None
+        return dict(setting=r.setting, err=r.err, estimated=r.estimated, mass=r.mass_err,
+                    cpu_per=r.cpu_per, wall_per=r.wall_per, reps=r.reps, t_sim=r.t_sim,
+                    steps=r.steps, setup=r.setup, timed=r.extra.get("timed") or (
+                        r.t_sim if r.t_sim < T_END[task] else None))
+    return dict(task=task, n=n, threshold=thr, ours=d(ours), pypde=d(theirs),
+                extra=[d(x) for x in extra if x is not None])
+
+
+def _print_summary(summary: list[dict]) -> None:
+    say("\n## Summary: cheapest setting at or below the threshold, per unit simulated time")
+    head = ("| task | grid | tool | setting | err |psi(0)| | mass drift | CPU s/t | wall s/t "
+            "| runs |")
+    for row in summary:
+        say(f"\n### {row['task']}, {row['n'] + 1}^2 unknowns per field, threshold "
+            f"{row['threshold']:g}")
+        say(head)
+        say("|" + "---|" * 9)
+        for tool, r in (("fem-granular", row["ours"]), ("py-pde", row["pypde"])) + tuple(
+                ("fem-granular (s=mu)", x) for x in row["extra"]):
+            if r is None:
+                say(f"| {row['task']} | {row['n'] + 1}^2 | {tool} | none passed | | | | | |")
+                continue
+            est = " (est.)" if r["estimated"] else ""
+            timed = f", timed t=0..{r['timed']:g}" if r["timed"] else ""
+            say(f"| {row['task']} | {row['n'] + 1}^2 | {tool} | {r['setting']} | "
+                f"{r['err']:.2e}{est} | {r['mass']:.1e} | {r['cpu_per']:.4g} | "
+                f"{r['wall_per']:.4g} | {r['reps']}{timed} |")
+        if row["ours"] and row["pypde"]:
+            o, t = row["ours"], row["pypde"]
+            say(f"\nratio py-pde / fem-granular: CPU {t['cpu_per'] / o['cpu_per']:.2f}x, "
+                f"wall {t['wall_per'] / o['wall_per']:.2f}x")
+
+
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return "unknown CPU"
+
+
+if __name__ == "__main__":
+    sys.exit(main())

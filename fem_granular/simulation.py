@@ -103,7 +103,6 @@ class Simulation:
     state: State
     mass0: float
     n_steps: int
-    save_stride: int
     ladder: Ladder | None = None
 
 
@@ -121,7 +120,7 @@ def build(case: Case | dict | str | Path, mesh: Mesh2D | None = None) -> Simulat
     """
     case = as_case(case)
     n_steps = whole_steps(case, case.time.t_end, "[time] t_end")
-    save_stride = whole_steps(case, case.output.save_every, "[output] save_every")
+    whole_steps(case, case.output.save_every, "[output] save_every")   # validation only
     check_step_size(case)
     mesh = mesh if mesh is not None else build_mesh(case.container, case.mesh)
     ops = assemble(mesh.points, mesh.triangles)
@@ -130,7 +129,7 @@ def build(case: Case | dict | str | Path, mesh: Mesh2D | None = None) -> Simulat
     psi, rho = initial_fields(case, ops)
     state = State.initial(psi, rho)
     return Simulation(case, mesh, ops, pde, stepper, state, ops.integrate(rho), n_steps,
-                      save_stride, ladder(case))
+                      ladder(case))
 
 
 def ladder(case: Case) -> Ladder | None:
@@ -242,8 +241,8 @@ def run(
         return _execute(sim, sim.state, None, [], progress, catch_signals)
     out = prepare_folder(Path(folder if folder is not None else case.output.folder), overwrite)
     try:
-        check_disk_space(out, sim.n_steps // sim.save_stride + 2, sim.ops.n_nodes,
-                         len(sim.mesh.triangles))
+        n_frames = math.ceil(case.time.t_end / case.output.save_every) + 1
+        check_disk_space(out, n_frames, sim.ops.n_nodes, len(sim.mesh.triangles))
     except RunFolderError:
         shutil.rmtree(out)      # created empty a moment ago: leave nothing behind
         raise

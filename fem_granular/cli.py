@@ -1,9 +1,10 @@
 """Command line: ``fem-granular run|resume|theory|...``; each command is a thin layer
 over a documented function.
 
-Exit codes: 0 success, 2 bad input (a one-paragraph message, no traceback), 3 blow-up
-(last good state and a checkpoint kept), 130 stopped by SIGINT (Ctrl-C) and 143 by
-SIGTERM (a final frame and checkpoint written: ``fem-granular resume`` continues).
+Exit codes: 0 success, 1 a study with failed runs, 2 bad input (a one-paragraph message,
+no traceback), 3 blow-up (last good state and a checkpoint kept), 130 stopped by SIGINT
+(Ctrl-C) and 143 by SIGTERM (a final frame and checkpoint written: ``fem-granular resume``
+continues).
 """
 
 from __future__ import annotations
@@ -159,6 +160,27 @@ def _cmd_oscillon_branch(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_study(args: argparse.Namespace) -> int:
+    from .parallel import run_study
+    from .study import load_study
+
+    try:
+        result = run_study(load_study(args.study), scheduler=args.scheduler,
+                           n_workers=args.workers, resume=args.resume,
+                           progress=not args.quiet, report=not args.no_report)
+    except KeyboardInterrupt:
+        return EXIT_STOPPED["interrupted"]
+    rows = result.rows
+    print(f"{len(rows) - len(result.failed)} of {len(rows)} runs completed "
+          f"({len(result.skipped)} kept from before); table {result.table}")
+    for r in result.failed:
+        print(f"  {r['run']}: {r.get('status')}: {r.get('error', '')}", file=sys.stderr)
+    if result.summary is not None:
+        print(f"summary {result.summary}; {len(result.montages)} montages in "
+              f"{result.montages[0].parent}")
+    return 1 if result.failed else 0
+
+
 def parser() -> argparse.ArgumentParser:
     """The argument parser of ``fem-granular``."""
     p = argparse.ArgumentParser(prog="fem-granular", description=__doc__.splitlines()[0])
@@ -250,6 +272,17 @@ def parser() -> argparse.ArgumentParser:
     d.add_argument("run", help="run folder")
     d.add_argument("-o", "--output", help="image file (default RUN/images/diagnostics.png)")
     d.set_defaults(func=_cmd_plot)
+    s = sub.add_parser("study", help="run a study (containers x parameters) in parallel on "
+                       "Dask, with a results table, montages and a summary plot")
+    s.add_argument("study", help="TOML study file")
+    s.add_argument("--scheduler", help="address of a running Dask scheduler, e.g. "
+                   "tcp://HOST:8786 (default: a LocalCluster on this machine)")
+    s.add_argument("--workers", type=int, help="LocalCluster workers (default: all cores)")
+    s.add_argument("--resume", action="store_true", help="finish an interrupted study: keep "
+                   "the completed runs, run the rest")
+    s.add_argument("--no-report", action="store_true", help="skip the montages and summary")
+    s.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=_cmd_study)
     return p
 
 

@@ -1,0 +1,408 @@
+"""Running a study on Dask distributed: one task per run, results in one table.
+
+:func:`run_study` sends each :class:`~fem_granular.study.PlannedRun` of a study to a Dask
+cluster as one task, :func:`run_one`, which builds the mesh and operators on the worker,
+runs the case into its own folder, analyses the last frame and writes ``result.json``
+there. The client gathers the rows into ``results.csv`` (and ``results.parquet``) as runs
+finish, so an interrupted study keeps every finished run.
+
+Failure handling
+----------------
+- A run that raises (bad mesh, blow-up, ...) is a row with ``status = "failed"`` or
+  ``"blew-up"`` and its error; the other runs go on.
+- A worker that dies (killed, out of memory) is replaced by its nanny and the scheduler
+  gives its task to another worker; a task that kills
+  ``distributed.scheduler.allowed-failures`` + 1 workers (3 + 1 by default) is recorded as
+  failed.
+- ``resume=True`` keeps every run whose ``result.json`` says completed and runs the rest.
+  A run that was stopped half way continues from its checkpoint if it has one
+  (:func:`fem_granular.simulation.resume`), otherwise it starts again from t = 0.
+
+Runs are deterministic and single-threaded (Dask's nannies set ``OMP_NUM_THREADS=1``), so
+a run's fields do not depend on which worker ran it or how many workers there were.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import shutil
+import socket
+import sys
+import time
+import tomllib
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .analysis import analyze_run, lumped_mass, write_analysis
+from .case import load_case, parse_case
+from .checkpoint import list_checkpoints
+from .containers import load_mesh
+from .errors import InputError
+from .simulation import Run, RunBlewUp, resume, run
+from .storage import read_status, write_atomic
+from .study import PlannedRun, Study, plan
+
+__all__ = ["RESULT_COLUMNS", "StudyError", "StudyResult", "read_results", "run_one",
+           "run_study"]
+
+#: Columns of ``results.csv`` before and after the study's parameter columns.
+HEAD_COLUMNS = ("run", "container", "shape", "point")
+RESULT_COLUMNS = ("area", "n_nodes", "status", "classification", "n_oscillons", "n_positive",
+                  "n_negative", "mean_nn_distance", "max_coordination", "k_star", "k_ratio",
+                  "patterned_fraction", "max_abs_psi", "mass_drift", "t", "steps",
+                  "wall_time", "worker", "error", "folder")
+RESULT_FILE = "result.json"
+PLAN_FILE = "plan.json"
+
+
+class StudyError(InputError):
+    """A study that cannot start or resume (folder exists, plan changed, no cluster)."""
+
+
+# ------------------------------------------------------------------------ one run (worker)
+
+
+def _analysis_row(folder: Path) -> dict[str, Any]:
+    summary, rows = analyze_run(folder, "last")
+    write_analysis(folder, summary, rows)
+    osc, spec = summary["oscillons"], summary["spectrum"]
+    return {"classification": summary["classification"], "n_oscillons": osc["count"],
+            "n_positive": osc["n_positive"], "n_negative": osc["n_negative"],
+            "mean_nn_distance": osc["mean_nn_distance"],
+            "max_coordination": osc["max_coordination"], "k_star": spec["k_star"],
+            "k_ratio": spec["k_ratio"], "patterned_fraction": summary["patterned_fraction"],
+            "max_abs_psi": summary["max_abs_psi"], "mass_drift": summary["mass_drift"],
+            "n_nodes": summary["n_nodes"], "area": _area(folder)}
+
+
+def _area(folder: Path) -> float:
+    mesh = load_mesh(folder / "mesh.msh", renumber=False)
+    return float(lumped_mass(mesh.points, mesh.triangles).sum())
+
+
+def _start_or_continue(case_toml: str, run_id: str, folder: Path) -> Run | None:
+    """Run the case into ``folder``, continuing a stopped attempt where it can."""
+    if folder.is_dir() and (folder / "case.toml").is_file() and list_checkpoints(folder):
+        if read_status(folder).get("status") == "completed":
+            return None                    # finished; only the analysis was missing
+        return resume(folder)
+    if folder.exists():
+        shutil.rmtree(folder)              # the study's own unfinished attempt
+    case = parse_case(tomllib.loads(case_toml), name=run_id)
+    return run(case, folder=folder)
+
+
+def run_one(case_toml: str, run_id: str, folder: str | Path) -> dict[str, Any]:
+    """Run one case of a study into ``folder`` and return its results row (a Dask task).
+
+    Parameters
+    ----------
+    case_toml
+        The case as TOML (:attr:`~fem_granular.study.PlannedRun.case_toml`).
+    run_id
+        The run's name (:attr:`~fem_granular.study.PlannedRun.run_id`).
+    folder
+        Its run folder, on a file system the client can read too.
+
+    Returns
+    -------
+    dict
+        The :data:`RESULT_COLUMNS` that the run knows (not the study's parameters), also
+        written to ``folder/result.json``. Errors do not propagate: they are the row's
+        ``status`` (``"failed"``, ``"blew-up"``) and ``error``.
+    """
+    folder = Path(folder)
+    existing = folder / RESULT_FILE
+    if existing.is_file():
+        row = json.loads(existing.read_text())
+        if row.get("status") == "completed":
+            return row
+        existing.unlink()
+    t0 = time.perf_counter()
+    row: dict[str, Any] = {"worker": socket.gethostname() + f":{os.getpid()}",
+                           "folder": str(folder)}
+    try:
+        result = _start_or_continue(case_toml, run_id, folder)
+        if result is not None:
+            row.update(status=result.status, t=result.state.t, steps=result.state.step)
+        else:
+            row.update(status="completed", t=load_case(folder / "case.toml").time.t_end)
+        row.update(_analysis_row(folder))
+    except RunBlewUp as err:
+        row.update(status="blew-up", error=str(err), t=err.run.state.t,
+                   steps=err.run.state.step)
+    except Exception as err:  # a study records every failure and goes on
+        row.update(status="failed", error=f"{type(err).__name__}: {err}")
+        if folder.is_dir():
+            write_atomic(folder / "error.txt", traceback.format_exc())
+    row["wall_time"] = time.perf_counter() - t0
+    if folder.is_dir():
+        write_atomic(existing, json.dumps(row, indent=1) + "\n")
+    return row
+
+
+# ------------------------------------------------------------------------ the study (client)
+
+
+@dataclass
+class StudyResult:
+    """What :func:`run_study` did.
+
+    Attributes
+    ----------
+    study
+        The study.
+    rows
+        One dict per run, in plan order, with the columns of :func:`columns`.
+    skipped
+        Runs already completed before this call (``resume=True``), not run again.
+    table
+        ``results.csv``; ``parquet`` the Parquet copy (None without pyarrow).
+    montages, summary
+        Images written by :mod:`fem_granular.study_report` (empty/None when ``report``
+        was off or nothing completed).
+    """
+
+    study: Study
+    rows: list[dict[str, Any]]
+    skipped: list[str] = field(default_factory=list)
+    table: Path | None = None
+    parquet: Path | None = None
+    montages: list[Path] = field(default_factory=list)
+    summary: Path | None = None
+    dashboard: str | None = None
+
+    @property
+    def failed(self) -> list[dict[str, Any]]:
+        """The rows of runs that did not complete."""
+        return [r for r in self.rows if r.get("status") != "completed"]
+
+
+def columns(study: Study) -> list[str]:
+    """The header of ``results.csv``: the run, the study's parameters, the results."""
+    params = []
+    for point in study.points:
+        for section, keys in point.items():
+            params += [f"{section}.{k}" for k in keys if f"{section}.{k}" not in params]
+    return [*HEAD_COLUMNS, *params, *RESULT_COLUMNS]
+
+
+def _row(planned: PlannedRun, shape: str, result: dict[str, Any]) -> dict[str, Any]:
+    return {"run": planned.run_id, "container": planned.container, "shape": shape,
+            "point": planned.point, **planned.params, **result}
+
+
+def _write_table(study: Study, rows: list[dict[str, Any]]) -> tuple[Path, Path | None]:
+    header = columns(study)
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=header, extrasaction="ignore", lineterminator="\n")
+    writer.writeheader()
+    writer.writerows({k: "" if r.get(k) is None else r.get(k) for k in header} for r in rows)
+    table = study.folder / "results.csv"
+    write_atomic(table, buf.getvalue())
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        return table, None
+    data = {k: [None if r.get(k) in (None, "") else r.get(k) for r in rows] for k in header}
+    # a column of mixed numbers and text (an odd parameter) is stored as text
+    arrays = {}
+    for k, values in data.items():
+        try:
+            arrays[k] = pa.array(values)
+        except (pa.ArrowInvalid, pa.ArrowTypeError):
+            arrays[k] = pa.array([None if v is None else str(v) for v in values])
+    parquet = study.folder / "results.parquet"
+    tmp = parquet.with_name(parquet.name + ".tmp")
+    pq.write_table(pa.table(arrays), tmp)
+    os.replace(tmp, parquet)
+    return table, parquet
+
+
+def read_results(folder: str | Path) -> list[dict[str, str]]:
+    """The rows of a study folder's ``results.csv`` (values as text)."""
+    path = Path(folder) / "results.csv"
+    if not path.is_file():
+        raise StudyError(f"{folder}: no results.csv; not a study folder, or no run finished.")
+    with path.open(newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _prepare(study: Study, runs: list[PlannedRun], resume_study: bool) -> None:
+    plan_path = study.folder / PLAN_FILE
+    wanted = {r.run_id: r.fingerprint for r in runs}
+    if plan_path.is_file():
+        if not resume_study:
+            raise StudyError(f"{study.folder}: a study was already run here; pass --resume "
+                             "(resume=True) to finish it, or set [study] folder to a new path.")
+        before = json.loads(plan_path.read_text())
+        changed = sorted(k for k in wanted.keys() | before.keys()
+                         if wanted.get(k) != before.get(k))
+        if changed:
+            raise StudyError(f"{study.folder}: refusing to resume: the study file changed "
+                             f"since it started ({len(changed)} runs differ, e.g. "
+                             f"{', '.join(changed[:3])}). Restore it, or use a new folder.")
+        return
+    if study.folder.exists() and any(study.folder.iterdir()):
+        raise StudyError(f"{study.folder}: the folder exists and is not empty; set [study] "
+                         "folder to a new path.")
+    (study.folder / "runs").mkdir(parents=True, exist_ok=True)
+    write_atomic(plan_path, json.dumps(wanted, indent=1) + "\n")
+    if study.source:
+        write_atomic(study.folder / "study.toml", Path(study.source).read_text())
+
+
+def _completed(planned: PlannedRun) -> dict[str, Any] | None:
+    path = planned.folder / RESULT_FILE
+    if not path.is_file():
+        return None
+    row = json.loads(path.read_text())
+    return row if row.get("status") == "completed" else None
+
+
+def _stderr(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+def _connect(scheduler: str | None, n_workers: int | None, log: Callable[[str], None]):
+    """A Dask client: on ``scheduler``'s cluster, or on a new LocalCluster."""
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        try:
+            return Client(scheduler, timeout="10s"), None
+        except (OSError, TimeoutError) as err:
+            raise StudyError(f"cannot reach the Dask scheduler at {scheduler} ({err}); start "
+                             "it with `dask scheduler` and its workers with `dask worker "
+                             f"{scheduler}`.") from None
+    n = n_workers if n_workers is not None else os.cpu_count() or 1
+    log(f"starting a LocalCluster with {n} single-threaded workers")
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                           dashboard_address=":0")
+    return Client(cluster), cluster
+
+
+def run_study(study: Study, *, scheduler: str | None = None, client: Any = None,
+              n_workers: int | None = None, resume: bool = False, progress: bool = False,
+              report: bool = True, log: Callable[[str], None] = _stderr) -> StudyResult:
+    """Run every run of a study on Dask, one task per run, and tabulate the results.
+
+    Parameters
+    ----------
+    study
+        A :class:`~fem_granular.study.Study` (:func:`~fem_granular.study.load_study`).
+    scheduler
+        Address of a running Dask scheduler (``tcp://host:8786``); its workers need
+        fem-granular installed and the study folder on a shared file system. Default: a
+        new LocalCluster of ``n_workers`` single-threaded worker processes.
+    client
+        An existing ``distributed.Client`` to use instead (a notebook's).
+    n_workers
+        Workers of the LocalCluster; default the machine's cores.
+    resume
+        Continue the study in ``study.folder``: completed runs are kept, the others run.
+        Without it an existing study folder is an error.
+    progress
+        A progress bar counting runs.
+    report
+        Draw the montages and the summary plot at the end
+        (:func:`fem_granular.study_report.report`).
+    log
+        Where the dashboard link and notes go (default standard error).
+
+    Returns
+    -------
+    StudyResult
+
+    Raises
+    ------
+    StudyError
+        The study folder is taken, the plan changed since, or no cluster is reachable.
+    KeyboardInterrupt
+        After cancelling the runs in flight; ``results.csv`` holds the finished ones and
+        ``resume=True`` continues.
+    """
+    runs = plan(study)
+    _prepare(study, runs, resume)
+    shapes = {c.label: c.spec.shape for c in study.containers}
+    results: dict[str, dict[str, Any]] = {}
+    skipped = []
+    for planned in runs:
+        done = _completed(planned) if resume else None
+        if done is not None:
+            results[planned.run_id] = _row(planned, shapes[planned.container], done)
+            skipped.append(planned.run_id)
+    todo = [r for r in runs if r.run_id not in results]
+    if skipped:
+        log(f"resuming: {len(skipped)} of {len(runs)} runs already completed, "
+            f"{len(todo)} to run")
+
+    def ordered() -> list[dict[str, Any]]:
+        return [results[r.run_id] for r in runs if r.run_id in results]
+
+    dashboard = None
+    if todo:
+        dashboard = _run_tasks(study, todo, shapes, results, ordered, scheduler, client,
+                               n_workers, progress, log)
+    table, parquet = _write_table(study, ordered())
+    out = StudyResult(study, ordered(), skipped, table, parquet, dashboard=dashboard)
+    if report:
+        from .study_report import report as draw
+
+        out.montages, out.summary = draw(study, out.rows)
+    return out
+
+
+def _run_tasks(study: Study, todo: list[PlannedRun], shapes: dict[str, str],
+               results: dict[str, dict[str, Any]], ordered: Callable[[], list[dict]],
+               scheduler: str | None, client: Any, n_workers: int | None, progress: bool,
+               log: Callable[[str], None]) -> str | None:
+    from distributed import as_completed
+    from tqdm import tqdm
+
+    own_client, cluster = (client, None) if client is not None else \
+        _connect(scheduler, n_workers, log)
+    dashboard = getattr(own_client, "dashboard_link", None)
+    if dashboard:
+        log(f"Dask dashboard: {dashboard}")
+    by_key = {}
+    futures = []
+    for planned in todo:
+        fut = own_client.submit(run_one, planned.case_toml, planned.run_id,
+                                str(planned.folder), key=f"fem-granular-{planned.run_id}-"
+                                f"{planned.fingerprint[:12]}-{time.time_ns()}", pure=False)
+        by_key[fut.key] = planned
+        futures.append(fut)
+    bar = tqdm(total=len(todo), unit="run", desc=study.name, disable=not progress,
+               file=sys.stderr)
+    try:
+        for fut in as_completed(futures):
+            planned = by_key[fut.key]
+            try:
+                result = fut.result()
+            except Exception as err:   # the task killed its workers (KilledWorker), ...
+                result = {"status": "failed", "error": f"{type(err).__name__}: {err}",
+                          "folder": str(planned.folder)}
+            results[planned.run_id] = _row(planned, shapes[planned.container], result)
+            _write_table(study, ordered())
+            bar.update()
+            bar.set_postfix_str(f"{planned.run_id}: {result.get('status')}")
+    except KeyboardInterrupt:
+        own_client.cancel(futures)
+        log(f"interrupted: {len(results)} runs recorded in {study.folder / 'results.csv'}; "
+            "continue with --resume")
+        raise
+    finally:
+        bar.close()
+        if client is None:
+            own_client.close()
+        if cluster is not None:
+            cluster.close()
+    return dashboard

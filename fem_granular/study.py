@@ -1,0 +1,421 @@
+"""Study files: one base case, several containers and a set of parameter points.
+
+A study is the question "how does the container's shape change the pattern?" asked as a
+grid of runs, one per (container, parameter point). This module reads and validates the
+study file and expands it into a plan of fully validated cases; :mod:`fem_granular.parallel`
+runs the plan on Dask and :mod:`fem_granular.study_report` draws it.
+
+A study file (TOML)::
+
+    [study]
+    base = "../fig4d_lattice.toml"   # a case file, relative to this file; or a [base] table
+    folder = "runs/studies/shapes"   # default runs/studies/<file stem>
+    scale = "area"                   # "area" (default), "size" or "none"
+    area = 3600.0                    # target area; default the base container's
+    field = "re_psi"                 # the field the montages show
+
+    [[container]]                    # proportions only, when scaled
+    label = "disk"                   # optional; default the shape (numbered if repeated)
+    shape = "disk"
+    radius = 1.0
+
+    [grid]                           # every combination of these (a Cartesian product)
+    model.gamma = [1.84, 1.86]
+    mesh.h = [0.7, 1.0]
+
+or, instead of ``[grid]``, a list of points, ``[[point]]`` with ``model.gamma = 1.84`` and
+so on. Without either the study has one point, the base case itself.
+
+Scaling. With ``scale = "area"`` every container is scaled about the origin by
+:math:`s = \\sqrt{A/A_0}` so that its area is :math:`A`; with ``scale = "size"`` by
+:math:`s = D/D_0`, where :math:`D_0` is the container's longest extent (the longer side
+of its bounding box: the diameter of a disk); ``"none"`` keeps the containers as given.
+Only the container is scaled: the mesh size ``h``, the model and the positions of the
+initial seeds keep their values, because they are physical lengths. A ``file`` container
+(a user's ``.msh`` or ``.geo``) is always used at its own size, whatever ``scale`` says;
+its measured area is in the results table.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import math
+import re
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .case import Case, case_to_toml, load_case, parse_case, with_overrides
+from .containers import ContainerSpec, parse_container
+from .errors import CaseError
+
+__all__ = ["PlannedRun", "Study", "StudyContainer", "extent", "load_study", "parse_study",
+           "plan", "safe_label", "scale_container"]
+
+SCALES = ("area", "size", "none")
+FIELDS = ("re_psi", "im_psi", "abs_psi", "rho")
+#: Sections a parameter point may change; the container and the output belong to the study.
+POINT_SECTIONS = ("model", "mesh", "initial", "time")
+_STUDY_KEYS = ("base", "folder", "scale", "area", "size", "field")
+_TOP_KEYS = ("study", "base", "container", "grid", "point")
+# The lengths of each shape that scale with the container (all of them but a file's path).
+_LENGTHS = ("radius", "lx", "ly", "rx", "ry", "r_inner", "r_outer")
+
+
+@dataclass(frozen=True)
+class StudyContainer:
+    """One container of a study: its label (used in folder names and plots) and shape."""
+
+    label: str
+    spec: ContainerSpec
+
+
+@dataclass(frozen=True)
+class Study:
+    """A validated study file.
+
+    Attributes
+    ----------
+    name
+        The file's stem.
+    base
+        The base case; every run is this case with its container and a point's keys
+        changed.
+    containers
+        The containers, as scaled for the study.
+    points
+        Parameter points: each maps a section to the keys it changes, e.g.
+        ``{"model": {"gamma": 1.84}}``; ``({},)`` for the base case alone.
+    folder
+        The study folder; run ``k`` goes to ``folder / runs / <run id>``.
+    scale, target
+        How the containers were scaled (:data:`SCALES`) and to what area or size.
+    field
+        The field of the montages.
+    source
+        The study file, if any.
+    """
+
+    name: str
+    base: Case
+    containers: tuple[StudyContainer, ...]
+    points: tuple[dict[str, dict[str, Any]], ...]
+    folder: Path
+    scale: str = "area"
+    target: float | None = None
+    field: str = "re_psi"
+    source: str | None = None
+
+
+@dataclass(frozen=True)
+class PlannedRun:
+    """One run of a study: a validated case and where it goes.
+
+    Attributes
+    ----------
+    run_id
+        ``<container label>__<point label>``, unique in the study and safe as a folder name.
+    container
+        The container's label.
+    point
+        The point's label, such as ``"model.gamma=1.84,mesh.h=0.7"`` (``"base"`` for none).
+    params
+        The point's values by dotted key (``{"model.gamma": 1.84}``).
+    case_toml
+        The case, as TOML (it is what a worker receives: workers build their own mesh).
+    folder
+        The run folder (absolute).
+    """
+
+    run_id: str
+    container: str
+    point: str
+    params: dict[str, Any]
+    case_toml: str
+    folder: Path
+
+    @property
+    def fingerprint(self) -> str:
+        """sha256 of the case: a resumed study reruns a run whose case changed."""
+        return hashlib.sha256(self.case_toml.encode()).hexdigest()
+
+
+# ------------------------------------------------------------------------------ scaling
+
+
+def extent(spec: ContainerSpec) -> float | None:
+    """Longest side of the container's bounding box (None for a ``file`` container)."""
+    match spec.shape:
+        case "disk":
+            return 2.0 * spec.radius
+        case "rectangle":
+            return max(spec.lx, spec.ly)
+        case "ellipse":
+            return 2.0 * max(spec.rx, spec.ry)
+        case "annulus":
+            return 2.0 * spec.r_outer
+        case "stadium":
+            return spec.lx + 2.0 * spec.radius
+        case "polygon":
+            return float(np.ptp(np.asarray(spec.vertices), axis=0).max())
+    return None
+
+
+def scale_container(spec: ContainerSpec, factor: float) -> ContainerSpec:
+    r"""The container scaled by ``factor`` about the origin (lengths times ``factor``).
+
+    Areas scale as ``factor**2``. A ``file`` container is returned unchanged.
+    """
+    if spec.shape == "file":
+        return spec
+    changes: dict[str, Any] = {k: getattr(spec, k) * factor for k in _LENGTHS
+                               if getattr(spec, k) is not None}
+    if spec.vertices is not None:
+        changes["vertices"] = tuple((x * factor, y * factor) for x, y in spec.vertices)
+    return dataclasses.replace(spec, **changes)
+
+
+def _scaled(spec: ContainerSpec, scale: str, target: float) -> ContainerSpec:
+    if scale == "area":
+        return scale_container(spec, math.sqrt(target / spec.area()))
+    if scale == "size":
+        return scale_container(spec, target / extent(spec))
+    return spec
+
+
+# ------------------------------------------------------------------------------ parsing
+
+
+def _fail(where: str, message: str) -> CaseError:
+    return CaseError(f"{where}{message}")
+
+
+def safe_label(text: str) -> str:
+    """``text`` made safe as part of a folder name."""
+    return re.sub(r"[^A-Za-z0-9._=+-]+", "-", text).strip("-") or "run"
+
+
+def _number(where: str, field: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) \
+            or value <= 0:
+        raise _fail(where, f"{field} must be a positive number, got {value!r}.")
+    return float(value)
+
+
+def _base_case(data: dict, study: dict, where: str, base_dir: Path,
+               first_container: dict) -> Case:
+    inline, path = data.get("base"), study.get("base")
+    if inline is not None and not isinstance(inline, dict):
+        raise _fail(where, f"[base] must be a table of case sections, got {inline!r}.")
+    if path is None and inline is None:
+        raise _fail(where, "a study needs a base case: [study] base = \"case.toml\" (relative "
+                           "to the study file) or a [base] table with the case's sections.")
+    if path is not None:
+        if not isinstance(path, str):
+            raise _fail(where, f"[study] base must be the path of a case file, got {path!r}.")
+        base = load_case(base_dir / path)
+        return with_overrides(base, **inline) if inline else base
+    tables = {"container": first_container, **inline}
+    try:
+        return parse_case(tables, name="base", base_dir=base_dir)
+    except CaseError as err:
+        raise _fail(where, f"[base]: {err}") from None
+
+
+def _containers(data: dict, where: str, base_dir: Path) -> list[StudyContainer]:
+    raw = data.get("container")
+    if not isinstance(raw, list) or not raw or not all(isinstance(c, dict) for c in raw):
+        raise _fail(where, "a study needs at least one [[container]] table, e.g. "
+                           "[[container]] shape = \"disk\" radius = 1.0.")
+    out, seen = [], {}
+    for k, table in enumerate(raw, start=1):
+        table = dict(table)
+        label = table.pop("label", None)
+        try:
+            spec = parse_container(table, base_dir)
+        except CaseError as err:
+            raise _fail(where, f"[[container]] #{k}: {err}") from None
+        if label is not None and not (isinstance(label, str) and label.strip()):
+            raise _fail(where, f"[[container]] #{k}: label must be a non-empty string, got "
+                               f"{label!r}.")
+        name = safe_label(label if label is not None else spec.shape)
+        if label is None and name in seen:
+            seen[name] += 1
+            name = f"{name}-{seen[name]}"
+        elif name in {c.label for c in out}:
+            raise _fail(where, f"[[container]] #{k}: label {name!r} is used twice; labels "
+                               "name the run folders and must be unique.")
+        seen.setdefault(name, 1)
+        out.append(StudyContainer(name, spec))
+    return out
+
+
+def _flat(table: Any, where: str, what: str) -> dict[str, Any]:
+    """``{"model": {"gamma": v}}`` -> ``{"model.gamma": v}``, with the sections checked."""
+    if not isinstance(table, dict):
+        raise _fail(where, f"{what} must be a table of section.key = value entries, got "
+                           f"{table!r}.")
+    out = {}
+    for section, keys in table.items():
+        if section not in POINT_SECTIONS:
+            raise _fail(where, f"{what}: {section!r} is not a section a study may vary; the "
+                               f"sections are {', '.join(POINT_SECTIONS)} (the containers "
+                               "come from [[container]], the folders from [study]).")
+        if not isinstance(keys, dict) or not keys:
+            raise _fail(where, f"{what}: write {section}.KEY = ..., e.g. {section}.gamma; "
+                               f"got {section} = {keys!r}.")
+        for key, value in keys.items():
+            out[f"{section}.{key}"] = value
+    return out
+
+
+def _points(data: dict, where: str) -> list[dict[str, Any]]:
+    grid, points = data.get("grid"), data.get("point")
+    if grid is not None and points is not None:
+        raise _fail(where, "give either [grid] (every combination) or [[point]] (a list), "
+                           "not both.")
+    if grid is not None:
+        flat = _flat(grid, where, "[grid]")
+        for key, values in flat.items():
+            if not isinstance(values, list) or not values:
+                raise _fail(where, f"[grid] {key} must be a non-empty list of values, e.g. "
+                                   f"{key} = [1.8, 1.85]; got {values!r}.")
+        keys = list(flat)
+        return [dict(zip(keys, combo, strict=True))
+                for combo in itertools.product(*(flat[k] for k in keys))]
+    if points is not None:
+        if not isinstance(points, list) or not points:
+            raise _fail(where, "[[point]] must be a list of tables, e.g. [[point]] "
+                               "model.gamma = 1.84.")
+        return [_flat(p, where, f"[[point]] #{k}") for k, p in enumerate(points, start=1)]
+    return [{}]
+
+
+def _nested(params: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    out: dict[str, dict[str, Any]] = {}
+    for dotted, value in params.items():
+        section, key = dotted.split(".", 1)
+        out.setdefault(section, {})[key] = value
+    return out
+
+
+def _point_label(params: dict[str, Any]) -> str:
+    return ",".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
+                    for k, v in params.items()) or "base"
+
+
+def parse_study(data: dict, name: str = "study", base_dir: Path | None = None,
+                source: str | None = None) -> Study:
+    """Validate a parsed study file into a :class:`Study` (module docstring).
+
+    Every run is validated too (:func:`plan`), so that a bad value in the grid is reported
+    now, with its container and point, and not by a worker later.
+
+    Raises
+    ------
+    CaseError
+        The first problem found, naming the field and what is allowed.
+    """
+    where = f"{source}: " if source else ""
+    base_dir = Path(base_dir) if base_dir is not None else Path.cwd()
+    if not isinstance(data, dict):
+        raise _fail(where, f"a study file is a table of sections, got {data!r}.")
+    for key in data:
+        if key not in _TOP_KEYS:
+            raise _fail(where, f"unknown section [{key}]; a study file has [study], [base], "
+                               "[[container]], and [grid] or [[point]].")
+    study = data.get("study", {})
+    if not isinstance(study, dict):
+        raise _fail(where, f"[study] must be a table, got {study!r}.")
+    for key in study:
+        if key not in _STUDY_KEYS:
+            raise _fail(where, f"unknown key [study] {key}; the keys are "
+                               f"{', '.join(_STUDY_KEYS)}.")
+    scale = study.get("scale", "area")
+    if scale not in SCALES:
+        raise _fail(where, f"[study] scale = {scale!r}; allowed values are "
+                           f"{', '.join(repr(s) for s in SCALES)}.")
+    field = study.get("field", "re_psi")
+    if field not in FIELDS:
+        raise _fail(where, f"[study] field = {field!r}; allowed values are "
+                           f"{', '.join(repr(f) for f in FIELDS)}.")
+    for key, mode in (("area", "area"), ("size", "size")):
+        if key in study and scale != mode:
+            raise _fail(where, f"[study] {key} is used only with scale = {mode!r} (scale is "
+                               f"{scale!r}).")
+    containers = _containers(data, where, base_dir)
+    base = _base_case(data, study, where, base_dir, containers[0].spec.to_table())
+    target = None
+    if scale == "area":
+        target = (_number(where, "[study] area", study["area"]) if "area" in study
+                  else base.container.area())
+    elif scale == "size":
+        target = (_number(where, "[study] size", study["size"]) if "size" in study
+                  else extent(base.container))
+    if scale != "none" and target is None:
+        raise _fail(where, f"[study] {scale} is needed: the base container is a file, whose "
+                           f"{scale} is not known before meshing.")
+    if target is not None:
+        containers = [StudyContainer(c.label, _scaled(c.spec, scale, target))
+                      for c in containers]
+    folder = study.get("folder", f"runs/studies/{name}")
+    if not isinstance(folder, str) or not folder.strip():
+        raise _fail(where, f"[study] folder must be a path, got {folder!r}.")
+    folder_path = Path(folder)
+    if not folder_path.is_absolute():
+        folder_path = Path.cwd() / folder_path
+    result = Study(name=name, base=base, containers=tuple(containers),
+                   points=tuple(_nested(p) for p in _points(data, where)),
+                   folder=folder_path, scale=scale, target=target, field=field, source=source)
+    plan(result)
+    return result
+
+
+def load_study(path: str | Path) -> Study:
+    """Read and validate a study file; relative paths in it are relative to the file.
+
+    The study folder (``[study] folder``) is relative to the current directory, like a
+    case's ``[output] folder``.
+    """
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise CaseError(f"{path}: study file not found.") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise CaseError(f"{path}: cannot read the study file ({err}).") from None
+    except tomllib.TOMLDecodeError as err:
+        raise CaseError(f"{path}: not valid TOML: {err}.") from None
+    return parse_study(data, name=path.stem, base_dir=path.absolute().parent, source=str(path))
+
+
+def plan(study: Study) -> list[PlannedRun]:
+    """Every run of the study, container-major, each with a validated case.
+
+    Raises
+    ------
+    CaseError
+        A combination that is not a valid case (the message names the run).
+    """
+    runs = []
+    for container in study.containers:
+        for point in study.points:
+            params = {f"{s}.{k}": v for s, keys in point.items() for k, v in keys.items()}
+            label = _point_label(params)
+            run_id = safe_label(f"{container.label}__{label}")
+            folder = study.folder / "runs" / run_id
+            try:
+                case = with_overrides(study.base, container=container.spec.to_table(),
+                                      output={"folder": str(folder)}, **point)
+            except CaseError as err:
+                raise CaseError(f"study {study.name!r}, container {container.label!r}, point "
+                                f"{label}: {err}") from None
+            case = dataclasses.replace(case, name=run_id)
+            runs.append(PlannedRun(run_id, container.label, label, params,
+                                   case_to_toml(case), folder))
+    return runs

@@ -297,3 +297,7 @@ def main(argv: list[str] | None = None) -> int:
     except RunBlewUp as err:
         print(f"fem-granular: {err}", file=sys.stderr)
         return EXIT_BLOWUP
+
+
+if __name__ == "__main__":
+    sys.exit(main())

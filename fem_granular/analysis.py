@@ -62,13 +62,17 @@ __all__ = [
     "GridSampler",
     "Oscillon",
     "Spectrum",
+    "active_fraction",
     "analyze_frame",
     "analyze_run",
+    "anisotropy",
     "classify",
     "dominant_directions",
     "find_oscillons",
     "lumped_mass",
     "patterned_fraction",
+    "principal_axes",
+    "refine_peak",
     "structure_factor",
     "write_analysis",
 ]
@@ -111,14 +115,22 @@ RING_SHARE = 0.25
 ANGLE_TOL_DEG = 15.0
 #: Bins of the angular histogram written out, over [0, 180) degrees.
 HISTOGRAM_BINS = 36
+#: Radius of the quadratic fit that refines an oscillon's position, in units of the
+#: reference wavelength (2.0 at Fig. 2, well inside the core's half-width 5.4, where |psi|
+#: is close to a paraboloid), and at least this many median edge lengths (enough nodes for
+#: six coefficients).
+FIT_RADIUS = 0.1
+FIT_EDGES = 2.5
 
 #: The values of ``classification`` (:func:`classify`).
 CLASSES = ("flat", "uniform", "localized", "rolls", "squares", "hexagons", "disordered")
 
 #: Columns of ``analysis.csv``, one row per analysed frame.
 ROW_KEYS = ("frame", "t", "classification", "max_abs_psi", "psi_variation", "n_oscillons",
-            "n_positive", "n_negative", "mean_nn_distance", "max_coordination", "k_star",
-            "k_ratio", "ring_share", "n_directions", "top_share", "patterned_fraction",
+            "n_positive", "n_negative", "mean_nn_distance", "max_coordination",
+            "mean_coordination", "k_star",
+            "k_ratio", "ring_share", "n_directions", "top_share", "anisotropy",
+            "envelope_anisotropy", "patterned_fraction", "active_fraction",
             "peak_fraction", "mass", "mass_drift")
 
 
@@ -328,6 +340,99 @@ def find_oscillons(points: np.ndarray, edges: np.ndarray, psi: np.ndarray, level
             for c, p, s, d, n in zip(cand, xy, polarity, nn, coord, strict=True)]
 
 
+def _nodes_of(tree: cKDTree | None, found: list[Oscillon]) -> list[int]:
+    """The node index of each oscillon (its position is a node)."""
+    if tree is None or not found:
+        return []
+    _, idx = tree.query([(o.x, o.y) for o in found])
+    return [int(i) for i in np.atleast_1d(idx)]
+
+
+def refine_peak(points: np.ndarray, values: np.ndarray, node: int, radius: float, *,
+                tree: cKDTree | None = None) -> tuple[float, float]:
+    r"""Sub-mesh position of a maximum: the vertex of a least-squares paraboloid.
+
+    ``values`` at the nodes within ``radius`` of ``node`` are fitted with
+    :math:`c_0 + c_1 x + c_2 y + c_3 x^2 + c_4 xy + c_5 y^2` (coordinates relative to the
+    node); the vertex is returned when the fitted Hessian is negative definite and the vertex
+    lies within ``radius``, else the node itself. A node is within a mesh size of the true
+    maximum; the vertex of a smooth peak is much closer (``tests/test_analysis.py``), which
+    is what tracking the distance of a bound pair needs.
+
+    Parameters
+    ----------
+    points
+        (N, 2) node coordinates.
+    values
+        (N,) nodal values (e.g. :math:`|\psi|`).
+    node
+        Index of the nodal maximum.
+    radius
+        Fit radius.
+    tree
+        A ``cKDTree`` of ``points``, to reuse (built if None).
+
+    Returns
+    -------
+    (x, y)
+    """
+    x0, y0 = points[node]
+    tree = tree if tree is not None else cKDTree(points)
+    near = tree.query_ball_point((x0, y0), radius) if radius > 0 else []
+    if len(near) < 6:
+        return float(x0), float(y0)
+    dx, dy = points[near, 0] - x0, points[near, 1] - y0
+    V = np.column_stack([np.ones_like(dx), dx, dy, dx * dx, dx * dy, dy * dy])
+    c, *_ = np.linalg.lstsq(V, values[near], rcond=None)
+    H = np.array([[2 * c[3], c[4]], [c[4], 2 * c[5]]])
+    if not np.all(np.linalg.eigvalsh(H) < 0):
+        return float(x0), float(y0)
+    off = np.linalg.solve(H, -c[1:3])
+    if math.hypot(*off) > radius:
+        return float(x0), float(y0)
+    return float(x0 + off[0]), float(y0 + off[1])
+
+
+def principal_axes(xy: np.ndarray, weights: np.ndarray | None = None
+                   ) -> tuple[float, float, float] | None:
+    """Principal axes of a (weighted) set of points: its standard deviations along them.
+
+    Parameters
+    ----------
+    xy
+        (n, 2) positions.
+    weights
+        (n,) nonnegative weights (equal if None).
+
+    Returns
+    -------
+    (major, minor, angle_deg) or None
+        Square roots of the eigenvalues of the weighted covariance, largest first, and the
+        major axis's angle from the x axis in [0, 180). None for fewer than two points or
+        zero total weight.
+    """
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    w = np.ones(len(xy)) if weights is None else np.asarray(weights, dtype=float)
+    if len(xy) < 2 or w.sum() <= 0:
+        return None
+    c = (w @ xy) / w.sum()
+    d = xy - c
+    C = (d * w[:, None]).T @ d / w.sum()
+    lam, vec = np.linalg.eigh(C)
+    angle = math.degrees(math.atan2(vec[1, 1], vec[0, 1])) % 180.0
+    return (float(math.sqrt(max(lam[1], 0.0))), float(math.sqrt(max(lam[0], 0.0))), angle)
+
+
+def anisotropy(axes: tuple[float, float, float] | None) -> float | None:
+    """Ratio major/minor of :func:`principal_axes`: 1 isotropic, large for a chain.
+
+    None when the axes are undefined or the minor one vanishes (collinear points).
+    """
+    if axes is None or axes[1] <= 1e-9 * max(axes[0], 1e-300):
+        return None
+    return axes[0] / axes[1]
+
+
 # ----------------------------------------------------------------------------- spectra
 
 
@@ -493,6 +598,29 @@ def dominant_directions(spec: Spectrum, extent: tuple[float, float]) -> Directio
 # ----------------------------------------------------------------------------- envelope
 
 
+def _local_mean_square(sampler: GridSampler, psi: np.ndarray, width: float) -> np.ndarray:
+    """The local mean of |psi|^2 at the nodes (see :func:`patterned_fraction`)."""
+    chi = sampler.inside.astype(float)
+    q = sampler.sample(np.abs(psi) ** 2)
+    s = width / sampler.dx
+    num = ndimage.gaussian_filter(chi * q, s, mode="constant")
+    den = ndimage.gaussian_filter(chi, s, mode="constant")
+    return sampler.at_nodes(num / np.maximum(den, 1e-300))
+
+
+def active_fraction(sampler: GridSampler, psi: np.ndarray, width: float) -> float:
+    r"""Area fraction where the local r.m.s. of :math:`\psi` exceeds :data:`FLAT_MAX`.
+
+    The same local mean :math:`E` as :func:`patterned_fraction`, against an absolute level:
+    :math:`\sqrt{E} > 0.1`, outside the linear regime of the flat state. Unlike the
+    relative rule it does not depend on the strongest spot, so a pattern that fills the
+    container around one brighter structure still counts in full; the tails of an oscillon
+    (first lobe 0.064 at Fig. 2) stay below it.
+    """
+    E = _local_mean_square(sampler, psi, width)
+    return min(1.0, float(sampler.mass @ (E > FLAT_MAX**2) / sampler.mass.sum()))
+
+
 def patterned_fraction(sampler: GridSampler, psi: np.ndarray, width: float) -> float:
     r"""Area fraction where the local mean of :math:`|\psi|^2` exceeds half its maximum.
 
@@ -502,12 +630,7 @@ def patterned_fraction(sampler: GridSampler, psi: np.ndarray, width: float) -> f
     interpolated back to the nodes; the area is integrated with the lumped mass,
     :math:`\sum_i m_i [E_i > \tfrac12 \max E] / \sum_i m_i`.
     """
-    chi = sampler.inside.astype(float)
-    q = sampler.sample(np.abs(psi) ** 2)
-    s = width / sampler.dx
-    num = ndimage.gaussian_filter(chi * q, s, mode="constant")
-    den = ndimage.gaussian_filter(chi, s, mode="constant")
-    E = sampler.at_nodes(num / np.maximum(den, 1e-300))
+    E = _local_mean_square(sampler, psi, width)
     if E.max() <= 0:
         return 0.0
     return min(1.0, float(sampler.mass @ (E > 0.5 * E.max()) / sampler.mass.sum()))
@@ -608,6 +731,19 @@ def analyze_frame(points: np.ndarray, triangles: np.ndarray, psi: np.ndarray,
     patterned = patterned_fraction(s, psi, ENVELOPE_WIDTH * lam)
     peak = min(1.0, float(s.mass @ (a > 0.5 * psi_max) / s.mass.sum())) if psi_max > 0 else 0.0
     nn = [o.nn_distance for o in found if o.nn_distance is not None]
+    edge = float(np.median(np.linalg.norm(s.points[s.edges[:, 1]] - s.points[s.edges[:, 0]],
+                                          axis=1)))
+    fit_radius = max(FIT_RADIUS * lam, FIT_EDGES * edge)
+    tree = cKDTree(s.points) if found else None
+    items = []
+    for o, i in zip(found, _nodes_of(tree, found), strict=True):
+        xf, yf = refine_peak(s.points, a, i, fit_radius, tree=tree)
+        items.append({**o.__dict__, "x_fit": xf, "y_fit": yf})
+    # two points always lie on a line: the ratio of axes needs three
+    axes = (principal_axes(np.array([[o["x_fit"], o["y_fit"]] for o in items]))
+            if len(items) >= 3 else None)
+    env_axes = principal_axes(s.points, s.mass * a**2)
+    active = active_fraction(s, psi, ENVELOPE_WIDTH * lam)
     return {
         "container": container.describe(),
         "n_nodes": int(len(s.points)),
@@ -616,6 +752,7 @@ def analyze_frame(points: np.ndarray, triangles: np.ndarray, psi: np.ndarray,
         "psi_variation": variation,
         "mass": float(s.mass @ rho),
         "patterned_fraction": patterned,
+        "active_fraction": active,
         "peak_fraction": peak,
         "k_c": k_c,
         "unstable_phase": phase,
@@ -628,8 +765,14 @@ def analyze_frame(points: np.ndarray, triangles: np.ndarray, psi: np.ndarray,
             "mean_nn_distance": float(np.mean(nn)) if nn else None,
             "min_nn_distance": float(np.min(nn)) if nn else None,
             "max_coordination": max((o.coordination for o in found), default=0),
-            "items": [o.__dict__.copy() for o in found],
+            "mean_coordination": (float(np.mean([o.coordination for o in found]))
+                                  if len(found) > 1 else None),
+            "items": items,
+            "axes": list(axes) if axes is not None else None,
+            "anisotropy": anisotropy(axes),
         },
+        "envelope_axes": list(env_axes) if env_axes is not None else None,
+        "envelope_anisotropy": anisotropy(env_axes),
         "spectrum": {
             "k_star": spec.k_star,
             "k_ratio": spec.k_star / k_c if spec.k_star is not None and k_c > 0 else None,
@@ -662,12 +805,16 @@ def _row(result: dict) -> dict:
         "n_negative": osc["n_negative"],
         "mean_nn_distance": osc["mean_nn_distance"],
         "max_coordination": osc["max_coordination"],
+        "mean_coordination": osc["mean_coordination"],
         "k_star": spec["k_star"],
         "k_ratio": spec["k_ratio"],
         "ring_share": dirs["ring_share"],
         "n_directions": dirs["n_dominant"],
         "top_share": dirs["shares"][0] if dirs["shares"] else None,
+        "anisotropy": osc["anisotropy"],
+        "envelope_anisotropy": result["envelope_anisotropy"],
         "patterned_fraction": result["patterned_fraction"],
+        "active_fraction": result["active_fraction"],
         "peak_fraction": result["peak_fraction"],
         "mass": result["mass"],
     }

@@ -289,6 +289,78 @@ def test_areas_of_a_gaussian_bump(square):
     assert r["classification"] == "localized"
 
 
+# ----------------------------------------------------------------------------- shape
+
+
+def test_refined_position_of_a_bump_off_the_nodes(square):
+    """A Gaussian of width w = 4 centred between nodes: the node is up to h = 0.5 off, the
+    paraboloid's vertex much closer. The fit over a disk of radius rho about a node delta
+    off the centre is biased by the quartic term, of relative size (rho/w)^2 on the offset:
+    with rho = max(0.1 lambda_c, 2.5 h) = 2.04, below 0.5 x 0.26 = 0.13; 0.15 allows it."""
+    x0, y0 = 3.31, -2.73
+    r = square.analyze(square.bump(x0, y0, np.exp(1j * unstable_phase(threshold(FIG2).k_c,
+                                                                      FIG2)), 4.0), FIG2)
+    (o,) = r["oscillons"]["items"]
+    assert math.hypot(o["x_fit"] - x0, o["y_fit"] - y0) <= 0.15
+    assert math.hypot(o["x"] - x0, o["y"] - y0) <= square.h
+    assert r["oscillons"]["anisotropy"] is None  # one point: no axes
+    assert r["envelope_anisotropy"] == pytest.approx(1.0, abs=0.01)  # isotropic bump
+
+
+def test_principal_axes_of_a_rectangular_cluster(square):
+    """Six alternating bumps on a 3 x 2 grid of spacing 12, rotated by 30 degrees: the
+    positions have variances 96 and 36 along the grid (population variances of {-12, 0, 12}
+    and {-6, 6}), so the axes are sqrt(96) and 6, their ratio 1.633, the major one at 30
+    degrees. Each refined position is within 0.15 (test above), which moves a standard
+    deviation by at most 0.15 (a 2 % and 2.5 % change): 4 % on the ratio, 1.5 degrees."""
+    a = math.radians(30.0)
+    phi = unstable_phase(threshold(FIG2).k_c, FIG2)
+    psi = np.zeros(len(square.x), dtype=complex)
+    for i, gx in enumerate((-12.0, 0.0, 12.0)):
+        for j, gy in enumerate((-6.0, 6.0)):
+            x0, y0 = gx * math.cos(a) - gy * math.sin(a), gx * math.sin(a) + gy * math.cos(a)
+            psi += square.bump(x0, y0, (-1) ** (i + j) * np.exp(1j * phi), 4.0)
+    osc = square.analyze(psi, FIG2)["oscillons"]
+    assert osc["count"] == 6
+    major, minor, angle = osc["axes"]
+    assert major == pytest.approx(math.sqrt(96.0), abs=0.15)
+    assert minor == pytest.approx(6.0, abs=0.15)
+    assert osc["anisotropy"] == pytest.approx(math.sqrt(96.0) / 6.0, rel=0.04)
+    assert A._angle_between(angle, 30.0) <= 1.5
+    # corners have 2 neighbours within 1.3 x 12 (the diagonal 16.97 is beyond 15.6), the
+    # middle ones 3
+    assert osc["mean_coordination"] == pytest.approx((4 * 2 + 2 * 3) / 6)
+
+
+def test_envelope_axes_of_an_elongated_bump(square):
+    """psi = exp(-x'^2/(2 s_x^2) - y'^2/(2 s_y^2)) along axes turned by 20 degrees: |psi|^2
+    is a Gaussian of standard deviations s_x/sqrt(2), s_y/sqrt(2) (8 and 4 give 5.66 and
+    2.83, ratio 2). The square's walls are 5 standard deviations out (weight lost < 1e-6);
+    the lumped-mass quadrature errs by O((h/s)^2 / 12) ~ 0.3 %: 1 % on axes and ratio."""
+    t = math.radians(20.0)
+    xr = math.cos(t) * square.x + math.sin(t) * square.y
+    yr = -math.sin(t) * square.x + math.cos(t) * square.y
+    r = square.analyze(np.exp(-xr**2 / (2 * 8.0**2) - yr**2 / (2 * 4.0**2)), FIG2)
+    major, minor, angle = r["envelope_axes"]
+    assert major == pytest.approx(8 / math.sqrt(2), rel=0.01)
+    assert minor == pytest.approx(4 / math.sqrt(2), rel=0.01)
+    assert r["envelope_anisotropy"] == pytest.approx(2.0, rel=0.01)
+    assert A._angle_between(angle, 20.0) <= 0.5
+
+
+def test_active_fraction_of_a_half_plane(square):
+    """|psi| = 0.3 for x < 0, 0 beyond. The local mean of |psi|^2 is 0.09 Phi(-x/sigma)
+    (sigma = lambda_c/3 = 6.81; the walls at y = +-30 cancel in the normalised filter, and
+    the one at x = 30 is 3.2 sigma from the edge found), so it exceeds 0.1^2 for
+    x < sigma Phi^-1(8/9) = 1.2206 sigma, an area fraction (30 + 8.31)/60 = 0.639. The step
+    is smeared over one element by the P1 interpolation: 2h/L = 0.017 allows it."""
+    sigma = 2 * math.pi / threshold(FIG2).k_c / 3
+    psi = np.where(square.x < 0, 0.3, 0.0).astype(complex)
+    r = square.analyze(psi, FIG2)
+    assert r["active_fraction"] == pytest.approx((30 + 1.2206 * sigma) / 60, abs=2 * square.h / L)
+    assert r["patterned_fraction"] < r["active_fraction"]  # half of max E is 0.045 > 0.01
+
+
 # ----------------------------------------------------------------------------- a real run
 
 

@@ -18,8 +18,9 @@ Failure handling
   A run that was stopped half way continues from its checkpoint if it has one
   (:func:`fem_granular.simulation.resume`), otherwise it starts again from t = 0.
 
-Runs are deterministic and single-threaded (Dask's nannies set ``OMP_NUM_THREADS=1``), so
-a run's fields do not depend on which worker ran it or how many workers there were.
+Runs are deterministic and single-threaded (Dask's nannies set ``OMP_NUM_THREADS=1``, and
+the LocalCluster ``FEM_GRANULAR_THREADS=1``), so a run's fields do not depend on which
+worker ran it or how many workers there were.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ from .checkpoint import list_checkpoints
 from .containers import load_mesh
 from .errors import InputError
 from .simulation import Run, RunBlewUp, resume, run
+from .stepper import THREADS_ENV
 from .storage import read_status, write_atomic
 from .study import PlannedRun, Study, plan
 
@@ -284,8 +286,9 @@ def _connect(scheduler: str | None, n_workers: int | None, log: Callable[[str], 
                              f"{scheduler}`.") from None
     n = n_workers if n_workers is not None else os.cpu_count() or 1
     log(f"starting a LocalCluster with {n} single-threaded workers")
+    # one solver thread per run: the workers already fill the cores
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=":0")
+                           dashboard_address=":0", env={THREADS_ENV: "1"})
     return Client(cluster), cluster
 
 

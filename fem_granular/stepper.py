@@ -26,13 +26,18 @@ run to round-off. A second factorization would double the peak memory. The matri
 factorized once (SuperLU, ``MMD_AT_PLUS_A`` ordering, which pays off only on a node
 numbering with a small bandwidth: meshes are reverse-Cuthill-McKee renumbered when loaded).
 A time step is then two triangular solves and a handful of sparse products: no assembly,
-no factorization.
+no factorization. The ψ and ρ systems are independent within a step, and SuperLU releases
+the GIL, so with :func:`solver_threads` = 2 the ρ factorization and solve run on a second
+thread beside the ψ ones (``benchmarks/scaling.py`` measures what that buys).
 
 Mass: with :math:`\mathbf 1^T K = 0` and :math:`\mathbf 1^T F_\rho = 0` every step keeps
 :math:`\sum_i m_i\rho_i` fixed up to the round-off of the solve.
 """
 
 from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import scipy.sparse as sp
@@ -46,6 +51,22 @@ SCHEME_ORDER = {"sbdf1": 1, "sbdf2": 2}
 CACHE = 6
 #: Iterations of the preconditioned start-up solve (it contracts by 1/2 or faster).
 STARTUP_ITERATIONS = 80
+
+
+#: Environment variable: threads for the two solves (1 or 2; default 2 on a multi-core machine).
+THREADS_ENV = "FEM_GRANULAR_THREADS"
+
+
+def solver_threads() -> int:
+    """Threads a stepper uses for its ψ and ρ solves: ``$FEM_GRANULAR_THREADS``, else 2 if
+    the machine has more than one core, else 1. A study sets 1 on its workers, which
+    already fill the cores."""
+    value = os.environ.get(THREADS_ENV)
+    if value is None:
+        return 2 if (os.cpu_count() or 1) > 1 else 1
+    if value not in ("1", "2"):
+        raise ValueError(f"${THREADS_ENV} must be 1 or 2, not {value!r}")
+    return int(value)
 
 
 def coefficients(order: int, omega: float = 1.0) -> tuple[float, float, float, float, float]:
@@ -86,16 +107,23 @@ class IMEXStepper:
         self._L_rho = pde.linear_rho()
         self._lu: dict[tuple[float, float], tuple] = {}
         self.factorizations = 0
+        self._pool = ThreadPoolExecutor(1) if solver_threads() > 1 else None
+
+    def _both(self, f_psi, args_psi: tuple, f_rho, args_rho: tuple) -> tuple:
+        """``f_psi(*args_psi), f_rho(*args_rho)``, the second on the helper thread if any."""
+        if self._pool is None:
+            return f_psi(*args_psi), f_rho(*args_rho)
+        pending = self._pool.submit(f_rho, *args_rho)
+        return f_psi(*args_psi), pending.result()
 
     def _factors(self, c0: float, dt: float) -> tuple:
         key = (c0, dt)
         if key not in self._lu:
             if len(self._lu) >= CACHE:
                 self._lu.pop(next(iter(self._lu)))      # the oldest
-            self._lu[key] = (
-                factorize(sp.diags(c0 * self.pde.m2) - dt * self._L_psi),
-                factorize(sp.diags(c0 * self.pde.ops.m) - dt * self._L_rho),
-            )
+            self._lu[key] = self._both(
+                factorize, (sp.diags(c0 * self.pde.m2) - dt * self._L_psi,),
+                factorize, (sp.diags(c0 * self.pde.ops.m) - dt * self._L_rho,))
             self.factorizations += 1
         else:
             self._lu[key] = self._lu.pop(key)           # most recently used last
@@ -124,11 +152,12 @@ class IMEXStepper:
             rhs_rho += pde.ops.m * (a1 * p.rho) + h * (b1 * p.F_rho)
         if order < self.order:       # the SBDF1 start of SBDF2: reuse the SBDF2 factors
             lu_psi, lu_rho = self._factors(coefficients(self.order)[0], h)
-            U = _refine(sp.diags(c0 * pde.m2) - h * self._L_psi, lu_psi, rhs_psi)
-            rho = _refine(sp.diags(c0 * pde.ops.m) - h * self._L_rho, lu_rho, rhs_rho)
+            U, rho = self._both(
+                _refine, (sp.diags(c0 * pde.m2) - h * self._L_psi, lu_psi, rhs_psi),
+                _refine, (sp.diags(c0 * pde.ops.m) - h * self._L_rho, lu_rho, rhs_rho))
         else:
             lu_psi, lu_rho = self._factors(c0, h)
-            U, rho = lu_psi.solve(rhs_psi), lu_rho.solve(rhs_rho)
+            U, rho = self._both(lu_psi.solve, (rhs_psi,), lu_rho.solve, (rhs_rho,))
         return State(
             t=(state.step + 1) * h if dt is None else state.t + h,
             step=state.step + 1,

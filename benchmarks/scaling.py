@@ -54,12 +54,10 @@ solve with the stepper's SuperLU objects on right-hand sides built as the step b
 state); as a difference of medians it is noisy, and can even come out negative on a busy
 machine.
 
-The first step of a real run is different: SBDF2 starts with one SBDF1 step, whose matrix
-is factorized on that step (``prepare`` only factorizes the SBDF2 one) while the SBDF2
-factors are held, and released only after it (``fem_granular.controller.integrate``). For
-N <= ``--startup-max`` that real first step is timed at the end ("start-up step") and the
-peak memory it causes is reported separately ("peak RSS, run"); for bigger meshes it is
-skipped because it costs another factorization of time and memory.
+The first step of a real run is different: SBDF2 starts with one SBDF1 step, solved by
+iterative refinement on the SBDF2 factors (no second factorization; see
+``fem_granular.stepper``). For N <= ``--startup-max`` that real first step is timed at the
+end ("start-up step") and the peak memory after it is reported ("peak RSS, run").
 
 Memory: ``ru_maxrss`` of the subprocess, after the measured steps ("peak RSS") and after the
 start-up step. The subprocess runs under an address-space limit (``--mem-limit``, default
@@ -280,11 +278,10 @@ def measure_one(target: float, steps: int, warmup: int, startup_max: float,
 
     record["stage"] = "startup"
     if n <= startup_max:
-        log("    start-up step (SBDF1, factorizes its own matrix) ...")
+        log("    start-up step (SBDF1, refined on the SBDF2 factors) ...")
         start = time.perf_counter()
         stepper.step(state0)
         record["startup_step"] = time.perf_counter() - start
-        stepper.release_startup()
         record["peak_rss_run_mb"] = peak_rss_mb()
         log(f"    start-up step: {record['startup_step']:.3f} s "
             f"(peak RSS {record['peak_rss_run_mb']:.0f} MiB)")
@@ -352,6 +349,9 @@ def machine_info() -> dict:
     info["thread_env"] = {k: os.environ[k] for k in
                           ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
                           if k in os.environ}
+    from fem_granular.stepper import solver_threads
+
+    info["solver_threads"] = solver_threads()
     try:
         from threadpoolctl import threadpool_info
     except ImportError:
@@ -375,6 +375,8 @@ def print_machine(info: dict) -> None:
     print(f"software: Python {info['python']}, numpy {info['numpy']}, scipy {info['scipy']}, "
           f"scikit-fem {info['skfem']}, gmsh {info['gmsh']}, meshio {info['meshio']}")
     print(f"platform: {info['platform']}")
+    print(f"solver  : {info['solver_threads']} thread(s) for the psi and rho solves "
+          "($FEM_GRANULAR_THREADS)")
     if info["thread_env"]:
         print("threads : " + ", ".join(f"{k}={v}" for k, v in info["thread_env"].items()))
     if info["threadpools"] is None:
@@ -548,7 +550,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--warmup", type=int, default=3,
                         help="untimed steps before them (default: 3)")
     parser.add_argument("--startup-max", type=float, default=3e5, metavar="N",
-                        help="time the real SBDF1 start-up step (one more factorization) only "
+                        help="time the real SBDF1 start-up step (iterative refinement) only "
                         "up to this many nodes (default: 3e5)")
     parser.add_argument("--mem-limit", type=float, default=None, metavar="GiB",
                         help="address-space cap of each subprocess (default: 90%% of the "

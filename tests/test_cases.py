@@ -1,5 +1,15 @@
-"""Every shipped case file is valid, builds, and takes its first steps cleanly."""
+"""Every shipped case file is valid, builds, and takes its first steps cleanly.
 
+Cases with more than :data:`NODE_LIMIT` nodes (the large boxes of the bound-state claims,
+up to 94k nodes; building one takes 10-20 s on the shared machine) are
+built at a coarser h that gives about that many nodes (but at most lambda_c / 12) in the
+default suite, which checks
+the same file, container, seed and step code; at their own h they are built in the slow
+suite (``-m slow``: about 90 s for all of them).
+"""
+
+import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
@@ -8,8 +18,35 @@ import pytest
 from fem_granular.case import load_case
 from fem_granular.controller import check_step, integrate, integrate_adaptive
 from fem_granular.simulation import build
+from fem_granular.theory import threshold
 
 CASES = sorted((Path(__file__).resolve().parents[1] / "cases").glob("*.toml"))
+#: Above this estimated node count a case is built coarser in the default suite.
+NODE_LIMIT = 10_000
+#: ... but never coarser than this fraction of the critical wavelength 2 pi / k_c (1.7 at
+#: Fig. 2, where the oscillon core's half-width is 5.4; the worm's 0.74 is its own h: at
+#: h = 1.07 its narrow seed drives rho negative within the first steps).
+COARSEST = 1 / 12
+
+
+def _nodes(case) -> float:
+    """Nodes of a uniform triangulation of the container: 2 A / (sqrt(3) h^2)."""
+    return 2 * case.container.area() / (math.sqrt(3) * case.mesh.h**2)
+
+
+def _large(path: Path) -> bool:
+    return _nodes(load_case(path)) > NODE_LIMIT
+
+
+def _build_and_step(case) -> None:
+    sim = build(case)
+    if sim.ladder is None:
+        state, status = integrate(sim.stepper, sim.state, 3, mu=case.model.mu)
+    else:   # adaptive cases: up to the first base step, from dt_min on
+        state, status = integrate_adaptive(sim.stepper, sim.state, case.time.dt, sim.ladder,
+                                           case.time.tol, mu=case.model.mu)
+    assert status == "completed" and check_step(state, case.model.mu) is None
+    assert np.abs(state.psi).max() > 0        # every case starts from a nonzero seed
 
 
 def test_cases_are_shipped():
@@ -20,11 +57,16 @@ def test_cases_are_shipped():
 def test_case_builds_and_steps(path):
     case = load_case(path)
     assert "Tsimring" in path.read_text() or "noise" in path.stem   # the paper reference
-    sim = build(case)
-    if sim.ladder is None:
-        state, status = integrate(sim.stepper, sim.state, 3, mu=case.model.mu)
-    else:   # adaptive cases: up to the first base step, from dt_min on
-        state, status = integrate_adaptive(sim.stepper, sim.state, case.time.dt, sim.ladder,
-                                           case.time.tol, mu=case.model.mu)
-    assert status == "completed" and check_step(state, case.model.mu) is None
-    assert np.abs(state.psi).max() > 0        # every case starts from a nonzero seed
+    k_c = threshold(case.model).k_c
+    h = min(case.mesh.h * math.sqrt(_nodes(case) / NODE_LIMIT),
+            COARSEST * 2 * math.pi / k_c if k_c > 0 else math.inf)
+    if h > case.mesh.h:
+        case = dataclasses.replace(case, mesh=dataclasses.replace(case.mesh, h=h))
+    _build_and_step(case)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", [p for p in CASES if _large(p)],
+                         ids=[p.stem for p in CASES if _large(p)])
+def test_large_case_builds_and_steps_at_its_own_h(path):
+    _build_and_step(load_case(path))

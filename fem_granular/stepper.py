@@ -43,6 +43,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
+from .errors import InputError
 from .pde import TsimringAranson
 from .state import Level, State
 
@@ -65,7 +66,7 @@ def solver_threads() -> int:
     if value is None:
         return 2 if (os.cpu_count() or 1) > 1 else 1
     if value not in ("1", "2"):
-        raise ValueError(f"${THREADS_ENV} must be 1 or 2, not {value!r}")
+        raise InputError(f"${THREADS_ENV} must be 1 or 2, not {value!r}")
     return int(value)
 
 

@@ -1,11 +1,13 @@
 """The SBDF1 start of SBDF2 reuses the SBDF2 factors: one factorization per run."""
 
 import numpy as np
+import pytest
 import scipy.sparse as sp
 from conftest import make_case
 
+from fem_granular.errors import InputError
 from fem_granular.simulation import build
-from fem_granular.stepper import factorize
+from fem_granular.stepper import THREADS_ENV, factorize, solver_threads
 
 
 def test_startup_step_equals_a_direct_sbdf1_solve_with_one_factorization():
@@ -25,3 +27,31 @@ def test_startup_step_equals_a_direct_sbdf1_solve_with_one_factorization():
     assert st.factorizations == 1
     st.step(new)                      # the SBDF2 steps use the same factors
     assert st.factorizations == 1
+
+
+@pytest.mark.parametrize("threads", ["1", "2"])
+def test_the_second_solver_thread_changes_no_bit(monkeypatch, threads):
+    """The rho solve on a helper thread is the same arithmetic: the fields agree exactly."""
+    case = make_case({"shape": "disk", "radius": 10.0}, 0.8, dt=0.5, t_end=1.0,
+                     initial={"psi": "noise", "amplitude": 0.3, "seed": 2})
+
+    def ten_steps():
+        sim = build(case)
+        s = sim.state
+        for _ in range(10):
+            s = sim.stepper.step(s)
+        return sim.stepper, s
+
+    monkeypatch.setenv(THREADS_ENV, "1")
+    _, serial = ten_steps()
+    monkeypatch.setenv(THREADS_ENV, threads)
+    stepper, other = ten_steps()
+    assert (stepper._pool is None) == (threads == "1")
+    np.testing.assert_array_equal(other.U, serial.U)
+    np.testing.assert_array_equal(other.rho, serial.rho)
+
+
+def test_a_bad_thread_setting_is_an_input_error(monkeypatch):
+    monkeypatch.setenv(THREADS_ENV, "4")
+    with pytest.raises(InputError, match="FEM_GRANULAR_THREADS must be 1 or 2"):
+        solver_threads()

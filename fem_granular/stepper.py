@@ -44,6 +44,7 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from .errors import InputError
+from .ordering import nested_dissection
 from .pde import TsimringAranson
 from .state import Level, State
 
@@ -77,9 +78,27 @@ def coefficients(order: int, omega: float = 1.0) -> tuple[float, float, float, f
     return (1 + 2 * omega) / (1 + omega), 1 + omega, -omega**2 / (1 + omega), 1 + omega, -omega
 
 
-def factorize(A: sp.spmatrix):
-    """Sparse LU of ``A`` with the ordering measured fastest on RCM-numbered meshes."""
-    return splu(sp.csc_matrix(A), permc_spec="MMD_AT_PLUS_A")
+def factorize(A: sp.spmatrix, perm: np.ndarray | None = None):
+    """Sparse LU of ``A``: in the order ``perm`` if given, else SuperLU's ``MMD_AT_PLUS_A``
+    (the best of its own orderings on RCM-numbered meshes)."""
+    if perm is None:
+        return splu(sp.csc_matrix(A), permc_spec="MMD_AT_PLUS_A")
+    return PermutedLU(A, perm)
+
+
+class PermutedLU:
+    """LU of :math:`P A P^T` for a given order, with ``solve`` in the original numbering."""
+
+    def __init__(self, A: sp.spmatrix, perm: np.ndarray) -> None:
+        self.perm = perm
+        A = sp.csr_matrix(A)
+        self.lu = splu(sp.csc_matrix(A[perm][:, perm]), permc_spec="NATURAL")
+        self.nnz = self.lu.nnz
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        x = np.empty_like(b)
+        x[self.perm] = self.lu.solve(b[self.perm])
+        return x
 
 
 class IMEXStepper:
@@ -108,6 +127,10 @@ class IMEXStepper:
         self._L_rho = pde.linear_rho()
         self._lu: dict[tuple[float, float], tuple] = {}
         self.factorizations = 0
+        ops = pde.ops
+        self._perm = nested_dissection(ops.points, ops.K)
+        # the psi unknowns are node pairs: keep each pair together, in the node order
+        self._perm2 = np.column_stack([2 * self._perm, 2 * self._perm + 1]).ravel()
         self._pool = ThreadPoolExecutor(1) if solver_threads() > 1 else None
 
     def _both(self, f_psi, args_psi: tuple, f_rho, args_rho: tuple) -> tuple:
@@ -123,8 +146,8 @@ class IMEXStepper:
             if len(self._lu) >= CACHE:
                 self._lu.pop(next(iter(self._lu)))      # the oldest
             self._lu[key] = self._both(
-                factorize, (sp.diags(c0 * self.pde.m2) - dt * self._L_psi,),
-                factorize, (sp.diags(c0 * self.pde.ops.m) - dt * self._L_rho,))
+                factorize, (sp.diags(c0 * self.pde.m2) - dt * self._L_psi, self._perm2),
+                factorize, (sp.diags(c0 * self.pde.ops.m) - dt * self._L_rho, self._perm))
             self.factorizations += 1
         else:
             self._lu[key] = self._lu.pop(key)           # most recently used last

@@ -1,0 +1,87 @@
+"""A fill-reducing node order for the sparse LU: geometric nested dissection.
+
+The implicit matrices of a step have the sparsity of the mesh graph (the ψ one in 2 x 2
+blocks). Recursive bisection orders the nodes so that a sparse LU fills in less than
+SuperLU's own minimum-degree ordering:
+
+1. Split the nodes of a part at the median of their longer bounding-box axis.
+2. Take as separator the endpoints, on one side, of the mesh edges that cross the split,
+   choosing the smaller of the two sides.
+3. Order the two halves recursively, then the separator. Stop at parts of :data:`LEAF`
+   nodes or fewer.
+
+Eliminating the halves before the separator keeps their fill apart. For a 2D mesh the
+separators have O(sqrt N) nodes, and the factors have O(N log N) entries. Measured on the
+Fig. 2 disk with the 2N x 2N ψ matrix, against ``MMD_AT_PLUS_A``:
+
+- at 47,889 nodes, 16.3 M against 19.5 M entries, and the factorization 1.8x faster;
+- at 147,000 nodes, 58.5 M against 73.8 M entries, the factorization 1.5x faster and a
+  solve 15 % faster.
+
+benchmarks/scaling.py has the full figures.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+__all__ = ["LEAF", "nested_dissection"]
+
+#: Parts this small are not split further (their internal order hardly matters).
+LEAF = 64
+
+
+def nested_dissection(points: np.ndarray, adjacency: sp.spmatrix, leaf: int = LEAF
+                      ) -> np.ndarray:
+    """Nested-dissection order of the nodes (module docstring).
+
+    Parameters
+    ----------
+    points
+        Node coordinates, (N, 2).
+    adjacency
+        Any N x N matrix with the mesh's sparsity (the stiffness matrix will do).
+    leaf
+        Parts of at most this many nodes are kept in their given order.
+
+    Returns
+    -------
+    numpy.ndarray
+        A permutation ``perm`` of ``range(N)``: node ``perm[k]`` is eliminated k-th.
+    """
+    n = len(points)
+    upper = sp.triu(sp.coo_matrix(adjacency), k=1)
+    edges = np.column_stack([upper.row, upper.col]).astype(np.int64)
+    left = np.zeros(n, dtype=bool)        # scratch, valid for the part being split
+    cut = np.zeros(n, dtype=bool)
+    parts: list[np.ndarray] = []
+
+    def split(idx: np.ndarray, e: np.ndarray) -> None:
+        if len(idx) <= leaf:
+            parts.append(idx)
+            return
+        p = points[idx]
+        axis = int(np.argmax(np.ptp(p, axis=0)))
+        # by rank, not by value: equal coordinates cannot leave one side empty
+        ranked = idx[np.argsort(p[:, axis], kind="stable")]
+        half = len(idx) // 2
+        left[ranked[:half]], left[ranked[half:]] = True, False
+        crossing = e[left[e[:, 0]] != left[e[:, 1]]]
+        on_left = left[crossing[:, 0]]
+        lefts = np.unique(np.where(on_left, crossing[:, 0], crossing[:, 1]))
+        rights = np.unique(np.where(on_left, crossing[:, 1], crossing[:, 0]))
+        sep = lefts if len(lefts) <= len(rights) else rights
+        cut[sep] = True
+        inner_l = idx[left[idx] & ~cut[idx]]
+        inner_r = idx[~left[idx] & ~cut[idx]]
+        keep = ~(cut[e[:, 0]] | cut[e[:, 1]])
+        e_l = e[keep & left[e[:, 0]] & left[e[:, 1]]]
+        e_r = e[keep & ~left[e[:, 0]] & ~left[e[:, 1]]]
+        cut[sep] = False
+        split(inner_l, e_l)
+        split(inner_r, e_r)
+        parts.append(sep)
+
+    split(np.arange(n), edges)
+    return np.concatenate(parts) if parts else np.arange(0)

@@ -73,6 +73,7 @@ __all__ = [
     "patterned_fraction",
     "principal_axes",
     "refine_peak",
+    "stripe_coherence",
     "structure_factor",
     "write_analysis",
 ]
@@ -121,6 +122,8 @@ HISTOGRAM_BINS = 36
 #: six coefficients).
 FIT_RADIUS = 0.1
 FIT_EDGES = 2.5
+#: Width of the structure tensor's window in reference wavelengths (see stripe_coherence).
+COHERENCE_WIDTH = 0.5
 
 #: The values of ``classification`` (:func:`classify`).
 CLASSES = ("flat", "uniform", "localized", "rolls", "squares", "hexagons", "disordered")
@@ -130,7 +133,7 @@ ROW_KEYS = ("frame", "t", "classification", "max_abs_psi", "psi_variation", "n_o
             "n_positive", "n_negative", "mean_nn_distance", "max_coordination",
             "mean_coordination", "k_star",
             "k_ratio", "ring_share", "n_directions", "top_share", "anisotropy",
-            "envelope_anisotropy", "patterned_fraction", "active_fraction",
+            "envelope_anisotropy", "patterned_fraction", "active_fraction", "stripe_coherence",
             "peak_fraction", "mass", "mass_drift")
 
 
@@ -621,6 +624,42 @@ def active_fraction(sampler: GridSampler, psi: np.ndarray, width: float) -> floa
     return min(1.0, float(sampler.mass @ (E > FLAT_MAX**2) / sampler.mass.sum()))
 
 
+def stripe_coherence(sampler: GridSampler, f: np.ndarray, width: float) -> float | None:
+    r"""How stripe-like a pattern is, whatever its orientation: 1 for rolls, 0 for squares.
+
+    The gradient structure tensor :math:`J = G_\sigma * (\nabla f\, \nabla f^T)` of
+    :math:`f = \mathrm{Re}\,\psi` on the grid (``width`` = :math:`\sigma`; centred
+    differences, only between cells inside the container), and its coherence weighted by
+    the local energy :math:`\mathrm{tr}\,J`:
+
+    .. math:: C = \sum \sqrt{(J_{11} - J_{22})^2 + 4 J_{12}^2} \Big/ \sum (J_{11} + J_{22}).
+
+    For rolls :math:`\nabla f` keeps one direction, so :math:`C = 1`; for squares
+    :math:`\cos kx + \cos ky` and for hexagons the local averages of
+    :math:`\sin^2 kx - \sin^2 ky` and :math:`\sin kx \sin ky` vanish, so :math:`C = 0`.
+    With :math:`\sigma = \lambda/2` their ripples are damped by :math:`e^{-\pi^2}`.
+    Curved rolls stay near 1 (the direction turns slowly on the scale :math:`\sigma`),
+    which the sector classes of :func:`classify` cannot see. None for a zero field.
+    """
+    g = sampler.sample(f)
+    inside = sampler.inside
+    gy, gx = np.gradient(g, sampler.dx)
+    # a difference that reaches outside the container is the wall's jump, not the pattern
+    ok = inside.copy()
+    ok[1:-1, 1:-1] &= (inside[:-2, 1:-1] & inside[2:, 1:-1] & inside[1:-1, :-2]
+                       & inside[1:-1, 2:])
+    ok[[0, -1], :] = False
+    ok[:, [0, -1]] = False
+    gx, gy = gx * ok, gy * ok
+    s = width / sampler.dx
+    j11, j22, j12 = (ndimage.gaussian_filter(a, s, mode="constant")
+                     for a in (gx * gx, gy * gy, gx * gy))
+    trace = (j11 + j22)[ok].sum()
+    if trace <= 0:
+        return None
+    return float(np.sqrt((j11 - j22) ** 2 + 4 * j12**2)[ok].sum() / trace)
+
+
 def patterned_fraction(sampler: GridSampler, psi: np.ndarray, width: float) -> float:
     r"""Area fraction where the local mean of :math:`|\psi|^2` exceeds half its maximum.
 
@@ -744,6 +783,7 @@ def analyze_frame(points: np.ndarray, triangles: np.ndarray, psi: np.ndarray,
             if len(items) >= 3 else None)
     env_axes = principal_axes(s.points, s.mass * a**2)
     active = active_fraction(s, psi, ENVELOPE_WIDTH * lam)
+    coherence = stripe_coherence(s, psi.real, COHERENCE_WIDTH * lam)
     return {
         "container": container.describe(),
         "n_nodes": int(len(s.points)),
@@ -754,6 +794,7 @@ def analyze_frame(points: np.ndarray, triangles: np.ndarray, psi: np.ndarray,
         "patterned_fraction": patterned,
         "active_fraction": active,
         "peak_fraction": peak,
+        "stripe_coherence": coherence,
         "k_c": k_c,
         "unstable_phase": phase,
         "oscillons": {
@@ -815,6 +856,7 @@ def _row(result: dict) -> dict:
         "envelope_anisotropy": result["envelope_anisotropy"],
         "patterned_fraction": result["patterned_fraction"],
         "active_fraction": result["active_fraction"],
+        "stripe_coherence": result["stripe_coherence"],
         "peak_fraction": result["peak_fraction"],
         "mass": result["mass"],
     }

@@ -361,6 +361,26 @@ def test_active_fraction_of_a_half_plane(square):
     assert r["patterned_fraction"] < r["active_fraction"]  # half of max E is 0.045 > 0.01
 
 
+def test_stripe_coherence_of_rolls_squares_hexagons(square, disk):
+    """Rolls at any angle have one gradient direction per window: C = 1 up to the P1
+    sampling of the direction (below 1 %: 3 %). Rings of radius R > 50 about a centre
+    outside the square turn by sigma / R < 0.1 rad across a window: C > 1 - 0.1^2 - 3 %
+    (> 0.95). Squares and
+    hexagons have C = 0 in the interior (their ripples damped by e^-pi^2 at sigma = lambda/2);
+    within sigma = 5 of a wall a truncated window leaves averages of order 1/(k sigma) = 0.3,
+    on about 4 sigma / L = 1/3 of the square's area: C < 0.15."""
+    for frame, angle in ((square, 30.0), (disk, 15.0)):
+        r = frame.analyze(np.cos(K * frame.along(angle)), CELL)
+        assert r["stripe_coherence"] > 0.97
+    rings = np.cos(K * np.hypot(square.x + 80.0, square.y))        # curved rolls
+    assert square.analyze(rings, CELL)["stripe_coherence"] > 0.95
+    sq = np.cos(K * square.along(20.0)) + np.cos(K * square.along(110.0))
+    hexa = sum(np.cos(K * square.along(10.0 + a)) for a in (0.0, 120.0, 240.0))
+    for psi in (sq, hexa):
+        assert square.analyze(psi, CELL)["stripe_coherence"] < 0.15
+    assert square.analyze(np.zeros(len(square.x)), CELL)["stripe_coherence"] is None
+
+
 # ----------------------------------------------------------------------------- a real run
 
 

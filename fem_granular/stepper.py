@@ -23,8 +23,8 @@ preconditioned with the SBDF2 factors of :math:`A_2 = A_1 + \tfrac12 m`, which c
 :math:`|\tfrac12/(\tfrac32 - \Delta t\lambda)| \le \tfrac12` per iteration where
 :math:`\Delta t\,\mathrm{Re}\,\lambda \le \tfrac12` (guaranteed by the dt check), and is
 run to round-off. A second factorization would double the peak memory. The matrices are
-factorized once (SuperLU, ``MMD_AT_PLUS_A`` ordering, which pays off only on a node
-numbering with a small bandwidth: meshes are reverse-Cuthill-McKee renumbered when loaded).
+factorized once (SuperLU, in the nested-dissection order of :mod:`fem_granular.ordering`,
+which fills in less than SuperLU's own orderings).
 A time step is then two triangular solves and a handful of sparse products: no assembly,
 no factorization. The ψ and ρ systems are independent within a step, and SuperLU releases
 the GIL, so with :func:`solver_threads` = 2 the ρ factorization and solve run on a second

@@ -1,0 +1,46 @@
+"""The nested-dissection order: a permutation, with less LU fill than SuperLU's own order."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from conftest import make_case
+
+from fem_granular.ordering import nested_dissection
+from fem_granular.simulation import build
+from fem_granular.stepper import factorize
+
+
+@pytest.fixture(scope="module")
+def disk():
+    case = make_case({"shape": "disk", "radius": 30.0}, 0.45, dt=0.5, t_end=1.0,
+                     initial={"psi": "flat"})
+    return build(case)
+
+
+def test_it_is_a_permutation_of_every_node(disk):
+    ops = disk.ops
+    perm = nested_dissection(ops.points, ops.K)
+    assert np.array_equal(np.sort(perm), np.arange(ops.n_nodes))
+
+
+@pytest.mark.parametrize("n", [1, 5, 64, 65, 300])
+def test_small_and_degenerate_point_sets(n):
+    # points on one line, all on the same x: the split goes by rank, never empty
+    pts = np.column_stack([np.zeros(n), np.arange(n, dtype=float)])
+    chain = sp.diags([np.ones(n - 1), np.ones(n - 1)], [-1, 1], shape=(n, n))
+    perm = nested_dissection(pts, chain, leaf=4)
+    assert np.array_equal(np.sort(perm), np.arange(n))
+
+
+def test_it_fills_less_than_superlu_and_solves_the_same(disk):
+    """Measured on this 12k-node disk: about 8 % fewer entries in the psi factors; the test
+    asks only for fewer. The solutions agree to round-off (1e-13 relative allows ~500 eps)."""
+    st, pde = disk.stepper, disk.pde
+    A = sp.diags(1.5 * pde.m2) - st.dt * st._L_psi
+    ours = factorize(A, st._perm2)
+    theirs = factorize(A)
+    assert ours.nnz < theirs.nnz
+    b = np.random.default_rng(0).standard_normal(A.shape[0])
+    x, y = ours.solve(b), theirs.solve(b)
+    assert np.abs(x - y).max() < 1e-13 * np.abs(y).max()
+    assert np.abs(A @ x - b).max() < 1e-13 * np.abs(b).max()

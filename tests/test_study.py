@@ -287,3 +287,14 @@ def test_resume_refuses_a_changed_study(tmp_path, client):
     path.write_text(path.read_text().replace("amplitude = 0.1", "amplitude = 0.2"))
     with pytest.raises(StudyError, match="the study file changed"):
         run_study(load_study(path), client=client, resume=True)
+
+
+@pytest.mark.parametrize("path", sorted(Path(__file__).parents[1].glob("cases/studies/*.toml")),
+                         ids=lambda p: p.stem)
+def test_shipped_studies_are_valid(path):
+    study = load_study(path)
+    runs = plan(study)
+    assert len(runs) == len(study.containers) * len(study.points) >= 4
+    for c in study.containers:
+        if c.spec.shape != "file":
+            assert c.spec.area() == pytest.approx(study.target, rel=1e-12)

@@ -84,7 +84,9 @@ from __future__ import annotations
 
 import os
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+# both tools single-threaded: fem-granular's second solver thread off too
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS",
+             "FEM_GRANULAR_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
@@ -601,7 +603,8 @@ def main(argv: list[str] | None = None) -> int:
         f"{_cpu_model()}; load average at start {os.getloadavg()[0]:.2f}")
     say(f"python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}"
         f", scikit-fem {skfem.__version__}, py-pde {pde.__version__}, numba {numba.__version__}"
-        "; single-threaded (OMP/BLAS/numba threads = 1, py-pde multithreading 'never')")
+        "; single-threaded (OMP/BLAS/numba threads = 1, py-pde multithreading 'never', "
+        f"FEM_GRANULAR_THREADS = {os.environ['FEM_GRANULAR_THREADS']})")
     say(f"kernel check: numba rhs vs py-pde operators (numpy), relative max difference "
         f"{check_kernel(pde):.1e}")
     summary = []

@@ -236,13 +236,13 @@ def test_a_killed_worker_loses_nothing(tmp_path, client):
     thread = threading.Thread(target=lambda: box.update(r=run_study(study, client=client,
                                                                     report=False)))
     thread.start()
-    victim = None
+    victim, running = None, []
     deadline = time.monotonic() + 60
     while victim is None and time.monotonic() < deadline:
-        busy = [w for w, keys in client.processing().items() if keys]
+        busy = {w: keys for w, keys in client.processing().items() if keys}
         started = list((study.folder / "runs").glob("*/diagnostics.csv"))
         if busy and started:
-            victim = busy[0]
+            victim, running = next(iter(busy.items()))
         time.sleep(0.05)
     assert victim is not None, "no run started within 60 s"
     pid = client.run(os.getpid, workers=[victim])[victim]
@@ -251,7 +251,8 @@ def test_a_killed_worker_loses_nothing(tmp_path, client):
     assert not thread.is_alive()
     rows = box["r"].rows
     assert [r["status"] for r in rows] == ["completed"] * 4
-    assert all(not r["worker"].endswith(f":{pid}") for r in rows)   # redone elsewhere
+    killed = [r for r in rows if any(r["run"] in str(key) for key in running)]
+    assert killed and all(not r["worker"].endswith(f":{pid}") for r in killed)  # redone
     for r in rows:
         assert float(r["t"]) == 150.0 and abs(float(r["mass_drift"])) < 1e-12
 

@@ -25,12 +25,15 @@ import math
 import tomllib
 from pathlib import Path
 
+import meshio
 import numpy as np
 import pytest
 from scipy.linalg import expm
 
 import fem_granular as fg
-from fem_granular.analysis import analyze_run
+from fem_granular.analysis import GridSampler, analyze_frame, analyze_run
+from fem_granular.case import load_case
+from fem_granular.render import open_run
 from fem_granular.storage import read_diagnostics
 
 CASES = Path(__file__).resolve().parents[1] / "cases"
@@ -51,18 +54,23 @@ def _case(name: str, **time) -> dict:
 
 
 def _pair_distances(folder: Path) -> list[tuple[float, list[int], float]]:
-    """(t, polarities, refined distance) of every frame with exactly two oscillons."""
-    out = []
-    _, rows = analyze_run(folder, frames="all")
-    for row in rows:
-        summary, _ = analyze_run(folder, frames=[row["frame"]])
-        items = summary["oscillons"]["items"]
+    """(t, polarities, refined distance) of every frame; NaN unless exactly two oscillons."""
+    case = load_case(folder / "case.toml")
+    series = open_run(folder)
+    sampler, out = None, []
+    for t, path in zip(series.times, series.files, strict=True):
+        m = meshio.read(path)
+        pts, tri = m.points[:, :2], m.cells_dict["triangle"]
+        psi = np.asarray(m.point_data["re_psi"]) + 1j * np.asarray(m.point_data["im_psi"])
+        sampler = sampler or GridSampler.from_mesh(pts, tri)
+        items = analyze_frame(pts, tri, psi, np.asarray(m.point_data["rho"]), case.container,
+                              case.model, sampler=sampler)["oscillons"]["items"]
         if len(items) == 2:
             (a, b) = items
             d = math.hypot(a["x_fit"] - b["x_fit"], a["y_fit"] - b["y_fit"])
-            out.append((summary["t"], sorted(o["polarity"] for o in items), d))
+            out.append((float(t), sorted(o["polarity"] for o in items), d))
         else:
-            out.append((summary["t"], [], math.nan))
+            out.append((float(t), [], math.nan))
     return out
 
 

@@ -16,7 +16,7 @@ keeps its amplitude over t = 400.
 Where the numbers come from: docs/oscillons.md (the radial Fig. 2 oscillon, its mass
 deficit m = -24.12, its tail exponent p = -0.1429 + 0.3392i and the first negative lobe of
 its projected tail at r = 12.39) and docs/gallery.md (the existence limit of the oscillon
-in the far-field density at gamma = 1.8, rho0 < 0.5307, from the radial solver).
+in the far-field density at gamma = 1.8, rho0 < 0.5310, from the radial solver).
 """
 
 from __future__ import annotations
@@ -43,8 +43,9 @@ LOBE = 12.39
 #: Half the distance between two lobes of the tail, pi / Im p / 2 (Im p = 0.3392).
 HALF_LOBE = math.pi / 0.3392 / 2
 #: Mass deficit of one Fig. 2 oscillon and the far-field density above which no oscillon
-#: exists at gamma = 1.8 (radial solver, R = 60: solutions up to 0.5305, none from 0.531).
-DEFICIT, RHO0_FOLD = 24.12, 0.5307
+#: exists at gamma = 1.8 (radial solver, R = 60, h = 0.2: found at 0.53096, not at 0.53101;
+#: bisection in docs/make_gallery.py).
+DEFICIT, RHO0_FOLD = 24.12, 0.5310
 
 
 def _case(name: str, **time) -> dict:
@@ -127,7 +128,7 @@ def test_fig4a_pair_keeps_its_distance_over_t_100(tmp_path):
 def test_fig4b_triangle_cannot_survive_in_the_paper_box(tmp_path):
     """cases/fig4b_triangle.toml (L = 40, mass conserved): four oscillons of deficit 24.1
     each would hold the far-field density near 0.527 + 4 x 24.1 / 1600 = 0.587, far above
-    the highest far field at which any oscillon exists at gamma = 1.8 (0.5307). So the
+    the highest far field at which any oscillon exists at gamma = 1.8 (0.5310). So the
     state must lose oscillons by t_end = 400, and its mass stay conserved (1e-12)."""
     assert FIG2["mu"] + 4 * DEFICIT / 1600 > RHO0_FOLD + 0.05
     folder = tmp_path / "triangle"
@@ -141,7 +142,7 @@ def test_fig4b_triangle_cannot_survive_in_the_paper_box(tmp_path):
 @pytest.mark.slow
 def test_pair_in_a_large_box_stays_bound(tmp_path):
     """cases/fig4a_pair_L160.toml to t = 400 (about 2-4 min wall): far field
-    0.527 + 2 x 24.1 / 160^2 = 0.5289 < 0.5307, so single oscillons exist there. The pair
+    0.527 + 2 x 24.1 / 160^2 = 0.5289 < 0.5310, so single oscillons exist there. The pair
     stays within 1.0 of the tail's first lobe 12.39 (the same reason as above), keeps
     opposite polarity, and its amplitude after the seed's transient (t >= 100) changes by
     less than 5 % (a pair that decays, as in L = 40, loses 25 % over t = 400)."""

@@ -707,7 +707,7 @@ NOTES = {
         "bound max_k ‖exp(J(k²)t)‖ (10 % slack); the paper's L = 40 pair keeps its distance "
         "within 1.0 (a fifth of the lobe's half-width) over t = 100; the paper's L = 40 "
         "triangle must lose oscillons by t = 400 (its far field is above ρ_lim). Slow "
-        "(`-m slow`, 2-4 min): the L = 160 pair stays within 1.0 of the lobe and keeps its "
+        "(`-m slow`, 72 s): the L = 160 pair stays within 1.0 of the lobe and keeps its "
         "amplitude to 5 % over t = 400. `tests/test_cases.py` builds and steps every case "
         "(the large boxes at a coarser h by default, at their own h under `-m slow`).\n"),
 }

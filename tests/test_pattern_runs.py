@@ -9,7 +9,7 @@ Default suite (about 15 s on the shared 2-core machine):
   deficits hold the far-field density above the highest one at which an oscillon exists at
   gamma = 1.8, so oscillons must disappear by the case's t_end = 400.
 
-Slow (``-m slow``, about 4 min wall on the shared machine): the pair in a 160 x 160 box,
+Slow (``-m slow``, 72 s wall measured on the shared machine): the pair in a 160 x 160 box,
 where the far field stays below that density, stays bound at the tail's first lobe and
 keeps its amplitude over t = 400.
 
@@ -141,7 +141,7 @@ def test_fig4b_triangle_cannot_survive_in_the_paper_box(tmp_path):
 
 @pytest.mark.slow
 def test_pair_in_a_large_box_stays_bound(tmp_path):
-    """cases/fig4a_pair_L160.toml to t = 400 (about 2-4 min wall): far field
+    """cases/fig4a_pair_L160.toml to t = 400 (72 s wall, measured): far field
     0.527 + 2 x 24.1 / 160^2 = 0.5289 < 0.5310, so single oscillons exist there. The pair
     stays within 1.0 of the tail's first lobe 12.39 (the same reason as above), keeps
     opposite polarity, and its amplitude after the seed's transient (t >= 100) changes by

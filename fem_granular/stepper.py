@@ -28,7 +28,7 @@ which fills in less than SuperLU's own orderings).
 A time step is then two triangular solves and a handful of sparse products: no assembly,
 no factorization. The ψ and ρ systems are independent within a step, and SuperLU releases
 the GIL, so with :func:`solver_threads` = 2 the ρ factorization and solve run on a second
-thread beside the ψ ones (``benchmarks/scaling.py`` measures what that buys).
+thread beside the ψ ones (opt-in: ``FEM_GRANULAR_THREADS=2``).
 
 Mass: with :math:`\mathbf 1^T K = 0` and :math:`\mathbf 1^T F_\rho = 0` every step keeps
 :math:`\sum_i m_i\rho_i` fixed up to the round-off of the solve.
@@ -55,17 +55,18 @@ CACHE = 6
 STARTUP_ITERATIONS = 80
 
 
-#: Environment variable: threads for the two solves (1 or 2; default 2 on a multi-core machine).
+#: Environment variable: threads for the two solves (1 or 2; default 1).
 THREADS_ENV = "FEM_GRANULAR_THREADS"
 
 
 def solver_threads() -> int:
-    """Threads a stepper uses for its ψ and ρ solves: ``$FEM_GRANULAR_THREADS``, else 2 if
-    the machine has more than one core, else 1. A study sets 1 on its workers, which
-    already fill the cores."""
+    """Threads a stepper uses for its ψ and ρ solves: ``$FEM_GRANULAR_THREADS`` (1 or 2),
+    default 1. Two save 8 % of a step and 14 % of the factorization at 10^5 nodes on an
+    idle 2-core machine, but cost 10-50 % when the other core is busy (another run, a
+    study's other worker), so they are opt-in."""
     value = os.environ.get(THREADS_ENV)
     if value is None:
-        return 2 if (os.cpu_count() or 1) > 1 else 1
+        return 1
     if value not in ("1", "2"):
         raise InputError(f"${THREADS_ENV} must be 1 or 2, not {value!r}")
     return int(value)

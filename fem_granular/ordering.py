@@ -4,7 +4,8 @@ The implicit matrices of a step have the sparsity of the mesh graph (the ψ one 
 blocks). Recursive bisection orders the nodes so that a sparse LU fills in less than
 SuperLU's own minimum-degree ordering:
 
-1. Split the nodes of a part at the median of their longer bounding-box axis.
+1. Split the nodes of a part at the median of their longer bounding-box axis (nodes on the
+   median go to one side, so a structured grid is cut along a grid line).
 2. Take as separator the endpoints, on one side, of the mesh edges that cross the split,
    choosing the smaller of the two sides.
 3. Order the two halves recursively, then the separator. Stop at parts of :data:`LEAF`
@@ -19,6 +20,12 @@ Fig. 2 disk with the 2N x 2N ψ matrix, against ``MMD_AT_PLUS_A``:
   solve 15 % faster.
 
 benchmarks/scaling.py has the full figures.
+
+On small structured grids it is the other way round. On the 129² grid of
+benchmarks/vs_pypde.py the 5-point pattern fills to 1.14 M entries in this order, against
+0.66 M in SuperLU's. :func:`fill_reducing_order` therefore keeps nested dissection only
+where it fills less. The test is a trial LU of the scalar N x N matrix, which predicts the
+ψ factors: 2.56 M against 4.52 M there.
 """
 
 from __future__ import annotations
@@ -26,10 +33,12 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["LEAF", "nested_dissection"]
+__all__ = ["COMPARE_UP_TO", "LEAF", "fill_reducing_order", "nested_dissection"]
 
 #: Parts this small are not split further (their internal order hardly matters).
 LEAF = 64
+#: Up to this many nodes, nested dissection must beat SuperLU's order on a trial LU to be used.
+COMPARE_UP_TO = 300_000
 
 
 def nested_dissection(points: np.ndarray, adjacency: sp.spmatrix, leaf: int = LEAF
@@ -63,10 +72,13 @@ def nested_dissection(points: np.ndarray, adjacency: sp.spmatrix, leaf: int = LE
             return
         p = points[idx]
         axis = int(np.argmax(np.ptp(p, axis=0)))
-        # by rank, not by value: equal coordinates cannot leave one side empty
-        ranked = idx[np.argsort(p[:, axis], kind="stable")]
-        half = len(idx) // 2
-        left[ranked[:half]], left[ranked[half:]] = True, False
+        # by value, so that a grid line is cut cleanly; by rank if ties leave a side empty
+        x = p[:, axis]
+        side = x <= np.median(x)
+        if side.all() or not side.any():
+            side = np.zeros(len(idx), dtype=bool)
+            side[np.argsort(x, kind="stable")[: len(idx) // 2]] = True
+        left[idx] = side
         crossing = e[left[e[:, 0]] != left[e[:, 1]]]
         on_left = left[crossing[:, 0]]
         lefts = np.unique(np.where(on_left, crossing[:, 0], crossing[:, 1]))
@@ -85,3 +97,26 @@ def nested_dissection(points: np.ndarray, adjacency: sp.spmatrix, leaf: int = LE
 
     split(np.arange(n), edges)
     return np.concatenate(parts) if parts else np.arange(0)
+
+
+def fill_reducing_order(points: np.ndarray, K: sp.spmatrix, m: np.ndarray,
+                        factorize) -> np.ndarray | None:
+    """The node order for the LU of the step matrices: nested dissection, or None for
+    SuperLU's own (``MMD_AT_PLUS_A``) where that fills less.
+
+    Up to :data:`COMPARE_UP_TO` nodes the two are compared on a trial LU of
+    ``diag(m) + K``. Above that, nested dissection is taken without a trial, because it has
+    won on every mesh measured there and a trial would cost about 10 % of the setup.
+
+    Parameters
+    ----------
+    points, K, m
+        Node coordinates, stiffness and lumped mass.
+    factorize
+        ``fem_granular.stepper.factorize(A, perm=None)``.
+    """
+    perm = nested_dissection(points, K)
+    if len(points) > COMPARE_UP_TO:
+        return perm
+    trial = sp.diags(m) + K
+    return perm if factorize(trial, perm).nnz < factorize(trial).nnz else None

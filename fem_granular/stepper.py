@@ -23,8 +23,8 @@ preconditioned with the SBDF2 factors of :math:`A_2 = A_1 + \tfrac12 m`, which c
 :math:`|\tfrac12/(\tfrac32 - \Delta t\lambda)| \le \tfrac12` per iteration where
 :math:`\Delta t\,\mathrm{Re}\,\lambda \le \tfrac12` (guaranteed by the dt check), and is
 run to round-off. A second factorization would double the peak memory. The matrices are
-factorized once (SuperLU, in the nested-dissection order of :mod:`fem_granular.ordering`,
-which fills in less than SuperLU's own orderings).
+factorized once (SuperLU, in the nested-dissection order of :mod:`fem_granular.ordering`
+where that fills in less than SuperLU's own ``MMD_AT_PLUS_A``).
 A time step is then two triangular solves and a handful of sparse products: no assembly,
 no factorization. The ψ and ρ systems are independent within a step, and SuperLU releases
 the GIL, so with :func:`solver_threads` = 2 the ρ factorization and solve run on a second
@@ -44,7 +44,7 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from .errors import InputError
-from .ordering import nested_dissection
+from .ordering import fill_reducing_order
 from .pde import TsimringAranson
 from .state import Level, State
 
@@ -129,9 +129,10 @@ class IMEXStepper:
         self._lu: dict[tuple[float, float], tuple] = {}
         self.factorizations = 0
         ops = pde.ops
-        self._perm = nested_dissection(ops.points, ops.K)
+        self._perm = fill_reducing_order(ops.points, ops.K, ops.m, factorize)
         # the psi unknowns are node pairs: keep each pair together, in the node order
-        self._perm2 = np.column_stack([2 * self._perm, 2 * self._perm + 1]).ravel()
+        self._perm2 = (None if self._perm is None else
+                       np.column_stack([2 * self._perm, 2 * self._perm + 1]).ravel())
         self._pool = ThreadPoolExecutor(1) if solver_threads() > 1 else None
 
     def _both(self, f_psi, args_psi: tuple, f_rho, args_rho: tuple) -> tuple:

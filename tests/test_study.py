@@ -230,7 +230,8 @@ def test_a_failed_run_is_recorded_and_the_rest_go_on(tmp_path, cluster, capsys):
 
 def test_a_killed_worker_loses_nothing(tmp_path, client):
     """SIGKILL the worker running a task: the scheduler reruns it elsewhere."""
-    path = write_study(tmp_path, containers=SHAPES[:2], area=2500.0, h=0.8, t_end=150.0)
+    # about 2 s per run, so that the kill lands inside the run it is aimed at
+    path = write_study(tmp_path, containers=SHAPES[:2], area=2500.0, h=0.8, t_end=300.0)
     study = load_study(path)
     box: dict = {}
     thread = threading.Thread(target=lambda: box.update(r=run_study(study, client=client,
@@ -254,11 +255,13 @@ def test_a_killed_worker_loses_nothing(tmp_path, client):
     killed = [r for r in rows if any(r["run"] in str(key) for key in running)]
     assert killed and all(not r["worker"].endswith(f":{pid}") for r in killed)  # redone
     for r in rows:
-        assert float(r["t"]) == 150.0 and abs(float(r["mass_drift"])) < 1e-12
+        assert float(r["t"]) == 300.0 and abs(float(r["mass_drift"])) < 1e-12
 
 
 def test_resume_after_the_client_is_interrupted_reruns_only_the_missing(tmp_path, client):
-    path = write_study(tmp_path, containers=SHAPES[:2], area=900.0, h=0.8, t_end=400.0)
+    # runs of about 3 s each (6k nodes, 800 steps), so that SIGINT lands between two
+    # runs with seconds to spare: the signal is sent within 50 ms of the first one ending
+    path = write_study(tmp_path, containers=SHAPES[:2], area=2500.0, h=0.7, t_end=400.0)
     out = tmp_path / "tiny-out"
     proc = subprocess.Popen([sys.executable, "-m", "fem_granular.cli", "study", str(path),
                              "--workers", "1", "-q", "--no-report"],
@@ -266,6 +269,7 @@ def test_resume_after_the_client_is_interrupted_reruns_only_the_missing(tmp_path
     deadline = time.monotonic() + 120
     while not list(out.glob("runs/*/result.json")) and time.monotonic() < deadline:
         time.sleep(0.05)
+    assert proc.poll() is None, "the study ended before it could be interrupted"
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err

@@ -10,6 +10,7 @@ continues).
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 
 from .case import load_case
@@ -164,12 +165,26 @@ def _cmd_study(args: argparse.Namespace) -> int:
     from .parallel import run_study
     from .study import load_study
 
+    study = load_study(args.study)
+    received: list[int] = []
+
+    def stop(signum: int, _frame: object) -> None:
+        received.append(signum)
+        raise KeyboardInterrupt
+
+    # SIGTERM (a batch system) stops a study like Ctrl-C; set explicitly, because a
+    # background job starts with SIGINT ignored
+    before = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        result = run_study(load_study(args.study), scheduler=args.scheduler,
-                           n_workers=args.workers, resume=args.resume,
-                           progress=not args.quiet, report=not args.no_report)
+        result = run_study(study, scheduler=args.scheduler, n_workers=args.workers,
+                           resume=args.resume, progress=not args.quiet,
+                           report=not args.no_report)
     except KeyboardInterrupt:
-        return EXIT_STOPPED["interrupted"]
+        terminated = received and received[-1] == signal.SIGTERM
+        return EXIT_STOPPED["terminated" if terminated else "interrupted"]
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
     rows = result.rows
     print(f"{len(rows) - len(result.failed)} of {len(rows)} runs completed "
           f"({len(result.skipped)} kept from before); table {result.table}")

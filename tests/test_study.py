@@ -258,7 +258,10 @@ def test_a_killed_worker_loses_nothing(tmp_path, client):
         assert float(r["t"]) == 300.0 and abs(float(r["mass_drift"])) < 1e-12
 
 
-def test_resume_after_the_client_is_interrupted_reruns_only_the_missing(tmp_path, client):
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)],
+                         ids=["SIGINT", "SIGTERM"])
+def test_resume_after_the_client_is_interrupted_reruns_only_the_missing(tmp_path, client,
+                                                                        sig, code):
     # runs of about 3 s each (6k nodes, 800 steps), so that SIGINT lands between two
     # runs with seconds to spare: the signal is sent within 50 ms of the first one ending
     path = write_study(tmp_path, containers=SHAPES[:2], area=2500.0, h=0.7, t_end=400.0)
@@ -270,9 +273,9 @@ def test_resume_after_the_client_is_interrupted_reruns_only_the_missing(tmp_path
     while not list(out.glob("runs/*/result.json")) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert proc.poll() is None, "the study ended before it could be interrupted"
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err
+    assert proc.returncode == code, err
     assert "continue with --resume" in err
     done = {p.parent.name: p.stat().st_mtime_ns for p in out.glob("runs/*/result.json")}
     assert 1 <= len(done) < 4

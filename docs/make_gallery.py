@@ -33,7 +33,6 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-import meshio
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -139,24 +138,11 @@ def frame_series(name: str) -> list[dict]:
 
 
 def _frame_series(name: str) -> list[dict]:
-    from fem_granular.analysis import GridSampler, analyze_frame
-    from fem_granular.case import load_case
-    from fem_granular.render import open_run
+    from fem_granular.analysis import analysed_frames
 
-    folder = RUNS / name
-    case = load_case(folder / "case.toml")
-    series = open_run(folder)
-    sampler, out = None, []
-    for t, path in zip(series.times, series.files, strict=True):
-        m = meshio.read(path)
-        pts, tri = m.points[:, :2], m.cells_dict["triangle"]
-        psi = np.asarray(m.point_data["re_psi"]) + 1j * np.asarray(m.point_data["im_psi"])
-        rho = np.asarray(m.point_data["rho"])
-        if sampler is None:
-            sampler = GridSampler.from_mesh(pts, tri)
-        r = analyze_frame(pts, tri, psi, rho, case.container, case.model, sampler=sampler)
-        far = np.abs(psi) < FAR_PSI
-        w = sampler.mass * far
+    out = []
+    for t, r, psi, rho, sampler in analysed_frames(RUNS / name):
+        w = sampler.mass * (np.abs(psi) < FAR_PSI)
         out.append({"t": float(t), "items": r["oscillons"]["items"],
                     "max_abs_psi": r["max_abs_psi"],
                     "far_rho": float(w @ rho / w.sum()) if w.sum() > 0 else None})

@@ -35,7 +35,7 @@ import csv
 import io
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -63,6 +63,7 @@ __all__ = [
     "Oscillon",
     "Spectrum",
     "active_fraction",
+    "analysed_frames",
     "analyze_frame",
     "analyze_run",
     "anisotropy",
@@ -873,6 +874,27 @@ def _read_frame(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndar
     except (KeyError, ValueError, OSError) as err:
         raise RunFolderInvalid(f"{path}: not a frame with triangles and the fields re_psi, "
                                f"im_psi, rho ({err}).") from err
+
+
+def analysed_frames(folder: str | Path
+                    ) -> Iterator[tuple[float, dict, np.ndarray, np.ndarray, GridSampler]]:
+    """Every frame of a run folder with its :func:`analyze_frame` result, in time order.
+
+    Yields
+    ------
+    (t, result, psi, rho, sampler)
+        The frame's time, its analysis, its nodal fields, and the grid sampler (built once
+        for the run; ``sampler.mass`` is the lumped mass).
+    """
+    folder = Path(folder)
+    case = load_case(folder / "case.toml")
+    series = open_run(folder)
+    sampler = None
+    for t, path in zip(series.times, series.files, strict=True):
+        points, triangles, psi, rho = _read_frame(path)
+        sampler = sampler or GridSampler.from_mesh(points, triangles)
+        yield t, analyze_frame(points, triangles, psi, rho, case.container, case.model,
+                               sampler=sampler), psi, rho, sampler
 
 
 def analyze_run(folder: str | Path, frames: str | int | Sequence[int] = "all"

@@ -25,15 +25,12 @@ import math
 import tomllib
 from pathlib import Path
 
-import meshio
 import numpy as np
 import pytest
 from scipy.linalg import expm
 
 import fem_granular as fg
-from fem_granular.analysis import GridSampler, analyze_frame, analyze_run
-from fem_granular.case import load_case
-from fem_granular.render import open_run
+from fem_granular.analysis import analysed_frames, analyze_run
 from fem_granular.storage import read_diagnostics
 
 CASES = Path(__file__).resolve().parents[1] / "cases"
@@ -56,16 +53,9 @@ def _case(name: str, **time) -> dict:
 
 def _pair_distances(folder: Path) -> list[tuple[float, list[int], float]]:
     """(t, polarities, refined distance) of every frame; NaN unless exactly two oscillons."""
-    case = load_case(folder / "case.toml")
-    series = open_run(folder)
-    sampler, out = None, []
-    for t, path in zip(series.times, series.files, strict=True):
-        m = meshio.read(path)
-        pts, tri = m.points[:, :2], m.cells_dict["triangle"]
-        psi = np.asarray(m.point_data["re_psi"]) + 1j * np.asarray(m.point_data["im_psi"])
-        sampler = sampler or GridSampler.from_mesh(pts, tri)
-        items = analyze_frame(pts, tri, psi, np.asarray(m.point_data["rho"]), case.container,
-                              case.model, sampler=sampler)["oscillons"]["items"]
+    out = []
+    for t, result, *_ in analysed_frames(folder):
+        items = result["oscillons"]["items"]
         if len(items) == 2:
             (a, b) = items
             d = math.hypot(a["x_fit"] - b["x_fit"], a["y_fit"] - b["y_fit"])

@@ -3,8 +3,8 @@
 :func:`run_study` sends each :class:`~fem_granular.study.PlannedRun` of a study to a Dask
 cluster as one task, :func:`run_one`, which builds the mesh and operators on the worker,
 runs the case into its own folder, analyses the last frame and writes ``result.json``
-there. The client gathers the rows into ``results.csv`` (and ``results.parquet``) as runs
-finish, so an interrupted study keeps every finished run.
+there. The client rewrites ``results.csv`` as each run finishes, so an interrupted study
+keeps every finished run, and writes ``results.parquet`` once at the end.
 
 Failure handling
 ----------------
@@ -200,7 +200,7 @@ def _row(planned: PlannedRun, shape: str, result: dict[str, Any]) -> dict[str, A
             "point": planned.point, **planned.params, **result}
 
 
-def _write_table(study: Study, rows: list[dict[str, Any]]) -> tuple[Path, Path | None]:
+def _write_csv(study: Study, rows: list[dict[str, Any]]) -> Path:
     header = columns(study)
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=header, extrasaction="ignore", lineterminator="\n")
@@ -208,12 +208,17 @@ def _write_table(study: Study, rows: list[dict[str, Any]]) -> tuple[Path, Path |
     writer.writerows({k: "" if r.get(k) is None else r.get(k) for k in header} for r in rows)
     table = study.folder / "results.csv"
     write_atomic(table, buf.getvalue())
+    return table
+
+
+def _write_parquet(study: Study, rows: list[dict[str, Any]]) -> Path | None:
     try:
         import pyarrow as pa
         import pyarrow.parquet as pq
     except ImportError:
-        return table, None
-    data = {k: [None if r.get(k) in (None, "") else r.get(k) for r in rows] for k in header}
+        return None
+    data = {k: [None if r.get(k) in (None, "") else r.get(k) for r in rows]
+            for k in columns(study)}
     # a column of mixed numbers and text (an odd parameter) is stored as text
     arrays = {}
     for k, values in data.items():
@@ -225,7 +230,7 @@ def _write_table(study: Study, rows: list[dict[str, Any]]) -> tuple[Path, Path |
     tmp = parquet.with_name(parquet.name + ".tmp")
     pq.write_table(pa.table(arrays), tmp)
     os.replace(tmp, parquet)
-    return table, parquet
+    return parquet
 
 
 def read_results(folder: str | Path) -> list[dict[str, str]]:
@@ -354,8 +359,9 @@ def run_study(study: Study, *, scheduler: str | None = None, client: Any = None,
     if todo:
         dashboard = _run_tasks(study, todo, shapes, results, ordered, scheduler, client,
                                n_workers, progress, log)
-    table, parquet = _write_table(study, ordered())
-    out = StudyResult(study, ordered(), skipped, table, parquet, dashboard=dashboard)
+    rows = ordered()
+    out = StudyResult(study, rows, skipped, _write_csv(study, rows), _write_parquet(study, rows),
+                      dashboard=dashboard)
     if report:
         from .study_report import report as draw
 
@@ -394,7 +400,7 @@ def _run_tasks(study: Study, todo: list[PlannedRun], shapes: dict[str, str],
                 result = {"status": "failed", "error": f"{type(err).__name__}: {err}",
                           "folder": str(planned.folder)}
             results[planned.run_id] = _row(planned, shapes[planned.container], result)
-            _write_table(study, ordered())
+            _write_csv(study, ordered())      # as each run ends; Parquet once, at the end
             bar.update()
             bar.set_postfix_str(f"{planned.run_id}: {result.get('status')}")
     except KeyboardInterrupt:

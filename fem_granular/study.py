@@ -55,7 +55,7 @@ from .containers import ContainerSpec, parse_container
 from .errors import CaseError
 
 __all__ = ["PlannedRun", "Study", "StudyContainer", "extent", "load_study", "parse_study",
-           "plan", "safe_label", "scale_container"]
+           "plan", "point_labels", "safe_label", "scale_container"]
 
 SCALES = ("area", "size", "none")
 FIELDS = ("re_psi", "im_psi", "abs_psi", "rho")
@@ -234,7 +234,7 @@ def _containers(data: dict, where: str, base_dir: Path) -> list[StudyContainer]:
     if not isinstance(raw, list) or not raw or not all(isinstance(c, dict) for c in raw):
         raise _fail(where, "a study needs at least one [[container]] table, e.g. "
                            "[[container]] shape = \"disk\" radius = 1.0.")
-    out, seen = [], {}
+    out: list[StudyContainer] = []
     for k, table in enumerate(raw, start=1):
         table = dict(table)
         label = table.pop("label", None)
@@ -246,13 +246,15 @@ def _containers(data: dict, where: str, base_dir: Path) -> list[StudyContainer]:
             raise _fail(where, f"[[container]] #{k}: label must be a non-empty string, got "
                                f"{label!r}.")
         name = safe_label(label if label is not None else spec.shape)
-        if label is None and name in seen:
-            seen[name] += 1
-            name = f"{name}-{seen[name]}"
-        elif name in {c.label for c in out}:
+        taken = {c.label for c in out}
+        if label is None:            # a repeated shape is numbered: disk, disk-2, ...
+            base, n = name, 1
+            while name in taken:
+                n += 1
+                name = f"{base}-{n}"
+        elif name in taken:
             raise _fail(where, f"[[container]] #{k}: label {name!r} is used twice; labels "
                                "name the run folders and must be unique.")
-        seen.setdefault(name, 1)
         out.append(StudyContainer(name, spec))
     return out
 
@@ -306,9 +308,18 @@ def _nested(params: dict[str, Any]) -> dict[str, dict[str, Any]]:
     return out
 
 
+def _flat_point(point: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    return {f"{s}.{k}": v for s, keys in point.items() for k, v in keys.items()}
+
+
 def _point_label(params: dict[str, Any]) -> str:
     return ",".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
                     for k, v in params.items()) or "base"
+
+
+def point_labels(study: Study) -> list[str]:
+    """The labels of the study's points, in order (``"model.gamma=1.84"``, ``"base"``)."""
+    return [_point_label(_flat_point(p)) for p in study.points]
 
 
 def parse_study(data: dict, name: str = "study", base_dir: Path | None = None,
@@ -346,9 +357,9 @@ def parse_study(data: dict, name: str = "study", base_dir: Path | None = None,
     if field not in FIELDS:
         raise _fail(where, f"[study] field = {field!r}; allowed values are "
                            f"{', '.join(repr(f) for f in FIELDS)}.")
-    for key, mode in (("area", "area"), ("size", "size")):
-        if key in study and scale != mode:
-            raise _fail(where, f"[study] {key} is used only with scale = {mode!r} (scale is "
+    for key in ("area", "size"):
+        if key in study and scale != key:
+            raise _fail(where, f"[study] {key} is used only with scale = {key!r} (scale is "
                                f"{scale!r}).")
     containers = _containers(data, where, base_dir)
     base = _base_case(data, study, where, base_dir, containers[0].spec.to_table())
@@ -407,7 +418,7 @@ def plan(study: Study) -> list[PlannedRun]:
     runs = []
     for container in study.containers:
         for point in study.points:
-            params = {f"{s}.{k}": v for s, keys in point.items() for k, v in keys.items()}
+            params = _flat_point(point)
             label = _point_label(params)
             run_id = safe_label(f"{container.label}__{label}")
             folder = study.folder / "runs" / run_id

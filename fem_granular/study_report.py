@@ -20,7 +20,7 @@ from matplotlib.patches import Patch, Rectangle
 
 from .analysis import CLASSES
 from .render import color_limits, montage, open_run
-from .study import Study, plan, safe_label
+from .study import Study, point_labels, safe_label
 
 __all__ = ["CLASS_COLORS", "report", "summary_figure"]
 
@@ -39,7 +39,7 @@ def _number(value: Any) -> float | None:
 
 def summary_figure(study: Study, rows: list[dict[str, Any]]) -> Figure:
     """The class / oscillon-count table of a study (module docstring)."""
-    points = list(dict.fromkeys(r.point for r in plan(study)))
+    points = point_labels(study)
     labels = [c.label for c in study.containers]
     by_cell = {(r["container"], r["point"]): r for r in rows}
     fig = Figure(figsize=(1.6 + 1.5 * len(labels), 1.3 + 0.75 * len(points)))
@@ -106,18 +106,16 @@ def report(study: Study, rows: list[dict[str, Any]], *, size: int = 360
     (montages, summary)
         The montage files (one per point with a completed run) and the summary plot.
     """
-    done = {(r["container"], r["point"]): Path(r["folder"]) for r in rows
-            if r.get("status") == "completed"}
-    if not done:
+    # rows come in plan order, so each montage has the containers in study order
+    by_point: dict[str, list[tuple[str, Path]]] = {}
+    for r in rows:
+        if r.get("status") == "completed":
+            by_point.setdefault(r["point"], []).append((r["container"], Path(r["folder"])))
+    if not by_point:
         return [], None
-    clim = _shared_limits(study, list(done.values()))
+    clim = _shared_limits(study, [f for items in by_point.values() for _, f in items])
     out_dir = study.folder / "montages"
     out_dir.mkdir(exist_ok=True)
-    by_point: dict[str, list[tuple[str, Path]]] = {}
-    for planned in plan(study):
-        folder = done.get((planned.container, planned.point))
-        if folder is not None:
-            by_point.setdefault(planned.point, []).append((planned.container, folder))
     montages = []
     for point, items in by_point.items():
         pic = montage([f for _, f in items], out_dir / f"{safe_label(point)}.png",

@@ -621,7 +621,10 @@ def active_fraction(sampler: GridSampler, psi: np.ndarray, width: float) -> floa
     container around one brighter structure still counts in full; the tails of an oscillon
     (first lobe 0.064 at Fig. 2) stay below it.
     """
-    E = _local_mean_square(sampler, psi, width)
+    return _active_from(sampler, _local_mean_square(sampler, psi, width))
+
+
+def _active_from(sampler: GridSampler, E: np.ndarray) -> float:
     return min(1.0, float(sampler.mass @ (E > FLAT_MAX**2) / sampler.mass.sum()))
 
 
@@ -670,7 +673,10 @@ def patterned_fraction(sampler: GridSampler, psi: np.ndarray, width: float) -> f
     interpolated back to the nodes; the area is integrated with the lumped mass,
     :math:`\sum_i m_i [E_i > \tfrac12 \max E] / \sum_i m_i`.
     """
-    E = _local_mean_square(sampler, psi, width)
+    return _patterned_from(sampler, _local_mean_square(sampler, psi, width))
+
+
+def _patterned_from(sampler: GridSampler, E: np.ndarray) -> float:
     if E.max() <= 0:
         return 0.0
     return min(1.0, float(sampler.mass @ (E > 0.5 * E.max()) / sampler.mass.sum()))
@@ -768,7 +774,9 @@ def analyze_frame(points: np.ndarray, triangles: np.ndarray, psi: np.ndarray,
     found = find_oscillons(s.points, s.edges, psi, level, separation, phase)
     spec = structure_factor(s, psi.real)
     dirs = dominant_directions(spec, s.extent)
-    patterned = patterned_fraction(s, psi, ENVELOPE_WIDTH * lam)
+    # one local mean of |psi|^2 serves both area fractions
+    E = _local_mean_square(s, psi, ENVELOPE_WIDTH * lam)
+    patterned = _patterned_from(s, E)
     peak = min(1.0, float(s.mass @ (a > 0.5 * psi_max) / s.mass.sum())) if psi_max > 0 else 0.0
     nn = [o.nn_distance for o in found if o.nn_distance is not None]
     edge = float(np.median(np.linalg.norm(s.points[s.edges[:, 1]] - s.points[s.edges[:, 0]],
@@ -783,7 +791,7 @@ def analyze_frame(points: np.ndarray, triangles: np.ndarray, psi: np.ndarray,
     axes = (principal_axes(np.array([[o["x_fit"], o["y_fit"]] for o in items]))
             if len(items) >= 3 else None)
     env_axes = principal_axes(s.points, s.mass * a**2)
-    active = active_fraction(s, psi, ENVELOPE_WIDTH * lam)
+    active = _active_from(s, E)
     coherence = stripe_coherence(s, psi.real, COHERENCE_WIDTH * lam)
     return {
         "container": container.describe(),

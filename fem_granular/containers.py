@@ -36,8 +36,11 @@ import numpy as np
 import pygmsh
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, reverse_cuthill_mckee
+from scipy.spatial import cKDTree
 
+from fem_granular import mesh_checks
 from fem_granular.errors import CaseError, MeshError
+from fem_granular.geo_safety import check_geo
 
 __all__ = [
     "CACHE_ENV",
@@ -70,7 +73,8 @@ SHAPES: dict[str, tuple[str, ...]] = {
 }
 
 #: Bump when the way meshes are generated changes, so that stale cache entries are ignored.
-MESH_FORMAT_VERSION = 1
+#: (2: meshes are checked after gmsh returns; older cache entries were not.)
+MESH_FORMAT_VERSION = 2
 
 #: Largest mesh (estimated node count) that :func:`check_resolution` lets through.
 MAX_NODES = 5_000_000
@@ -655,10 +659,15 @@ def estimated_nodes(spec: ContainerSpec, opts: MeshOptions) -> float | None:
     area = spec.area()
     if area is None:
         return None
+    return _estimate(area, _perimeter(spec), opts)
+
+
+def _estimate(area: float, perimeter: float, opts: MeshOptions) -> float:
+    """:func:`estimated_nodes` of a container of this area and wall length."""
     n = _per_h2(area, opts.h)
     if opts.refine_wall is not None:
         hw, width = opts.refine_wall
-        band = min(_perimeter(spec) * (width + 0.5 * _transition(opts.h, hw)), area)
+        band = min(perimeter * (width + 0.5 * _transition(opts.h, hw)), area)
         n += _per_h2(band, hw)
     if opts.refine_point is not None:
         _, _, hp, radius = opts.refine_point
@@ -700,6 +709,12 @@ def check_resolution(spec: ContainerSpec, opts: MeshOptions) -> None:
         nodes = estimated_nodes(spec, opts)
     except OverflowError:      # sizes near the float range: certainly too many nodes
         nodes = math.inf
+    _refuse_too_many(nodes, spec, opts)
+
+
+def _refuse_too_many(nodes: float, spec: ContainerSpec, opts: MeshOptions,
+                     basis: str = "") -> None:
+    """Raise CaseError if ``nodes`` (an estimate, found from ``basis``) exceeds MAX_NODES."""
     if nodes > MAX_NODES:
         sizes = f"h = {_fmt(opts.h)}"
         if opts.refine_wall is not None:
@@ -710,8 +725,8 @@ def check_resolution(spec: ContainerSpec, opts: MeshOptions) -> None:
             )
         raise CaseError(
             f"[mesh] h: the sizes {sizes} would give about {_sci(nodes)} nodes for the "
-            f"container {spec.describe()}, more than the limit of {_sci(MAX_NODES)}; such a "
-            "run would not fit in memory. Use a larger h or smaller refined regions."
+            f"container {spec.describe()}{basis}, more than the limit of {_sci(MAX_NODES)}; "
+            "such a run would not fit in memory. Use a larger h or smaller refined regions."
         )
 
 
@@ -743,7 +758,9 @@ def _cache_key(spec: ContainerSpec, opts: MeshOptions) -> str:
         "format": MESH_FORMAT_VERSION,
     }
     if spec.shape == "file":
-        payload["geo_sha256"] = hashlib.sha256(Path(spec.path).read_bytes()).hexdigest()
+        # every file gmsh will read (the .geo and its Includes), checked before gmsh runs
+        payload["geo_sha256"] = [hashlib.sha256(f.read_bytes()).hexdigest()
+                                 for f in check_geo(Path(spec.path))]
     canonical = json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(canonical.encode()).hexdigest()[:16]
 
@@ -878,10 +895,26 @@ def _run_gmsh(spec: ContainerSpec, opts: MeshOptions, out: Path) -> None:
                 # Generated walls carry no sizes of their own; without this, the many short
                 # edges of a digitised polygon would set the size of the whole interior.
                 gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
+            # the surfaces written to the file: those of the 2D physical groups
+            meshed = [(2, int(t)) for dim, group in gmsh.model.getPhysicalGroups(2)
+                      for t in gmsh.model.getEntitiesForPhysicalGroup(dim, group)]
+            loops = mesh_checks.boundary_loops(meshed)
+            outline = None
+            if spec.shape == "file":
+                outline = _geo_outline(spec, opts, loops)
             _add_size_fields(opts, wall)
+            gmsh.model.mesh.generate(1)
+            if outline is None:
+                area, perimeter = spec.area(), _perimeter(spec)
+                estimate = estimated_nodes(spec, opts)
+            else:
+                area, perimeter = outline
+                estimate = _geo_estimate(spec, opts, loops, outline)
             gmsh.model.mesh.generate(2)
+            nodes_at_h = _estimate(area, perimeter, MeshOptions(h=opts.h))
+            _check_generated(spec, opts, meshed, loops, wall, (nodes_at_h, estimate))
             gmsh.write(str(out))
-        except MeshError:
+        except (CaseError, MeshError):
             raise
         except Exception as exc:  # gmsh reports every failure as a bare Exception
             raise MeshError(
@@ -889,8 +922,115 @@ def _run_gmsh(spec: ContainerSpec, opts: MeshOptions, out: Path) -> None:
             ) from exc
 
 
+def _geo_outline(spec: ContainerSpec, opts: MeshOptions,
+                 loops: list[list[tuple[int, int]]]) -> tuple[float, float]:
+    """Area and wall length of a .geo geometry, before meshing; refuse it if too large.
+
+    Every element size is at most ``h`` (``Mesh.MeshSizeMax``), so a mesh of the outline's
+    area has at least about :func:`estimated_nodes` of it: beyond :data:`MAX_NODES` the
+    file is refused before gmsh allocates anything. No element is made smaller than the
+    wall length / :data:`MAX_NODES`: a wall of more nodes than that is over the limit by
+    itself, and the bound keeps the 1D mesh that :func:`_geo_estimate` needs small.
+    """
+    area, perimeter = mesh_checks.enclosed_area(loops, meshed=False)
+    basis = f" (its outline encloses {area:.6g} with a wall of {perimeter:.6g})"
+    _refuse_too_many(_estimate(area, perimeter, opts), spec, opts, basis)
+    gmsh.option.setNumber("Mesh.MeshSizeMin", perimeter / MAX_NODES)
+    return area, perimeter
+
+
+def _geo_estimate(spec: ContainerSpec, opts: MeshOptions, loops: list[list[tuple[int, int]]],
+                  outline: tuple[float, float]) -> float:
+    r"""Node count of a .geo mesh, from the 1D mesh of its wall; refuse it if too large.
+
+    Without refinements, the sizes in a .geo file (``lc`` of its points) reach the interior
+    from the wall (``Mesh.MeshSizeExtendFromBoundary``), so the interior is meshed at about
+    the wall's edge length: the estimate uses :math:`\ell = \sqrt{L / \sum_e 1/\ell_e}`
+    over the wall edges :math:`e` (the wall-length mean of :math:`1/\ell^2`, the node
+    density), capped by ``h``. With refinements the size fields alone set the sizes.
+    """
+    area, perimeter = outline
+    sizes, basis = opts, ""
+    if opts.refine_wall is None and opts.refine_point is None:
+        segments = mesh_checks.curve_segments(sorted({t for loop in loops for t, _ in loop}))
+        ell = np.linalg.norm(segments[:, 1] - segments[:, 0], axis=1)
+        ell = ell[ell > 0]
+        typical = math.sqrt(ell.sum() / np.sum(1.0 / ell)) if ell.size else opts.h
+        if typical < opts.h:
+            sizes = MeshOptions(h=typical)
+            basis = (f" (the sizes given in the file make its wall edges {typical:.3g} long, "
+                     "and gmsh carries them into the interior)")
+    nodes = _estimate(area, perimeter, sizes)
+    _refuse_too_many(nodes, spec, opts, basis)
+    return nodes
+
+
+def _check_generated(spec: ContainerSpec, opts: MeshOptions, meshed: list[tuple[int, int]],
+                     loops: list[list[tuple[int, int]]], wall: list[int],
+                     estimates: tuple[float, float]) -> None:
+    """Refuse a gmsh mesh that does not cover the container at the sizes of ``opts``.
+
+    The area to cover is the analytic one for generated shapes, within the chord deficit
+    of the wall edges (:func:`~fem_granular.mesh_checks.chord_deficit`; zero for straight
+    walls), and for a .geo file the polygon of its 1D wall mesh, which a correct
+    triangulation tiles exactly. Both have a 1e-9 relative allowance for rounding.
+    ``estimates`` are the node counts at the uniform size h and with the refinements.
+    """
+    points, triangles = mesh_checks.triangulation(meshed)
+    walls = mesh_checks.curve_segments(wall)
+    if spec.shape == "file":
+        area, _ = mesh_checks.enclosed_area(loops, meshed=True)
+        tol = 0.0
+    else:
+        area = spec.area()
+        tol = mesh_checks.chord_deficit(
+            np.linalg.norm(walls[:, 1] - walls[:, 0], axis=1), _min_wall_radius(spec))
+    mesh_checks.check_mesh(
+        points, triangles, name=f"{spec.describe()} with h = {_fmt(opts.h)}", area=area,
+        area_tol=tol + 1e-9 * area, nodes_at_h=estimates[0], estimate=estimates[1],
+        wall_nodes=len(walls),
+        sizes=_target_sizes(points, opts, walls.reshape(-1, 2)),
+    )
+
+
+def _min_wall_radius(spec: ContainerSpec) -> float:
+    """Smallest radius of curvature of the container wall (inf for straight walls)."""
+    match spec.shape:
+        case "disk" | "stadium":
+            return spec.radius
+        case "annulus":
+            return spec.r_inner
+        case "ellipse":
+            return min(spec.rx, spec.ry) ** 2 / max(spec.rx, spec.ry)
+    return math.inf
+
+
+def _target_sizes(points: np.ndarray, opts: MeshOptions, wall: np.ndarray) -> np.ndarray:
+    """The element size that :func:`_add_size_fields` asks for at ``points``.
+
+    ``h``, lowered by each refinement to its fine size within its reach and growing back
+    linearly over :func:`_transition` (gmsh's Threshold field). The distance to the wall is
+    that to the nearest ``wall`` node, at most half a wall edge more than the true one.
+    """
+    sizes = np.full(len(points), opts.h)
+
+    def ramp(distance: np.ndarray, h_fine: float, reach: float) -> np.ndarray:
+        grow = np.clip((distance - reach) / _transition(opts.h, h_fine), 0.0, 1.0)
+        return h_fine + (opts.h - h_fine) * grow
+
+    if opts.refine_wall is not None and len(wall):
+        distance, _ = cKDTree(wall).query(points)
+        sizes = np.minimum(sizes, ramp(distance, *opts.refine_wall))
+    if opts.refine_point is not None:
+        x, y, h_point, radius = opts.refine_point
+        sizes = np.minimum(sizes, ramp(np.hypot(points[:, 0] - x, points[:, 1] - y),
+                                       h_point, radius))
+    return sizes
+
+
 def _merge_geo(path: Path) -> list[tuple[int, int]]:
-    """Read a user's .geo file into the current model; return its surfaces."""
+    """Check a user's .geo file, read it into the current model; return its surfaces."""
+    check_geo(path)  # refuses commands that run programs or touch files: before gmsh reads it
     gmsh.merge(str(path))
     if gmsh.model.getEntities(3):
         raise MeshError(
@@ -942,10 +1082,8 @@ def _add_occ_geometry(spec: ContainerSpec) -> None:
 
 def _curve_length(tag: int) -> float:
     """Length of a model curve, from its parametrisation (works for both gmsh kernels)."""
-    lo, hi = gmsh.model.getParametrizationBounds(1, tag)
-    u = np.linspace(lo[0], hi[0], 2001)
-    xyz = np.reshape(gmsh.model.getValue(1, tag, u), (-1, 3))
-    return float(np.linalg.norm(np.diff(xyz, axis=0), axis=1).sum())
+    xy = mesh_checks.curve_points(tag)
+    return float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum())
 
 
 def _add_size_fields(opts: MeshOptions, wall: list[int]) -> None:

@@ -39,7 +39,6 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-import meshio
 import numpy as np
 import scipy.sparse as sp
 from matplotlib.tri import Triangulation
@@ -47,11 +46,10 @@ from scipy import fft, ndimage
 from scipy.interpolate import RegularGridInterpolator
 from scipy.spatial import cKDTree
 
-from .case import ModelParams, load_case
+from .case import ModelParams
 from .containers import ContainerSpec
 from .errors import InputError
-from .render import RunFolderInvalid, open_run, select_frames
-from .storage import read_diagnostics, write_atomic
+from .runfolder import RunFolder, RunFolderError, open_run, select_frames, write_file
 from .theory import supercriticality, threshold, unstable_phase
 
 __all__ = [
@@ -874,19 +872,17 @@ def _row(result: dict) -> dict:
 # ----------------------------------------------------------------------------- a run
 
 
-def _read_frame(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    try:
-        m = meshio.read(path)
-        psi = np.asarray(m.point_data["re_psi"]) + 1j * np.asarray(m.point_data["im_psi"])
-        return m.points[:, :2], m.cells_dict["triangle"], psi, np.asarray(m.point_data["rho"])
-    except (KeyError, ValueError, OSError) as err:
-        raise RunFolderInvalid(f"{path}: not a frame with triangles and the fields re_psi, "
-                               f"im_psi, rho ({err}).") from err
-
-
-def analysed_frames(folder: str | Path
+def analysed_frames(folder: str | Path | RunFolder, frames: str | int | Sequence[int] = "all"
                     ) -> Iterator[tuple[float, dict, np.ndarray, np.ndarray, GridSampler]]:
-    """Every frame of a run folder with its :func:`analyze_frame` result, in time order.
+    """The selected frames of a run folder with their :func:`analyze_frame` results.
+
+    Parameters
+    ----------
+    folder
+        A run folder, or one opened with :func:`fem_granular.runfolder.open_run`.
+    frames
+        ``"all"`` (in time order), ``"last"``, ``"first"``, a frame number or a list of them
+        (:func:`fem_granular.runfolder.select_frames`).
 
     Yields
     ------
@@ -894,15 +890,18 @@ def analysed_frames(folder: str | Path
         The frame's time, its analysis, its nodal fields, and the grid sampler (built once
         for the run; ``sampler.mass`` is the lumped mass).
     """
-    folder = Path(folder)
-    case = load_case(folder / "case.toml")
-    series = open_run(folder)
+    run = folder if isinstance(folder, RunFolder) else open_run(folder)
+    case = run.case()
     sampler = None
-    for t, path in zip(series.times, series.files, strict=True):
-        points, triangles, psi, rho = _read_frame(path)
-        sampler = sampler or GridSampler.from_mesh(points, triangles)
-        yield t, analyze_frame(points, triangles, psi, rho, case.container, case.model,
-                               sampler=sampler), psi, rho, sampler
+    for k in select_frames(len(run), frames):
+        fr = run.frame(k)
+        if sampler is None:
+            sampler = GridSampler.from_mesh(fr.points, fr.triangles)
+        elif len(fr.points) != len(sampler.points):
+            raise RunFolderError(f"{run.files[k]}: has {len(fr.points)} nodes, the first "
+                                 f"frame analysed has {len(sampler.points)}; inconsistent run.")
+        yield fr.t, analyze_frame(fr.points, fr.triangles, fr.psi, fr.rho, case.container,
+                                  case.model, sampler=sampler), fr.psi, fr.rho, sampler
 
 
 def analyze_run(folder: str | Path, frames: str | int | Sequence[int] = "all"
@@ -932,24 +931,14 @@ def analyze_run(folder: str | Path, frames: str | int | Sequence[int] = "all"
         Not a run folder, a bad frame selection, or an unreadable frame or case.
     """
     folder = Path(folder)
-    series = open_run(folder)
-    case = load_case(folder / "case.toml")
-    ks = select_frames(len(series), frames)
-    diag = read_diagnostics(folder) if (folder / "diagnostics.csv").is_file() else {}
+    run = open_run(folder)
+    case = run.case()
+    ks = select_frames(len(run), frames)
+    diag = run.diagnostics()
     times = diag.get("t", np.array([]))
     drift = diag.get("mass_drift", np.array([]))
-    sampler = None
     rows, result = [], {}
-    for k in ks:
-        points, triangles, psi, rho = _read_frame(series.files[k])
-        if sampler is None:
-            sampler = GridSampler.from_mesh(points, triangles)
-        elif len(points) != len(sampler.points):
-            raise RunFolderInvalid(f"{series.files[k]}: has {len(points)} nodes, frame "
-                                   f"{ks[0]} has {len(sampler.points)}; inconsistent run.")
-        result = analyze_frame(points, triangles, psi, rho, case.container, case.model,
-                               sampler=sampler)
-        t = series.times[k]
+    for k, (t, result, _, _, _) in zip(ks, analysed_frames(run, ks), strict=True):
         match = np.flatnonzero(np.abs(times - t) <= 1e-9 * max(1.0, abs(t)))
         rows.append({"frame": k, "t": t, **_row(result),
                      "mass_drift": float(drift[match[0]]) if match.size else None})
@@ -985,10 +974,10 @@ def write_analysis(folder: str | Path, summary: dict, rows: list[dict],
     if not path.parent.is_dir():
         raise AnalysisError(f"{path}: the folder {path.parent} does not exist.")
     table = path.with_suffix(".csv")
-    write_atomic(path, json.dumps(summary, indent=1) + "\n")
+    write_file(path.parent, path.name, json.dumps(summary, indent=1) + "\n")
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=ROW_KEYS, lineterminator="\n")
     writer.writeheader()
     writer.writerows({k: "" if r[k] is None else r[k] for k in ROW_KEYS} for r in rows)
-    write_atomic(table, buf.getvalue())
+    write_file(table.parent, table.name, buf.getvalue())
     return path, table

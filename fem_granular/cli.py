@@ -2,23 +2,30 @@
 over a documented function.
 
 Exit codes: 0 success, 1 a study with failed runs, 2 bad input (a one-paragraph message,
-no traceback), 3 blow-up (last good state and a checkpoint kept), 130 stopped by SIGINT
-(Ctrl-C) and 143 by SIGTERM (a final frame and checkpoint written: ``fem-granular resume``
-continues).
+no traceback), 3 blow-up (last good state and a checkpoint kept), 4 an I/O error while
+writing (a full disk, a file-size limit, a read-only file system: ``status.json`` says
+``io-error``, the newest checkpoint is whole, ``fem-granular resume`` continues once the
+fault is gone), 130 stopped by SIGINT (Ctrl-C) and 143 by SIGTERM (a final frame and
+checkpoint written: ``fem-granular resume`` continues).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
+from typing import TYPE_CHECKING
 
-from .case import load_case
+from . import __version__
 from .errors import InputError
-from .simulation import Run, RunBlewUp, resume, run
-from .theory import summary
 
-EXIT_INPUT, EXIT_BLOWUP = 2, 3
+if TYPE_CHECKING:
+    from types import ModuleType
+
+    from .simulation import Run
+
+EXIT_INPUT, EXIT_BLOWUP, EXIT_IO = 2, 3, 4
 EXIT_STOPPED = {"interrupted": 130, "terminated": 143}
 
 
@@ -34,19 +41,57 @@ def _report(r: Run) -> int:
     return EXIT_STOPPED.get(r.status, 0)
 
 
+def _simulation() -> ModuleType:
+    """fem_granular.simulation, imported only when a command raised an error that could be
+    one of its run errors: ``--help`` starts without loading gmsh, scipy and scikit-fem."""
+    from . import simulation
+
+    return simulation
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
+    from .case import load_case
+    from .simulation import run
+
     return _report(run(load_case(args.case), folder=args.output, overwrite=args.overwrite,
                        progress=not args.quiet, catch_signals=True))
 
 
 def _cmd_resume(args: argparse.Namespace) -> int:
+    from .simulation import resume
+
     return _report(resume(args.folder, progress=not args.quiet, catch_signals=True))
 
 
 def _cmd_theory(args: argparse.Namespace) -> int:
+    from .case import load_case
+    from .theory import summary
+
     case = load_case(args.case)
     for key, value in summary(case.model).items():
         print(f"{key:>18}: {value:.6g}" if isinstance(value, float) else f"{key:>18}: {value}")
+    return 0
+
+
+def _cmd_cases(args: argparse.Namespace) -> int:
+    from . import examples
+
+    if args.copy is None:
+        if args.dest is not None:
+            raise InputError(f"fem-granular cases: a destination ({args.dest}) goes with "
+                             "--copy NAME: fem-granular cases --copy NAME [DEST].")
+        names = examples.example_names()
+        width = max(map(len, names))
+        for name in names:
+            print(f"{name:<{width}}  {examples.describe(examples.example_path(name))}")
+        print(f"({examples.data_root() / 'cases'}; copy one with: fem-granular cases --copy "
+              "NAME [DEST])")
+        return 0
+    paths = examples.copy_example(args.copy, args.dest or ".")
+    print("\n".join(map(str, paths)))
+    if args.copy != "all":
+        command = "study" if args.copy.startswith("studies/") else "run"
+        print(f"run it with: fem-granular {command} {paths[0]}")
     return 0
 
 
@@ -135,8 +180,12 @@ def _cmd_oscillon(args: argparse.Namespace) -> int:
 
 
 def _cmd_oscillon_branch(args: argparse.Namespace) -> int:
-    from . import oscillon
+    from . import oscillon, oscillon_modes
 
+    modes = None if args.modes is None else oscillon_modes.parse_modes(args.modes)
+    if modes is not None and args.convergence:
+        raise InputError("--modes and --convergence exclude each other: the convergence "
+                         "table has no spectra; run them separately.")
     if args.convergence:
         rows = oscillon.convergence_study(mode=args.mode)
         for row in rows:
@@ -147,7 +196,15 @@ def _cmd_oscillon_branch(args: argparse.Namespace) -> int:
     space = oscillon.radial_space(args.R, args.h)
     fig2 = oscillon.solve(oscillon.FIG2, space=space, mode=args.mode)
     start = oscillon.solve(oscillon.fig3_params(1.8), space=space, mode=args.mode, guess=fig2.X)
-    branch = oscillon.continue_branch(start)
+    branch = oscillon.continue_branch(start, eigen=modes is None)
+    if modes is not None:
+        mb = oscillon_modes.mode_branch(branch, modes)
+        print("\n".join(oscillon_modes.summary(mb)))
+        oscillon_modes.plot_mode_branch(mb, args.output)
+        if args.table:
+            oscillon.write_csv(mb.table(), args.table)
+        print(args.output)
+        return 0
     for name, fold in zip(("gamma_c1", "gamma_c2"), branch.bounding_folds(), strict=True):
         if fold is not None:
             print(f"{name} = {fold.gamma:.7f} (|psi(0)| = {fold.psi0:.5f}, m = "
@@ -162,9 +219,13 @@ def _cmd_oscillon_branch(args: argparse.Namespace) -> int:
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
+    from .extras import require
     from .parallel import run_study
     from .study import load_study
 
+    require("study", "fem-granular study")  # refuse before the meshes and runs
+    if not args.no_report:
+        require("render", "A study's montages (fem-granular study without --no-report)")
     study = load_study(args.study)
     received: list[int] = []
 
@@ -199,6 +260,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
 def parser() -> argparse.ArgumentParser:
     """The argument parser of ``fem-granular``."""
     p = argparse.ArgumentParser(prog="fem-granular", description=__doc__.splitlines()[0])
+    p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run a case file, writing VTU/PVD frames and diagnostics")
     r.add_argument("case", help="TOML case file")
@@ -213,6 +275,12 @@ def parser() -> argparse.ArgumentParser:
     t = sub.add_parser("theory", help="print the linear theory (k_c, gamma_c, epsilon) of a case")
     t.add_argument("case", help="TOML case file")
     t.set_defaults(func=_cmd_theory)
+    e = sub.add_parser("cases", help="list the shipped cases and studies, or copy one (with "
+                       "the meshes it uses) to run or edit")
+    e.add_argument("--copy", metavar="NAME", help="copy the case or study NAME (or 'all') "
+                   "into DEST/cases/, its meshes into DEST/meshes/")
+    e.add_argument("dest", nargs="?", help="folder to copy into (default: the current one)")
+    e.set_defaults(func=_cmd_cases)
     # further commands register here, one block each
     z = sub.add_parser("analyze", help="oscillons, structure factor and pattern class of a "
                        "run's frames (analysis.json, analysis.csv)")
@@ -251,6 +319,9 @@ def parser() -> argparse.ArgumentParser:
     b.add_argument("--convergence", action="store_true",
                    help="instead: |psi(0)|, m and the folds for R = 40, 60, 80, h = 0.2, 0.1, "
                    "0.05")
+    b.add_argument("--modes", help="instead of Fig. 3: the largest Re lambda of each azimuthal "
+                   "mode cos(m theta) along the branch, e.g. 0-6, 2 or 0,2,3 (-o the plot, "
+                   "--table one row per branch point)")
     b.set_defaults(func=_cmd_oscillon_branch)
     fields = "re_psi, im_psi, abs_psi or rho"
     g = sub.add_parser("render", help="render frames of a run folder to PNG images")
@@ -304,14 +375,25 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``fem-granular`` console script."""
     args = parser().parse_args(argv)
+    # past a file-size limit, a write should fail with EFBIG (an io-error we handle), not
+    # kill the process with SIGXFSZ in the middle of a file
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     try:
         return args.func(args)
     except InputError as err:
         print(f"fem-granular: error: {err}", file=sys.stderr)
         return EXIT_INPUT
-    except RunBlewUp as err:
+    except _simulation().RunBlewUp as err:
         print(f"fem-granular: {err}", file=sys.stderr)
         return EXIT_BLOWUP
+    except _simulation().RunIOError as err:
+        print(f"fem-granular: I/O error: {err}", file=sys.stderr)
+        return EXIT_IO
+    except BrokenPipeError:
+        # the reader of our output went away (`fem-granular theory ... | head`): end quietly,
+        # pointing stdout at /dev/null so that the interpreter's final flush cannot fail
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

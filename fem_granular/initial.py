@@ -36,7 +36,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-import meshio
 import numpy as np
 from scipy.interpolate import LinearNDInterpolator, NearestNDInterpolator
 from scipy.special import jnp_zeros, jv
@@ -45,6 +44,7 @@ from .case import Case, InitialSpec, ModelParams
 from .containers import ContainerSpec
 from .errors import CaseError
 from .operators import Operators
+from .runfolder import RunFolderError, read_frame_file
 from .theory import threshold, unstable_phase
 
 
@@ -139,12 +139,11 @@ def equilibrium_rho(psi: np.ndarray, p: ModelParams, ops: Operators) -> np.ndarr
 def frame_fields(path: str, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Complex psi and rho of a VTU frame at the points ``xy`` (N, 2) (module docstring)."""
     try:
-        frame = meshio.read(path)
-        data = np.column_stack([frame.point_data[k] for k in ("re_psi", "im_psi", "rho")])
-    except (OSError, KeyError, ValueError) as err:
-        raise CaseError(f"[initial] path: cannot read re_psi, im_psi and rho from {path} "
-                        f"({err})") from err
-    old = frame.points[:, :2]
+        frame = read_frame_file(path)
+    except RunFolderError as err:
+        raise CaseError(f"[initial] path: {err}") from err
+    data = np.column_stack([frame.fields[k] for k in ("re_psi", "im_psi", "rho")])
+    old = frame.points
     if old.shape == xy.shape and np.array_equal(old, xy):
         values = data
     else:

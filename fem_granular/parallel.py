@@ -29,7 +29,6 @@ import csv
 import io
 import json
 import os
-import shutil
 import socket
 import sys
 import time
@@ -45,13 +44,17 @@ from .case import load_case, parse_case
 from .checkpoint import list_checkpoints
 from .containers import load_mesh
 from .errors import InputError
+from .extras import needs
+from .runfolder import STUDY_FILES, clear_run_folder, read_status, write_file
 from .simulation import Run, RunBlewUp, resume, run
 from .stepper import THREADS_ENV
-from .storage import read_status, write_atomic
 from .study import PlannedRun, Study, plan
 
 __all__ = ["RESULT_COLUMNS", "StudyError", "StudyResult", "read_results", "run_one",
            "run_study"]
+
+#: The feature that needs the 'study' extra, for its message.
+_DASK_USER = "A study on Dask (fem-granular study; fem_granular.parallel)"
 
 #: Columns of ``results.csv`` before and after the study's parameter columns.
 HEAD_COLUMNS = ("run", "container", "shape", "point")
@@ -95,7 +98,7 @@ def _start_or_continue(case_toml: str, run_id: str, folder: Path) -> Run | None:
             return None                    # finished; only the analysis was missing
         return resume(folder)
     if folder.exists():
-        shutil.rmtree(folder)              # the study's own unfinished attempt
+        clear_run_folder(folder, STUDY_FILES)   # the study's own unfinished attempt
     case = parse_case(tomllib.loads(case_toml), name=run_id)
     return run(case, folder=folder)
 
@@ -142,10 +145,10 @@ def run_one(case_toml: str, run_id: str, folder: str | Path) -> dict[str, Any]:
     except Exception as err:  # a study records every failure and goes on
         row.update(status="failed", error=f"{type(err).__name__}: {err}")
         if folder.is_dir():
-            write_atomic(folder / "error.txt", traceback.format_exc())
+            write_file(folder, "error.txt", traceback.format_exc())
     row["wall_time"] = time.perf_counter() - t0
     if folder.is_dir():
-        write_atomic(existing, json.dumps(row, indent=1) + "\n")
+        write_file(folder, RESULT_FILE, json.dumps(row, indent=1) + "\n")
     return row
 
 
@@ -207,7 +210,7 @@ def _write_csv(study: Study, rows: list[dict[str, Any]]) -> Path:
     writer.writeheader()
     writer.writerows({k: "" if r.get(k) is None else r.get(k) for k in header} for r in rows)
     table = study.folder / "results.csv"
-    write_atomic(table, buf.getvalue())
+    write_file(table.parent, table.name, buf.getvalue())
     return table
 
 
@@ -261,9 +264,9 @@ def _prepare(study: Study, runs: list[PlannedRun], resume_study: bool) -> None:
         raise StudyError(f"{study.folder}: the folder exists and is not empty; set [study] "
                          "folder to a new path.")
     (study.folder / "runs").mkdir(parents=True, exist_ok=True)
-    write_atomic(plan_path, json.dumps(wanted, indent=1) + "\n")
+    write_file(plan_path.parent, plan_path.name, json.dumps(wanted, indent=1) + "\n")
     if study.source:
-        write_atomic(study.folder / "study.toml", Path(study.source).read_text())
+        write_file(study.folder, "study.toml", Path(study.source).read_text())
 
 
 def _completed(planned: PlannedRun) -> dict[str, Any] | None:
@@ -280,7 +283,8 @@ def _stderr(message: str) -> None:
 
 def _connect(scheduler: str | None, n_workers: int | None, log: Callable[[str], None]):
     """A Dask client: on ``scheduler``'s cluster, or on a new LocalCluster."""
-    from distributed import Client, LocalCluster
+    with needs("study", _DASK_USER):
+        from distributed import Client, LocalCluster
 
     if scheduler is not None:
         try:
@@ -373,7 +377,8 @@ def _run_tasks(study: Study, todo: list[PlannedRun], shapes: dict[str, str],
                results: dict[str, dict[str, Any]], ordered: Callable[[], list[dict]],
                scheduler: str | None, client: Any, n_workers: int | None, progress: bool,
                log: Callable[[str], None]) -> str | None:
-    from distributed import as_completed
+    with needs("study", _DASK_USER):
+        from distributed import as_completed
     from tqdm import tqdm
 
     own_client, cluster = (client, None) if client is not None else \

@@ -18,7 +18,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from .errors import InputError
-from .storage import read_diagnostics
+from .runfolder import RunFolderError, read_diagnostics
 
 __all__ = ["DiagnosticsError", "diagnostics_figure", "plot_diagnostics"]
 
@@ -49,7 +49,7 @@ def _table(run_folder: str | Path) -> dict[str, np.ndarray]:
         raise DiagnosticsError(f"{folder}: has no diagnostics.csv; {hint}.")
     try:
         table = read_diagnostics(folder)
-    except (ValueError, KeyError) as err:
+    except RunFolderError as err:
         raise DiagnosticsError(f"{csv}: cannot be read as a diagnostics table ({err}).") from err
     needed = {"t", *(c for _, cols in PANELS for c in cols)}
     missing = sorted(needed - set(table))

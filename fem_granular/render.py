@@ -31,20 +31,23 @@ import functools
 import math
 import os
 import sys
-import xml.etree.ElementTree as ET
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-import imageio.v3 as iio
 import numpy as np
-import pyvista as pv
 from tqdm.auto import tqdm
-from vtkmodules.vtkRenderingAnnotation import vtkScalarBarActor
-from vtkmodules.vtkRenderingCore import vtkTextActor
 
-from .case import load_case
 from .errors import InputError
+from .extras import needs
+from .runfolder import FIELDS, Frame, RunFolder, RunFolderError, open_run, select_frames
+
+with needs("render", "Pictures, movies and montages (fem-granular render, movie, montage; "
+           "fem_granular.render)"):
+    import imageio.v3 as iio
+    import pyvista as pv
+    from vtkmodules.vtkRenderingAnnotation import vtkScalarBarActor
+    from vtkmodules.vtkRenderingCore import vtkTextActor
 
 __all__ = [
     "BACKGROUND",
@@ -55,18 +58,16 @@ __all__ = [
     "Panel",
     "Picture",
     "RenderOptionError",
-    "RunFolderInvalid",
     "UnknownField",
     "color_limits",
     "configure_headless",
     "make_movie",
     "montage",
-    "open_run",
+    "open_series",
     "render_backend",
     "render_frame",
     "render_frames",
     "render_series",
-    "select_frames",
 ]
 
 #: Background colour of every picture (8-bit RGB), outside the container and behind the
@@ -77,8 +78,6 @@ OUTLINE_COLOR: tuple[int, int, int] = (0, 0, 0)
 TEXT_COLOR: tuple[int, int, int] = (0, 0, 0)
 #: Colour of the mesh edges drawn with ``mesh=True``: red, visible on the gray code.
 MESH_COLOR: tuple[int, int, int] = (204, 40, 40)
-#: The fields a run folder's frames hold (fem_granular.storage.point_fields).
-FIELDS: tuple[str, ...] = ("re_psi", "im_psi", "abs_psi", "rho")
 #: Default matplotlib colour map of each field; other point arrays get DEFAULT_COLORMAP.
 #: ``gray_r`` maps the minimum to white and the maximum to black (the paper's gray code).
 COLORMAPS: dict[str, str] = {"re_psi": "gray_r", "im_psi": "gray_r", "abs_psi": "magma_r",
@@ -103,10 +102,6 @@ CACHE_VALUES = 20_000_000
 
 
 # ------------------------------------------------------------------------------- errors
-
-
-class RunFolderInvalid(InputError):
-    """The path is not a run folder with frames (missing, a file, no or a broken run.pvd)."""
 
 
 class UnknownField(InputError):
@@ -196,48 +191,54 @@ def render_backend() -> str:
 
 @dataclass(frozen=True)
 class FrameSeries:
-    """The saved frames of one run folder, as listed by its ``run.pvd``.
+    """The frames of one run folder as pyvista grids, for drawing.
+
+    A thin view over :class:`fem_granular.runfolder.RunFolder`, which lists and reads the
+    frames (with meshio); this only turns a frame into an ``UnstructuredGrid``.
 
     Attributes
     ----------
-    folder : Path
+    run : RunFolder
         The run folder.
-    times : tuple of float
-        Simulated time of each frame.
-    files : tuple of Path
-        The VTU file of each frame.
     fields : tuple of str
         The point arrays of the frames (those of the first frame).
     n_points : int
         Number of mesh nodes (the same in every frame).
     """
 
-    folder: Path
-    times: tuple[float, ...]
-    files: tuple[Path, ...]
+    run: RunFolder
     fields: tuple[str, ...]
     n_points: int
 
+    @property
+    def folder(self) -> Path:
+        """The run folder."""
+        return self.run.path
+
+    @property
+    def times(self) -> tuple[float, ...]:
+        """Simulated time of each frame."""
+        return self.run.times
+
     def __len__(self) -> int:
-        return len(self.files)
+        return len(self.run)
 
     def grid(self, k: int) -> pv.UnstructuredGrid:
         """The mesh and all fields of frame ``k`` as a pyvista grid."""
-        grid = _read_vtu(self.files[k])
-        if grid.n_points != self.n_points:
-            raise RunFolderInvalid(
-                f"{self.folder}: frame {k} ({self.files[k].name}) has {grid.n_points} nodes, "
-                f"frame 0 has {self.n_points}; the run folder is inconsistent."
-            )
-        return grid
+        frame = self.run.frame(k)
+        if len(frame.points) != self.n_points:
+            raise RunFolderError(
+                f"{self.folder}: frame {k} ({self.run.files[k].name}) has {len(frame.points)} "
+                f"nodes, frame 0 has {self.n_points}; the run folder is inconsistent.")
+        return _grid(frame)
 
     def values(self, k: int, field: str) -> np.ndarray:
         """The nodal values of ``field`` in frame ``k``."""
-        grid = self.grid(k)
-        if field not in grid.point_data:
-            raise RunFolderInvalid(f"{self.folder}: frame {k} ({self.files[k].name}) has no "
-                                   f"point field {field!r}.")
-        return np.asarray(grid.point_data[field], dtype=float)
+        frame = self.run.frame(k)
+        if field not in frame.fields:
+            raise RunFolderError(f"{self.folder}: frame {k} ({self.run.files[k].name}) has no "
+                                 f"point field {field!r}.")
+        return frame.fields[field]
 
     def title(self) -> str:
         """The container of the run, e.g. ``"disk R=20"``, from its ``case.toml``.
@@ -245,124 +246,36 @@ class FrameSeries:
         Falls back to the folder's name when the case cannot be read.
         """
         try:
-            return load_case(self.folder / "case.toml").container.describe()
+            return self.run.case().container.describe()
         except InputError:
             return self.folder.name
 
 
-def _read_vtu(path: Path) -> pv.UnstructuredGrid:
-    try:
-        grid = pv.read(path)
-    except Exception as err:  # vtk readers raise many kinds; the message is what matters
-        raise RunFolderInvalid(f"{path}: cannot read this frame ({err}).") from err
-    if not isinstance(grid, pv.UnstructuredGrid) or grid.n_points == 0:
-        raise RunFolderInvalid(f"{path}: not a VTU frame with points (empty or corrupt file).")
+def _grid(frame: Frame) -> pv.UnstructuredGrid:
+    points = np.column_stack([frame.points, np.zeros(len(frame.points))])
+    grid = pv.UnstructuredGrid({pv.CellType.TRIANGLE: frame.triangles}, points)
+    for name, values in frame.fields.items():
+        grid.point_data[name] = values
     return grid
 
 
-def open_run(run_folder: str | Path) -> FrameSeries:
-    """Open the frame series of a run folder written by ``fem-granular run``.
-
-    Parameters
-    ----------
-    run_folder : str or Path
-        A folder holding ``run.pvd`` and ``frames/*.vtu`` (fem_granular.storage).
-
-    Returns
-    -------
-    FrameSeries
-        Times, files and field names of the frames.
+def open_series(run_folder: str | Path | RunFolder) -> FrameSeries:
+    """The :class:`FrameSeries` of a run folder (see :func:`fem_granular.runfolder.open_run`).
 
     Raises
     ------
-    RunFolderInvalid
-        The folder does not exist, is a file, has no ``run.pvd``, or its ``run.pvd`` is not
-        valid, lists no frames or lists a missing file.
+    RunFolderError
+        Not a run folder with frames, or an unreadable first frame.
     """
-    folder = Path(run_folder)
-    hint = "give a folder written by `fem-granular run`, such as runs/oscillon_disk"
-    if not folder.exists():
-        raise RunFolderInvalid(f"{folder}: no such run folder; {hint}.")
-    if not folder.is_dir():
-        raise RunFolderInvalid(f"{folder}: is a file, not a run folder; {hint}.")
-    pvd = folder / "run.pvd"
-    if not pvd.is_file():
-        if (folder / "case.toml").exists():
-            raise RunFolderInvalid(
-                f"{folder}: holds a case.toml but no run.pvd, so no frame was written (was "
-                "the run stopped before its first frame?); run the case again.")
-        raise RunFolderInvalid(f"{folder}: not a fem-granular run folder (it has no "
-                               f"run.pvd); {hint}.")
-    try:
-        root = ET.parse(pvd).getroot()
-        sets = root.iter("DataSet")
-        entries = [(float(d.attrib["timestep"]), d.attrib["file"]) for d in sets]
-    except (ET.ParseError, KeyError, ValueError) as err:
-        raise RunFolderInvalid(f"{pvd}: not a valid PVD index ({err}).") from err
-    if not entries:
-        raise RunFolderInvalid(f"{pvd}: lists no frames.")
-    files = []
-    for _, name in entries:
-        path = folder / name
-        if not path.is_file():
-            raise RunFolderInvalid(f"{pvd}: lists the frame {name}, which is missing.")
-        files.append(path)
-    first = _read_vtu(files[0])
-    return FrameSeries(folder=folder, times=tuple(t for t, _ in entries), files=tuple(files),
-                       fields=tuple(first.point_data.keys()), n_points=first.n_points)
+    run = run_folder if isinstance(run_folder, RunFolder) else open_run(run_folder)
+    first = run.frame(0)
+    return FrameSeries(run, tuple(first.fields), len(first.points))
 
 
 def _check_field(series: FrameSeries, field: str) -> None:
     if field not in series.fields:
         raise UnknownField(f"unknown field {field!r}: the frames of {series.folder} hold "
                            f"{', '.join(series.fields)} (choose one with --field).")
-
-
-def select_frames(n_frames: int, frames: str | int | Sequence[int]) -> list[int]:
-    """The frame indices a selection means.
-
-    Parameters
-    ----------
-    n_frames : int
-        Number of frames in the run.
-    frames : str, int or sequence of int
-        ``"all"``, ``"first"``, ``"last"``, a frame index (the number in
-        ``frame_NNNNNN.vtu``; negative counts from the end, -1 being the last), the same
-        as a string (``"3"``), or a sequence of indices.
-
-    Returns
-    -------
-    list of int
-        Non-negative frame indices, in the order given.
-
-    Raises
-    ------
-    RenderOptionError
-        An index out of range, or a selection that is none of the above.
-    """
-    if isinstance(frames, str):
-        key = frames.strip().lower()
-        if key == "all":
-            return list(range(n_frames))
-        if key in ("last", "first"):
-            return [n_frames - 1 if key == "last" else 0]
-        try:
-            frames = int(key)
-        except ValueError:
-            raise RenderOptionError(f"frames {frames!r}: give all, first, last or a frame "
-                                    f"number (0..{n_frames - 1}, or -1 for the last).") from None
-    items = [frames] if isinstance(frames, int | np.integer) else list(frames)
-    out = []
-    for k in items:
-        if isinstance(k, bool) or not isinstance(k, int | np.integer):
-            raise RenderOptionError(f"frames: {k!r} is not a frame number.")
-        if not -n_frames <= k < n_frames:
-            raise RenderOptionError(f"frames {k}: the run has {n_frames} frames, numbered 0.."
-                                    f"{n_frames - 1} (negative numbers count from the end).")
-        out.append(int(k) % n_frames)
-    if not out:
-        raise RenderOptionError("frames: the selection is empty.")
-    return out
 
 
 def color_limits(field: str, arrays: Sequence[np.ndarray]) -> tuple[float, float]:
@@ -709,10 +622,10 @@ def render_series(run_folder: str | Path, field: str = "re_psi",
 
     Raises
     ------
-    RunFolderInvalid, UnknownField, RenderOptionError
+    RunFolderError, UnknownField, RenderOptionError
         A bad run folder, field, frame selection or size; raised before anything renders.
     """
-    series = open_run(run_folder)
+    series = open_series(run_folder)
     _check_field(series, field)
     ks = select_frames(len(series), frames)
     size = _check_size(size)
@@ -776,7 +689,7 @@ def render_frame(run_folder: str | Path, field: str = "re_psi", frame: int | str
 
     Raises
     ------
-    RunFolderInvalid, UnknownField, RenderOptionError
+    RunFolderError, UnknownField, RenderOptionError
         A bad run folder, field, frame, size or output file name.
     """
     path = _image_out(out) if out is not None else None
@@ -836,10 +749,10 @@ def render_frames(run_folder: str | Path, field: str = "re_psi",
 
     Raises
     ------
-    RunFolderInvalid, UnknownField, RenderOptionError
+    RunFolderError, UnknownField, RenderOptionError
         A bad run folder, field, frame selection, size or output name.
     """
-    series = open_run(run_folder)
+    series = open_series(run_folder)
     _check_field(series, field)
     ks = select_frames(len(series), frames)
     paths = _frame_paths(series, field, ks, out)
@@ -900,7 +813,7 @@ def make_movie(run_folder: str | Path, out: str | Path | None = None, field: str
 
     Raises
     ------
-    RunFolderInvalid, UnknownField, RenderOptionError
+    RunFolderError, UnknownField, RenderOptionError
         A bad run folder, field, frame selection, size, frame rate or output name.
     """
     path = Path(out) if out is not None else Path(run_folder) / "images" / f"{field}.mp4"
@@ -909,7 +822,7 @@ def make_movie(run_folder: str | Path, out: str | Path | None = None, field: str
         raise RenderOptionError(f"{path}: a movie must end in .mp4 or .gif.")
     if not (isinstance(fps, int | float) and not isinstance(fps, bool) and 0 < fps <= 240):
         raise RenderOptionError(f"fps {fps!r}: give a frame rate between 0 and 240.")
-    series = open_run(run_folder)
+    series = open_series(run_folder)
     _check_field(series, field)
     ks = select_frames(len(series), frames)
     pictures = render_series(run_folder, field, ks, size=size, mesh=mesh, clim=clim, cmap=cmap)
@@ -972,7 +885,7 @@ def montage(run_folders: Sequence[str | Path], out: str | Path | None = None,
 
     Raises
     ------
-    RunFolderInvalid, UnknownField, RenderOptionError
+    RunFolderError, UnknownField, RenderOptionError
         A bad run folder, field (in any run), frame, size or output name.
     """
     path = _image_out(out) if out is not None else None
@@ -984,7 +897,7 @@ def montage(run_folders: Sequence[str | Path], out: str | Path | None = None,
     size = _check_size(size)
     runs, grids, ks = [], [], []
     for folder in folders:
-        series = open_run(folder)
+        series = open_series(folder)
         _check_field(series, field)
         (k,) = select_frames(len(series), frame)
         runs.append(series)

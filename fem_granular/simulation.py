@@ -7,8 +7,8 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
-import shutil
 import time
 import tomllib
 from dataclasses import dataclass, field
@@ -26,23 +26,30 @@ from .checkpoint import (
     read_checkpoint,
 )
 from .containers import Mesh2D, build_mesh, load_mesh
-from .controller import BlowUp, Ladder, TimeTracker, integrate, integrate_adaptive
+from .controller import BlowUp, Ladder, TimeTracker, check_step, integrate, integrate_adaptive
 from .diagnostics import diagnostics
 from .errors import CaseError
 from .initial import initial_fields
 from .operators import Operators, assemble
 from .pde import TsimringAranson
-from .state import State
-from .stepper import IMEXStepper
-from .storage import (
+from .runfolder import (
+    CASE,
+    MESH,
     FrameStore,
     RunFolderError,
+    RunLock,
     check_disk_space,
+    frame_name,
     prepare_folder,
-    write_atomic,
+    read_rows,
+    read_status,
+    run_files_are_real,
+    write_file,
     write_mesh,
     write_status,
 )
+from .state import State, on_grid
+from .stepper import IMEXStepper
 from .theory import max_growth_rate
 
 #: The implicit part may amplify a mode by at most this much per step (dt * rate).
@@ -126,8 +133,14 @@ def build(case: Case | dict | str | Path, mesh: Mesh2D | None = None) -> Simulat
     ops = assemble(mesh.points, mesh.triangles)
     pde = TsimringAranson(case.model, ops, shift=case.time.shift)
     stepper = IMEXStepper(pde, case.time.scheme, case.time.dt)
-    psi, rho = initial_fields(case, ops)
-    state = State.initial(psi, rho)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # the guard reports
+        psi, rho = initial_fields(case, ops)
+        state = State.initial(psi, rho)
+        reason = check_step(state, case.model.mu)
+    if reason is not None:   # the same guard as every step: never keep a bad state as "good"
+        raise CaseError(f"{_where(case)}[initial]: the initial state is not acceptable: "
+                        f"{reason}. Choose a smaller [initial] amplitude, or check the "
+                        "[initial] file.")
     return Simulation(case, mesh, ops, pde, stepper, state, ops.integrate(rho), n_steps,
                       ladder(case))
 
@@ -191,12 +204,21 @@ class Run:
         return self.mesh.points
 
 
-class RunBlewUp(Exception):
-    """A run stopped on a blow-up; ``run`` holds what was kept (the last good state)."""
+class RunStopped(Exception):
+    """A run that stopped before its end on a fault; ``run`` holds what was kept."""
 
     def __init__(self, message: str, run: Run) -> None:
         super().__init__(message)
         self.run = run
+
+
+class RunBlewUp(RunStopped):
+    """A run stopped on a blow-up; ``run`` holds what was kept (the last good state)."""
+
+
+class RunIOError(RunStopped):
+    """A write failed mid-run (full disk, file-size limit, read-only file system);
+    ``status.json`` says ``io-error`` and the newest checkpoint is whole."""
 
 
 def run(
@@ -239,59 +261,140 @@ def run(
     case = sim.case
     if not write:
         return _execute(sim, sim.state, None, [], progress, catch_signals)
-    out = prepare_folder(Path(folder if folder is not None else case.output.folder), overwrite)
+    out, lock = prepare_folder(Path(folder if folder is not None else case.output.folder),
+                               overwrite)
     try:
-        n_frames = math.ceil(case.time.t_end / case.output.save_every) + 1
-        check_disk_space(out, n_frames, sim.ops.n_nodes, len(sim.mesh.triangles))
-    except RunFolderError:
-        shutil.rmtree(out)      # created empty a moment ago: leave nothing behind
-        raise
-    # the case as run names the folder it was run into
-    as_run = with_overrides(case, output={"folder": str(out)}) if folder else case
-    write_atomic(out / "case.toml", case_to_toml(as_run))
-    write_mesh(out / "mesh.msh", sim.mesh)
-    return _execute(sim, sim.state, FrameStore(out, sim.mesh), [], progress, catch_signals)
+        try:
+            n_frames = math.ceil(case.time.t_end / case.output.save_every) + 1
+            check_disk_space(out, n_frames, sim.ops.n_nodes, len(sim.mesh.triangles))
+        except RunFolderError:
+            _unmake(out)
+            raise
+        # the case as run names the folder it was run into
+        as_run = with_overrides(case, output={"folder": str(out)}) if folder else case
+        write_file(out, CASE, case_to_toml(as_run))
+        write_mesh(out, sim.mesh)
+        store = FrameStore(out, sim.mesh.points, sim.mesh.triangles)
+        return _execute(sim, sim.state, store, [], progress, catch_signals)
+    finally:
+        lock.release()
+
+
+def _unmake(folder: Path) -> None:
+    """Undo :func:`prepare_folder` on a folder that holds nothing else yet."""
+    for name in ("status.json", ".lock"):
+        with contextlib.suppress(FileNotFoundError):
+            (folder / name).unlink()
+    with contextlib.suppress(OSError):
+        (folder / "frames").rmdir()
+        folder.rmdir()
 
 
 def resume(folder: str | Path, *, progress: bool = False, catch_signals: bool = False) -> Run:
     """Continue an interrupted run from its newest checkpoint, appending to its frames.
 
     The case and mesh are read back from the run folder and must be the ones the
-    checkpoint was made with (their fingerprints are compared); frames written after the
-    checkpoint are dropped and written again, so none is duplicated. The result is the same,
-    to the last bit, as a run that was never interrupted.
+    checkpoint was made with (their fingerprints are compared). ``run.pvd`` and
+    ``diagnostics.csv`` are rebuilt from what is on disk: frames and rows written after the
+    checkpoint are dropped and written again, so none is duplicated; a missing or cut frame
+    or row of the checkpoint's own state is written again from it; a missing earlier frame
+    is refused. The result is the same, to the last bit, as a run that was never
+    interrupted. The folder is locked while the run goes on.
 
     Raises
     ------
     fem_granular.errors.InputError
-        Not a run folder, no checkpoint, or a case or mesh that changed since.
-    RunBlewUp
+        Not a run folder, no checkpoint, a case or mesh that changed since, a run that
+        blew up, missing frames, or another process writing the folder.
+    RunBlewUp, RunIOError
         As :func:`run`.
     """
     folder = Path(folder)
-    if not (folder / "case.toml").is_file() or not (folder / "mesh.msh").is_file():
+    if not (folder / CASE).is_file() or not (folder / MESH).is_file():
         raise RunFolderError(f"{folder}: not a fem-granular run folder (no case.toml and "
                              "mesh.msh); give the folder a run wrote")
-    found = list_checkpoints(folder)
-    if not found:
-        raise RunFolderError(f"{folder}: has no checkpoint to resume from "
-                             f"(nothing in {folder / CHECKPOINTS})")
-    state, meta = read_checkpoint(found[-1])
-    case = load_case(folder / "case.toml")
-    mesh = load_mesh(folder / "mesh.msh", renumber=False)
-    reasons = []
-    if case_fingerprint(case) != meta["case_hash"]:
-        reasons.append("case.toml differs from the case the run started with "
-                       f"({_changed_keys(meta['case_toml'], case)})")
-    if mesh_fingerprint(mesh) != meta["mesh_hash"]:
-        reasons.append("mesh.msh differs from the mesh the run started with")
-    if reasons:
-        raise RunFolderError(f"{folder}: refusing to resume: {'; '.join(reasons)}. Restore "
-                             "the original files, or start a new run.")
-    sim = build(case, mesh=mesh)
-    sim.mass0 = meta["mass0"]
-    store, rows = FrameStore.reopen(folder, mesh, meta["n_frames"], case.output.save_every)
-    return _execute(sim, state, store, rows, progress, catch_signals)
+    run_files_are_real(folder)
+    lock = RunLock(folder)
+    try:
+        before = read_status(folder)
+        if before.get("status") == "blew-up":
+            raise RunFolderError(
+                f"{folder}: this run blew up at t = {before.get('t', '?')}; resuming would "
+                "repeat the same arithmetic and blow up again. Its last good state is kept "
+                "as the last frame and checkpoint. Start a new run from that frame "
+                "([initial] psi = \"file\", rho = \"file\") with a smaller [time] dt.")
+        found = list_checkpoints(folder)
+        if not found:
+            raise RunFolderError(f"{folder}: has no checkpoint to resume from "
+                                 f"(nothing in {folder / CHECKPOINTS})")
+        state, meta = read_checkpoint(found[-1])
+        case = load_case(folder / CASE)
+        mesh = load_mesh(folder / MESH, renumber=False)
+        reasons = []
+        if case_fingerprint(case) != meta["case_hash"]:
+            reasons.append("case.toml differs from the case the run started with "
+                           f"({_changed_keys(meta['case_toml'], case)})")
+        if mesh_fingerprint(mesh) != meta["mesh_hash"]:
+            reasons.append("mesh.msh differs from the mesh the run started with")
+        if reasons:
+            raise RunFolderError(f"{folder}: refusing to resume: {'; '.join(reasons)}. "
+                                 "Restore the original files, or start a new run.")
+        sim = build(case, mesh=mesh)
+        sim.mass0 = meta["mass0"]
+        store, rows = _reopen(folder, sim, state, meta["n_frames"])
+        return _execute(sim, state, store, rows, progress, catch_signals)
+    finally:
+        lock.release()
+
+
+def _reopen(folder: Path, sim: Simulation, state: State,
+            n_frames: int) -> tuple[FrameStore, list[dict]]:
+    """The frame store of a resumed run, with ``run.pvd`` and the CSV rebuilt from disk.
+
+    Frame ``k`` is ``frames/frame_k.vtu`` and row ``k`` of the CSV. The checkpoint counts
+    ``n_frames``; later frames and rows (written after it) and a cut last CSV row go. If
+    the last counted frame is the checkpoint's own state (a frame on the save grid at the
+    checkpoint's time, or a stop frame), a missing file or row of it is written again
+    from the state; any other missing frame cannot be rebuilt and is refused. A last frame
+    off the save grid (a stop frame) is dropped, since the resumed run goes on from that
+    very state, which makes the series the same as an uninterrupted one.
+    """
+    every = sim.case.output.save_every
+    store = FrameStore(folder, sim.mesh.points, sim.mesh.triangles)
+    rows = read_rows(folder, strict=False)[:n_frames]
+    last = n_frames - 1
+    own = (last == round(state.t / every)) if on_grid(state.t, every) else (
+        last == math.floor(state.t / every) + 1)
+    missing = [k for k in range(n_frames) if not (folder / frame_name(k)).is_file()]
+    lost = [k for k in missing if not (own and k == last)]
+    if lost or len(rows) < n_frames - (1 if own else 0):
+        what = (f"frames {', '.join(map(str, lost[:5]))}{' ...' if len(lost) > 5 else ''}"
+                if lost else f"rows {len(rows)}..{n_frames - 1} of diagnostics.csv")
+        raise RunFolderError(
+            f"{folder}: cannot resume: {what} are missing, and the checkpoint (t = "
+            f"{state.t:g}) holds only its own state, not those. Restore them from a copy, "
+            "or start the run again.")
+    if own and (last in missing or len(rows) < n_frames):
+        rows = rows[:last] + [_row(sim, state, rows[last - 1]["wall_time"] if last else 0.0)]
+        if last in missing:
+            store.write_vtu(last, state.t, state.U, state.rho)
+    store.frames = [(r["t"], frame_name(k)) for k, r in enumerate(rows)]
+    if rows and not on_grid(rows[-1]["t"], every):
+        rows.pop()
+        store.frames.pop()
+    for stale in sorted((folder / "frames").glob("frame_*.vtu"))[len(rows):]:
+        stale.unlink()
+    store.rewrite_index(rows)
+    return store, rows
+
+
+def _row(sim: Simulation, s: State, wall_time: float) -> dict:
+    """The diagnostics row of a saved state."""
+    row = diagnostics(s, sim.ops, sim.case.model.mu, sim.mass0)
+    row["dt"] = s.history[0].dt if s.history else sim.case.time.dt
+    row["rejected"] = s.control.rejected if s.control is not None else 0
+    row["wall_time"] = wall_time
+    return row
 
 
 def _changed_keys(before_toml: str, after: Case) -> str:
@@ -307,35 +410,37 @@ def _changed_keys(before_toml: str, after: Case) -> str:
 
 def _execute(sim: Simulation, state: State, store: FrameStore | None, rows: list[dict],
              progress: bool, catch_signals: bool) -> Run:
-    """The loop of :func:`run` and :func:`resume`: frames, diagnostics, checkpoints, status."""
+    """The loop of :func:`run` and :func:`resume`: frames, diagnostics, checkpoints, status.
+
+    An ``OSError`` from a write (a full disk, a file-size limit, a read-only file system)
+    stops the run with status ``io-error``; the newest checkpoint on disk is whole (every
+    write is atomic), so :func:`resume` continues once the fault is gone.
+    """
     case = sim.case
     start = time.perf_counter() - (rows[-1]["wall_time"] if rows else 0.0)
 
     def save(s: State) -> None:
-        row = diagnostics(s, sim.ops, case.model.mu, sim.mass0)
-        row["dt"] = s.prev.dt if s.prev is not None else case.time.dt
-        row["rejected"] = s.control.rejected if s.control is not None else 0
-        row["wall_time"] = time.perf_counter() - start
-        rows.append(row)
+        row = _row(sim, s, time.perf_counter() - start)
         if store is not None:
-            store.write_frame(s, row)
+            store.write_frame(s.t, s.U, s.rho, row)
+        rows.append(row)
 
-    if not rows:
-        save(state)
-    trackers = [TimeTracker(case.output.save_every, save, last_step=state.step)]
-    if store is not None:
-        case_hash, mesh_hash = case_fingerprint(case), mesh_fingerprint(sim.mesh)
-        case_toml = (store.folder / "case.toml").read_text()
-        trackers.append(Checkpointer(store.folder,
-                                     case.output.checkpoint_every or case.output.save_every,
-                                     case.output.checkpoint_wall, lambda: {
-            "dt": case.time.dt, "scheme": case.time.scheme, "mass0": sim.mass0,
-            "n_frames": len(store.frames), "case_hash": case_hash, "mesh_hash": mesh_hash,
-            "case_toml": case_toml}))
-        write_status(store.folder, status="running", t=state.t, step=state.step)
+    trackers: list = [TimeTracker(case.output.save_every, save, last_step=state.step)]
     message = ""
-    loop = dict(mu=case.model.mu, progress=progress, catch_signals=catch_signals)
     try:
+        if not rows:
+            save(state)
+        if store is not None:
+            case_hash, mesh_hash = case_fingerprint(case), mesh_fingerprint(sim.mesh)
+            case_toml = (store.folder / CASE).read_text()
+            trackers.append(Checkpointer(
+                store.folder, case.output.checkpoint_every or case.output.save_every,
+                case.output.checkpoint_wall, lambda: {
+                    "dt": case.time.dt, "scheme": case.time.scheme, "mass0": sim.mass0,
+                    "n_frames": len(store.frames), "case_hash": case_hash,
+                    "mesh_hash": mesh_hash, "case_toml": case_toml}))
+            write_status(store.folder, status="running", t=state.t, step=state.step)
+        loop = dict(mu=case.model.mu, progress=progress, catch_signals=catch_signals)
         if sim.ladder is None:
             state, status = integrate(sim.stepper, state, sim.n_steps - state.step, trackers,
                                       **loop)
@@ -345,12 +450,25 @@ def _execute(sim: Simulation, state: State, store: FrameStore | None, rows: list
                                                align=case.output.save_every, **loop)
     except BlowUp as err:
         state, status, message = err.state, "blew-up", str(err)
+    except OSError as err:
+        status = "io-error"
+        message = (f"writing {err.filename or 'the run folder'} failed: "
+                   f"{err.strerror or err}. The newest checkpoint is intact; free space or "
+                   f"fix the file system, then continue with: fem-granular resume "
+                   f"{store.folder if store else ''}")
     if store is not None:
-        write_status(store.folder, status=status, t=state.t, step=state.step, message=message)
+        try:
+            write_status(store.folder, status=status, t=state.t, step=state.step,
+                         message=message)
+        except OSError as err:
+            message += (f" (status.json could not be updated either: {err.strerror or err}; "
+                        "it may still say 'running')")
     result = Run(case, sim.mesh, sim.ops, state, status,
-                 {k: np.array([r[k] for r in rows]) for k in rows[0]},
+                 {k: np.array([r[k] for r in rows]) for k in (rows[0] if rows else ())},
                  store.folder if store else None, message, time.perf_counter() - start,
                  store.frames if store else [])
     if status == "blew-up":
         raise RunBlewUp(message, result)
+    if status == "io-error":
+        raise RunIOError(message, result)
     return result

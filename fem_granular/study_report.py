@@ -19,7 +19,8 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch, Rectangle
 
 from .analysis import CLASSES
-from .render import color_limits, montage, open_run
+from .render import color_limits, montage
+from .runfolder import open_run
 from .study import Study, point_labels, safe_label
 
 __all__ = ["CLASS_COLORS", "report", "summary_figure"]
@@ -83,8 +84,8 @@ def summary_figure(study: Study, rows: list[dict[str, Any]]) -> Figure:
 def _shared_limits(study: Study, folders: list[Path]) -> tuple[float, float]:
     arrays = []
     for folder in folders:
-        series = open_run(folder)
-        arrays.append(series.values(len(series) - 1, study.field))
+        run = open_run(folder)
+        arrays.append(run.frame(len(run) - 1).fields[study.field])
     return color_limits(study.field, arrays)
 
 

@@ -31,7 +31,7 @@ from scipy.linalg import expm
 
 import fem_granular as fg
 from fem_granular.analysis import analysed_frames, analyze_run
-from fem_granular.storage import read_diagnostics
+from fem_granular.runfolder import read_diagnostics
 
 CASES = Path(__file__).resolve().parents[1] / "cases"
 FIG2 = {"gamma": 1.8, "omega": 1.0, "b": 2.0, "alpha": 1.0, "eta": 2.78, "mu": 0.527}

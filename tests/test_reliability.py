@@ -20,7 +20,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fem_granular import storage
+from fem_granular import runfolder
 from fem_granular.checkpoint import list_checkpoints, read_checkpoint
 from fem_granular.cli import main
 
@@ -172,7 +172,7 @@ def test_resume_of_a_folder_without_checkpoint(tmp_path, capsys):
 def test_not_enough_disk_space_is_refused_before_anything_is_written(tmp_path, monkeypatch,
                                                                      capsys):
     (tmp_path / "case.toml").write_text(CASE)
-    monkeypatch.setattr(storage.shutil, "disk_usage",
+    monkeypatch.setattr(runfolder.shutil, "disk_usage",
                         lambda _p: type("U", (), {"free": 10_000})())
     assert main(["run", str(tmp_path / "case.toml"), "-o", str(tmp_path / "run"), "-q"]) == 2
     assert "not enough disk space" in capsys.readouterr().err

@@ -51,6 +51,7 @@ from fem_granular import render as R
 from fem_granular.cli import main
 from fem_granular.errors import InputError
 from fem_granular.plots import DiagnosticsError, diagnostics_figure, plot_diagnostics
+from fem_granular.runfolder import FrameSelectionError, RunFolderError, select_frames
 
 pyvista.OFF_SCREEN = True
 
@@ -340,11 +341,11 @@ def test_bad_inputs_are_input_errors(pair_run, tmp_path):
     (tmp_path / "started" / "case.toml").write_text("")
     for folder in (tmp_path / "missing", tmp_path / "empty", tmp_path / "file.txt",
                    tmp_path / "started"):
-        with pytest.raises(R.RunFolderInvalid, match=str(folder.name)):
+        with pytest.raises(RunFolderError, match=str(folder.name)):
             R.render_frame(folder)
     with pytest.raises(R.UnknownField, match="re_psi, im_psi, abs_psi, rho"):
         R.render_frame(pair_run, "phase")
-    with pytest.raises(R.RenderOptionError, match="5 frames"):
+    with pytest.raises(FrameSelectionError, match="5 frames"):
         R.render_frame(pair_run, frame=5)
     with pytest.raises(R.RenderOptionError):
         R.render_frame(pair_run, out=tmp_path / "a.txt")
@@ -354,18 +355,19 @@ def test_bad_inputs_are_input_errors(pair_run, tmp_path):
         R.make_movie(pair_run, tmp_path / "a.gif", fps=0)
     with pytest.raises(DiagnosticsError):
         plot_diagnostics(tmp_path / "empty")
-    for err in (R.RunFolderInvalid, R.UnknownField, R.RenderOptionError, DiagnosticsError):
+    for err in (RunFolderError, FrameSelectionError, R.UnknownField, R.RenderOptionError,
+                DiagnosticsError):
         assert issubclass(err, InputError)
 
 
 def test_selection_of_frames():
-    assert R.select_frames(4, "all") == [0, 1, 2, 3]
-    assert R.select_frames(4, "last") == [3] == R.select_frames(4, -1) == R.select_frames(4, "-1")
-    assert R.select_frames(4, "first") == [0] == R.select_frames(4, "0")
-    assert R.select_frames(4, [0, -1]) == [0, 3]
+    assert select_frames(4, "all") == [0, 1, 2, 3]
+    assert select_frames(4, "last") == [3] == select_frames(4, -1) == select_frames(4, "-1")
+    assert select_frames(4, "first") == [0] == select_frames(4, "0")
+    assert select_frames(4, [0, -1]) == [0, 3]
     for bad in ("every", 4, -5, [], [1.5], True):
-        with pytest.raises(R.RenderOptionError):
-            R.select_frames(4, bad)
+        with pytest.raises(FrameSelectionError):
+            select_frames(4, bad)
 
 
 def test_cli_commands(pair_run, centred_run, tmp_path, capsys):

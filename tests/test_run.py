@@ -31,7 +31,7 @@ from fem_granular.containers import CACHE_ENV, build_mesh, load_mesh
 from fem_granular.controller import PSI_MAX, RHO_NEGATIVE_TOL, check_step
 from fem_granular.diagnostics import COLUMNS
 from fem_granular.stepper import IMEXStepper
-from fem_granular.storage import CSV_COLUMNS
+from fem_granular.runfolder import CSV_COLUMNS
 
 FIELDS = ("re_psi", "im_psi", "abs_psi", "rho")
 

@@ -1,0 +1,405 @@
+"""The run folder's one writer and reader (fem_granular.runfolder), and the faults of issue
+16 that touch it: --overwrite never deletes what a run did not write (2), resume rebuilds
+the index from the frames on disk and never drops the last good state (4), an I/O error
+mid-run is recorded and resumable (6), no write follows a symlink and a folder has one
+writer (7), and a non-finite initial state is refused (8).
+
+Each test was run against the code before the fix and failed there (the old
+``--overwrite`` removed the whole folder, resume listed a deleted frame, a file-size limit
+gave a traceback and left status ``running``, a planted symlink was written through).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import resource
+import shutil
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import meshio
+import numpy as np
+import pytest
+
+from fem_granular import runfolder as rf
+from fem_granular import simulation
+from fem_granular.cli import main
+
+# A small, fast, nontrivial run: the Fig. 2 model slightly above gamma_c on a disk of
+# radius 6 (about 150 nodes), 40 frames. Every frame differs (the state grows and moves).
+CASE = """\
+[model]
+gamma = 1.85
+omega = 1.0
+b = 2.0
+alpha = 1.0
+eta = 2.78
+mu = 0.527
+[container]
+shape = "disk"
+radius = 6.0
+[mesh]
+h = 0.8
+[initial]
+psi = "gaussians"
+bumps = [{ x = 1.0, y = 0.0, amplitude = 1.5, width = 3.0 }]
+[time]
+dt = 0.25
+t_end = 40.0
+[output]
+save_every = 1.0
+"""
+
+
+def tree(folder: Path) -> dict[str, str]:
+    """sha256 of every file under ``folder`` (relative path -> digest), but for the lock
+    file, which names its latest holder."""
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*"))
+            if p.is_file() and not p.is_symlink() and p.name != rf.LOCK}
+
+
+def point_data(folder: Path) -> list[dict[str, np.ndarray]]:
+    return [meshio.read(folder / name).point_data for _, name in rf.read_pvd(folder)]
+
+
+def rows_without_wall_time(folder: Path) -> list[dict]:
+    return [{k: v for k, v in r.items() if k != "wall_time"} for r in rf.read_rows(folder)]
+
+
+def assert_same_series(a: Path, b: Path) -> None:
+    """Same frame times, bit-identical fields, same diagnostics but for the wall time."""
+    assert [t for t, _ in rf.read_pvd(a)] == [t for t, _ in rf.read_pvd(b)]
+    for x, y in zip(point_data(a), point_data(b), strict=True):
+        for k in x:
+            assert np.array_equal(x[k], y[k]), k
+    assert rows_without_wall_time(a) == rows_without_wall_time(b)
+
+
+@pytest.fixture
+def case_file(tmp_path: Path) -> Path:
+    path = tmp_path / "case.toml"
+    path.write_text(CASE)
+    return path
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> Path:
+    """The uninterrupted run."""
+    d = tmp_path_factory.mktemp("ref")
+    (d / "case.toml").write_text(CASE)
+    assert main(["run", str(d / "case.toml"), "-o", str(d / "run"), "-q"]) == 0
+    return d / "run"
+
+
+def test_reference_is_nontrivial(reference):
+    frames = point_data(reference)
+    assert len(frames) == 41
+    assert frames[-1]["abs_psi"].max() > 0.1
+    assert not np.array_equal(frames[-1]["re_psi"], frames[-2]["re_psi"])
+
+
+# ------------------------------------------------------------------ 2: --overwrite
+
+
+def test_overwrite_of_the_current_folder_removes_nothing(case_file, tmp_path, monkeypatch,
+                                                         capsys):
+    """The reported fault: ``run case.toml -o . --overwrite`` in a project folder deleted it."""
+    (tmp_path / "notes.txt").write_text("my notes")
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "x.csv").write_text("1,2")
+    monkeypatch.chdir(tmp_path)
+    before = tree(tmp_path)
+    for target in (".", ".."):
+        assert main(["run", "case.toml", "-o", target, "--overwrite", "-q"]) == 2
+        err = capsys.readouterr().err
+        assert "Nothing was removed" in err and "Traceback" not in err
+    assert tree(tmp_path) == before
+
+
+def test_overwrite_of_home_is_refused_even_if_it_looks_like_a_run(case_file, tmp_path,
+                                                                  monkeypatch, capsys):
+    home = tmp_path / "home"
+    home.mkdir()
+    (home / "status.json").write_text('{"status": "completed"}')
+    (home / "case.toml").write_text(CASE)
+    monkeypatch.setenv("HOME", str(home))
+    before = tree(home)
+    assert main(["run", str(case_file), "-o", str(home), "--overwrite", "-q"]) == 2
+    assert "home folder" in capsys.readouterr().err
+    assert tree(home) == before
+
+
+def test_overwrite_refuses_a_run_folder_with_other_files(case_file, tmp_path, capsys):
+    folder = tmp_path / "run"
+    assert main(["run", str(case_file), "-o", str(folder), "-q"]) == 0
+    (folder / "my_analysis.ipynb").write_text("{}")
+    (folder / "frames" / "keep.png").write_bytes(b"\x89PNG")
+    before = tree(folder)
+    assert main(["run", str(case_file), "-o", str(folder), "--overwrite", "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "my_analysis.ipynb" in err and "frames/keep.png" in err
+    assert tree(folder) == before
+
+
+def test_overwrite_refuses_a_folder_without_status(case_file, tmp_path):
+    folder = tmp_path / "old"
+    folder.mkdir()
+    (folder / "case.toml").write_text(CASE)      # looked like a run to the old rule
+    (folder / "run.pvd").write_text("")
+    before = tree(folder)
+    assert main(["run", str(case_file), "-o", str(folder), "--overwrite", "-q"]) == 2
+    assert tree(folder) == before
+
+
+def test_overwrite_replaces_a_run_folder(case_file, tmp_path, reference):
+    folder = tmp_path / "run"
+    assert main(["run", str(case_file), "-o", str(folder), "-q"]) == 0
+    (folder / "frames" / "frame_000099.vtu").write_bytes(b"stale")   # a run's own kind
+    assert main(["run", str(case_file), "-o", str(folder), "--overwrite", "-q"]) == 0
+    assert not (folder / "frames" / "frame_000099.vtu").exists()
+    assert_same_series(reference, folder)
+
+
+# --------------------------------------------------------- 4: frames lost on resume
+
+
+def stopped_run(case_file: Path, folder: Path, t_stop: float) -> None:
+    """Run ``case_file`` and stop it by a real SIGINT once the state reaches ``t_stop``
+    (raised from the diagnostics of that frame), as Ctrl-C would: exit 130, a final frame
+    and a checkpoint at t_stop."""
+    real, sent = simulation.diagnostics, []
+
+    def watched(state, *args):
+        if state.t >= t_stop and not sent:
+            sent.append(state.t)
+            signal.raise_signal(signal.SIGINT)
+        return real(state, *args)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(simulation, "diagnostics", watched)
+        assert main(["run", str(case_file), "-o", str(folder), "-q"]) == 130
+    assert sent == [t_stop] and rf.read_status(folder)["status"] == "interrupted"
+
+
+def test_resume_rewrites_a_deleted_last_frame(reference, tmp_path):
+    folder = tmp_path / "run"
+    (tmp_path / "case.toml").write_text(CASE)
+    stopped_run(tmp_path / "case.toml", folder, 20.0)
+    (folder / "frames" / "frame_000020.vtu").unlink()      # the checkpoint's own frame
+    assert main(["resume", str(folder), "-q"]) == 0
+    assert_same_series(reference, folder)
+
+
+def test_resume_refuses_when_an_earlier_frame_is_missing(tmp_path, capsys):
+    folder = tmp_path / "run"
+    (tmp_path / "case.toml").write_text(CASE)
+    stopped_run(tmp_path / "case.toml", folder, 20.0)
+    (folder / "frames" / "frame_000007.vtu").unlink()
+    before = tree(folder)
+    assert main(["resume", str(folder), "-q"]) == 2
+    assert "frames 7 are missing" in capsys.readouterr().err
+    assert tree(folder) == before
+
+
+def test_resume_drops_a_cut_csv_row_and_frames_after_the_checkpoint(reference, tmp_path):
+    folder = tmp_path / "run"
+    (tmp_path / "case.toml").write_text(CASE)
+    stopped_run(tmp_path / "case.toml", folder, 20.0)
+    # a run killed after its checkpoint: one more frame, and a row cut mid-write
+    shutil.copy(folder / "frames" / "frame_000020.vtu", folder / "frames" / "frame_000021.vtu")
+    with (folder / "diagnostics.csv").open("a") as fh:
+        fh.write("21.0,84,2.5")
+    assert main(["resume", str(folder), "-q"]) == 0
+    assert_same_series(reference, folder)
+
+
+def test_resume_of_a_blown_up_run_keeps_its_last_good_state(tmp_path, capsys):
+    (tmp_path / "case.toml").write_text(CASE.replace("dt = 0.25", "dt = 4.0").replace(
+        "save_every = 1.0", "save_every = 8.0"))
+    folder = tmp_path / "run"
+    assert main(["run", str(tmp_path / "case.toml"), "-o", str(folder), "-q"]) == 3
+    frames, rows = rf.read_pvd(folder), rf.read_rows(folder)
+    last_good = rf.read_status(folder)["t"]
+    assert len(frames) == len(rows) and frames[-1][0] == rows[-1]["t"] == last_good
+    before = tree(folder)
+    assert main(["resume", str(folder), "-q"]) == 2
+    assert "blew up" in capsys.readouterr().err
+    assert tree(folder) == before                       # last good frame, row, checkpoint
+    assert rf.read_pvd(folder) == frames and rf.read_rows(folder) == rows
+
+
+# ---------------------------------------------------------------- 6: I/O failure
+
+
+def _limited(limit: int):
+    def preexec() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+    return preexec
+
+
+def test_file_size_limit_mid_run_is_an_io_error_and_resumes(reference, tmp_path):
+    """Under ``ulimit -f`` the diagnostics table is the file that grows past the limit:
+    its row is cut mid-write. The run must stop with exit 4 and status io-error, and a
+    resume without the limit must finish with the uninterrupted run's frames."""
+    biggest = max(p.stat().st_size for p in reference.rglob("*") if p.is_file()
+                  and p.name != "diagnostics.csv")
+    limit = biggest + 512
+    assert (reference / "diagnostics.csv").stat().st_size > limit, \
+        "the test case must grow its CSV past the limit: save more frames"
+    (tmp_path / "case.toml").write_text(CASE)
+    p = subprocess.run([sys.executable, "-m", "fem_granular", "run", "case.toml", "-o", "run",
+                        "-q"], cwd=tmp_path, capture_output=True, text=True, timeout=300,
+                       preexec_fn=_limited(limit))
+    assert p.returncode == 4, p.stderr
+    assert "Traceback" not in p.stderr and "I/O error" in p.stderr
+    status = rf.read_status(tmp_path / "run")
+    assert status["status"] == "io-error" and "File too large" in status["message"]
+    assert not (tmp_path / "run" / "diagnostics.csv").read_text().endswith("\n")  # cut row
+    r = subprocess.run([sys.executable, "-m", "fem_granular", "resume", "run", "-q"],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert_same_series(reference, tmp_path / "run")
+
+
+def test_full_disk_mid_run_is_an_io_error_and_resumes(reference, tmp_path):
+    """A real full file system: a small tmpfs, where the machine lets us mount one."""
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    used = sum(p.stat().st_size for p in reference.rglob("*") if p.is_file())
+    size = (used // 2) // 4096 * 4096
+    try:
+        subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mnt)],
+                       check=True, capture_output=True, timeout=30)
+    except (OSError, subprocess.SubprocessError) as err:
+        pytest.skip(f"cannot mount a small tmpfs here ({err}); the file-size-limit test "
+                    "covers the same write points")
+    try:
+        shutil.copy(reference.parent / "case.toml", mnt / "case.toml")
+        # the free-space check refuses a run that cannot fit: let it start, as on a disk
+        # that another program fills during the run
+        p = subprocess.run([sys.executable, "-c", (
+            "import sys; from fem_granular import runfolder, cli; "
+            "runfolder.check_disk_space = lambda *a: None; "
+            "import fem_granular.simulation as s; s.check_disk_space = lambda *a: None; "
+            "sys.exit(cli.main(['run', 'case.toml', '-o', 'run', '-q']))")],
+            cwd=mnt, capture_output=True, text=True, timeout=300)
+        assert p.returncode == 4, p.stderr
+        assert "Traceback" not in p.stderr
+        assert rf.read_status(mnt / "run")["status"] == "io-error"
+        shutil.copytree(mnt / "run", tmp_path / "run")
+    finally:
+        subprocess.run(["umount", str(mnt)], capture_output=True, timeout=30)
+    assert main(["resume", str(tmp_path / "run"), "-q"]) == 0
+    assert_same_series(reference, tmp_path / "run")
+
+
+# ------------------------------------------------------------ 7: symlinks and lock
+
+
+@pytest.mark.parametrize("plant", ["frames", "frame", "checkpoints", "status"])
+def test_planted_symlinks_are_never_written_through(tmp_path, plant, capsys):
+    folder = tmp_path / "run"
+    (tmp_path / "case.toml").write_text(CASE)
+    stopped_run(tmp_path / "case.toml", folder, 20.0)
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (outside / "victim").write_text("precious")
+    if plant in ("frames", "checkpoints"):
+        shutil.copytree(folder / plant, outside / plant)
+        shutil.rmtree(folder / plant)
+        (folder / plant).symlink_to(outside / plant)
+    elif plant == "frame":
+        (folder / "frames" / "frame_000021.vtu").symlink_to(outside / "victim")
+    else:
+        (folder / "status.json").rename(outside / "status.json")
+        (folder / "status.json").symlink_to(outside / "status.json")
+    before = tree(outside)
+    assert main(["resume", str(folder), "-q"]) == 2
+    assert "symlink" in capsys.readouterr().err
+    assert tree(outside) == before
+
+
+def test_a_planted_temporary_name_is_not_followed(tmp_path):
+    folder = tmp_path / "run"
+    folder.mkdir()
+    victim = tmp_path / "victim"
+    victim.write_text("precious")
+    for name in ("run.pvd.tmp", ".run.pvd.tmp"):
+        (folder / name).symlink_to(victim)
+    rf.write_file(folder, "run.pvd", "<VTKFile/>")
+    assert victim.read_text() == "precious"
+    assert (folder / "run.pvd").read_text() == "<VTKFile/>"
+
+
+def test_write_file_refuses_paths_out_of_the_folder(tmp_path):
+    for rel in ("../x", "/etc/x", "a/../../x"):
+        with pytest.raises(ValueError):
+            rf.write_file(tmp_path, rel, "x")
+
+
+def test_second_writer_is_refused_naming_the_holder(tmp_path, capsys):
+    folder = tmp_path / "run"
+    (tmp_path / "case.toml").write_text(CASE)
+    stopped_run(tmp_path / "case.toml", folder, 20.0)
+    lock = rf.RunLock(folder)
+    try:
+        before = tree(folder)
+        assert main(["resume", str(folder), "-q"]) == 2
+        err = capsys.readouterr().err
+        assert f"pid {os.getpid()}" in err and os.uname().nodename in err
+        assert main(["run", str(tmp_path / "case.toml"), "-o", str(folder), "--overwrite",
+                     "-q"]) == 2
+        assert tree(folder) == before
+    finally:
+        lock.release()
+    assert main(["resume", str(folder), "-q"]) == 0
+
+
+def test_lock_is_released_by_a_killed_process(tmp_path):
+    folder = tmp_path / "run"
+    folder.mkdir()
+    p = subprocess.Popen([sys.executable, "-c", (
+        "import sys, time; from fem_granular.runfolder import RunLock; "
+        f"RunLock({str(folder)!r}); print('locked', flush=True); time.sleep(60)")],
+        stdout=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "locked"
+    with pytest.raises(rf.RunFolderError, match=f"pid {p.pid}"):
+        rf.RunLock(folder)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    rf.RunLock(folder).release()          # the kernel dropped the dead holder's lock
+
+
+# ------------------------------------------------------------- 8: the initial state
+
+
+def test_non_finite_initial_state_is_refused(tmp_path, capsys):
+    (tmp_path / "case.toml").write_text(CASE.replace("amplitude = 1.5", "amplitude = 1e300"))
+    assert main(["run", str(tmp_path / "case.toml"), "-o", str(tmp_path / "run"), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "[initial]" in err and "Traceback" not in err
+    assert not (tmp_path / "run").exists()
+
+
+# ----------------------------------------------------------------------- the reader
+
+
+def test_reader_sees_the_frames_time_and_fields(reference):
+    run = rf.open_run(reference)
+    assert len(run) == 41 and run.times[-1] == 40.0
+    last = run.frame(-1)
+    assert last.t == 40.0 and set(rf.FIELDS) <= set(last.fields)
+    assert rf.read_frame_file(run.files[3]).t == run.times[3]   # the VTU knows its time
+    assert rf.is_run_folder(reference) and not rf.is_run_folder(reference / "frames")
+
+
+def test_broken_pipe_ends_quietly(case_file):
+    p = subprocess.Popen([sys.executable, "-m", "fem_granular", "theory", str(case_file)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p.stdout.close()                        # the reader goes away before the first line
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=60) == 0 and "Traceback" not in err, err

@@ -3,11 +3,61 @@
 The notebook entry points are :func:`run` (a case to a finished :class:`Run`),
 :func:`build` (the mesh, operators, stepper and initial state, to step by hand) and
 :func:`load_case`.
+
+The names are imported on first use (PEP 562), so that ``import fem_granular`` and the
+command line start without loading gmsh, scipy and scikit-fem until a command needs them.
 """
 
-from .case import Case, load_case, with_overrides
-from .errors import CaseError, InputError, MeshError
-from .simulation import Run, RunBlewUp, Simulation, build, run
+from __future__ import annotations
+
+import importlib
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _dist_version
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .case import Case, load_case, with_overrides
+    from .errors import CaseError, InputError, MeshError
+    from .simulation import Run, RunBlewUp, Simulation, build, run
+
+#: Where each public name is defined; :func:`__getattr__` imports it from there on first use.
+_HOMES = {
+    "Case": "case", "load_case": "case", "with_overrides": "case",
+    "CaseError": "errors", "InputError": "errors", "MeshError": "errors",
+    "Run": "simulation", "RunBlewUp": "simulation", "Simulation": "simulation",
+    "build": "simulation", "run": "simulation",
+}
 
 __all__ = ["Case", "CaseError", "InputError", "MeshError", "Run", "RunBlewUp", "Simulation",
-           "build", "load_case", "run", "with_overrides"]
+           "__version__", "build", "load_case", "run", "with_overrides"]
+
+
+def _version() -> str:
+    """The installed distribution's version; in a source tree that was never installed,
+    the one in its ``pyproject.toml``; else ``0+unknown``."""
+    try:
+        return _dist_version("fem-granular")
+    except PackageNotFoundError:
+        import tomllib
+
+        try:
+            with open(Path(__file__).resolve().parents[1] / "pyproject.toml", "rb") as f:
+                return str(tomllib.load(f)["project"]["version"])
+        except (OSError, KeyError, tomllib.TOMLDecodeError):
+            return "0+unknown"
+
+
+__version__ = _version()
+
+
+def __getattr__(name: str) -> object:
+    if name not in _HOMES:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{_HOMES[name]}", __name__), name)
+    globals()[name] = value  # later look-ups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})

@@ -220,12 +220,13 @@ def _cmd_oscillon_branch(args: argparse.Namespace) -> int:
 
 def _cmd_study(args: argparse.Namespace) -> int:
     from .extras import require
-    from .parallel import run_study
-    from .study import load_study
 
     require("study", "fem-granular study")  # refuse before the meshes and runs
     if not args.no_report:
         require("render", "A study's montages (fem-granular study without --no-report)")
+    from .parallel import run_study
+    from .study import load_study
+
     study = load_study(args.study)
     received: list[int] = []
 

@@ -8,9 +8,15 @@ field as ``[section] key``, says what is allowed and what was given.
 
 Examples
 --------
->>> case = load_case("cases/oscillon.toml")                          # doctest: +SKIP
->>> longer = with_overrides(case, time={"t_end": 400.0})              # doctest: +SKIP
->>> print(case_to_toml(longer))                                       # doctest: +SKIP
+>>> import tomllib
+>>> from fem_granular.examples import example_path
+>>> case = load_case(example_path("oscillon_disk"))        # cases/oscillon_disk.toml
+>>> longer = with_overrides(case, time={"t_end": 400.0})
+>>> case.time.t_end, longer.time.t_end
+(200.0, 400.0)
+>>> text = case_to_toml(longer)                             # every default filled in
+>>> parse_case(tomllib.loads(text), name=longer.name, source=longer.source) == longer
+True
 """
 
 from __future__ import annotations

@@ -216,7 +216,7 @@ def check_geo(path: Path) -> list[Path]:
     """
     path = Path(path).resolve()
     files: dict[Path, list[Token]] = {}
-    _read_tree(path, path.parent, files, depth=0)
+    _read_tree(path, path.parent, files, chain=())
     defined = set()
     for tokens in files.values():
         defined |= _defined_names(tokens)
@@ -225,8 +225,12 @@ def check_geo(path: Path) -> list[Path]:
     return list(files)
 
 
-def _read_tree(path: Path, root: Path, files: dict[Path, list[Token]], depth: int) -> None:
-    """Tokenize ``path`` and, recursively, the files it includes, into ``files``."""
+def _read_tree(path: Path, root: Path, files: dict[Path, list[Token]],
+               chain: tuple[Path, ...]) -> None:
+    """Tokenize ``path`` and, recursively, the files it includes, into ``files``.
+
+    ``chain`` holds the files whose Include led here: gmsh would follow a cycle forever.
+    """
     if path in files:
         return
     size = path.stat().st_size
@@ -240,12 +244,13 @@ def _read_tree(path: Path, root: Path, files: dict[Path, list[Token]], depth: in
     for k, tok in enumerate(tokens):
         if tok.kind == "name" and tok.text == "Include" and not _after_member(tokens, k):
             child = _include_target(tokens, k, path, root)
-            if depth + 1 > MAX_INCLUDE_DEPTH:
+            if child in chain or child == path or len(chain) + 1 > MAX_INCLUDE_DEPTH:
                 raise MeshError(
-                    f"Geometry file {path.name}, line {tok.line}: Include goes more than "
-                    f"{MAX_INCLUDE_DEPTH} files deep (an Include cycle?); refused."
+                    f"Geometry file {path.name}, line {tok.line}: Include of {child.name} "
+                    f"makes a cycle or goes more than {MAX_INCLUDE_DEPTH} files deep, which "
+                    "gmsh would follow until it fails; refused."
                 )
-            _read_tree(child, root, files, depth + 1)
+            _read_tree(child, root, files, (*chain, path))
 
 
 def _include_target(tokens: list[Token], k: int, path: Path, root: Path) -> Path:

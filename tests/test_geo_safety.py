@@ -1,0 +1,302 @@
+"""Tests for fem_granular.geo_safety: a .geo file that could run programs or touch files is
+refused before gmsh reads it (issue 16, item 1), and harmless files still mesh.
+
+Every refusal is checked for the file name, the line and the command word; the commands
+that would leave a trace are given a sentinel file to create, which must not appear.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fem_granular import geo_safety
+from fem_granular.cli import main
+from fem_granular.containers import MeshOptions, build_mesh, generate_mesh, parse_container
+from fem_granular.errors import MeshError
+from fem_granular.geo_safety import check_geo, tokenize
+
+PROJECT = Path(__file__).resolve().parents[1]
+
+# A disk of radius 3 (OpenCASCADE); the statement under test goes on line 4.
+DISK = 'SetFactory("OpenCASCADE");\nr = 3;\nDisk(1) = {0, 0, 0, r};\n'
+
+# (statement on line 4, the word the refusal must name). {s} is a sentinel file path.
+REFUSED = {
+    "SystemCall": ('SystemCall "touch {s}";', "SystemCall"),
+    "NonBlockingSystemCall": ('NonBlockingSystemCall "touch {s}";', "NonBlockingSystemCall"),
+    "System": ('System "touch {s}";', "System"),
+    "Shell": ('Shell "touch {s}";', "Shell"),
+    "OnelabRun": ('OnelabRun("x", "touch {s}");', "OnelabRun"),
+    "OnelabRun_command": ('OnelabRun "touch {s}";', "OnelabRun"),
+    "OnelabAction": ('OnelabAction "run";', "OnelabAction"),
+    "S2N": ('S2N["SystemCall"] "touch {s}";', "S2N"),
+    "S2N_StrCat": ('c = StrCat("System", "Call");\nS2N[c] "touch {s}";', "S2N"),
+    "StringToName": ('StringToName["SystemCall"] "touch {s}";', "StringToName"),
+    "variable_named_SystemCall": ('SystemCall = 1;\nSystemCall "touch {s}";', "SystemCall"),
+    "Merge": ('Merge "other.msh";', "Merge"),
+    "MergeWithBoundingBox": ('MergeWithBoundingBox "other.msh";', "MergeWithBoundingBox"),
+    "Save": ('Save "{s}";', "Save"),
+    "Print": ('Print "{s}";', "Print"),
+    "Printf_to_file": ('Printf("x") > "{s}";', "Printf"),
+    "Printf_append": ('Printf("%g", r) >> "{s}";', "Printf"),
+    "Delete_All": ("Delete All;", "Delete"),
+    "Delete_Model": ("Delete Model;", "Delete"),
+    "Delete_Options": ("Delete Options;", "Delete"),
+    "Delete_Variables": ("Delete Variables;", "Delete"),
+    "CreateDir": ('CreateDir "{s}";', "CreateDir"),
+    "ShapeFromFile": ('v() = ShapeFromFile("part.brep");', "ShapeFromFile"),
+    "ListFromFile": ('x() = ListFromFile["data.txt"];', "ListFromFile"),
+    "FileExists": ('x = FileExists("data.txt");', "FileExists"),
+    "GetEnv": ('home = GetEnv("HOME");', "GetEnv"),
+    "Exit": ("Exit;", "Exit"),
+    "Abort": ("Abort;", "Abort"),
+    "Sleep": ("Sleep 100;", "Sleep"),
+    "SetName": ('SetName "x";', "SetName"),
+    "NewModel": ("NewModel;", "NewModel"),
+    "Mesh_command": ("Mesh 2;", "Mesh"),
+    "RefineMesh": ("RefineMesh;", "RefineMesh"),
+    "OptimizeMesh": ('OptimizeMesh "Netgen";', "OptimizeMesh"),
+    "Coherence_Mesh": ("Coherence Mesh;", "Mesh"),
+    "Plugin": ("Plugin(Crack).Run;", "Plugin"),
+    "ExternalProcess_field": ("Field[1] = ExternalProcess;", "ExternalProcess"),
+    "Structured_field": ("Field[1] = Structured;", "Structured"),
+    "General_option": ("General.Terminal = 1;", "General"),
+    "Solver_option": ('Solver.Executable0 = "/bin/sh";', "Solver"),
+    "PostProcessing_option": ("PostProcessing.Format = 1;", "PostProcessing"),
+    "View": ('View "v" { SP(0, 0, 0){1}; };', "View"),
+    "Draw": ("Draw;", "Draw"),
+    "unknown_word": ("Frobnicate 3;", "Frobnicate"),
+}
+
+
+def mesh_area(mesh) -> float:
+    """Total area of the triangles of a Mesh2D."""
+    p = mesh.points[mesh.triangles]
+    d1, d2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    return 0.5 * float(np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]).sum())
+
+
+def write(path: Path, text: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("name", REFUSED)
+def test_dangerous_command_is_refused_with_its_line(name, tmp_path):
+    statement, word = REFUSED[name]
+    sentinel = tmp_path / "SENTINEL"
+    geo = write(tmp_path / "evil.geo", DISK + statement.replace("{s}", str(sentinel)) + "\n")
+    # the statement starts on line 4; the first line naming the word is refused
+    line = 4 + next(k for k, text in enumerate(statement.splitlines()) if word in text)
+    with pytest.raises(MeshError) as err:
+        check_geo(geo)
+    message = str(err.value)
+    assert f"evil.geo, line {line}: '{word}'" in message, message
+    assert "refused" in message
+    # through the mesh builder too (the hook right before gmsh.merge): nothing has run
+    spec = parse_container({"shape": "file", "path": "evil.geo"}, tmp_path)
+    with pytest.raises(MeshError, match=f"line {line}"):
+        build_mesh(spec, MeshOptions(h=1.0), tmp_path / "cache")
+    assert not sentinel.exists()
+
+
+def test_gmsh_itself_would_run_the_command(tmp_path):
+    """The threat is real: gmsh.merge of such a file runs the shell command (so a test
+    above that finds no sentinel file shows the check, not gmsh, stopped it)."""
+    sentinel = tmp_path / "SENTINEL"
+    geo = write(tmp_path / "evil.geo", DISK + f'SystemCall "touch {sentinel}";\n')
+    code = ("import gmsh, sys; gmsh.initialize(readConfigFiles=False, interruptible=False); "
+            "gmsh.option.setNumber('General.Terminal', 0); gmsh.merge(sys.argv[1])")
+    subprocess.run([sys.executable, "-c", code, str(geo)], check=True, timeout=60)
+    assert sentinel.exists()
+
+
+def test_gmsh_exit_in_a_geo_would_end_the_process_with_status_0(tmp_path):
+    """Why Exit is refused: gmsh.merge ends the calling Python process, reporting success."""
+    geo = write(tmp_path / "exit.geo", DISK + "Exit;\n")
+    code = ("import gmsh, sys; gmsh.initialize(readConfigFiles=False, interruptible=False); "
+            "gmsh.option.setNumber('General.Terminal', 0); gmsh.merge(sys.argv[1]); "
+            "print('still running')")
+    done = subprocess.run([sys.executable, "-c", code, str(geo)], capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 0 and "still running" not in done.stdout
+
+
+CASE = """\
+[model]
+gamma = 1.8
+omega = 1.0
+b = 2.0
+alpha = 1.0
+eta = 2.78
+mu = 0.527
+
+[container]
+shape = "file"
+path = "evil.geo"
+
+[mesh]
+h = 1.0
+
+[initial]
+psi = "noise"
+amplitude = 0.1
+seed = 1
+
+[time]
+scheme = "sbdf2"
+dt = 0.5
+t_end = 1.0
+
+[output]
+folder = "run"
+save_every = 1.0
+"""
+
+
+def test_cli_refuses_the_case_with_exit_2_and_runs_nothing(tmp_path, capsys):
+    sentinel = tmp_path / "SENTINEL"
+    write(tmp_path / "evil.geo", DISK + f'SystemCall "touch {sentinel}";\n')
+    case = write(tmp_path / "case.toml", CASE)
+    code = main(["run", str(case), "-o", str(tmp_path / "run"), "-q"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "evil.geo, line 4: 'SystemCall' runs a program" in err
+    assert "Traceback" not in err
+    assert not sentinel.exists()
+
+
+HARMLESS = """\
+// SystemCall "touch {s}"; Include "/etc/passwd"; Exit; Merge "x.msh";
+/* Save "{s}"; Print "{s}";
+   Delete All; S2N["SystemCall"] "touch {s}"; General.Terminal = 1; */
+Printf("SystemCall, Exit and Include are only words in this string");
+label = "Include";
+note = 'SystemCall "touch {s}"';
+SetFactory("OpenCASCADE");
+Mesh.Algorithm = 6;
+Geometry.Tolerance = 1e-8;
+lc = 3;
+Disk(1) = {{0, 0, 0, lc}};
+Physical Surface("Merge Save Print") = {{1}};
+"""
+
+
+def test_comments_and_strings_do_not_trigger_refusals(tmp_path):
+    sentinel = tmp_path / "SENTINEL"
+    geo = write(tmp_path / "harmless.geo", HARMLESS.format(s=sentinel))
+    assert check_geo(geo) == [geo.resolve()]
+    spec = parse_container({"shape": "file", "path": "harmless.geo"}, tmp_path)
+    mesh = build_mesh(spec, MeshOptions(h=0.5), tmp_path / "cache")
+    area = mesh_area(mesh)
+    # chord deficit of edges <= h on a circle of radius 3: 2 pi R h^2 / (12 R) = 0.13
+    assert abs(area - math.pi * 9.0) < 0.2
+    assert not sentinel.exists()
+
+
+def test_the_shipped_guitar_passes_and_meshes(tmp_path):
+    guitar = PROJECT / "meshes" / "guitar.geo"
+    assert check_geo(guitar) == [guitar.resolve()]
+    spec = parse_container({"shape": "file", "path": str(guitar)}, tmp_path)
+    mesh = build_mesh(spec, MeshOptions(h=1.0), tmp_path / "cache")
+    area = mesh_area(mesh)
+    # the file says: area 3600 to 0.1 %; the polygon loses at most 2 x 235 x 1^2 / (12 x 21)
+    assert abs(area - 3600.0) < 0.001 * 3600 + 2.0
+
+
+PART = "a = 2;\nPoint(1) = {0, 0, 0};\nPoint(2) = {a, 0, 0};\nPoint(3) = {a, 1, 0};\n"
+MAIN = ('Include "sub/part.geo";\nPoint(4) = {0, 1, 0};\n'
+        "Line(1) = {1, 2}; Line(2) = {2, 3}; Line(3) = {3, 4}; Line(4) = {4, 1};\n"
+        "Curve Loop(1) = {1, 2, 3, 4};\nPlane Surface(1) = {1};\n")
+
+
+def test_include_of_a_safe_file_in_the_folder_is_allowed(tmp_path):
+    part = write(tmp_path / "case" / "sub" / "part.geo", PART)
+    main_geo = write(tmp_path / "case" / "main.geo", MAIN)
+    assert check_geo(main_geo) == [main_geo.resolve(), part.resolve()]
+    spec = parse_container({"shape": "file", "path": "main.geo"}, tmp_path / "case")
+    mesh = build_mesh(spec, MeshOptions(h=0.25), tmp_path / "cache")
+    area = mesh_area(mesh)
+    assert area == pytest.approx(2.0, rel=1e-12)  # the 2 x 1 rectangle of the two files
+    # the included file is part of the cache key: editing it gives a new mesh
+    first = generate_mesh(spec, MeshOptions(h=0.25), tmp_path / "cache")
+    write(part, PART.replace("a = 2;", "a = 3;"))
+    assert generate_mesh(spec, MeshOptions(h=0.25), tmp_path / "cache") != first
+
+
+def test_an_included_file_is_checked_too(tmp_path):
+    sentinel = tmp_path / "SENTINEL"
+    write(tmp_path / "case" / "sub" / "part.geo", PART + f'SystemCall "touch {sentinel}";\n')
+    main_geo = write(tmp_path / "case" / "main.geo", MAIN)
+    with pytest.raises(MeshError, match="part.geo, line 5: 'SystemCall'"):
+        check_geo(main_geo)
+
+
+@pytest.mark.parametrize("include, words", [
+    ('Include "../outside.geo";', ["outside the folder"]),
+    ('Include "link.geo";', ["outside the folder"]),  # a symlink pointing out
+    (f'Include "{Path("/etc/hostname")}";', ["outside the folder"]),
+    ('Include StrCat("sub/", "part.geo");', ["plain string literal"]),
+    ("f = 'part.geo';\nInclude f;", ["plain string literal"]),
+    ('Include "missing.geo";', ["no .geo file"]),
+    ('Include "notes.txt";', ["no .geo file"]),
+])
+def test_unsafe_includes_are_refused(include, words, tmp_path):
+    write(tmp_path / "outside.geo", PART)
+    (tmp_path / "case").mkdir()
+    (tmp_path / "case" / "link.geo").symlink_to(tmp_path / "outside.geo")
+    write(tmp_path / "case" / "notes.txt", PART)
+    main_geo = write(tmp_path / "case" / "main.geo", DISK + include + "\n")
+    line = 3 + len(include.splitlines())
+    with pytest.raises(MeshError) as err:
+        check_geo(main_geo)
+    assert f"main.geo, line {line}: Include" in str(err.value)
+    for word in words:
+        assert word in str(err.value)
+
+
+def test_include_cycles_and_deep_chains_are_refused(tmp_path):
+    write(tmp_path / "a.geo", 'Include "b.geo";\n')
+    write(tmp_path / "b.geo", 'Point(1) = {0, 0, 0};\nInclude "a.geo";\n')
+    with pytest.raises(MeshError, match="b.geo, line 2: Include of a.geo makes a cycle"):
+        check_geo(tmp_path / "a.geo")
+    depth = geo_safety.MAX_INCLUDE_DEPTH + 1
+    for k in range(depth):
+        write(tmp_path / f"c{k}.geo", f'Include "c{k + 1}.geo";\n')
+    write(tmp_path / f"c{depth}.geo", "Point(1) = {0, 0, 0};\n")
+    with pytest.raises(MeshError, match="deep"):
+        check_geo(tmp_path / "c0.geo")
+    # one less is fine
+    assert len(check_geo(tmp_path / "c1.geo")) == depth
+
+
+@pytest.mark.parametrize("text, line, what", [
+    ('Point(1) = {0, 0, 0};\n/* never closed\nSystemCall "x";\n', 2, "comment"),
+    ('Point(1) = {0, 0, 0};\nname = "never closed;\nSystemCall "x";\n', 3, "string"),
+])
+def test_unclosed_comments_and_strings_are_refused(text, line, what, tmp_path):
+    geo = write(tmp_path / "open.geo", text)
+    with pytest.raises(MeshError, match=f"open.geo, line {line}: a {what} is opened"):
+        check_geo(geo)
+
+
+def test_tokenizer_counts_lines_through_comments_and_strings():
+    text = 'a = 1; /* one\ntwo */ b = "x\ny";\n// c = 3;\nd = \'q\';'
+    tokens = tokenize(text)
+    assert [(t.text, t.line) for t in tokens if t.kind == "name"] == [
+        ("a", 1), ("b", 2), ("d", 5)]
+    assert [t.text for t in tokens if t.kind == "string"] == ['"x\ny"', "'q'"]
+
+
+def test_an_oversized_file_is_refused_without_reading_it(tmp_path, monkeypatch):
+    monkeypatch.setattr(geo_safety, "MAX_GEO_BYTES", 100)
+    geo = write(tmp_path / "big.geo", "// " + "x" * 200 + "\n")
+    with pytest.raises(MeshError, match="big.geo has 204 bytes"):
+        check_geo(geo)

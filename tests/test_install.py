@@ -251,6 +251,10 @@ def test_the_wheel_holds_the_licence_the_types_and_the_examples(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
     expected = {f"fem_granular/{p.relative_to(ROOT).as_posix()}" for p in SHIPPED}
     assert expected <= names
+    # pyproject lists the packages by hand (for the mapped data folders): a new subpackage
+    # must be added there
+    code = {p.relative_to(ROOT).as_posix() for p in (ROOT / "fem_granular").rglob("*.py")}
+    assert code <= names
     assert not [n for n in names if "/cache/" in n]
     assert "fem_granular/py.typed" in names
     info = wheel.name.removesuffix("-py3-none-any.whl") + ".dist-info"

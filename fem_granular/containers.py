@@ -45,6 +45,7 @@ from fem_granular.geo_safety import check_geo
 __all__ = [
     "CACHE_ENV",
     "MAX_NODES",
+    "MAX_WALL_EDGES",
     "MESH_FORMAT_VERSION",
     "SHAPES",
     "ContainerSpec",
@@ -78,6 +79,11 @@ MESH_FORMAT_VERSION = 2
 
 #: Largest mesh (estimated node count) that :func:`check_resolution` lets through.
 MAX_NODES = 5_000_000
+
+#: Most edges on the wall of a .geo mesh (the containers of the studies have < 1e4): no
+#: element is made smaller than the wall length over this, which bounds the 1D mesh made
+#: to estimate the 2D one (5e5 edges: 1.5 s, 150 MB).
+MAX_WALL_EDGES = MAX_NODES // 10
 
 #: Environment variable that overrides the default mesh cache folder.
 CACHE_ENV = "FEM_GRANULAR_MESH_CACHE"
@@ -929,13 +935,13 @@ def _geo_outline(spec: ContainerSpec, opts: MeshOptions,
     Every element size is at most ``h`` (``Mesh.MeshSizeMax``), so a mesh of the outline's
     area has at least about :func:`estimated_nodes` of it: beyond :data:`MAX_NODES` the
     file is refused before gmsh allocates anything. No element is made smaller than the
-    wall length / :data:`MAX_NODES`: a wall of more nodes than that is over the limit by
-    itself, and the bound keeps the 1D mesh that :func:`_geo_estimate` needs small.
+    wall length / :data:`MAX_WALL_EDGES`, which bounds the 1D mesh that
+    :func:`_geo_estimate` makes.
     """
     area, perimeter = mesh_checks.enclosed_area(loops, meshed=False)
     basis = f" (its outline encloses {area:.6g} with a wall of {perimeter:.6g})"
     _refuse_too_many(_estimate(area, perimeter, opts), spec, opts, basis)
-    gmsh.option.setNumber("Mesh.MeshSizeMin", perimeter / MAX_NODES)
+    gmsh.option.setNumber("Mesh.MeshSizeMin", perimeter / MAX_WALL_EDGES)
     return area, perimeter
 
 
@@ -945,21 +951,31 @@ def _geo_estimate(spec: ContainerSpec, opts: MeshOptions, loops: list[list[tuple
 
     Without refinements, the sizes in a .geo file (``lc`` of its points) reach the interior
     from the wall (``Mesh.MeshSizeExtendFromBoundary``), so the interior is meshed at about
-    the wall's edge length: the estimate uses :math:`\ell = \sqrt{L / \sum_e 1/\ell_e}`
-    over the wall edges :math:`e` (the wall-length mean of :math:`1/\ell^2`, the node
-    density), capped by ``h``. With refinements the size fields alone set the sizes.
+    the wall's edge length: the estimate uses the mean wall edge, capped by ``h``. That is
+    exact for uniform sizes and rough (a factor of a few) where the sizes in the file vary
+    strongly; its job is to stop the gross cases (a tiny ``lc`` or ``h``) before 2D
+    meshing. With refinements the size fields alone set the sizes.
     """
     area, perimeter = outline
+    segments = mesh_checks.curve_segments(sorted({t for loop in loops for t, _ in loop}))
+    ell = np.linalg.norm(segments[:, 1] - segments[:, 0], axis=1)
+    ell = ell[ell > 0]
+    floor = perimeter / MAX_WALL_EDGES
+    if ell.size and ell.min() < 1.5 * floor:  # gmsh stopped at Mesh.MeshSizeMin
+        raise MeshError(
+            f"Geometry file {Path(spec.path).name} (or the [mesh] refinements) asks for "
+            f"elements smaller than {floor:.2g} on its wall, its length {perimeter:.6g} over "
+            f"{_sci(MAX_WALL_EDGES)}; this tool makes no elements that small (the containers of "
+            "the studies have fewer than 1e4 wall edges) and refuses the file before 2D "
+            "meshing. Use larger sizes (lc) in the file."
+        )
     sizes, basis = opts, ""
     if opts.refine_wall is None and opts.refine_point is None:
-        segments = mesh_checks.curve_segments(sorted({t for loop in loops for t, _ in loop}))
-        ell = np.linalg.norm(segments[:, 1] - segments[:, 0], axis=1)
-        ell = ell[ell > 0]
-        typical = math.sqrt(ell.sum() / np.sum(1.0 / ell)) if ell.size else opts.h
+        typical = float(ell.mean()) if ell.size else opts.h
         if typical < opts.h:
             sizes = MeshOptions(h=typical)
-            basis = (f" (the sizes given in the file make its wall edges {typical:.3g} long, "
-                     "and gmsh carries them into the interior)")
+            basis = (f" (the sizes given in the file make its wall edges {typical:.3g} long on "
+                     "average, and gmsh carries them into the interior)")
     nodes = _estimate(area, perimeter, sizes)
     _refuse_too_many(nodes, spec, opts, basis)
     return nodes

@@ -1,0 +1,228 @@
+"""Tests for fem_granular.mesh_checks and the size estimate of .geo meshes (issue 16, item 3).
+
+The reported failure is reproduced as reported: gmsh 4.15 meshes the disk of radius 20 at
+h = 0.02 (3.6e6 nodes estimated) into its 7,144 wall nodes, in about 3 s and 140 MB, and
+the run used to go on with exit 0. The pure checks are tested on triangulations built here,
+whose areas, node counts and edge lengths are known exactly.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import gmsh
+import numpy as np
+import pytest
+
+from fem_granular import containers, mesh_checks
+from fem_granular.containers import (
+    ContainerSpec,
+    MeshOptions,
+    build_mesh,
+    estimated_nodes,
+    parse_container,
+)
+from fem_granular.errors import InputError, MeshError
+from fem_granular.mesh_checks import NODE_FACTOR, check_mesh, chord_deficit
+
+
+@pytest.mark.skipif(not gmsh.__version__.startswith("4.15"),
+                    reason="reproduces gmsh 4.15's silent failure on this disk")
+def test_the_wall_only_disk_of_the_report_is_refused(tmp_path):
+    spec, opts = ContainerSpec("disk", radius=20.0), MeshOptions(h=0.02)
+    assert 3.5e6 < estimated_nodes(spec, opts) < containers.MAX_NODES  # passes the a-priori check
+    with pytest.raises(MeshError, match=r"disk R=20 with h = 0\.02 with \d+ nodes, but about "
+                                        r"3\.63e\+06 were expected"):
+        build_mesh(spec, opts, tmp_path)
+    assert not list(tmp_path.glob("*.msh"))  # and nothing wrong is left in the cache
+
+
+def grid(n: int, length: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """The square [0, length]^2 cut into n x n cells, each split into two triangles."""
+    x = np.linspace(0.0, length, n + 1)
+    points = np.array([(a, b) for b in x for a in x])
+    k = np.arange(n * (n + 1)).reshape(n, n + 1)[:, :n].ravel()  # lower-left corners
+    lower = np.column_stack([k, k + 1, k + n + 2])
+    upper = np.column_stack([k, k + n + 2, k + n + 1])
+    return points, np.vstack([lower, upper])
+
+
+def check(points, triangles, h, **changes):
+    """check_mesh with the exact values of a correct mesh of the unit square at size h."""
+    args = dict(name="square", area=1.0, area_tol=1e-9, nodes_at_h=2 / math.sqrt(3) / h**2,
+                estimate=2 / math.sqrt(3) / h**2, wall_nodes=int(4 / h),
+                sizes=np.full(len(points), h))
+    check_mesh(points, triangles, **{**args, **changes})
+
+
+def test_a_correct_mesh_passes():
+    points, triangles = grid(10)
+    # edges are h and h sqrt(2) (diagonals) long: within EDGE_FACTOR = 2.5 of h
+    check(points, triangles, 0.1)
+
+
+def test_missing_or_doubled_triangles_are_refused():
+    points, triangles = grid(10)
+    with pytest.raises(MeshError, match="cover an area of 0.99, but the container's area is 1"):
+        check(points, triangles[2:], 0.1)  # a hole of two triangles of area 0.005
+    with pytest.raises(MeshError, match="covered twice"):
+        check(points, np.vstack([triangles, triangles[:1]]), 0.1)
+
+
+def test_too_few_or_too_many_nodes_are_refused():
+    points, triangles = grid(10)  # 121 nodes; about 115 expected at h = 0.1
+    with pytest.raises(MeshError, match="121 nodes, but about 1.15e"):
+        check(points, triangles, 0.1, nodes_at_h=121 * NODE_FACTOR * 1.01, estimate=1.15e4)
+    with pytest.raises(MeshError, match="121 nodes, but about 10"):
+        check(points, triangles, 0.1, nodes_at_h=10, estimate=10, wall_nodes=0)
+    # just inside the limits either way
+    check(points, triangles, 0.1, nodes_at_h=121 * NODE_FACTOR, estimate=1e4)
+    check(points, triangles, 0.1, nodes_at_h=10, estimate=121 / NODE_FACTOR, wall_nodes=0)
+
+
+def test_an_edge_much_longer_than_the_target_size_is_refused():
+    points, triangles = grid(10)
+    sizes = np.full(len(points), 0.1)
+    sizes[points[:, 0] < 0.35] = 0.02  # a refined strip that the mesh does not resolve
+    with pytest.raises(MeshError, match=r"edge 7.07 times longer than the target size"):
+        check(points, triangles, 0.1, sizes=sizes)
+    # the wall-only failure: the wall of a disk triangulated as a fan from one wall node
+    t = np.linspace(0.0, 2 * np.pi, 400, endpoint=False)
+    wall = np.column_stack([np.cos(t), np.sin(t)])
+    fan = np.column_stack([np.zeros(398, int), np.arange(1, 399), np.arange(2, 400)])
+    with pytest.raises(MeshError, match="longer than the target size"):
+        check(wall, fan, 2 * np.pi / 400, area=400 / 2 * math.sin(2 * math.pi / 400),
+              nodes_at_h=1.0, estimate=400.0)
+
+
+@pytest.mark.parametrize("n", [6, 12, 50, 400])
+def test_chord_deficit_bounds_the_lost_area_of_a_regular_polygon(n):
+    radius = 3.0
+    chord = 2 * radius * math.sin(math.pi / n)
+    lost = math.pi * radius**2 - 0.5 * n * radius**2 * math.sin(2 * math.pi / n)
+    bound = chord_deficit(np.full(n, chord), radius)
+    # the bound is c^3 / (12 R) per edge with a factor 1.5 for the O(c^2/R^2) term:
+    # it must hold, and be tight to that factor (lost / bound -> 1/1.5 for many edges)
+    assert lost <= bound
+    assert lost >= bound / 1.5 * (1 - 1e-3)
+
+
+def test_areas_from_the_geometry_and_from_the_1d_mesh():
+    """The parametrisation gives the exact area; the 1D mesh the inscribed polygon's."""
+    with containers._gmsh_model("annulus"):
+        containers._add_occ_geometry(ContainerSpec("annulus", r_inner=3.0, r_outer=7.0))
+        gmsh.model.occ.synchronize()
+        loops = mesh_checks.boundary_loops(gmsh.model.getEntities(2))
+        area, length = mesh_checks.enclosed_area(loops, meshed=False)
+        # 2001 samples per circle: relative error (2 pi / 2000)^2 / 6 = 1.6e-6
+        assert area == pytest.approx(math.pi * 40.0, rel=1e-5)
+        assert length == pytest.approx(2 * math.pi * 10.0, rel=1e-5)
+        gmsh.option.setNumber("Mesh.MeshSizeMax", 1.0)
+        gmsh.model.mesh.generate(1)
+        area, _ = mesh_checks.enclosed_area(loops, meshed=True)
+        counts = [len(gmsh.model.mesh.getElementsByType(1, c)[0]) for c, _ in loops[0]]
+        radii = sorted((3.0, 7.0), key=lambda r: abs(2 * math.pi * r / max(counts) - 1.0))
+        polygons = [0.5 * m * r**2 * math.sin(2 * math.pi / m)
+                    for m, r in zip(sorted(counts, reverse=True), radii, strict=True)]
+        assert area == pytest.approx(polygons[0] - polygons[1], rel=1e-12)
+
+
+def test_an_unmeshed_geo_surface_is_refused(tmp_path, monkeypatch):
+    """gmsh leaving a surface empty (here: 2D meshing skipped) is caught by the checks."""
+    (tmp_path / "square.geo").write_text(SQUARE.format(lc=1.0))
+    spec = parse_container({"shape": "file", "path": "square.geo"}, tmp_path)
+    real = gmsh.model.mesh.generate
+    monkeypatch.setattr(gmsh.model.mesh, "generate", lambda dim=3: real(min(dim, 1)))
+    with pytest.raises(MeshError, match="square.geo with h = 0.25 with 0 nodes"):
+        build_mesh(spec, MeshOptions(h=0.25), tmp_path / "cache")
+
+
+SQUARE = """\
+Point(1) = {{0, 0, 0, {lc}}};
+Point(2) = {{3, 0, 0, {lc}}};
+Point(3) = {{3, 2, 0, {lc}}};
+Point(4) = {{0, 2, 0, {lc}}};
+Line(1) = {{1, 2}}; Line(2) = {{2, 3}}; Line(3) = {{3, 4}}; Line(4) = {{4, 1}};
+Curve Loop(1) = {{1, 2, 3, 4}};
+Plane Surface(1) = {{1}};
+"""
+
+
+@pytest.mark.parametrize("lc, h", [(1.0, 0.1), (0.05, 0.5), (0.02, 0.5)])
+def test_geo_estimate_is_close_to_gmsh(lc, h, tmp_path, monkeypatch):
+    """From the wall's 1D mesh: h, or the file's own sizes where smaller."""
+    (tmp_path / "square.geo").write_text(SQUARE.format(lc=lc))
+    spec = parse_container({"shape": "file", "path": "square.geo"}, tmp_path)
+    seen = []
+    estimate = containers._geo_estimate
+    monkeypatch.setattr(containers, "_geo_estimate",
+                        lambda *a: seen.append(estimate(*a)) or seen[-1])
+    mesh = build_mesh(spec, MeshOptions(h=h), tmp_path / "cache")
+    size = min(lc, h)
+    assert seen[0] == pytest.approx(2 / math.sqrt(3) * 6.0 / size**2, rel=0.05)
+    # measured 1.05-1.10 (wall nodes not in the estimate)
+    assert 0.9 < len(mesh.points) / seen[0] < 1.3
+
+
+@pytest.mark.parametrize("lc, h, words", [
+    (1.0, 1e-4, ["6.9e8 nodes", "outline encloses 6 with a wall of 10"]),
+    (1e-4, 0.5, ["6.9e8 nodes", "wall edges 0.0001 long on average"]),
+    (1e-9, 0.5, ["smaller than 2e-05 on its wall"]),
+])
+def test_a_huge_geo_mesh_is_refused_quickly(lc, h, words, tmp_path):
+    (tmp_path / "square.geo").write_text(SQUARE.format(lc=lc))
+    spec = parse_container({"shape": "file", "path": "square.geo"}, tmp_path)
+    start = time.perf_counter()
+    with pytest.raises(InputError) as err:
+        build_mesh(spec, MeshOptions(h=h), tmp_path / "cache")
+    # measured 0.01 s (outline), 0.3 s (1e5 wall edges), 1.1 s (5e5 wall edges) on a
+    # loaded 2-core machine; the 2D meshes would have 7e8 to 1.7e12 nodes
+    assert time.perf_counter() - start < 10.0
+    for word in words:
+        assert word in str(err.value)
+    assert "square.geo" in str(err.value)
+
+
+def test_geo_refinements_are_estimated_and_checked(tmp_path):
+    (tmp_path / "square.geo").write_text(SQUARE.format(lc=1.0))
+    spec = parse_container({"shape": "file", "path": "square.geo"}, tmp_path)
+    opts = MeshOptions(h=0.5, refine_wall=(0.1, 0.3), refine_point=(1.5, 1.0, 0.05, 0.2))
+    mesh = build_mesh(spec, opts, tmp_path / "cache")
+    estimate = containers._estimate(6.0, 10.0, opts)
+    assert 1 / NODE_FACTOR < len(mesh.points) / estimate < NODE_FACTOR
+    with pytest.raises(InputError, match="refine_point"):
+        build_mesh(spec, MeshOptions(h=0.5, refine_point=(1.5, 1.0, 1e-4, 1.0)),
+                   tmp_path / "cache")
+
+
+def test_target_sizes_follow_the_size_fields():
+    opts = MeshOptions(h=1.0, refine_wall=(0.2, 1.0), refine_point=(5.0, 0.0, 0.1, 0.5))
+    wall = np.array([[0.0, y] for y in np.linspace(-10, 10, 2001)])
+    points = np.array([[0.5, 0.0], [1.0 + 0.8 / containers._GRADING / 2, 0.0], [9.0, 0.0],
+                       [5.0, 0.0], [5.0 + 0.5 + 0.9 / containers._GRADING, 0.0]])
+    sizes = containers._target_sizes(points, opts, wall)
+    # in the band, half way up the ramp, far away, at the point, at the end of its ramp
+    np.testing.assert_allclose(sizes, [0.2, 0.6, 1.0, 0.1, 1.0], atol=1e-9)
+
+
+def test_generated_meshes_pass_with_the_measured_margins(tmp_path):
+    """Every generated shape of the suite passes the checks (they run inside build_mesh)."""
+    t = np.linspace(0.0, 2 * np.pi, 400, endpoint=False)
+    for spec in (ContainerSpec("ellipse", rx=8.0, ry=3.0),
+                 ContainerSpec("polygon", vertices=np.column_stack([8 * np.cos(t), 5 * np.sin(t)])),
+                 ContainerSpec("annulus", r_inner=3.0, r_outer=7.0)):
+        for opts in (MeshOptions(h=1.0), MeshOptions(h=1.0, refine_wall=(0.25, 1.0)),
+                     MeshOptions(h=1.0, refine_point=(1.0, 0.5, 0.2, 1.0))):
+            assert len(build_mesh(spec, opts, tmp_path).points) > 0
+
+
+def test_nothing_is_cached_when_the_checks_refuse(tmp_path, monkeypatch):
+    def refuse(*args, **kwargs):
+        raise MeshError("refused")
+
+    monkeypatch.setattr(mesh_checks, "check_mesh", refuse)
+    with pytest.raises(MeshError, match="refused"):
+        build_mesh(ContainerSpec("disk", radius=3.0), MeshOptions(h=1.0), tmp_path)
+    assert list(Path(tmp_path).iterdir()) == []

@@ -223,7 +223,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
 
     require("study", "fem-granular study")  # refuse before the meshes and runs
     if not args.no_report:
-        require("render", "A study's montages (fem-granular study without --no-report)")
+        require("render", "Drawing a study's montages (fem-granular study without --no-report)")
     from .parallel import run_study
     from .study import load_study
 

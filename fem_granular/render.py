@@ -42,8 +42,7 @@ from .errors import InputError
 from .extras import needs
 from .runfolder import FIELDS, Frame, RunFolder, RunFolderError, open_run, select_frames
 
-with needs("render", "Pictures, movies and montages (fem-granular render, movie, montage; "
-           "fem_granular.render)"):
+with needs("render", "Rendering (fem-granular render, movie and montage; fem_granular.render)"):
     import imageio.v3 as iio
     import pyvista as pv
     from vtkmodules.vtkRenderingAnnotation import vtkScalarBarActor

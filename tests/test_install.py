@@ -75,6 +75,14 @@ def test_the_command_line_starts_without_the_solver():
     assert loaded(["fem_granular.cli"], SOLVER_MODULES + EXTRA_MODULES) == []
 
 
+def test_every_export_resolves_on_first_use():
+    # the package imports its names lazily (fem_granular._HOMES says from where)
+    done = python("import fem_granular as fg\n"
+                  "print(*[n for n in fg.__all__ if getattr(fg, n) is None])\n"
+                  "print(sorted(fg.__all__) == sorted([*fg._HOMES, '__version__']))")
+    assert done.stdout.split() == ["True"], done.stderr
+
+
 def test_help_starts_in_under_a_second():
     """The bar of the issue. The eager start took 1.6 to 2 s on this 2-core machine (gmsh,
     scipy.sparse, scipy.interpolate, scikit-fem) and the lazy one 0.1 s (idle) to 0.4 s

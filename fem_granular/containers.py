@@ -45,6 +45,7 @@ from fem_granular.geo_safety import check_geo
 __all__ = [
     "CACHE_ENV",
     "MAX_NODES",
+    "MAX_POLYGON_VERTICES",
     "MAX_WALL_EDGES",
     "MESH_FORMAT_VERSION",
     "SHAPES",
@@ -192,6 +193,16 @@ def _orient(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     )
 
 
+#: Most vertices of a polygon container (an outline needs no more than the mesh has wall
+#: edges, about perimeter / h; the test outlines have up to 400). This bounds the
+#: simplicity check: 0.08 s for a 5,000-vertex outline, 4 s for a 5,000-vertex star whose
+#: spikes all overlap, the worst kind (measured at load 11 on 2 cores; the O(n^2) check
+#: it replaces took 13 s and 54 s for 5,000 and 10,000 outline vertices).
+MAX_POLYGON_VERTICES = 5_000
+# Edge pairs tested at once by the simplicity check (bounds its memory to ~100 MB).
+_PAIR_BATCH = 1_000_000
+
+
 def _in_box(s0: np.ndarray, s1: np.ndarray, p: np.ndarray, slack: float) -> np.ndarray:
     """Whether p lies in the bounding box of segment s0-s1 (for p collinear with it)."""
     lo, hi = np.minimum(s0, s1) - slack, np.maximum(s0, s1) + slack
@@ -228,31 +239,83 @@ def _check_simple_polygon(v: np.ndarray) -> None:
             f"vertex #{(k + 1) % n + 1} (counting from 1). List the vertices in order along "
             "the boundary, without crossings."
         )
-    for i in range(n - 2):
-        # edges i and j > i + 1 are not adjacent (edge n-1 is adjacent to edge 0)
-        j = np.arange(i + 2, n if i > 0 else n - 1)
-        if j.size == 0:
-            continue
-        p1, p2, q1, q2 = a[i], b[i], a[j], b[j]
-        d1, d2 = _orient(q1, q2, p1), _orient(q1, q2, p2)
-        d3, d4 = _orient(p1, p2, q1), _orient(p1, p2, q2)
-        d1, d2, d3, d4 = (np.where(np.abs(d) <= eps, 0.0, d) for d in (d1, d2, d3, d4))
-        hit = (d1 * d2 < 0) & (d3 * d4 < 0)  # proper crossing
-        # a vertex on the other edge: touching or collinear overlap
-        slack = 1e-12 * scale
-        p1b, p2b = np.broadcast_to(p1, q1.shape), np.broadcast_to(p2, q1.shape)
-        hit |= (d1 == 0) & _in_box(q1, q2, p1b, slack)
-        hit |= (d2 == 0) & _in_box(q1, q2, p2b, slack)
-        hit |= (d3 == 0) & _in_box(p1b, p2b, q1, slack)
-        hit |= (d4 == 0) & _in_box(p1b, p2b, q2, slack)
+    hit = _first_meeting_edges(a, b, eps, 1e-12 * scale)
+    if hit is not None:
+        i, k = hit
+        raise CaseError(
+            f"{field} do not form a simple polygon: the edge from vertex #{i + 1} to "
+            f"#{(i + 1) % n + 1} meets the edge from vertex #{k + 1} to #{(k + 1) % n + 1} "
+            "(counting from 1). List the vertices in order along the boundary, without "
+            "crossings or touching edges."
+        )
+
+
+def _segments_meet(p1: np.ndarray, p2: np.ndarray, q1: np.ndarray, q2: np.ndarray,
+                   eps: float, slack: float) -> np.ndarray:
+    """Whether segments p1-p2 and q1-q2 (arrays of them, shape (m, 2)) cross or touch.
+
+    A proper crossing has the ends of each segment strictly on both sides of the other's
+    line; touching (an end on the other segment) and collinear overlap are found by an
+    end that is collinear (orientation within ``eps``) and inside the other's box
+    (within ``slack``).
+    """
+    d1, d2 = _orient(q1, q2, p1), _orient(q1, q2, p2)
+    d3, d4 = _orient(p1, p2, q1), _orient(p1, p2, q2)
+    d1, d2, d3, d4 = (np.where(np.abs(d) <= eps, 0.0, d) for d in (d1, d2, d3, d4))
+    hit = (d1 * d2 < 0) & (d3 * d4 < 0)
+    hit |= (d1 == 0) & _in_box(q1, q2, p1, slack)
+    hit |= (d2 == 0) & _in_box(q1, q2, p2, slack)
+    hit |= (d3 == 0) & _in_box(p1, p2, q1, slack)
+    hit |= (d4 == 0) & _in_box(p1, p2, q2, slack)
+    return hit
+
+
+def _first_meeting_edges(a: np.ndarray, b: np.ndarray, eps: float,
+                         slack: float) -> tuple[int, int] | None:
+    """The first pair (i, k), i < k, of non-adjacent polygon edges a-b that meet, or None.
+
+    A sweep over the edges sorted by their extent along one axis: only edges whose
+    extents overlap (within ``slack``) can meet, and those pairs are found by a binary
+    search in the sorted starts; they are tested in vectorised batches with
+    :func:`_segments_meet`. The work is O(n log n + m) for m overlapping pairs; the axis
+    with fewer pairs is swept, which makes m about (crossings of a line with the
+    boundary) x n for outlines, e.g. 2 n for a convex polygon. "First" is in the order of
+    a double loop over i then k, so the message names the same pair as the
+    O(n^2) check this replaces.
+    """
+    n = len(a)
+    best = None
+    lows, highs = np.minimum(a, b) - slack, np.maximum(a, b) + slack
+    sweeps = []
+    for axis in (0, 1):
+        order = np.argsort(lows[:, axis], kind="stable")
+        ends = np.searchsorted(lows[order, axis], highs[order, axis], side="right")
+        counts = np.maximum(ends - np.arange(n) - 1, 0)
+        sweeps.append((int(counts.sum()), axis, order, counts))
+    _, axis, order, counts = min(sweeps, key=lambda sweep: sweep[0])
+    # the swept extents overlap by construction; the other axis must overlap too
+    other_low, other_high = lows[:, 1 - axis], highs[:, 1 - axis]
+    starts = np.concatenate([[0], np.cumsum(counts)])
+    # batches of about _PAIR_BATCH pairs keep the memory small for any polygon
+    position = 0
+    while position < n:
+        stop = int(np.searchsorted(starts, starts[position] + _PAIR_BATCH, side="right"))
+        stop = min(max(stop - 1, position + 1), n)
+        rows = np.arange(position, stop)
+        first = np.repeat(rows, counts[rows])
+        offset = np.arange(first.size) - np.repeat(starts[rows] - starts[position], counts[rows])
+        i, k = order[first], order[first + 1 + offset]
+        keep = (other_low[i] <= other_high[k]) & (other_low[k] <= other_high[i])
+        i, k = i[keep], k[keep]
+        i, k = np.minimum(i, k), np.maximum(i, k)
+        keep = (k - i > 1) & ~((i == 0) & (k == n - 1))  # adjacent edges share a vertex
+        i, k = i[keep], k[keep]
+        hit = _segments_meet(a[i], b[i], a[k], b[k], eps, slack)
         if np.any(hit):
-            k = int(j[np.argmax(hit)])
-            raise CaseError(
-                f"{field} do not form a simple polygon: the edge from vertex #{i + 1} to "
-                f"#{(i + 1) % n + 1} meets the edge from vertex #{k + 1} to #{(k + 1) % n + 1} "
-                "(counting from 1). List the vertices in order along the boundary, without "
-                "crossings or touching edges."
-            )
+            key = int(np.min(i[hit] * n + k[hit]))
+            best = key if best is None else min(best, key)
+        position = stop
+    return None if best is None else divmod(best, n)
 
 
 # --------------------------------------------------------------------------------------
@@ -395,6 +458,12 @@ def _vertices(value: Any) -> tuple[tuple[float, float], ...]:
     if isinstance(value, str) or not isinstance(value, list | tuple):
         raise CaseError(
             f"{field} must be a list of [x, y] pairs like {example}, got {_show(value)}."
+        )
+    if len(value) > MAX_POLYGON_VERTICES + 1:  # (+1: a closing vertex repeating the first)
+        raise CaseError(
+            f"{field} lists {len(value)} vertices, more than the {MAX_POLYGON_VERTICES} "
+            "accepted; an outline needs no more vertices than the mesh has wall edges "
+            "(about perimeter / h). Resample the outline more coarsely."
         )
     out = []
     for k, pair in enumerate(value):

@@ -8,12 +8,16 @@ from __future__ import annotations
 
 import math
 import re
+import time
 from pathlib import Path
+from unittest import mock
 
 import gmsh
 import meshio
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from fem_granular import containers
 from fem_granular.containers import (
@@ -386,6 +390,8 @@ BAD_CONTAINERS = [
     ({"shape": "polygon", "vertices": [[0, 0], [1, 0], [2, 0]]}, ["vertices", "zero area"]),
     ({"shape": "polygon", "vertices": [[0, 0], [1, 0]]}, ["vertices", "at least 3"]),
     ({"shape": "polygon", "vertices": [[0, 0], [1, 0], [1]]}, ["vertices", "#3"]),
+    ({"shape": "polygon", "vertices": [[k, k % 2] for k in range(5002)]},
+     ["vertices", "5002 vertices", "5000"]),
     ({"shape": "file", "path": "nowhere.msh"}, ["path", "nowhere.msh", "looked"]),
     ({"shape": "file", "path": "shape.stl"}, ["path", ".msh", ".geo"]),
 ]
@@ -414,6 +420,56 @@ BAD_MESH_TABLES = [
     ({"h": 1, "refine_point": {"x": 0, "y": 0, "h": 0.1, "r": 1}}, ["refine_point", "r", "radius"]),
     ({"h": 1, "refine_point": 0.5}, ["refine_point", "table"]),
 ]
+
+
+def brute_force_first_meeting(a, b, eps, slack):
+    """The O(n^2) check that the sweep replaced: every non-adjacent pair, i then k."""
+    n = len(a)
+    for i in range(n - 2):
+        for k in range(i + 2, n if i > 0 else n - 1):
+            if containers._segments_meet(a[i:i + 1], b[i:i + 1], a[k:k + 1], b[k:k + 1],
+                                         eps, slack)[0]:
+                return i, k
+    return None
+
+
+# Small polygons on a 5 x 5 grid (crossings, touching vertices, collinear overlaps and
+# T-junctions are common there) and with random floats (general position).
+grid_polygons = st.lists(st.tuples(st.integers(0, 4), st.integers(0, 4)), min_size=3,
+                         max_size=9)
+float_polygons = st.lists(st.tuples(st.floats(-10, 10), st.floats(-10, 10)), min_size=3,
+                          max_size=12)
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.one_of(grid_polygons, float_polygons), st.sampled_from([1, 3, 10**6]))
+def test_sweep_finds_the_pair_the_brute_force_finds(vertices, batch):
+    v = np.asarray(vertices, dtype=float)
+    scale = float(np.ptp(v, axis=0).max())
+    if scale == 0:
+        return
+    a, b = v, np.roll(v, -1, axis=0)
+    eps, slack = 1e-12 * scale**2, 1e-12 * scale
+    # small batches exercise the batching (a pair found in a later batch)
+    with mock.patch.object(containers, "_PAIR_BATCH", batch):
+        found = containers._first_meeting_edges(a, b, eps, slack)
+    assert found == brute_force_first_meeting(a, b, eps, slack)
+
+
+def test_sweep_on_large_outlines():
+    t = np.linspace(0.0, 2 * np.pi, containers.MAX_POLYGON_VERTICES, endpoint=False)
+    outline = np.column_stack([8 * np.cos(t) * (1 + 0.3 * np.sin(7 * t)), 5 * np.sin(t)])
+    start = time.perf_counter()
+    spec = ContainerSpec("polygon", vertices=outline)
+    # measured 0.08 s at load 11 on 2 cores (the O(n^2) check took 13 s)
+    assert time.perf_counter() - start < 5.0
+    assert len(spec.vertices) == containers.MAX_POLYGON_VERTICES
+    # swapping two vertices makes crossings: the first (in the old check's order) is named
+    crossed = outline.copy()
+    crossed[[1000, 3000]] = crossed[[3000, 1000]]
+    with pytest.raises(CaseError, match="edge from vertex #1000 to #1001 meets the edge from "
+                                        "vertex #2663 to #2664"):
+        ContainerSpec("polygon", vertices=crossed)
 
 
 @pytest.mark.parametrize(("table", "words"), BAD_MESH_TABLES)

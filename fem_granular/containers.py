@@ -197,7 +197,7 @@ def _orient(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
 #: edges, about perimeter / h; the test outlines have up to 400). This bounds the
 #: simplicity check: 0.08 s for a 5,000-vertex outline, 4 s for a 5,000-vertex star whose
 #: spikes all overlap, the worst kind (measured at load 11 on 2 cores; the O(n^2) check
-#: it replaces took 13 s and 54 s for 5,000 and 10,000 outline vertices).
+#: it replaces took 12 s and 54 s for 5,000 and 10,000 outline vertices).
 MAX_POLYGON_VERTICES = 5_000
 # Edge pairs tested at once by the simplicity check (bounds its memory to ~100 MB).
 _PAIR_BATCH = 1_000_000

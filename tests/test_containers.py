@@ -461,7 +461,7 @@ def test_sweep_on_large_outlines():
     outline = np.column_stack([8 * np.cos(t) * (1 + 0.3 * np.sin(7 * t)), 5 * np.sin(t)])
     start = time.perf_counter()
     spec = ContainerSpec("polygon", vertices=outline)
-    # measured 0.08 s at load 11 on 2 cores (the O(n^2) check took 13 s)
+    # measured 0.08 s at load 11 on 2 cores (the O(n^2) check took 12 s)
     assert time.perf_counter() - start < 5.0
     assert len(spec.vertices) == containers.MAX_POLYGON_VERTICES
     # swapping two vertices makes crossings: the first (in the old check's order) is named

@@ -37,6 +37,7 @@ from fem_granular.containers import (
     parse_mesh_options,
 )
 from fem_granular.errors import CaseError
+from fem_granular.schemes import SCHEMES
 
 __all__ = [
     "Bump",
@@ -56,7 +57,6 @@ SECTIONS = ("model", "container", "mesh", "initial", "time", "output")
 REQUIRED_SECTIONS = ("model", "container", "mesh", "time")
 PSI_KINDS = ("flat", "noise", "gaussians", "eigenmode", "oscillons", "file")
 RHO_KINDS = ("uniform", "equilibrium", "file")
-SCHEMES = ("sbdf1", "sbdf2")
 UNSTABLE = "unstable"
 # Containers whose Neumann eigenfunctions are known in closed form.
 EIGENMODE_SHAPES = ("rectangle", "disk")
@@ -524,6 +524,11 @@ def _parse_time(data: Any, prefix: str) -> TimeSpec:
             adaptive[key] = t.real(key, low=0, strict=True)
     if adaptive and "tol" not in adaptive:
         t.fail("[time] dt_min and dt_max need [time] tol (which turns on the adaptive step).")
+    if adaptive and not SCHEMES[scheme].variable_step:
+        steps = ", ".join(f'"{k}"' for k, s in SCHEMES.items() if s.variable_step)
+        t.fail(f"[time] tol: the adaptive step needs a variable-step scheme ({steps}); "
+               f'"{scheme}" has fixed-step coefficients only. Remove [time] tol (and '
+               "dt_min, dt_max), or choose one of those schemes.")
     for key, ratio, side in (("dt_min", dt / adaptive.get("dt_min", dt), "at most"),
                              ("dt_max", adaptive.get("dt_max", dt) / dt, "at least")):
         if not (ratio >= 1 and math.log2(ratio).is_integer()):
@@ -531,6 +536,24 @@ def _parse_time(data: Any, prefix: str) -> TimeSpec:
                    f"step ladder dt * 2**k); given {adaptive[key]!r}.")
     return TimeSpec(dt=dt, t_end=t_end, scheme=scheme, shift=t.real("shift", 1.0, low=0),
                     **adaptive)
+
+
+def _check_stability_angle(model: ModelParams, time: TimeSpec, prefix: str) -> None:
+    r"""Refuse a scheme whose implicit part is not stable on the whole spectrum.
+
+    The eigenvalues of :math:`(1 + ib)\nabla^2` are :math:`-k^2(1 + ib)`, at the angle
+    :math:`\arctan|b|` from the negative real axis, and reach any size on fine meshes, so
+    the BDF part must be :math:`A(\alpha)`-stable with :math:`\alpha \ge \arctan|b|`.
+    """
+    scheme = SCHEMES[time.scheme]
+    angle = math.degrees(math.atan(abs(model.b)))
+    if angle > scheme.angle:
+        ok = ", ".join(f'"{k}"' for k, s in SCHEMES.items() if s.angle >= angle)
+        raise CaseError(
+            f'{prefix}[time] scheme = "{time.scheme}" is unstable for [model] b = {model.b!r}: '
+            f"the dispersion puts eigenvalues at arctan|b| = {angle:.2f} degrees from the "
+            f"negative real axis, beyond the scheme's stability angle A({scheme.angle:.2f} "
+            f"degrees). Use a scheme stable there ({ok}), or a smaller |b|.")
 
 
 def _parse_output(data: Any, name: str, time: TimeSpec, prefix: str) -> OutputSpec:
@@ -615,6 +638,7 @@ def parse_case(
     mesh = _delegate(parse_mesh_options, mesh_table, prefix=prefix)
     initial = _parse_initial(data.get("initial", {}), container, prefix, base_dir)
     time = _parse_time(data["time"], prefix)
+    _check_stability_angle(model, time, prefix)
     output = _parse_output(data.get("output", {}), name, time, prefix)
     return Case(name, model, container, mesh, initial, time, output, source)
 

@@ -1,12 +1,18 @@
-"""Checkpoints: everything a resume needs, written atomically, the last two kept.
+"""Checkpoints: everything a resume needs, verified on reading, the last two kept.
 
 A checkpoint ``checkpoints/ckpt_SSSSSSSSS.npz`` (S = the step) holds the state (t, step,
-U, rho), the previous level of a two-step scheme with its explicit terms, dt and the
-scheme, the initial mass, the number of frames written so far, and fingerprints of the
-case and of the mesh. The time loop draws no random numbers (noise enters only the
-initial state, from its seed), so there is no generator state to keep. Restarting from
-it repeats the arithmetic of the uninterrupted run exactly: the matrices, and so their
-factors, are rebuilt identically from the same case and mesh.
+U, rho), the history levels of a multistep scheme (fields, explicit terms and step of
+each, ``h{i}_*`` for level n - 1 - i), dt and the scheme, the initial mass, the number of
+frames written so far, fingerprints of the case and of the mesh, and a ``checksum``: the
+sha256 of every other array (:func:`digest`). The time loop draws no random numbers
+(noise enters only the initial state, from its seed), so there is no generator state to
+keep. Restarting from it repeats the arithmetic of the uninterrupted run exactly: the
+matrices, and so their factors, are rebuilt identically from the same case and mesh.
+
+A checkpoint is only used after :func:`read_checkpoint` has verified it: readable, the
+checksum matching, every key present with its dtype and shape (U has 2N entries, rho N,
+no more history levels than the scheme keeps, N that of the mesh). :func:`load_newest_good`
+falls back to the older checkpoint when the newest fails, and says which failed and why.
 """
 
 from __future__ import annotations
@@ -14,7 +20,8 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import io
-import os
+import re
+import stat
 import time
 from pathlib import Path
 
@@ -22,12 +29,29 @@ import numpy as np
 
 from .case import Case, case_to_toml
 from .containers import Mesh2D
+from .runfolder import RunFolderError, write_file
+from .schemes import SCHEMES
 from .state import Level, State, StepControl
-from .storage import RunFolderError
 
-FORMAT = 2
+FORMAT = 3
 KEEP = 2
 FOLDER = "checkpoints"
+_NAME = re.compile(r"ckpt_(\d{9})\.npz")
+
+#: The scalar entries: kind ("i" integer, "f" finite float, "U" text) of each.
+_SCALARS = {"format": "i", "t": "f", "step": "i", "dt": "f", "mass0": "f", "n_frames": "i",
+            "written": "f", "n_levels": "i", "scheme": "U", "case_hash": "U",
+            "mesh_hash": "U", "case_toml": "U"}
+#: Entries per node of the fields of a state and of a history level (interleaved psi: 2).
+_FIELDS = {"U": 2, "rho": 1}
+_LEVEL = {"U": 2, "rho": 1, "F_psi": 2, "F_rho": 1}
+#: The metadata :func:`read_checkpoint` returns.
+META = ("format", "dt", "scheme", "mass0", "n_frames", "case_hash", "mesh_hash", "case_toml",
+        "written")
+
+
+class CheckpointError(RunFolderError):
+    """A checkpoint that cannot be used: unreadable, corrupt, incomplete or not this run's."""
 
 
 def case_fingerprint(case: Case) -> str:
@@ -45,64 +69,203 @@ def mesh_fingerprint(mesh: Mesh2D) -> str:
     return h.hexdigest()
 
 
+def digest(arrays: dict[str, np.ndarray]) -> str:
+    """sha256 over the canonical bytes of ``arrays`` in sorted key order: for each, its
+    name, dtype, shape and C-ordered data, so that any change of a value, a type, a shape
+    or a key changes the digest."""
+    h = hashlib.sha256()
+    for key in sorted(arrays):
+        a = np.ascontiguousarray(arrays[key])
+        h.update(f"{key}\0{a.dtype.str}\0{a.shape}\0".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
 def write_checkpoint(folder: Path, state: State, *, dt: float, scheme: str, mass0: float,
                      n_frames: int, case_hash: str, mesh_hash: str, case_toml: str) -> Path:
     """Write a checkpoint of ``state`` into ``folder/checkpoints`` and keep the last two.
 
-    The file is written to a temporary name, flushed to disk, then renamed, so a kill at
-    any moment leaves either the old set of checkpoints or the new one.
+    Written through :func:`fem_granular.runfolder.write_file` (a fresh temporary name,
+    fsync, rename), so a kill at any moment leaves either the old set of checkpoints or the
+    new one. Checkpoints of later steps than ``state`` are removed: they belong to a run
+    that was resumed from an earlier checkpoint (a bad newest one) and are superseded.
     """
-    target = Path(folder) / FOLDER
-    target.mkdir(exist_ok=True)
-    prev = state.prev
     arrays = {
-        "format": np.array(FORMAT), "t": np.array(state.t), "step": np.array(state.step),
-        "dt": np.array(dt), "scheme": np.array(scheme), "mass0": np.array(mass0),
-        "n_frames": np.array(n_frames), "case_hash": np.array(case_hash),
-        "mesh_hash": np.array(mesh_hash), "case_toml": np.array(case_toml),
-        "written": np.array(time.time()), "U": state.U, "rho": state.rho,
-        "has_prev": np.array(prev is not None),
+        "format": np.array(FORMAT), "t": np.array(float(state.t)),
+        "step": np.array(state.step), "dt": np.array(float(dt)), "scheme": np.array(scheme),
+        "mass0": np.array(float(mass0)), "n_frames": np.array(n_frames),
+        "case_hash": np.array(case_hash), "mesh_hash": np.array(mesh_hash),
+        "case_toml": np.array(case_toml), "written": np.array(time.time()),
+        "U": state.U, "rho": state.rho, "n_levels": np.array(len(state.history)),
     }
-    if prev is not None:
-        arrays |= {"prev_U": prev.U, "prev_rho": prev.rho, "prev_F_psi": prev.F_psi,
-                   "prev_F_rho": prev.F_rho, "prev_dt": np.array(prev.dt)}
+    for i, level in enumerate(state.history):
+        arrays |= {f"h{i}_{k}": np.asarray(getattr(level, k)) for k in (*_LEVEL, "dt")}
     if state.control is not None:
         arrays["control"] = np.array(dataclasses.astuple(state.control))
-    path = target / f"ckpt_{state.step:09d}.npz"
-    tmp = path.with_name(path.name + ".tmp")
+    arrays["checksum"] = np.array(digest(arrays))
     buf = io.BytesIO()
     np.savez(buf, **arrays)
-    with open(tmp, "wb") as fh:
-        fh.write(buf.getvalue())
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    for old in list_checkpoints(folder)[:-KEEP] + list(target.glob("*.tmp")):
-        old.unlink()   # older checkpoints, and half-written ones of a killed run
+    path = write_file(folder, f"{FOLDER}/ckpt_{state.step:09d}.npz", buf.getvalue())
+    found = list_checkpoints(folder)
+    later = [p for p in found if _step_of(p) > state.step]
+    kept = [p for p in found if _step_of(p) <= state.step]
+    for old in later + kept[:-KEEP] + _stale_temporaries(folder):
+        old.unlink()   # superseded or older checkpoints, and half-written ones of a kill
     return path
 
 
+def _step_of(path: Path) -> int:
+    return int(_NAME.fullmatch(path.name).group(1))
+
+
+def _regular(path: Path) -> bool:
+    """A regular file, not a symlink (``lstat``: a link is never followed)."""
+    try:
+        return stat.S_ISREG(path.lstat().st_mode)
+    except OSError:
+        return False
+
+
+def _stale_temporaries(folder: Path) -> list[Path]:
+    d = Path(folder) / FOLDER
+    return [p for p in d.glob(".*.tmp") if _regular(p)] if d.is_dir() else []
+
+
 def list_checkpoints(folder: Path) -> list[Path]:
-    """The complete checkpoints of a run folder, oldest first."""
-    return sorted((Path(folder) / FOLDER).glob("ckpt_*.npz"))
+    """The checkpoint files of a run folder, oldest first: regular files named
+    ``ckpt_SSSSSSSSS.npz`` (symlinks, temporary ``.tmp`` files and anything else are
+    ignored). Whether each is usable is :func:`read_checkpoint`'s to say."""
+    d = Path(folder) / FOLDER
+    if d.is_symlink() or not d.is_dir():
+        return []
+    return sorted(p for p in d.iterdir() if _NAME.fullmatch(p.name) and _regular(p))
 
 
-def read_checkpoint(path: Path) -> tuple[State, dict]:
-    """The state stored in a checkpoint, and its metadata (dt, scheme, hashes, ...)."""
-    with np.load(path, allow_pickle=False) as z:
-        if int(z["format"]) != FORMAT:
-            raise RunFolderError(f"{path}: checkpoint format {int(z['format'])}, this version "
-                                 f"reads format {FORMAT}; resume with the version that wrote it")
-        prev = None
-        if bool(z["has_prev"]):
-            prev = Level(z["prev_U"], z["prev_rho"], z["prev_F_psi"], z["prev_F_rho"],
-                         float(z["prev_dt"]))
-        control = StepControl(*(int(x) for x in z["control"])) if "control" in z else None
-        state = State(t=float(z["t"]), step=int(z["step"]), U=z["U"], rho=z["rho"], prev=prev,
-                      control=control)
-        meta = {k: z[k].item() for k in ("format", "dt", "scheme", "mass0", "n_frames",
-                                         "case_hash", "mesh_hash", "case_toml", "written")}
-    return state, meta
+def _load(path: Path) -> dict[str, np.ndarray]:
+    """Every array of the file, read in full (so that zip's CRC of each is checked)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except Exception as err:   # zipfile, zlib, numpy's format reader: many kinds
+        raise CheckpointError(f"unreadable ({type(err).__name__}: {err})") from err
+
+
+def _require(ok: bool, reason: str) -> None:
+    if not ok:
+        raise CheckpointError(reason)
+
+
+def _scalar(data: dict, key: str, kind: str):
+    _require(key in data, f"the entry {key!r} is missing")
+    a = data[key]
+    ok = a.shape == () and (a.dtype.kind in "iu" if kind == "i" else a.dtype.kind == kind)
+    _require(ok, f"{key!r} is not a scalar of kind {kind!r} (dtype {a.dtype}, shape {a.shape})")
+    value = a.item()
+    _require(kind != "f" or np.isfinite(value), f"{key!r} is not finite ({value})")
+    return value
+
+
+def _vector(data: dict, key: str, size: int) -> np.ndarray:
+    _require(key in data, f"the entry {key!r} is missing")
+    a = data[key]
+    _require(a.dtype == np.float64 and a.shape == (size,),
+             f"{key!r} has dtype {a.dtype} and shape {a.shape}, not float64 ({size},)")
+    return a
+
+
+def _verify(data: dict[str, np.ndarray], n_nodes: int | None) -> tuple[State, dict]:
+    _require("format" in data, "the entry 'format' is missing: not a fem-granular checkpoint")
+    fmt = _scalar(data, "format", "i")
+    _require(fmt == FORMAT, f"checkpoint format {fmt}; this version reads format {FORMAT} "
+                            "(resume with the version that wrote it)")
+    _require("checksum" in data and data["checksum"].shape == ()
+             and data["checksum"].dtype.kind == "U", "the entry 'checksum' is missing")
+    rest = {k: v for k, v in data.items() if k != "checksum"}
+    _require(digest(rest) == data["checksum"].item(),
+             "its checksum does not match its content (corrupted)")
+    meta = {k: _scalar(data, k, kind) for k, kind in _SCALARS.items()}
+    _require(meta["scheme"] in SCHEMES, f"unknown scheme {meta['scheme']!r}")
+    _require(meta["step"] >= 0 and meta["n_frames"] >= 1 and meta["dt"] > 0,
+             "step, n_frames or dt out of range")
+    _require("rho" in data, "the entry 'rho' is missing")
+    n = data["rho"].shape[0] if data["rho"].ndim == 1 else 0
+    _require(n > 0, f"'rho' has shape {data['rho'].shape}, not that of a field (N,)")
+    if n_nodes is not None:
+        _require(n == n_nodes, f"it holds {n} nodes, the mesh has {n_nodes}")
+    fields = {k: _vector(data, k, per * n) for k, per in _FIELDS.items()}
+    levels = meta["n_levels"]
+    most = SCHEMES[meta["scheme"]].levels
+    _require(0 <= levels <= most, f"{levels} history levels; {meta['scheme']} keeps at most "
+                                  f"{most}")
+    history = []
+    for i in range(levels):
+        arrays = {k: _vector(data, f"h{i}_{k}", per * n) for k, per in _LEVEL.items()}
+        level_dt = _scalar(data, f"h{i}_dt", "f")
+        _require(level_dt > 0, f"'h{i}_dt' = {level_dt} is not positive")
+        history.append(Level(**arrays, dt=level_dt))
+    control = None
+    if "control" in data:
+        c = data["control"]
+        _require(c.dtype.kind in "iu" and c.shape == (len(dataclasses.fields(StepControl)),),
+                 f"'control' has dtype {c.dtype} and shape {c.shape}")
+        control = StepControl(*(int(x) for x in c))
+    state = State(t=meta["t"], step=meta["step"], U=fields["U"], rho=fields["rho"],
+                  history=tuple(history), control=control)
+    return state, {k: meta[k] for k in META}
+
+
+def read_checkpoint(path: Path, n_nodes: int | None = None) -> tuple[State, dict]:
+    """The state stored in a verified checkpoint, and its metadata (dt, scheme, hashes, ...).
+
+    Parameters
+    ----------
+    path
+        The checkpoint file.
+    n_nodes
+        The node count of the run's mesh, if known: the fields must have that many.
+
+    Raises
+    ------
+    CheckpointError
+        Naming the file and the first thing wrong with it.
+    """
+    try:
+        return _verify(_load(Path(path)), n_nodes)
+    except CheckpointError as err:
+        raise CheckpointError(f"{path}: not a usable checkpoint: {err}") from None
+
+
+def load_newest_good(folder: Path, n_nodes: int | None = None
+                     ) -> tuple[State, dict, Path, list[tuple[Path, str]]]:
+    """The newest checkpoint of a run folder that passes :func:`read_checkpoint`.
+
+    Returns
+    -------
+    (state, meta, path, skipped)
+        The state and metadata, the file they came from, and ``(file, reason)`` for each
+        newer checkpoint that failed, newest first (empty when the newest was good).
+
+    Raises
+    ------
+    RunFolderError
+        No checkpoint at all, or none good: the message names each file and why.
+    """
+    found = list_checkpoints(folder)
+    if not found:
+        raise RunFolderError(f"{folder}: has no checkpoint to resume from (nothing in "
+                             f"{Path(folder) / FOLDER})")
+    skipped: list[tuple[Path, str]] = []
+    for path in reversed(found):
+        try:
+            state, meta = read_checkpoint(path, n_nodes)
+        except CheckpointError as err:
+            skipped.append((path, str(err)))
+            continue
+        return state, meta, path, skipped
+    raise RunFolderError(
+        f"{folder}: no usable checkpoint to resume from: "
+        + "; ".join(reason for _, reason in skipped)
+        + ". Start the run again (fem-granular run ... --overwrite).")
 
 
 class Checkpointer:

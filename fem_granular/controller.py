@@ -166,7 +166,7 @@ def _drive(steps: Iterator[tuple[State, str]], state: State, t_end: float,
     """The loop shared by both step kinds: trackers, progress bar, stops and blow-ups.
 
     ``steps`` yields each accepted state with a progress note, and raises BlowUp."""
-    bar = tqdm(total=t_end, initial=state.t, unit="t", disable=not progress,
+    bar = tqdm(total=t_end, initial=state.t, unit="t", disable=None if progress else True,
                bar_format="{l_bar}{bar}| t={n:.4g}/{total:.4g} [{elapsed}<{remaining}{postfix}]")
     status = "completed"
     with _caught_signals(catch_signals) as flag:
@@ -226,34 +226,13 @@ class Ladder:
 
 #: Grow the step only after this many accepted steps at the current one.
 GROW_AFTER = 4
-#: Double when the error estimate is below this (it scales as dt^3: doubling ~ x8).
-GROW_BELOW = 1.0 / 16.0
 
 
-def error_estimate(state: State, new: State, dt: float, mu: float,
-                   rate: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-                                  tuple[np.ndarray, np.ndarray]]) -> float:
-    r"""Max-norm of :math:`y^{n+1} - y_p`, with the Hermite predictor
-
-    .. math:: y_p = y^n + \Delta t f^n + \frac{\Delta t^2}{\Delta t_{n-1}^2}
-              \left(y^{n-1} - y^n + \Delta t_{n-1} f^n\right)
-
-    (quadratic through :math:`y^{n-1}, y^n` with slope :math:`f^n` at :math:`t_n`). Its
-    error is :math:`\approx \Delta t^3 y^{(3)}/3` at a fixed step, that of SBDF2
-    :math:`\approx \tfrac29 \Delta t^3 y^{(3)}`, so the difference measures the local error
-    of the step to within a factor 2, at the cost of two sparse products (``rate`` gives
-    :math:`f^n` from the fields and the explicit terms stored with the new state). rho is
-    measured relative to ``mu``.
-    """
-    p, lev = state.prev, new.prev
-    f_U, f_rho = rate(state.U, state.rho, lev.F_psi, lev.F_rho)
-    w2 = (dt / p.dt) ** 2
-
-    def gap(y_new, y, y_old, f):
-        return np.max(np.abs(y_new - y - dt * f - w2 * (y_old - y + p.dt * f)))
-
-    return float(max(gap(new.U, state.U, p.U, f_U),
-                     gap(new.rho, state.rho, p.rho, f_rho) / max(mu, 1e-300)))
+def grow_below(order: int) -> float:
+    """Double the step when the error estimate is below this fraction of tol: the
+    estimate scales as dt^(order+1), so a doubled step lands near half of tol (1/16 for
+    SBDF2)."""
+    return 2.0 ** -(order + 2)
 
 
 def integrate_adaptive(
@@ -270,15 +249,15 @@ def integrate_adaptive(
 ) -> tuple[State, str]:
     """Step from ``state`` to ``t_end`` with an adaptive dt on ``ladder``.
 
-    A step whose :func:`error_estimate` exceeds ``tol``, or that fails
-    :func:`check_step`, is rejected and retried at half the step; after
-    :data:`GROW_AFTER` accepted steps with an estimate below ``GROW_BELOW * tol`` the step
-    doubles. Steps never cross ``t_end`` or a multiple of ``align`` (the save interval),
+    A step whose error estimate (:meth:`IMEXStepper.error_estimate`) exceeds ``tol``, or
+    that fails :func:`check_step`, is rejected and retried at half the step; after
+    :data:`GROW_AFTER` accepted steps with an estimate below :func:`grow_below` ``* tol``
+    the step doubles. Steps never cross ``t_end`` or a multiple of ``align`` (the save interval),
     and change by a factor of 2 at a time, within the zero-stability bound of
     variable-step BDF2. Accepted and rejected counts are kept in ``state.control``.
     Returns and raises as :func:`integrate`.
     """
-    # a fresh run starts at the smallest step: its first (SBDF1) step has no error estimate
+    # a fresh run starts at the smallest step: its start-up steps have no error estimate
     state = dataclasses.replace(state, control=state.control or StepControl(level=ladder.k_min))
     return _drive(_adaptive_steps(stepper, state, t_end, ladder, tol, mu, align), state,
                   t_end, trackers, progress, catch_signals)
@@ -289,10 +268,11 @@ def _adaptive_steps(stepper: IMEXStepper, state: State, t_end: float, ladder: La
     end = round(t_end / ladder.tick)
     grid = round(align / ladder.tick) if align else end
     now, ctrl = round(state.t / ladder.tick), state.control
+    grow = grow_below(stepper.scheme.order)
     while now < end:
         k = ctrl.level
-        if state.prev is not None:      # at most double: BDF2 needs omega < 1 + sqrt 2
-            k = min(k, ladder.level(state.prev.dt) + 1)
+        if state.history:      # at most double: BDF2 needs omega < 1 + sqrt 2
+            k = min(k, ladder.level(state.history[0].dt) + 1)
         while k > ladder.k_min and (now % ladder.ticks(k) or (now // grid + 1) * grid
                                     < now + ladder.ticks(k) or now + ladder.ticks(k) > end):
             k -= 1
@@ -300,8 +280,8 @@ def _adaptive_steps(stepper: IMEXStepper, state: State, t_end: float, ladder: La
         with np.errstate(over="ignore", invalid="ignore"):
             new = stepper.step(state, dt)
             reason = check_step(new, mu)
-            err = (error_estimate(state, new, dt, mu, stepper.rate) / tol
-                   if reason is None and state.prev is not None else 0.0)
+            est = stepper.error_estimate(state, new, dt, mu) if reason is None else None
+            err = 0.0 if est is None else est / tol
         if (reason is not None or err > 1) and k > ladder.k_min:
             ctrl = dataclasses.replace(ctrl, level=k - 1, since_change=0,
                                        rejected=ctrl.rejected + 1)
@@ -315,7 +295,7 @@ def _adaptive_steps(stepper: IMEXStepper, state: State, t_end: float, ladder: La
                 f"larger [time] shift, or a finer [mesh] h.", state)
         # a step shortened only to land on a save time keeps the level it aimed at
         level, since = ctrl.level, ctrl.since_change + 1
-        if err < GROW_BELOW and since >= GROW_AFTER and level < ladder.k_max:
+        if err < grow and since >= GROW_AFTER and level < ladder.k_max:
             level, since = level + 1, 0
         ctrl = StepControl(level, since, ctrl.accepted + 1, ctrl.rejected)
         now += ladder.ticks(k)

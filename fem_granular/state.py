@@ -15,8 +15,8 @@ def on_grid(t: float, every: float) -> bool:
 
 @dataclass(frozen=True)
 class Level:
-    """One earlier time level kept for a two-step scheme: fields, their explicit terms, and
-    the step ``dt`` that led from this level to the current one."""
+    """One earlier time level kept for a multistep scheme: fields, their explicit terms, and
+    the step ``dt`` that led from this level to the next one."""
 
     U: np.ndarray
     rho: np.ndarray
@@ -50,8 +50,10 @@ class State:
         Interleaved real parts of psi, ``U[0::2] = Re psi``, ``U[1::2] = Im psi`` (nodal).
     rho
         Nodal density.
-    prev
-        The previous time level (``None`` at the start, or for one-step schemes).
+    history
+        The earlier time levels, newest first: ``history[0]`` is level n - 1 (with the step
+        from it to this state), ``history[1]`` level n - 2, ... A scheme keeps as many as it
+        declares (:attr:`fem_granular.schemes.Scheme.levels`); empty at the start.
     control
         The adaptive step controller's state (``None`` for a fixed step).
     """
@@ -60,7 +62,7 @@ class State:
     step: int
     U: np.ndarray
     rho: np.ndarray
-    prev: Level | None = None
+    history: tuple[Level, ...] = ()
     control: StepControl | None = None
 
     @property

@@ -1,37 +1,29 @@
-r"""The stepper: IMEX multistep schemes (SBDF1, SBDF2) with factorizations made once per dt.
+r"""The stepper: IMEX multistep schemes (:mod:`fem_granular.schemes`) with factorizations
+made once per (c0, dt).
 
-For :math:`m\dot y = L y + F(y)` the semi-implicit backward differentiation schemes are
+For :math:`m\dot y = L y + F(y)` a scheme of :mod:`~fem_granular.schemes` takes
 
 .. math::
 
-    \text{SBDF1:}\quad (m - \Delta t L)\, y^{n+1} &= m y^n + \Delta t F^n \\
-    \text{SBDF2:}\quad (c_0 m - \Delta t L)\, y^{n+1} &=
-        m\big((1 + \omega) y^n - \tfrac{\omega^2}{1 + \omega} y^{n-1}\big)
-        + \Delta t \big((1 + \omega) F^n - \omega F^{n-1}\big),
-    \quad c_0 = \frac{1 + 2\omega}{1 + \omega}
-
-with the step ratio :math:`\omega = \Delta t_n/\Delta t_{n-1}` (at a fixed step
-:math:`\omega = 1`: :math:`\tfrac32, 2, -\tfrac12, 2, -1`). Variable-step BDF2 is
-zero-stable for :math:`\omega < 1 + \sqrt 2`; the adaptive controller only halves or
-doubles.
+    (c_0 m - \Delta t L)\, y^{n+1} = m \sum_j a_j y^{n-j} + \Delta t \sum_j b_j F^{n-j}
 
 applied to :math:`\psi` (the real 2N block) and to :math:`\rho` (an N block) side by side,
-both with explicit terms from level *n*. SBDF2 takes its first step with SBDF1, whose local
-error :math:`O(\Delta t^2)` keeps the global order 2. That one SBDF1 system
-:math:`A_1 = m - \Delta t L` is not factorized: it is solved by iterative refinement
-preconditioned with the SBDF2 factors of :math:`A_2 = A_1 + \tfrac12 m`, which contracts by
-:math:`|\tfrac12/(\tfrac32 - \Delta t\lambda)| \le \tfrac12` per iteration where
-:math:`\Delta t\,\mathrm{Re}\,\lambda \le \tfrac12` (guaranteed by the dt check), and is
-run to round-off. A second factorization would double the peak memory. The matrices are
-factorized once (SuperLU, in the nested-dissection order of :mod:`fem_granular.ordering`
-where that fills in less than SuperLU's own ``MMD_AT_PLUS_A``).
-A time step is then two triangular solves and a handful of sparse products: no assembly,
-no factorization. The ψ and ρ systems are independent within a step, and SuperLU releases
-the GIL, so with :func:`solver_threads` = 2 the ρ factorization and solve run on a second
-thread beside the ψ ones (opt-in: ``FEM_GRANULAR_THREADS=2``).
+with the scheme's coefficients and the history levels kept in the state. Until the history
+is full (the first ``levels`` steps) a step is taken by the scheme's one-step start-up
+method (IMEX Euler for SBDF2, ARS(4,4,3) for SBDF3 and SBDF4), whose stage matrices are
+not factorized: they are solved by iterative refinement preconditioned with the scheme's
+own factors (:meth:`IMEXStepper._startup`), run to round-off. A second factorization would
+double the peak memory. The matrices are factorized once per (c0, dt) (SuperLU, in the
+nested-dissection order of :mod:`fem_granular.ordering` where that fills in less than
+SuperLU's own ``MMD_AT_PLUS_A``). A time step is then two triangular solves and a handful
+of sparse products: no assembly, no factorization. The ψ and ρ systems are independent
+within a step, and SuperLU releases the GIL, so with :func:`solver_threads` = 2 the ρ
+factorization and solve run on a second thread beside the ψ ones (opt-in:
+``FEM_GRANULAR_THREADS=2``).
 
 Mass: with :math:`\mathbf 1^T K = 0` and :math:`\mathbf 1^T F_\rho = 0` every step keeps
-:math:`\sum_i m_i\rho_i` fixed up to the round-off of the solve.
+:math:`\sum_i m_i\rho_i` fixed up to the round-off of the solve (the start-up stages too:
+they are combinations of such solves).
 """
 
 from __future__ import annotations
@@ -46,12 +38,12 @@ from scipy.sparse.linalg import splu
 from .errors import InputError
 from .ordering import fill_reducing_order
 from .pde import TsimringAranson
+from .schemes import SCHEMES
 from .state import Level, State
 
-SCHEME_ORDER = {"sbdf1": 1, "sbdf2": 2}
 #: Factorizations kept at once: the adaptive ladder visits a few (c0, dt) pairs.
 CACHE = 6
-#: Iterations of the preconditioned start-up solve (it contracts by 1/2 or faster).
+#: Iterations of the preconditioned start-up solves (they contract by 1/2 or faster).
 STARTUP_ITERATIONS = 80
 
 
@@ -70,13 +62,6 @@ def solver_threads() -> int:
     if value not in ("1", "2"):
         raise InputError(f"${THREADS_ENV} must be 1 or 2, not {value!r}")
     return int(value)
-
-
-def coefficients(order: int, omega: float = 1.0) -> tuple[float, float, float, float, float]:
-    """``(c0, a0, a1, b0, b1)``: weights of y^{n+1}; y^n, y^{n-1}; F^n, F^{n-1}."""
-    if order == 1:
-        return 1.0, 1.0, 0.0, 1.0, 0.0
-    return (1 + 2 * omega) / (1 + omega), 1 + omega, -omega**2 / (1 + omega), 1 + omega, -omega
 
 
 def factorize(A: sp.spmatrix, perm: np.ndarray | None = None):
@@ -103,26 +88,29 @@ class PermutedLU:
 
 
 class IMEXStepper:
-    """SBDF1 or SBDF2 for the Tsimring-Aranson model, at a base step ``dt`` or any other.
+    """A :mod:`~fem_granular.schemes` scheme for the Tsimring-Aranson model, at a base step
+    ``dt`` or any other.
 
     Parameters
     ----------
     pde
         The semi-discrete model.
     scheme
-        ``"sbdf1"`` or ``"sbdf2"``.
+        A name in :data:`fem_granular.schemes.SCHEMES`.
     dt
         The (base) time step.
 
     Attributes
     ----------
+    scheme
+        The :class:`~fem_granular.schemes.Scheme`.
     factorizations
         How many pairs of LU factorizations have been made (each new (c0, dt) costs one).
     """
 
     def __init__(self, pde: TsimringAranson, scheme: str, dt: float) -> None:
         self.pde = pde
-        self.order = SCHEME_ORDER[scheme]
+        self.scheme = SCHEMES[scheme]
         self.dt = float(dt)
         self._L_psi = pde.linear_psi()
         self._L_rho = pde.linear_rho()
@@ -130,6 +118,10 @@ class IMEXStepper:
         self.factorizations = 0
         ops = pde.ops
         self._perm = fill_reducing_order(ops.points, ops.K, ops.m, factorize)
+        #: What factorizes and in which order (recorded in a run's provenance).
+        self.solver = {"factorization": "SuperLU (scipy.sparse.linalg.splu)",
+                       "ordering": ("nested dissection" if self._perm is not None
+                                    else "MMD_AT_PLUS_A"), "threads": solver_threads()}
         # the psi unknowns are node pairs: keep each pair together, in the node order
         self._perm2 = (None if self._perm is None else
                        np.column_stack([2 * self._perm, 2 * self._perm + 1]).ravel())
@@ -157,48 +149,110 @@ class IMEXStepper:
 
     def prepare(self) -> None:
         """Factorize for the base step up front (otherwise done when first needed)."""
-        self._factors(coefficients(self.order)[0], self.dt)
+        self._factors(self.scheme.fixed.c0, self.dt)
 
     def step(self, state: State, dt: float | None = None) -> State:
         """Advance ``state`` by one step and return the new state.
 
-        With ``dt`` None the base step is taken and the new time is ``(step + 1) * dt``,
-        not a running sum, so saved times stay exact multiples; otherwise ``state.t + dt``.
+        While ``state.history`` is shorter than the scheme keeps, the step is a start-up
+        step (:meth:`_startup`). With ``dt`` None the base step is taken and the new time
+        is ``(step + 1) * dt``, not a running sum, so saved times stay exact multiples;
+        otherwise ``state.t + dt``.
         """
-        pde = self.pde
-        F_psi, F_rho = pde.explicit(state.U, state.rho)
-        order = 1 if state.prev is None else self.order
+        pde, hist = self.pde, state.history
         h = self.dt if dt is None else dt
-        p = state.prev
-        c0, a0, a1, b0, b1 = coefficients(order, h / p.dt if order == 2 else 1.0)
-        rhs_psi = pde.m2 * (a0 * state.U) + h * (b0 * F_psi)
-        rhs_rho = pde.ops.m * (a0 * state.rho) + h * (b0 * F_rho)
-        if order == 2:
-            rhs_psi += pde.m2 * (a1 * p.U) + h * (b1 * p.F_psi)
-            rhs_rho += pde.ops.m * (a1 * p.rho) + h * (b1 * p.F_rho)
-        if order < self.order:       # the SBDF1 start of SBDF2: reuse the SBDF2 factors
-            lu_psi, lu_rho = self._factors(coefficients(self.order)[0], h)
-            U, rho = self._both(
-                _refine, (sp.diags(c0 * pde.m2) - h * self._L_psi, lu_psi, rhs_psi),
-                _refine, (sp.diags(c0 * pde.ops.m) - h * self._L_rho, lu_rho, rhs_rho))
+        if len(hist) < self.scheme.levels:
+            U, rho, F_psi, F_rho = self._startup(state, h)
         else:
-            lu_psi, lu_rho = self._factors(c0, h)
+            F_psi, F_rho = pde.explicit(state.U, state.rho)
+            co = self.scheme.coefficients((h, *(level.dt for level in hist)))
+            rhs_psi = pde.m2 * (co.a[0] * state.U) + h * (co.b[0] * F_psi)
+            rhs_rho = pde.ops.m * (co.a[0] * state.rho) + h * (co.b[0] * F_rho)
+            for a, b, level in zip(co.a[1:], co.b[1:], hist, strict=True):
+                rhs_psi += pde.m2 * (a * level.U) + h * (b * level.F_psi)
+                rhs_rho += pde.ops.m * (a * level.rho) + h * (b * level.F_rho)
+            lu_psi, lu_rho = self._factors(co.c0, h)
             U, rho = self._both(lu_psi.solve, (rhs_psi,), lu_rho.solve, (rhs_rho,))
+        new_level = Level(state.U, state.rho, F_psi, F_rho, h)
         return State(
             t=(state.step + 1) * h if dt is None else state.t + h,
             step=state.step + 1,
             U=U,
             rho=rho,
-            prev=Level(state.U, state.rho, F_psi, F_rho, h) if self.order == 2 else None,
+            history=(new_level, *hist)[:self.scheme.levels],
             control=state.control,
         )
+
+    def _startup(self, state: State, h: float) -> tuple[np.ndarray, ...]:
+        r"""One start-up step of length ``h`` by the scheme's one-step method
+        (:class:`~fem_granular.schemes.Tableau`). Returns the new fields and the explicit
+        terms at ``state``.
+
+        Its stages solve :math:`(\gamma^{-1} m - h L) Y_i = r_i`. That matrix is not
+        factorized: it is solved by :func:`_refine`, preconditioned with the scheme's own
+        factors of :math:`c_0 m - h L`. The error contracts by
+        :math:`|c_0 - \gamma^{-1}| / |c_0 - h\lambda| \le |c_0 - \gamma^{-1}|/(c_0 -
+        \tfrac12)` on the modes :math:`\lambda` of the pencil :math:`(L, m)`, since the dt
+        check keeps :math:`h\,\mathrm{Re}\,\lambda \le \tfrac12`: 1/2 for SBDF2 (IMEX
+        Euler, :math:`\gamma^{-1} = 1`), 1/8 and 1/19 for SBDF3 and SBDF4 (ARS(4,4,3),
+        :math:`\gamma^{-1} = 2`). So a start-up costs no second factorization, and no
+        second set of factors in memory.
+        """
+        pde, rk = self.pde, self.scheme.startup
+        lu_psi, lu_rho = self._factors(self.scheme.fixed.c0, h)
+        scale = 1.0 / rk.gamma
+        A_psi = sp.diags(scale * pde.m2) - h * self._L_psi
+        A_rho = sp.diags(scale * pde.ops.m) - h * self._L_rho
+        Y = [(state.U, state.rho)]
+        F = [pde.explicit(state.U, state.rho)]
+        LY: list[tuple[np.ndarray, np.ndarray]] = []
+        for i, (row_f, row_l) in enumerate(zip(rk.explicit, rk.implicit, strict=True)):
+            rhs_psi, rhs_rho = pde.m2 * (scale * state.U), pde.ops.m * (scale * state.rho)
+            for j, (af, al) in enumerate(zip(row_f, row_l, strict=True)):
+                if af:
+                    rhs_psi += h * ((scale * af) * F[j][0])
+                    rhs_rho += h * ((scale * af) * F[j][1])
+                if al:
+                    rhs_psi += h * ((scale * al) * LY[j - 1][0])
+                    rhs_rho += h * ((scale * al) * LY[j - 1][1])
+            Y.append(self._both(_refine, (A_psi, lu_psi, rhs_psi),
+                                _refine, (A_rho, lu_rho, rhs_rho)))
+            if i + 1 < len(rk.explicit):                 # the last stage is y^{n+1}
+                F.append(pde.explicit(*Y[-1]))
+                LY.append((self._L_psi @ Y[-1][0], self._L_rho @ Y[-1][1]))
+        return (*Y[-1], *F[0])
+
+    def error_estimate(self, state: State, new: State, dt: float, mu: float) -> float | None:
+        r"""Max-norm of :math:`y^{n+1} - y_p`, :math:`y_p` the scheme's Hermite predictor
+        (:meth:`~fem_granular.schemes.Scheme.predictor`) through the last ``order`` levels
+        and the slope :math:`f^n = m^{-1}(L y^n + F^n)` (two sparse products; :math:`F^n`
+        is the one the step stored, recomputed only by a scheme that keeps no history).
+        :math:`\rho` is measured relative to ``mu``. ``None`` while the history is too
+        short (the start-up steps), which are accepted without an estimate.
+        """
+        k = self.scheme.order
+        if len(state.history) < k - 1:
+            return None
+        levels = (state, *state.history[:k - 1])
+        if new.history:
+            F_psi, F_rho = new.history[0].F_psi, new.history[0].F_rho
+        else:
+            F_psi, F_rho = self.pde.explicit(state.U, state.rho)
+        f_U, f_rho = self.rate(state.U, state.rho, F_psi, F_rho)
+        w, w_f = self.scheme.predictor((dt, *(level.dt for level in state.history[:k - 1])))
+
+        def gap(y_new, ys, f):
+            return np.max(np.abs(y_new - sum(wj * y for wj, y in zip(w, ys, strict=True))
+                                 - (w_f * dt) * f))
+
+        return float(max(gap(new.U, [lv.U for lv in levels], f_U),
+                         gap(new.rho, [lv.rho for lv in levels], f_rho) / max(mu, 1e-300)))
 
     def rate(self, U: np.ndarray, rho: np.ndarray, F_psi: np.ndarray,
              F_rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Time derivatives :math:`m^{-1}(L y + F)` of both fields, from given explicit terms."""
         pde = self.pde
         return ((self._L_psi @ U + F_psi) / pde.m2, (self._L_rho @ rho + F_rho) / pde.ops.m)
-
 
 
 def _refine(A: sp.spmatrix, lu, b: np.ndarray) -> np.ndarray:

@@ -1,6 +1,6 @@
-"""Measured convergence orders: P1 in space (order 2 in L2) and SBDF1/SBDF2 in time (1, 2).
+"""Measured convergence orders: P1 in space (order 2 in L2) and SBDF1-SBDF4 in time (1-4).
 
-Both use a nonlinear run (a Gaussian bump of amplitude 1.5 with rho in equilibrium, the
+All use a nonlinear run (a Gaussian bump of amplitude 1.5 with rho in equilibrium, the
 Fig. 2 parameters, t = 5), so the cubic term, the coupling and the drift all take part.
 """
 
@@ -12,7 +12,9 @@ from skfem import Basis, ElementTriP1
 from fem_granular.containers import refined
 from fem_granular.controller import integrate
 from fem_granular.operators import assemble, skfem_mesh
+from fem_granular.schemes import IMEX_EULER, SCHEMES
 from fem_granular.simulation import build
+from fem_granular.state import State
 
 SQUARE = {"shape": "rectangle", "lx": 20.0, "ly": 20.0}
 BUMP = {"psi": "gaussians", "bumps": [{"x": 1.0, "y": -0.5, "amplitude": 1.5, "width": 4.0}],
@@ -71,3 +73,53 @@ def test_time_order(time_reference, scheme, dts, order):
     # at these dt): a band of 0.1 around 1 and of (-0.2, +0.3) around 2.
     lo, hi = (0.9, 1.1) if order == 1 else (1.8, 2.3)
     assert np.all((measured > lo) & (measured < hi)), measured
+
+
+@pytest.fixture(scope="module")
+def settled():
+    """The bump evolved to t = 5 (SBDF2, dt = 0.25): saturated (max |psi| 0.69), still
+    moving, and smooth. From the raw seed the first steps are a stiff transient (the mesh
+    modes at dt|lambda| ~ 1), which hides the asymptotic order of SBDF3/SBDF4 at these dt
+    (measured 2.74-2.85 and 3.0-3.6 from the seed, with exact starting values too). Any
+    accuracy of this state will do: every run below starts from it."""
+    sim = build(make_case(SQUARE, 1.0, dt=0.25, t_end=5.0, initial=BUMP))
+    s = integrate(sim.stepper, sim.state, sim.n_steps)[0]
+    return State.initial(s.psi, s.rho)
+
+
+def _from(start, scheme, dt):
+    """Five time units from ``start``, its start-up included (a fresh history)."""
+    sim = build(make_case(SQUARE, 1.0, dt=dt, t_end=5.0, scheme=scheme, initial=BUMP))
+    return integrate(sim.stepper, start, sim.n_steps)[0]
+
+
+@pytest.fixture(scope="module")
+def settled_reference(settled):
+    # SBDF4 at dt = 1/128: error ~3e-13 (from its measured constant), 4e3 times below the
+    # smallest error compared (1.1e-9).
+    return _from(settled, "sbdf4", 1 / 128)
+
+
+def _errors(start, ref, scheme, dts):
+    return np.array([max(np.abs(s.U - ref.U).max(), np.abs(s.rho - ref.rho).max())
+                     for s in (_from(start, scheme, dt) for dt in dts)])
+
+
+@pytest.mark.parametrize("scheme,order", [("sbdf3", 3.0), ("sbdf4", 4.0)])
+def test_higher_time_order_on_a_nonlinear_run(settled, settled_reference, scheme, order):
+    """dt = 0.25, 0.125, 0.0625 (errors 2.4e-6 ... 3.8e-8 for SBDF3, 2.7e-7 ... 1.1e-9 for
+    SBDF4). Measured orders 2.987, 2.998 and 3.938, 3.945; over dt = 0.5 ... 1/32 they
+    spread over 2.955-3.000 and 3.827-3.969 (approaching 4 from below as dt falls), so
+    +-0.2 holds the whole measured range and still excludes the neighbouring orders."""
+    errors = _errors(settled, settled_reference, scheme, (0.25, 0.125, 0.0625))
+    measured = np.log2(errors[:-1] / errors[1:])
+    assert np.all(np.abs(measured - order) < 0.2), measured
+
+
+def test_the_start_up_keeps_the_order(settled, settled_reference, monkeypatch):
+    """The same measurement with SBDF4 started by IMEX Euler (local error O(dt^2)) gives
+    order 2 (measured 1.93, 1.96): the test above would see a start-up that loses order."""
+    monkeypatch.setattr(SCHEMES["sbdf4"], "startup", IMEX_EULER)
+    errors = _errors(settled, settled_reference, "sbdf4", (0.25, 0.125, 0.0625))
+    measured = np.log2(errors[:-1] / errors[1:])
+    assert np.all(np.abs(measured - 2.0) < 0.2), measured

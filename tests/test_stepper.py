@@ -1,4 +1,4 @@
-"""The SBDF1 start of SBDF2 reuses the SBDF2 factors: one factorization per run."""
+"""The start-up steps reuse the scheme's own factors: one factorization per run."""
 
 import numpy as np
 import pytest
@@ -6,6 +6,7 @@ import scipy.sparse as sp
 from conftest import make_case
 
 from fem_granular.errors import InputError
+from fem_granular.schemes import ARS443
 from fem_granular.simulation import build
 from fem_granular.stepper import THREADS_ENV, factorize, solver_threads
 
@@ -55,3 +56,32 @@ def test_a_bad_thread_setting_is_an_input_error(monkeypatch):
     monkeypatch.setenv(THREADS_ENV, "4")
     with pytest.raises(InputError, match="FEM_GRANULAR_THREADS must be 1 or 2"):
         solver_threads()
+
+
+@pytest.mark.parametrize("scheme", ["sbdf3", "sbdf4"])
+def test_ars443_start_up_equals_direct_solves_with_one_factorization(scheme):
+    """The ARS(4,4,3) start-up stages, solved by refinement with the scheme's own factors,
+    agree with stages solved by a direct LU of 2m - dt L: measured 4.0e-15 / 4.9e-15 (psi,
+    SBDF3 / SBDF4 factors) and 1.6e-15 (rho); 1e-13 allows for other meshes and BLAS."""
+    sim = build(make_case({"shape": "disk", "radius": 12.0}, 0.6, dt=0.5, t_end=1.0,
+                          scheme=scheme, initial={"psi": "gaussians", "bumps": [
+                              {"x": 0.0, "y": 0.0, "amplitude": 1.5, "width": 4.0}]}))
+    st, pde, s0, h = sim.stepper, sim.pde, sim.state, 0.5
+    new = st.step(s0)
+    assert st.factorizations == 1
+    rk = ARS443
+    L = (pde.linear_psi(), pde.linear_rho())
+    m = (pde.m2, pde.ops.m)
+    lu = [factorize(sp.diags(mi / rk.gamma) - h * Li) for mi, Li in zip(m, L, strict=True)]
+    Y, F, LY = [(s0.U, s0.rho)], [pde.explicit(s0.U, s0.rho)], []
+    for row_f, row_l in zip(rk.explicit, rk.implicit, strict=True):
+        stage = []
+        for f in range(2):
+            rhs = m[f] * Y[0][f] + h * sum(a * F[j][f] for j, a in enumerate(row_f))
+            rhs = rhs + h * sum(a * LY[j - 1][f] for j, a in enumerate(row_l) if j)
+            stage.append(lu[f].solve(rhs / rk.gamma))
+        Y.append(tuple(stage))
+        F.append(pde.explicit(*stage))
+        LY.append((L[0] @ stage[0], L[1] @ stage[1]))
+    assert np.abs(new.U - Y[-1][0]).max() < 1e-13
+    assert np.abs(new.rho - Y[-1][1]).max() < 1e-13

@@ -1,0 +1,167 @@
+"""The scheme interface: coefficients against the order conditions, stability angles from
+the boundary locus against the literature, the predictor of the error estimate, and the
+case validation that the registry drives."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import make_case
+
+from fem_granular.case import parse_case
+from fem_granular.controller import integrate
+from fem_granular.errors import CaseError
+from fem_granular.schemes import ARS443, IMEX_EULER, SCHEMES
+from fem_granular.simulation import build
+
+
+def _bdf_residual(c, times, p):
+    """c0 y(t1) - sum a_j y(t_{-j}) - dt y'(t1) for y = t^p, with t1 = 1 and dt = 1."""
+    t1, past = times[0], times[1:]
+    return c.c0 * t1**p - sum(a * t**p for a, t in zip(c.a, past, strict=True)) - p * t1 ** (p - 1)
+
+
+def _extrapolation_residual(c, times, p):
+    """sum b_j y(t_{-j}) - y(t1): the explicit terms extrapolated to the new level."""
+    t1, past = times[0], times[1:]
+    return sum(b * t**p for b, t in zip(c.b, past, strict=True)) - t1**p
+
+
+@pytest.mark.parametrize("name", SCHEMES)
+def test_fixed_step_coefficients_have_the_order_they_claim(name):
+    """BDFk is exact for polynomials of degree <= k and the extrapolation of F for degree
+    <= k - 1; both fail at the next degree (so the order is exactly k). Exact rationals
+    in floating point: 1e-12."""
+    s = SCHEMES[name]
+    k = s.order
+    times = [1.0 - j for j in range(k + 1)]      # t_{n+1} = 1, t_n = 0, t_{n-1} = -1, ...
+    c = s.coefficients((1.0,) * (s.levels + 1))
+    assert len(c.a) == len(c.b) == s.levels + 1 == k
+    for p in range(k + 1):
+        assert abs(_bdf_residual(c, times, p)) < 1e-12, p
+    for p in range(k):
+        assert abs(_extrapolation_residual(c, times, p)) < 1e-12, p
+    assert abs(_bdf_residual(c, times, k + 1)) > 1e-3
+    assert abs(_extrapolation_residual(c, times, k)) > 1e-3
+
+
+def test_variable_step_sbdf2_has_order_two_at_any_ratio():
+    s = SCHEMES["sbdf2"]
+    for ratio in (0.5, 1.0, 2.0, 1.7):
+        dt, prev = 1.0, 1.0 / ratio
+        c = s.coefficients((dt, prev))
+        times = [1.0, 0.0, -prev]
+        for p in range(3):
+            assert abs(_bdf_residual(c, times, p)) < 1e-12, (ratio, p)
+        for p in range(2):
+            assert abs(_extrapolation_residual(c, times, p)) < 1e-12, (ratio, p)
+
+
+@pytest.mark.parametrize("name", ["sbdf3", "sbdf4"])
+def test_fixed_step_schemes_refuse_unequal_steps(name):
+    s = SCHEMES[name]
+    with pytest.raises(ValueError, match="fixed-step"):
+        s.coefficients((0.5,) + (0.25,) * s.levels)
+
+
+@pytest.mark.parametrize("name", SCHEMES)
+def test_predictor_is_exact_for_polynomials_of_degree_k(name):
+    """The Hermite predictor through k levels and the slope at t_n reproduces any
+    polynomial of degree k at t_{n+1} (on unequal steps too), so the estimate it gives is
+    O(dt^(k+1)), the order of the local error. 1e-10: the small solve's round-off."""
+    s = SCHEMES[name]
+    k = s.order
+    steps = (0.5, 0.3, 0.7, 0.4)[:k]
+    times = -np.concatenate([[0.0], np.cumsum(steps[1:])])    # t_n = 0, t_{n-1}, ...
+    w, w_f = s.predictor(steps)
+    rng = np.random.default_rng(1)
+    poly = np.polynomial.Polynomial(rng.normal(size=k + 1))
+    predicted = w @ poly(times) + w_f * steps[0] * poly.deriv()(0.0)
+    assert abs(predicted - poly(steps[0])) < 1e-10
+
+
+# Literature values of the A(alpha) angles of BDF1-4 (Hairer & Wanner, Solving ODEs II,
+# Table V.2.1), to the 0.01 degree they are printed with.
+ANGLES = {"sbdf1": 90.0, "sbdf2": 90.0, "sbdf3": 86.03, "sbdf4": 73.35}
+
+
+@pytest.mark.parametrize("name", SCHEMES)
+def test_stability_angles_from_the_boundary_locus(name):
+    """Computed to ~1e-6 degree (a fine grid, then a 1e4 times finer one); the printed
+    values are rounded to 0.01, so they must agree to 0.005."""
+    assert abs(SCHEMES[name].angle - ANGLES[name]) <= 0.005 + 1e-9
+
+
+def test_a_scheme_unstable_at_its_angle_really_grows():
+    """At an eigenvalue just beyond the computed angle, BDF4's root exceeds 1; just inside,
+    all roots are below 1 for every size along the ray: the angle is the boundary."""
+    c = SCHEMES["sbdf4"].fixed
+
+    def largest_root(z):
+        # c0 y^{n+1} - sum a_j y^{n-j} = z y^{n+1}
+        return max(abs(np.roots([c.c0 - z, *(-a for a in c.a)])))
+
+    alpha = math.radians(SCHEMES["sbdf4"].angle)
+    radii = np.geomspace(1e-2, 1e3, 400)
+    inside = [largest_root(-r * np.exp(1j * (alpha - 1e-3))) for r in radii]
+    outside = [largest_root(-r * np.exp(1j * (alpha + 1e-3))) for r in radii]
+    assert max(inside) < 1.0 < max(outside)
+
+
+def test_startup_methods_are_stiffly_accurate_and_consistent():
+    """Row sums give the stage times c_i of both tableaus alike (the same c for F and L),
+    and the last stage reaches t_{n+1}."""
+    for rk in (IMEX_EULER, ARS443):
+        c_exp = [sum(row) for row in rk.explicit]
+        c_imp = [sum(row) + rk.gamma for row in rk.implicit]
+        np.testing.assert_allclose(c_exp, c_imp, atol=1e-15)
+        assert abs(c_exp[-1] - 1.0) < 1e-15
+
+
+def _time(scheme, **extra):
+    return {"scheme": scheme, "dt": 0.5, "t_end": 1.0, **extra}
+
+
+def test_scheme_names_come_from_the_registry():
+    base = make_case({"shape": "disk", "radius": 5.0}, 1.0, dt=0.5, t_end=1.0,
+                     initial={"psi": "flat"})
+    for name in SCHEMES:
+        assert parse_case({**base, "time": _time(name)}).time.scheme == name
+    with pytest.raises(CaseError) as err:
+        parse_case({**base, "time": _time("sbdf5")})
+    assert all(f'"{name}"' in str(err.value) for name in SCHEMES)
+
+
+@pytest.mark.parametrize("name", ["sbdf3", "sbdf4"])
+def test_adaptive_step_refuses_a_fixed_step_scheme(name):
+    base = make_case({"shape": "disk", "radius": 5.0}, 1.0, dt=0.5, t_end=1.0,
+                     initial={"psi": "flat"})
+    with pytest.raises(CaseError, match=r"\[time\] tol: the adaptive step needs a "
+                                        r'variable-step scheme \("sbdf1", "sbdf2"\)'):
+        parse_case({**base, "time": _time(name, tol=1e-3)})
+
+
+def test_dispersion_beyond_the_stability_angle_is_refused():
+    """arctan 4 = 75.96 degrees: inside A(86.03) of SBDF3, beyond A(73.35) of SBDF4."""
+    base = make_case({"shape": "disk", "radius": 5.0}, 1.0, dt=0.5, t_end=1.0,
+                     initial={"psi": "flat"}, b=4.0)
+    assert parse_case({**base, "time": _time("sbdf3")}).model.b == 4.0
+    with pytest.raises(CaseError) as err:
+        parse_case({**base, "time": _time("sbdf4")})
+    message = str(err.value)
+    assert '[time] scheme = "sbdf4"' in message and "[model] b = 4.0" in message
+    assert "75.96" in message and "73.35" in message and '"sbdf3"' in message
+    base["model"]["b"] = -4.0                            # the sign does not matter
+    with pytest.raises(CaseError):
+        parse_case({**base, "time": _time("sbdf4")})
+
+
+@pytest.mark.parametrize("name", ["sbdf3", "sbdf4"])
+def test_one_factorization_per_run_start_up_included(name):
+    sim = build(make_case({"shape": "disk", "radius": 8.0}, 1.0, dt=0.25, t_end=2.5,
+                          scheme=name, initial={"psi": "noise", "amplitude": 0.3, "seed": 4}))
+    state, _ = integrate(sim.stepper, sim.state, sim.n_steps)
+    assert state.step == 10 and len(state.history) == sim.stepper.scheme.levels
+    assert sim.stepper.factorizations == 1

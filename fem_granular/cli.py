@@ -12,6 +12,7 @@ checkpoint written: ``fem-granular resume`` continues).
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import signal
 import sys
@@ -258,6 +259,25 @@ def _cmd_study(args: argparse.Namespace) -> int:
     return 1 if result.failed else 0
 
 
+def _verbosity(p: argparse.ArgumentParser) -> None:
+    p.add_argument("-v", "--verbose", action="count", default=0,
+                   help="log more on stderr: -v for INFO (what run.log gets), -vv for DEBUG")
+    p.add_argument("-q", "--quiet", action="store_true",
+                   help="no progress bar, and only errors on stderr")
+
+
+def _log_handler(args: argparse.Namespace) -> logging.Handler:
+    """Log records of ``fem_granular`` on stderr: warnings by default, more with -v, errors
+    only with -q. (A progress bar shows only on a terminal.)"""
+    verbose = getattr(args, "verbose", 0)
+    level = (logging.ERROR if getattr(args, "quiet", False) else
+             logging.WARNING if not verbose else logging.INFO if verbose == 1 else logging.DEBUG)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("fem-granular: %(levelname)s: %(message)s"))
+    handler.setLevel(level)
+    return handler
+
+
 def parser() -> argparse.ArgumentParser:
     """The argument parser of ``fem-granular``."""
     p = argparse.ArgumentParser(prog="fem-granular", description=__doc__.splitlines()[0])
@@ -267,11 +287,11 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("case", help="TOML case file")
     r.add_argument("-o", "--output", help="run folder (default: [output] folder)")
     r.add_argument("--overwrite", action="store_true", help="replace an existing run folder")
-    r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _verbosity(r)
     r.set_defaults(func=_cmd_run)
     c = sub.add_parser("resume", help="continue an interrupted run from its last checkpoint")
     c.add_argument("folder", help="run folder")
-    c.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _verbosity(c)
     c.set_defaults(func=_cmd_resume)
     t = sub.add_parser("theory", help="print the linear theory (k_c, gamma_c, epsilon) of a case")
     t.add_argument("case", help="TOML case file")
@@ -368,7 +388,7 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--resume", action="store_true", help="finish an interrupted study: keep "
                    "the completed runs, run the rest")
     s.add_argument("--no-report", action="store_true", help="skip the montages and summary")
-    s.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _verbosity(s)
     s.set_defaults(func=_cmd_study)
     return p
 
@@ -379,6 +399,9 @@ def main(argv: list[str] | None = None) -> int:
     # past a file-size limit, a write should fail with EFBIG (an io-error we handle), not
     # kill the process with SIGXFSZ in the middle of a file
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    logger, handler = logging.getLogger("fem_granular"), _log_handler(args)
+    logger.addHandler(handler)
+    logger.setLevel(min(handler.level, logging.INFO))
     try:
         return args.func(args)
     except InputError as err:
@@ -395,6 +418,8 @@ def main(argv: list[str] | None = None) -> int:
         # pointing stdout at /dev/null so that the interpreter's final flush cannot fail
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    finally:
+        logger.removeHandler(handler)
 
 
 if __name__ == "__main__":

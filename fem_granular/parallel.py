@@ -394,7 +394,7 @@ def _run_tasks(study: Study, todo: list[PlannedRun], shapes: dict[str, str],
                                 f"{planned.fingerprint[:12]}-{time.time_ns()}", pure=False)
         by_key[fut.key] = planned
         futures.append(fut)
-    bar = tqdm(total=len(todo), unit="run", desc=study.name, disable=not progress,
+    bar = tqdm(total=len(todo), unit="run", desc=study.name, disable=None if progress else True,
                file=sys.stderr)
     try:
         for fut in as_completed(futures):

@@ -757,7 +757,7 @@ def render_frames(run_folder: str | Path, field: str = "re_psi",
     paths = _frame_paths(series, field, ks, out)
     pictures = render_series(run_folder, field, ks, size=size, mesh=mesh, colorbar=colorbar,
                              time_label=time_label, clim=clim, cmap=cmap)
-    bar = tqdm(total=len(ks), unit="frame", desc="render", disable=not progress or len(ks) < 2)
+    bar = tqdm(total=len(ks), unit="frame", desc="render", disable=None if progress and len(ks) > 1 else True)
     with bar:
         for path, pic in zip(paths, pictures, strict=True):
             _write_image(path, pic.image)
@@ -831,7 +831,7 @@ def make_movie(run_folder: str | Path, out: str | Path | None = None, field: str
         raise RenderOptionError(f"{path}: cannot create its folder ({err.strerror}); choose "
                                 "another output (-o).") from err
     tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
-    bar = tqdm(total=len(ks), unit="frame", desc="movie", disable=not progress)
+    bar = tqdm(total=len(ks), unit="frame", desc="movie", disable=None if progress else True)
     writer, done = _MovieWriter(tmp, kind, fps), False
     try:
         with bar:

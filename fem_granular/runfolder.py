@@ -6,6 +6,8 @@ A run folder holds::
                        io-error, with t, step and a message; written first, so every folder a
                        run made can be told from any other (:func:`is_run_folder`)
     .lock              the exclusive lock of the process writing the folder (its pid and host)
+    provenance.json    which code made the run and each resume (fem_granular.provenance)
+    run.log            the log of every session (INFO and above), UTC times
     case.toml          the case as run (every default filled in)
     mesh.msh           the mesh in the node order of the frames (Gmsh 2.2, "wall" lines tagged)
     frames/frame_NNNNNN.vtu   one VTU file per saved frame: FIELDS as point data, the time as
@@ -30,6 +32,7 @@ import csv
 import errno
 import fcntl
 import json
+import logging
 import os
 import secrets
 import shutil
@@ -51,6 +54,7 @@ from .errors import InputError
 
 STATUS, LOCK, CASE, MESH = "status.json", ".lock", "case.toml", "mesh.msh"
 PVD, CSV, FRAMES, CHECKPOINTS = "run.pvd", "diagnostics.csv", "frames", "checkpoints"
+PROVENANCE, LOG = "provenance.json", "run.log"
 #: The point fields of every frame, in this order.
 FIELDS = ("re_psi", "im_psi", "abs_psi", "rho")
 #: The diagnostics of a state, then the step that led to it, the steps rejected so far by
@@ -58,7 +62,7 @@ FIELDS = ("re_psi", "im_psi", "abs_psi", "rho")
 CSV_COLUMNS = (*COLUMNS, "dt", "rejected", "wall_time")
 #: The files a run writes at the top of its folder; with FRAMES and CHECKPOINTS the only
 #: things ``--overwrite`` removes.
-RUN_FILES = (STATUS, LOCK, CASE, MESH, PVD, CSV)
+RUN_FILES = (STATUS, LOCK, CASE, MESH, PVD, CSV, PROVENANCE, LOG)
 #: Files a study adds to each of its run folders (fem_granular.parallel).
 STUDY_FILES = ("result.json", "error.txt")
 _FRAME = "frame_{:06d}.vtu"
@@ -195,9 +199,15 @@ def append_line(folder: str | Path, rel: str, line: str) -> None:
         out = os.open(name, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW, 0o644,
                       dir_fd=fd)
         try:
-            data = line.encode()
-            if os.write(out, data) != len(data):
-                raise OSError(errno.ENOSPC, "short write", str(Path(folder) / rel))
+            view = memoryview(line.encode())
+            while view:    # after a short write, the next one raises the reason (EFBIG, ...)
+                n = os.write(out, view)
+                if n == 0:
+                    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+                view = view[n:]
+        except OSError as err:
+            err.filename = str(Path(folder) / rel)
+            raise
         finally:
             os.close(out)
     finally:
@@ -420,6 +430,51 @@ def read_status(folder: str | Path) -> dict:
     if not isinstance(data, dict) or not isinstance(data.get("status"), str):
         raise RunFolderError(f"{path}: not a run status (a JSON object with a 'status').")
     return data
+
+
+def read_provenance(folder: str | Path) -> list[dict]:
+    """The sessions recorded in ``provenance.json`` (``[]`` if it is missing or unreadable:
+    provenance informs, it never stops a resume)."""
+    try:
+        data = json.loads((Path(folder) / PROVENANCE).read_text())
+        sessions = data["sessions"]
+        return [s for s in sessions if isinstance(s, dict)] if isinstance(sessions, list) else []
+    except (OSError, ValueError, TypeError, KeyError):
+        return []
+
+
+def write_provenance(folder: str | Path, sessions: list[dict]) -> None:
+    """Write ``provenance.json`` (atomically)."""
+    write_file(folder, PROVENANCE, json.dumps({"sessions": sessions}, indent=1) + "\n")
+
+
+class _RunLog(logging.StreamHandler):
+    """The ``run.log`` handler: a line that cannot be written (a full disk) is dropped
+    rather than printed as a traceback; ``status.json`` is the record that counts."""
+
+    def handleError(self, record: logging.LogRecord) -> None:  # noqa: N802 (logging's name)
+        pass
+
+
+def open_log(folder: str | Path) -> logging.Handler:
+    """A logging handler appending to ``folder/run.log`` (no symlink followed), INFO and
+    above, one line per record with its UTC time and level."""
+    fd = _open_dir(Path(folder), (), create=False)
+    try:
+        out = os.open(LOG, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW, 0o644,
+                      dir_fd=fd)
+    except OSError as err:
+        if err.errno == errno.ELOOP:
+            raise RunFolderError(f"{Path(folder) / LOG}: is a symlink; remove it.") from err
+        raise
+    finally:
+        os.close(fd)
+    handler = _RunLog(os.fdopen(out, "a", encoding="utf-8"))
+    fmt = logging.Formatter("%(asctime)s %(levelname)s %(message)s", "%Y-%m-%dT%H:%M:%SZ")
+    fmt.converter = time.gmtime
+    handler.setFormatter(fmt)
+    handler.setLevel(logging.INFO)
+    return handler
 
 
 # -------------------------------------------------------------------------------- frames
@@ -774,7 +829,8 @@ __all__ = [
     "CSV_COLUMNS", "FIELDS", "Frame", "FrameSelectionError", "FrameStore", "RunFolder",
     "RunFolderError", "RunLock",
     "append_line", "check_disk_space", "clear_run_folder", "frame_name", "is_run_folder",
-    "open_run", "prepare_folder", "read_diagnostics", "read_frame_file", "read_pvd",
+    "open_log", "open_run", "prepare_folder", "read_diagnostics", "read_frame_file",
+    "read_provenance", "read_pvd", "write_provenance",
     "read_rows", "read_status", "run_files_are_real", "select_frames", "write_file", "write_mesh",
     "write_status", "write_with",
 ]

@@ -8,22 +8,23 @@
 from __future__ import annotations
 
 import contextlib
+import logging
 import math
 import time
 import tomllib
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from . import provenance
 from .case import Case, as_case, case_to_toml, load_case, with_overrides
-from .checkpoint import FOLDER as CHECKPOINTS
 from .checkpoint import (
     Checkpointer,
     case_fingerprint,
-    list_checkpoints,
+    load_newest_good,
     mesh_fingerprint,
-    read_checkpoint,
 )
 from .containers import Mesh2D, build_mesh, load_mesh
 from .controller import BlowUp, Ladder, TimeTracker, check_step, integrate, integrate_adaptive
@@ -40,17 +41,22 @@ from .runfolder import (
     RunLock,
     check_disk_space,
     frame_name,
+    open_log,
     prepare_folder,
+    read_provenance,
     read_rows,
     read_status,
     run_files_are_real,
     write_file,
     write_mesh,
+    write_provenance,
     write_status,
 )
 from .state import State, on_grid
 from .stepper import IMEXStepper
 from .theory import max_growth_rate
+
+log = logging.getLogger("fem_granular")
 
 #: The implicit part may amplify a mode by at most this much per step (dt * rate).
 MAX_IMPLICIT_GROWTH = 0.5
@@ -275,7 +281,10 @@ def run(
         write_file(out, CASE, case_to_toml(as_run))
         write_mesh(out, sim.mesh)
         store = FrameStore(out, sim.mesh.points, sim.mesh.triangles)
-        return _execute(sim, sim.state, store, [], progress, catch_signals)
+        with _recorded(out, "run", sim, sim.state) as record:
+            record["status"] = (result := _execute(sim, sim.state, store, [], progress,
+                                                   catch_signals)).status
+            return result
     finally:
         lock.release()
 
@@ -286,8 +295,7 @@ def _unmake(folder: Path) -> None:
         with contextlib.suppress(FileNotFoundError):
             (folder / name).unlink()
     with contextlib.suppress(OSError):
-        (folder / "frames").rmdir()
-        folder.rmdir()
+        folder.rmdir()          # only if nothing else is there
 
 
 def resume(folder: str | Path, *, progress: bool = False, catch_signals: bool = False) -> Run:
@@ -323,13 +331,9 @@ def resume(folder: str | Path, *, progress: bool = False, catch_signals: bool = 
                 "repeat the same arithmetic and blow up again. Its last good state is kept "
                 "as the last frame and checkpoint. Start a new run from that frame "
                 "([initial] psi = \"file\", rho = \"file\") with a smaller [time] dt.")
-        found = list_checkpoints(folder)
-        if not found:
-            raise RunFolderError(f"{folder}: has no checkpoint to resume from "
-                                 f"(nothing in {folder / CHECKPOINTS})")
-        state, meta = read_checkpoint(found[-1])
         case = load_case(folder / CASE)
         mesh = load_mesh(folder / MESH, renumber=False)
+        state, meta, used, skipped = load_newest_good(folder, len(mesh.points))
         reasons = []
         if case_fingerprint(case) != meta["case_hash"]:
             reasons.append("case.toml differs from the case the run started with "
@@ -342,9 +346,56 @@ def resume(folder: str | Path, *, progress: bool = False, catch_signals: bool = 
         sim = build(case, mesh=mesh)
         sim.mass0 = meta["mass0"]
         store, rows = _reopen(folder, sim, state, meta["n_frames"])
-        return _execute(sim, state, store, rows, progress, catch_signals)
+        with _recorded(folder, "resume", sim, state) as record:
+            for _, reason in skipped:   # a newer checkpoint was bad: say so, use the older
+                log.warning("%s. Resuming from the older checkpoint %s instead.", reason,
+                            used.name)
+            log.info("resuming after frame %d of %d on disk, from %s", len(rows) - 1,
+                     meta["n_frames"], used.name)
+            record["status"] = (result := _execute(sim, state, store, rows, progress,
+                                                   catch_signals)).status
+            return result
     finally:
         lock.release()
+
+
+@contextlib.contextmanager
+def _recorded(folder: Path, kind: str, sim: Simulation, start: State) -> Iterator[dict]:
+    """One session (a run or a resume) of a run folder: ``run.log`` gets its log, and
+    ``provenance.json`` its code, machine and times, and at the end its status (the body
+    sets ``record["status"]``; a stop on a fault sets it from the exception)."""
+    sessions = read_provenance(folder)
+    now = provenance.session(kind, sim.stepper.solver)
+    handler = open_log(folder)
+    level = log.level
+    log.addHandler(handler)
+    log.setLevel(min(level or logging.INFO, logging.INFO))
+    record = {"status": "failed"}
+    try:
+        if kind == "resume" and sessions:
+            changed = provenance.differences(sessions[-1], now)
+            if changed:
+                log.warning("resuming with other code than the run's last session (%s): "
+                            "a resume is bit-identical to an uninterrupted run only with "
+                            "the same versions", "; ".join(changed))
+        sessions.append(now)
+        write_provenance(folder, sessions)
+        log.info("%s %s: %s, %d nodes, %d triangles, t = %g to %g, [time] dt = %g (%s)",
+                 kind, folder, sim.case.container.describe(), sim.ops.n_nodes,
+                 len(sim.mesh.triangles), start.t, sim.case.time.t_end, sim.case.time.dt,
+                 sim.case.time.scheme)
+        yield record
+    except RunStopped as err:
+        record["status"] = err.run.status
+        log.info("%s: %s", err.run.status, err)   # main() prints it for the CLI
+        raise
+    finally:
+        now["ended"], now["status"] = provenance.utc_now(), record["status"]
+        with contextlib.suppress(OSError):
+            write_provenance(folder, sessions)
+        log.removeHandler(handler)
+        log.setLevel(level)
+        handler.close()
 
 
 def _reopen(folder: Path, sim: Simulation, state: State,
@@ -467,6 +518,8 @@ def _execute(sim: Simulation, state: State, store: FrameStore | None, rows: list
                  {k: np.array([r[k] for r in rows]) for k in (rows[0] if rows else ())},
                  store.folder if store else None, message, time.perf_counter() - start,
                  store.frames if store else [])
+    log.info("%s at t = %g after %d steps, %.1f s", status, state.t, state.step,
+             result.wall_time)
     if status == "blew-up":
         raise RunBlewUp(message, result)
     if status == "io-error":

@@ -563,15 +563,38 @@ def test_api_run_without_writing(tmp_path, monkeypatch):
 # --------------------------------------------------------------------------------------
 
 
-def test_progress_bar_on_stderr(tmp_path, capsys):
+def test_progress_bar_only_on_a_terminal(tmp_path, capsys):
+    """The bar shows when stderr is a terminal (a pseudo-terminal here) and stays out of a
+    batch log (stderr a file or pipe), so that logs stay clean; -q hides it everywhere."""
+    import fcntl
+    import pty
+    import struct
+    import termios
+
     case = case_with(time={"dt": 0.1, "t_end": 10.0}, output={"save_every": 5.0})  # 100 steps
     case_file = write_case(tmp_path / "disk.toml", case)
-    assert main(["run", str(case_file), "-o", str(tmp_path / "loud")]) == 0
-    _, err = capsys.readouterr()
-    assert "t=" in err
-    assert "steps/s" in err
-    assert "Traceback" not in err
+    leader, follower = pty.openpty()
+    # a new pseudo-terminal is 0 columns wide, in which tqdm draws nothing
+    fcntl.ioctl(follower, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 120, 0, 0))
+    p = subprocess.Popen([sys.executable, "-m", "fem_granular", "run", str(case_file), "-o",
+                          str(tmp_path / "tty")], stdout=subprocess.DEVNULL, stderr=follower)
+    os.close(follower)
+    seen = b""
+    while True:
+        try:
+            chunk = os.read(leader, 4096)
+        except OSError:          # EIO: the child closed the terminal
+            break
+        if not chunk:
+            break
+        seen += chunk
+    assert p.wait(timeout=120) == 0
+    os.close(leader)
+    assert b"t=" in seen and b"steps/s" in seen and b"Traceback" not in seen
 
+    assert main(["run", str(case_file), "-o", str(tmp_path / "batch")]) == 0
+    _, err = capsys.readouterr()
+    assert "steps/s" not in err and "t=" not in err and "Traceback" not in err
     assert main(["run", str(case_file), "-o", str(tmp_path / "quiet"), "-q"]) == 0
     _, err = capsys.readouterr()
     assert "steps/s" not in err and "t=" not in err

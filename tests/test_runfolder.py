@@ -241,16 +241,23 @@ def _limited(limit: int):
     return preexec
 
 
-def test_file_size_limit_mid_run_is_an_io_error_and_resumes(reference, tmp_path):
+#: A small disk (small frames and checkpoints) saving every step (a long CSV).
+MANY_FRAMES = CASE.replace("radius = 6.0", "radius = 3.0").replace("save_every = 1.0",
+                                                                  "save_every = 0.25")
+
+
+def test_file_size_limit_mid_run_is_an_io_error_and_resumes(tmp_path):
     """Under ``ulimit -f`` the diagnostics table is the file that grows past the limit:
     its row is cut mid-write. The run must stop with exit 4 and status io-error, and a
     resume without the limit must finish with the uninterrupted run's frames."""
+    (tmp_path / "case.toml").write_text(MANY_FRAMES)
+    reference = tmp_path / "reference"
+    assert main(["run", str(tmp_path / "case.toml"), "-o", str(reference), "-q"]) == 0
     biggest = max(p.stat().st_size for p in reference.rglob("*") if p.is_file()
                   and p.name != "diagnostics.csv")
     limit = biggest + 512
-    assert (reference / "diagnostics.csv").stat().st_size > limit, \
+    assert (reference / "diagnostics.csv").stat().st_size > limit + 1000, \
         "the test case must grow its CSV past the limit: save more frames"
-    (tmp_path / "case.toml").write_text(CASE)
     p = subprocess.run([sys.executable, "-m", "fem_granular", "run", "case.toml", "-o", "run",
                         "-q"], cwd=tmp_path, capture_output=True, text=True, timeout=300,
                        preexec_fn=_limited(limit))

@@ -211,6 +211,59 @@ def test_the_shipped_guitar_passes_and_meshes(tmp_path):
     assert abs(area - 3600.0) < 0.001 * 3600 + 2.0
 
 
+VARIED = """\
+// A geometry using many constructs of the built-in kernel
+DefineConstant[ lc = {0.5, Min 0.1, Max 2, Step 0.1, Name "Parameters/lc"} ];
+R = 3; n = 6;
+Point(1) = {0, 0, 0, lc};
+For i In {0:n-1}
+  p[i] = newp;
+  Point(p[i]) = {R * Cos(2 * Pi * i / n), R * Sin(2 * Pi * i / n), 0, lc};
+EndFor
+For i In {0:n-1}
+  l[i] = newl;
+  Line(l[i]) = {p[i], p[(i + 1) % n]};
+EndFor
+Curve Loop(1) = {l[]};
+If (#l[] == n)
+  Plane Surface(1) = {1};
+ElseIf (n < 3)
+  Printf("too few sides: %g", n);
+Else
+  Error("unexpected");
+EndIf
+Function MakeHole
+  c = newp; Point(c) = {cx, cy, 0, lc / 2};
+  Return
+cx = 0.5; cy = 0.2; Call MakeHole;
+Point{c} In Surface{1};
+Transfinite Curve{l[0]} = 8 Using Progression 1.1;
+Mesh.Algorithm = 6; Mesh.MeshSizeFactor = 1;
+Geometry.Tolerance = 1e-9;
+Field[1] = Distance; Field[1].PointsList = {c};
+Field[2] = Threshold; Field[2].InField = 1; Field[2].SizeMin = lc / 4; Field[2].SizeMax = lc;
+Field[2].DistMin = 0.2; Field[2].DistMax = 1;
+Background Field = 2;
+name = Sprintf("hexagon %g", R);
+Physical Surface(StrCat("domain ", name)) = {1};
+Physical Curve("wall") = {l[]};
+Color Red { Surface{1}; }
+Hide {:}
+Show {:}
+"""
+
+
+def test_a_varied_geometry_file_passes_and_meshes(tmp_path):
+    """Variables, loops, conditionals, macros, fields, options, physical groups, colours:
+    the allow-list lets a real geometry file through (gmsh reads it without a warning)."""
+    geo = write(tmp_path / "hexagon.geo", VARIED)
+    assert check_geo(geo) == [geo.resolve()]
+    spec = parse_container({"shape": "file", "path": "hexagon.geo"}, tmp_path)
+    mesh = build_mesh(spec, MeshOptions(h=0.5), tmp_path / "cache")
+    # the regular hexagon of radius 3 has straight walls: its area 3 sqrt(3) / 2 R^2 exactly
+    assert mesh_area(mesh) == pytest.approx(1.5 * math.sqrt(3) * 9.0, rel=1e-9)
+
+
 PART = "a = 2;\nPoint(1) = {0, 0, 0};\nPoint(2) = {a, 0, 0};\nPoint(3) = {a, 1, 0};\n"
 MAIN = ('Include "sub/part.geo";\nPoint(4) = {0, 1, 0};\n'
         "Line(1) = {1, 2}; Line(2) = {2, 3}; Line(3) = {3, 4}; Line(4) = {4, 1};\n"

@@ -7,6 +7,7 @@ that would leave a trace are given a sentinel file to create, which must not app
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
@@ -14,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import make_case
 
 from fem_granular import geo_safety
 from fem_granular.cli import main
@@ -129,42 +131,20 @@ def test_gmsh_exit_in_a_geo_would_end_the_process_with_status_0(tmp_path):
     assert done.returncode == 0 and "still running" not in done.stdout
 
 
-CASE = """\
-[model]
-gamma = 1.8
-omega = 1.0
-b = 2.0
-alpha = 1.0
-eta = 2.78
-mu = 0.527
-
-[container]
-shape = "file"
-path = "evil.geo"
-
-[mesh]
-h = 1.0
-
-[initial]
-psi = "noise"
-amplitude = 0.1
-seed = 1
-
-[time]
-scheme = "sbdf2"
-dt = 0.5
-t_end = 1.0
-
-[output]
-folder = "run"
-save_every = 1.0
-"""
+def write_case(path: Path, geo: str) -> Path:
+    """A short case file (TOML) whose container is the .geo file ``geo``."""
+    case = make_case({"shape": "file", "path": geo}, 1.0, dt=0.5, t_end=1.0,
+                     initial={"psi": "noise", "amplitude": 0.1, "seed": 1})
+    # json renders these strings and numbers as TOML does
+    lines = [f"[{name}]\n" + "\n".join(f"{k} = {json.dumps(v)}" for k, v in table.items())
+             for name, table in case.items()]
+    return write(path, "\n\n".join(lines) + "\n")
 
 
 def test_cli_refuses_the_case_with_exit_2_and_runs_nothing(tmp_path, capsys):
     sentinel = tmp_path / "SENTINEL"
     write(tmp_path / "evil.geo", DISK + f'SystemCall "touch {sentinel}";\n')
-    case = write(tmp_path / "case.toml", CASE)
+    case = write_case(tmp_path / "case.toml", "evil.geo")
     code = main(["run", str(case), "-o", str(tmp_path / "run"), "-q"])
     err = capsys.readouterr().err
     assert code == 2

@@ -20,8 +20,9 @@ when :math:`k_c = 0`) and :math:`\phi_u` the phase of the growing linear mode at
   :math:`\max(15^\circ, \lambda^*/L_{min})` that hold the most ring power;
 * the **patterned fraction** is the area where the local mean of :math:`|\psi|^2` (a
   Gaussian of width :math:`\lambda_c/3`) exceeds half its maximum;
-* the **class** is the first rule that holds of flat, uniform, localized, (broad band:
-  disordered), rolls, squares, hexagons, disordered (:func:`classify`).
+* the **class** is the first rule that holds of flat, uniform, localized or chain (not
+  filling the container), (broad band: disordered), rolls (stripe coherence and peak
+  fraction), squares, hexagons (sector contrasts), disordered (:func:`classify`).
 
 >>> from fem_granular.analysis import analyze_run, write_analysis     # doctest: +SKIP
 >>> summary, rows = analyze_run("runs/oscillon_disk")                  # doctest: +SKIP
@@ -96,16 +97,26 @@ TAPER = 0.25
 #: Envelope width in units of the reference wavelength: the narrowest that keeps the local
 #: mean of ideal hexagons above half its maximum (its minimum is 0.57 of it; 0.40 at 1/4).
 ENVELOPE_WIDTH = 1.0 / 3.0
-#: Localized: oscillons found and a patterned fraction below this; it lies in the gap
-#: between measured oscillon states (up to 0.55, Fig. 4b's cluster in a 40 x 40 square)
-#: and cellular patterns (at least 0.9, hexagons on a 100 x 100 square at k_c).
-LOCALIZED_FRACTION = 0.7
+#: A state fills the container when its active or patterned fraction reaches this: filled
+#: boxes measure 0.99-1.00 (active), oscillons on flat in boxes two or more wavelengths
+#: across at most 0.63 (the 1 + 4 state on a 60 x 60 square; docs/analysis.md).
+FILLED = 0.9
+#: A chain: at least this many oscillons, and at least CHAIN_SHARE of them with exactly two
+#: neighbours ((n - 2)/n for a chain of n; 0 for the 1 + 3 and 1 + 4 stars).
+CHAIN_MIN = 5
+CHAIN_SHARE = 0.5
 #: Smallest half-width of a direction's sector, degrees.
 SECTOR_DEG = 15.0
 #: A direction is dominant when its sector holds at least this share of the ring power.
 DOMINANT_SHARE = 0.15
-#: Rolls, squares, hexagons: the contrast of their 1, 2, 3 sectors must exceed this.
-CONTRAST = 0.5
+#: Rolls: stripe coherence and peak fraction at least these (stripes 0.45-0.57 and
+#: 0.44-0.65 in the runs; spots at most 0.32 and 0.25, Gaussian random fields 0.21 peak).
+ROLL_COHERENCE = 0.4
+ROLL_PEAK = 0.3
+#: Squares, hexagons: the contrast of their 2, 3 sectors at least these (ideal patterns with
+#: noise 0.95-0.99; random superpositions of 30 directions at most 0.62 and 0.76).
+SQUARE_CONTRAST = 0.8
+HEXAGON_CONTRAST = 0.85
 #: Cellular classes need this many wavelengths 2 pi / k* across the container.
 MIN_WAVELENGTHS = 2.0
 #: A cellular class needs this share of all spectral power in the ring (narrow band):
@@ -125,7 +136,8 @@ FIT_EDGES = 2.5
 COHERENCE_WIDTH = 0.5
 
 #: The values of ``classification`` (:func:`classify`).
-CLASSES = ("flat", "uniform", "localized", "rolls", "squares", "hexagons", "disordered")
+CLASSES = ("flat", "uniform", "localized", "chain", "rolls", "squares", "hexagons",
+           "disordered")
 
 #: Columns of ``analysis.csv``, one row per analysed frame.
 ROW_KEYS = ("frame", "t", "classification", "max_abs_psi", "psi_variation", "n_oscillons",
@@ -683,45 +695,75 @@ def _patterned_from(sampler: GridSampler, E: np.ndarray) -> float:
 # ----------------------------------------------------------------------------- classes
 
 
-def classify(psi_max: float, psi_variation: float, n_oscillons: int, patterned: float,
-             directions: Directions) -> str:
-    r"""The pattern class: the first rule that holds, in this order.
+def classify(frame: dict) -> str:
+    r"""The pattern class of an :func:`analyze_frame` result: the first rule that holds.
 
-    1. ``flat``: :math:`\max|\psi| <` :data:`FLAT_MAX` (0.1).
-    2. ``uniform``: :math:`\max_i|\psi_i - \langle\psi\rangle| <` 0.1, a homogeneous
+    Only the measures in ``frame`` are used (its ``classification`` is ignored), so a
+    written ``analysis.json`` can be classified again. With :math:`A` the active fraction,
+    :math:`P` the patterned fraction, :math:`w` the wavelengths :math:`k^* L_{min}/2\pi`
+    across the container, :math:`C` the stripe coherence, :math:`p` the peak fraction and
+    :math:`\kappa_n` the sector contrasts (thresholds and their reasons in
+    ``docs/analysis.md``):
+
+    1. ``flat``: :math:`\max|\psi| < 0.1` (:data:`FLAT_MAX`).
+    2. ``uniform``: :math:`\max_i|\psi_i - \langle\psi\rangle| < 0.1`, a homogeneous
        oscillation (the :math:`k_c = 0` branch).
-    3. ``localized``: at least one oscillon and a patterned fraction below 0.7.
+    3. ``chain`` or ``localized`` (oscillons on flat) when the state does not fill the
+       container, :math:`\max(A, P) < 0.9` (:data:`FILLED`), or when it has oscillons in a
+       container too small to show a cellular pattern, :math:`w < 2`. ``chain`` when at
+       least 5 oscillons (:data:`CHAIN_MIN`) and at least half of them
+       (:data:`CHAIN_SHARE`) have exactly two neighbours.
     4. ``disordered`` when the spectrum cannot show a cellular pattern: the ring holds less
-       than 25 % of all spectral power (broad band), or the container is less than two
-       wavelengths :math:`2\pi/k^*` across.
-    5. ``rolls``: contrast :math:`\kappa_1 > 0.5` (:meth:`Directions.contrast`; with
-       15 degree sectors: the first sector holds more than 58 % of the ring).
-    6. ``squares``: two dominant directions (each >= 15 % of the ring),
-       :math:`\kappa_2 > 0.5` (more than 67 %), at :math:`90 \pm 15` degrees.
-    7. ``hexagons``: three dominant directions, :math:`\kappa_3 > 0.5` (more than 75 %),
-       each pair at :math:`60 \pm 15` degrees.
-    8. ``disordered``: anything else.
+       than 25 % of all spectral power (broad band) or :math:`w < 2`.
+    5. ``rolls``: :math:`C \ge 0.4` and :math:`p \ge 0.3` (:data:`ROLL_COHERENCE`,
+       :data:`ROLL_PEAK`): stripes, straight or curved (a labyrinth), whatever their
+       orientations.
+    6. ``squares``: two dominant directions at :math:`90 \pm 15` degrees and
+       :math:`\kappa_2 \ge 0.8` (:data:`SQUARE_CONTRAST`).
+    7. ``hexagons``: three dominant directions, each pair at :math:`60 \pm 15` degrees, and
+       :math:`\kappa_3 \ge 0.85` (:data:`HEXAGON_CONTRAST`).
+    8. ``disordered``: a cellular pattern that fills the container with none of these
+       orders.
+
+    Parameters
+    ----------
+    frame
+        The dict of :func:`analyze_frame` (or a written ``analysis.json``).
+
+    Returns
+    -------
+    str
+        One of :data:`CLASSES`.
     """
-    if psi_max < FLAT_MAX:
+    if frame["max_abs_psi"] < FLAT_MAX:
         return "flat"
-    if psi_variation < FLAT_MAX:
+    if frame["psi_variation"] < FLAT_MAX:
         return "uniform"
-    if n_oscillons and patterned < LOCALIZED_FRACTION:
-        return "localized"
-    if directions.ring_share < RING_SHARE or directions.wavelengths < MIN_WAVELENGTHS:
+    osc, dirs = frame["oscillons"], frame["directions"]
+    small = dirs["wavelengths"] < MIN_WAVELENGTHS
+    filled = max(frame["active_fraction"], frame["patterned_fraction"]) >= FILLED
+    if not filled or (small and osc["count"]):
+        return "chain" if _is_chain(osc["items"]) else "localized"
+    if dirs["ring_share"] < RING_SHARE or small:
         return "disordered"
-    a, dominant = directions.angles, directions.n_dominant
-    kappa = [directions.contrast(n) or 0.0 for n in (1, 2, 3)]
-    if kappa[0] > CONTRAST:
+    if frame["stripe_coherence"] >= ROLL_COHERENCE and frame["peak_fraction"] >= ROLL_PEAK:
         return "rolls"
-    if (dominant >= 2 and kappa[1] > CONTRAST
+    a, n_dominant = dirs["angles_deg"], dirs["n_dominant"]
+    kappa = [c or 0.0 for c in dirs["contrast"]]
+    if (n_dominant >= 2 and kappa[1] >= SQUARE_CONTRAST
             and _angle_between(a[0], a[1]) >= 90.0 - ANGLE_TOL_DEG):
         return "squares"
-    if dominant == 3 and kappa[2] > CONTRAST and all(
+    if n_dominant == 3 and kappa[2] >= HEXAGON_CONTRAST and all(
             abs(_angle_between(a[i], a[j]) - 60.0) <= ANGLE_TOL_DEG
             for i, j in ((0, 1), (0, 2), (1, 2))):
         return "hexagons"
     return "disordered"
+
+
+def _is_chain(items: list[dict]) -> bool:
+    """At least CHAIN_MIN oscillons, CHAIN_SHARE of them with exactly two neighbours."""
+    return (len(items) >= CHAIN_MIN
+            and sum(o["coordination"] == 2 for o in items) >= CHAIN_SHARE * len(items))
 
 
 # ----------------------------------------------------------------------------- a frame
@@ -791,10 +833,9 @@ def analyze_frame(points: np.ndarray, triangles: np.ndarray, psi: np.ndarray,
     env_axes = principal_axes(s.points, s.mass * a**2)
     active = _active_from(s, E)
     coherence = stripe_coherence(s, psi.real, COHERENCE_WIDTH * lam)
-    return {
+    result = {
         "container": container.describe(),
         "n_nodes": int(len(s.points)),
-        "classification": classify(psi_max, variation, len(found), patterned, dirs),
         "max_abs_psi": psi_max,
         "psi_variation": variation,
         "mass": float(s.mass @ rho),
@@ -839,6 +880,7 @@ def analyze_frame(points: np.ndarray, triangles: np.ndarray, psi: np.ndarray,
             "histogram": list(dirs.histogram),
         },
     }
+    return {"classification": classify(result), **result}
 
 
 def _row(result: dict) -> dict:

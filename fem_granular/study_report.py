@@ -5,7 +5,8 @@
   the study (so that shades compare across points as well as across containers).
 - ``summary.png``: a table of coloured cells, a row per point and a column per container;
   the colour is the pattern class of the last frame
-  (:data:`fem_granular.analysis.CLASSES`), the text the oscillon count and k*/k_c.
+  (:data:`fem_granular.analysis.CLASSES`), the text the class, k*/k_c and, for oscillons
+  on flat (``localized``, ``chain``), their count.
 """
 
 from __future__ import annotations
@@ -25,10 +26,13 @@ from .study import Study, point_labels, safe_label
 
 __all__ = ["CLASS_COLORS", "report", "summary_figure"]
 
-#: Colour of each pattern class in the summary plot (and grey for a run that failed).
-CLASS_COLORS = dict(zip(CLASSES, ("#f0f0f0", "#c6dbef", "#fdae6b", "#74c476", "#6baed6",
-                                  "#9e9ac8", "#fb6a4a"), strict=True))
+#: Colour of each pattern class in the summary plot (and grey for a run that failed):
+#: oscillons on flat in oranges (a chain darker), the cellular classes in green to red.
+CLASS_COLORS = dict(zip(CLASSES, ("#f0f0f0", "#c6dbef", "#fdae6b", "#e6550d", "#74c476",
+                                  "#6baed6", "#9e9ac8", "#fb6a4a"), strict=True))
 FAILED_COLOR = "#969696"
+#: The classes whose cells show the oscillon count.
+COUNTED = ("localized", "chain")
 
 
 def _number(value: Any) -> float | None:
@@ -55,7 +59,9 @@ def summary_figure(study: Study, rows: list[dict[str, Any]]) -> Figure:
                                    linewidth=2))
             if done:
                 ratio = _number(r.get("k_ratio"))
-                text = f"{cls}\nn = {r.get('n_oscillons')}"
+                # a count describes oscillons on flat; in a cellular pattern it is just
+                # the number of its brightest cells
+                text = cls + (f"\nn = {r.get('n_oscillons')}" if cls in COUNTED else "")
                 text += f"\nk*/kc = {ratio:.2f}" if ratio is not None else ""
             else:
                 text = r.get("status", "not run")

@@ -134,7 +134,9 @@ def oscillon_profile():
 def test_fig4_bound_states_in_a_40_square_are_localized(oscillon_profile):
     """Fig. 4a, b with the real oscillon profile, superposed at the first minimum of the
     tail's projection (r = 12.4): a +- pair and the 1 + 3 triangle, on the paper's L = 40.
-    Their patterned fractions are 0.28 and 0.55, below 0.7. The neighbours' tails shift
+    The triangle's tails fill that box (active fraction 0.99), but it is under two
+    wavelengths across, too small for a cellular pattern, so the oscillons describe the
+    state (classify, rule 3; tests/test_classify.py). The neighbours' tails shift
     each maximum (measured by up to 0.27, 0.4 on the distances), still within h and 2h."""
     frame = Frame(ContainerSpec("rectangle", lx=40.0, ly=40.0), 0.5)
     d = 12.4

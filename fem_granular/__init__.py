@@ -19,18 +19,20 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from .case import Case, load_case, with_overrides
     from .errors import CaseError, InputError, MeshError
-    from .simulation import Run, RunBlewUp, Simulation, build, run
+    from .simulation import Run, RunBlewUp, RunIOError, Simulation, build, resume, run
 
 #: Where each public name is defined; :func:`__getattr__` imports it from there on first use.
 _HOMES = {
     "Case": "case", "load_case": "case", "with_overrides": "case",
     "CaseError": "errors", "InputError": "errors", "MeshError": "errors",
-    "Run": "simulation", "RunBlewUp": "simulation", "Simulation": "simulation",
-    "build": "simulation", "run": "simulation",
+    "Run": "simulation", "RunBlewUp": "simulation", "RunIOError": "simulation",
+    "Simulation": "simulation", "build": "simulation", "resume": "simulation",
+    "run": "simulation",
 }
 
-__all__ = ["Case", "CaseError", "InputError", "MeshError", "Run", "RunBlewUp", "Simulation",
-           "__version__", "build", "load_case", "run", "with_overrides"]
+__all__ = ["Case", "CaseError", "InputError", "MeshError", "Run", "RunBlewUp", "RunIOError",
+           "Simulation", "__version__", "build", "load_case", "resume", "run",
+           "with_overrides"]
 
 
 def _version() -> str:

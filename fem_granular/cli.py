@@ -1,22 +1,28 @@
 """Command line: ``fem-granular run|resume|theory|...``; each command is a thin layer
 over a documented function.
 
-Exit codes: 0 success, 1 a study with failed runs, 2 bad input (a one-paragraph message,
-no traceback), 3 blow-up (last good state and a checkpoint kept), 4 an I/O error while
+Exit codes: 0 success; 1 nothing found or not converged (``oscillon``: no oscillon at
+these parameters) or a study with failed runs; 2 bad input (a one-paragraph message, no
+traceback); 3 blow-up (last good state and a checkpoint kept); 4 an I/O error while
 writing (a full disk, a file-size limit, a read-only file system: ``status.json`` says
 ``io-error``, the newest checkpoint is whole, ``fem-granular resume`` continues once the
-fault is gone), 130 stopped by SIGINT (Ctrl-C) and 143 by SIGTERM (a final frame and
+fault is gone); 130 stopped by SIGINT (Ctrl-C) and 143 by SIGTERM (a final frame and
 checkpoint written: ``fem-granular resume`` continues).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import logging
+import math
 import os
+import re
 import signal
 import sys
-from typing import TYPE_CHECKING
+import tomllib
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from . import __version__
 from .errors import InputError
@@ -24,16 +30,121 @@ from .errors import InputError
 if TYPE_CHECKING:
     from types import ModuleType
 
+    from .case import Case
     from .simulation import Run
 
 EXIT_INPUT, EXIT_BLOWUP, EXIT_IO = 2, 3, 4
 EXIT_STOPPED = {"interrupted": 130, "terminated": 143}
+#: Where ``phase-diagram``, ``oscillon`` and ``oscillon-branch`` put their figures by default.
+FIGURES = Path("figures")
+DESCRIPTION = "Finite elements for the Tsimring-Aranson model of vibrated granular layers."
+EPILOG = """examples:
+  fem-granular cases --copy oscillon_disk           copy a shipped case into ./cases/
+  fem-granular run cases/oscillon_disk.toml         run it into runs/oscillon_disk/
+  fem-granular run cases/oscillon_disk.toml --set model.gamma=1.805 -o runs/g1805
+  fem-granular theory runs/oscillon_disk --json     k_c, gamma_c, epsilon of a run
+  fem-granular render runs/oscillon_disk            last frame, into RUN/images/
+  fem-granular movie runs/oscillon_disk --frames 0:20:2
+  fem-granular oscillon                             Fig. 2, into figures/fig2.png
+
+exit codes: 0 done, 1 not found / not converged or a study with failed runs, 2 bad input,
+3 blow-up, 4 I/O error while writing, 130 SIGINT (Ctrl-C), 143 SIGTERM.
+'fem-granular COMMAND --help' lists the options of one command."""
+_SET_KEY = re.compile(r"([A-Za-z0-9_-]+)\.([A-Za-z0-9_-]+)")
+
+
+def _count(n: int, noun: str) -> str:
+    """``n`` with ``noun`` in the right number: ``"1 frame"``, ``"2 frames"``."""
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
+
+
+def _overrides(items: list[str]) -> dict[str, dict[str, Any]]:
+    """The ``--set SECTION.KEY=VALUE`` options as :func:`~fem_granular.case.with_overrides`
+    keywords. VALUE is one TOML value (``1.81``, ``'"noise"'``, ``[1, 2]``, ``{h = 0.2}``);
+    a later ``--set`` of the same key wins.
+
+    Raises
+    ------
+    InputError
+        An option that is not SECTION.KEY=VALUE, or a VALUE that is not a TOML value.
+    """
+    sections: dict[str, dict[str, Any]] = {}
+    for item in items:
+        name, equals, text = item.partition("=")
+        found = _SET_KEY.fullmatch(name.strip())
+        if not equals or found is None:
+            raise InputError(f"--set {item}: give SECTION.KEY=VALUE, e.g. --set "
+                             "model.gamma=1.81 or --set initial.psi='\"noise\"'.")
+        try:
+            data = tomllib.loads(f"value = {text}")
+        except tomllib.TOMLDecodeError:
+            data = {}
+        if data.keys() != {"value"}:
+            raise InputError(f"--set {item}: {text.strip()!r} is not a TOML value; give a "
+                             "number, true/false, a string in double quotes (quote it for "
+                             f"the shell: --set {name.strip()}='\"{text.strip()}\"'), an "
+                             "array [...] or an inline table {...}.")
+        sections.setdefault(found.group(1), {})[found.group(2)] = data["value"]
+    return sections
+
+
+def _case(args: argparse.Namespace, run_folder: bool = False) -> Case:
+    """The case named on the command line (with ``run_folder``, a run folder's
+    ``case.toml`` too), with its ``--set`` overrides, validated like a case file."""
+    from .case import load_case, with_overrides
+    from .runfolder import CASE
+
+    path = Path(args.case)
+    if run_folder and path.is_dir():
+        if not (path / CASE).is_file():
+            raise InputError(f"{path}: is a folder without a {CASE}, so not a run folder; "
+                             "give a case file or a run folder.")
+        path = path / CASE
+    case = load_case(path)
+    sets = _overrides(args.set or [])
+    return with_overrides(case, **sets) if sets else case
+
+
+def _jsonable(value: Any) -> Any:
+    """``value`` with tuples as lists, complex numbers as ``{"re", "im"}``, numpy scalars as
+    Python numbers and non-finite floats as None (JSON has no inf or nan)."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, complex):
+        return {"re": _jsonable(value.real), "im": _jsonable(value.imag)}
+    if hasattr(value, "item"):                # a numpy scalar
+        return _jsonable(value.item())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _print_json(data: dict[str, Any]) -> None:
+    """``data`` as strict JSON on stdout, the only thing a ``--json`` command prints there."""
+    print(json.dumps(_jsonable(data), indent=2, allow_nan=False))
+
+
+def _figure(output: str | None, default: str) -> str:
+    """The image file of a figure command: ``output`` if it names a file, ``default`` inside
+    ``output`` if that is a folder (it exists, or its name has no suffix), else
+    ``figures/default``; its folder is created."""
+    path = FIGURES / default if output is None else Path(output)
+    if output is not None and (path.is_dir() or not path.suffix):
+        path = path / default
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise InputError(f"{path}: cannot create its folder ({err.strerror}); choose another "
+                         "output (-o).") from err
+    return str(path)
 
 
 def _report(r: Run) -> int:
     d = r.diagnostics
-    print(f"{r.status}: t = {r.state.t:g} after {r.state.step} steps in {r.wall_time:.1f} s; "
-          f"{len(r.frames)} frames in {r.folder}")
+    print(f"{r.status}: t = {r.state.t:g} after {_count(r.state.step, 'step')} in "
+          f"{r.wall_time:.1f} s; {_count(len(r.files), 'frame')} in {r.folder}")
     print(f"max|psi| = {d['max_abs_psi'][-1]:.6g}, rho in [{d['min_rho'][-1]:.4g}, "
           f"{d['max_rho'][-1]:.4g}], mass drift {d['mass_drift'][-1]:.2e}")
     if r.status in EXIT_STOPPED:
@@ -51,10 +162,9 @@ def _simulation() -> ModuleType:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from .case import load_case
     from .simulation import run
 
-    return _report(run(load_case(args.case), folder=args.output, overwrite=args.overwrite,
+    return _report(run(_case(args), folder=args.output, overwrite=args.overwrite,
                        progress=not args.quiet, catch_signals=True))
 
 
@@ -65,10 +175,16 @@ def _cmd_resume(args: argparse.Namespace) -> int:
 
 
 def _cmd_theory(args: argparse.Namespace) -> int:
-    from .case import load_case
+    import dataclasses
+
     from .theory import summary
 
-    case = load_case(args.case)
+    case = _case(args, run_folder=True)
+    if args.json:
+        model = {k: v for k, v in dataclasses.asdict(case.model).items() if k != "given_eta"}
+        _print_json({"case": case.source, "model": model | {"eta": case.model.eta},
+                     **summary(case.model)})
+        return 0
     for key, value in summary(case.model).items():
         print(f"{key:>18}: {value:.6g}" if isinstance(value, float) else f"{key:>18}: {value}")
     return 0
@@ -101,7 +217,8 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
     paths = render_frames(args.run, args.field, args.frames, args.output, size=args.size,
                           mesh=args.mesh, progress=not args.quiet)
-    print(paths[0] if len(paths) == 1 else f"{len(paths)} images: {paths[0]} ... {paths[-1]}")
+    print(paths[0] if len(paths) == 1 else f"{_count(len(paths), 'image')}: {paths[0]} ... "
+          f"{paths[-1]}")
     return 0
 
 
@@ -116,8 +233,9 @@ def _cmd_movie(args: argparse.Namespace) -> int:
 def _cmd_montage(args: argparse.Namespace) -> int:
     from .render import montage
 
-    print(montage(args.runs, args.output, args.field, args.frame, size=args.size,
-                  mesh=args.mesh).path)
+    # like render and movie: without -o, beside the (first) run, in its images/
+    out = args.output or Path(args.runs[0]) / "images" / f"montage_{args.field}.png"
+    print(montage(args.runs, out, args.field, args.frame, size=args.size, mesh=args.mesh).path)
     return 0
 
 
@@ -135,9 +253,9 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     paths = write_analysis(args.run, summary, rows, args.output)
     k_star = summary["spectrum"]["k_star"]
     print(f"t = {summary['t']:g}: {summary['classification']}, "
-          f"{summary['oscillons']['count']} oscillons, max|psi| = {summary['max_abs_psi']:.4g}, "
-          f"k* = {'-' if k_star is None else f'{k_star:.4g}'} (k_c = {summary['k_c']:.4g}); "
-          f"{len(rows)} frames")
+          f"{_count(summary['oscillons']['count'], 'oscillon')}, max|psi| = "
+          f"{summary['max_abs_psi']:.4g}, k* = {'-' if k_star is None else f'{k_star:.4g}'} "
+          f"(k_c = {summary['k_c']:.4g}); {_count(len(rows), 'frame')}")
     print(f"{paths[0]}\n{paths[1]}")
     return 0
 
@@ -145,16 +263,17 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
 def _cmd_phase_diagram(args: argparse.Namespace) -> int:
     from . import amplitude, oscillon
 
+    output = _figure(args.output, "fig1.png")
     diagram = amplitude.phase_diagram(mu=args.mu)
     dots = [] if args.no_oscillons else oscillon.stable_points()
-    amplitude.plot_phase_diagram(diagram, args.output,
+    amplitude.plot_phase_diagram(diagram, output,
                                  [(d["mu_eta"], d["eps"], d["label"]) for d in dots])
     if args.table:
         oscillon.write_csv(diagram.table(), args.table)
     for d in dots:
         print(f"stable oscillon ({d['label']}): gamma = {d['gamma']:.5f}, mu eta = "
               f"{d['mu_eta']:.4f}, eps = {d['eps']:.5f}, lambda = {d['lambda']:.2e}")
-    print(args.output)
+    print(output)
     return 0
 
 
@@ -169,14 +288,25 @@ def _cmd_oscillon(args: argparse.Namespace) -> int:
         return 1
     tail = oscillon.tail_fit(sol)
     lam = oscillon.stability(sol).largest
+    output = _figure(args.output, "fig2.png")
+    oscillon.plot_profile(sol, output, tail)
+    if args.json:
+        _print_json({
+            "model": {k: getattr(args, k) for k in ("gamma", "mu", "b", "omega", "alpha", "eta")},
+            "R": args.R, "h": args.h, "order": args.order, "mode": sol.mode,
+            "psi0": sol.psi0, "mass_deficit": sol.mass_deficit, "rho0": sol.rho0,
+            "residual": sol.residual, "iterations": sol.iterations,
+            "tail": {"p": tail.p, "window": tail.window, "p_asymptotic": tail.p_asymptotic,
+                     "p_predicted": tail.p_predicted},
+            "largest_eigenvalue": lam, "stable": lam.real < 0, "figure": output})
+        return 0
     print(f"|psi(0)| = {sol.psi0:.10f}, m = {sol.mass_deficit:.8f}, rho0 = {sol.rho0:.8f} "
           f"({sol.mode}), residual {sol.residual:.1e} after {sol.iterations} iterations")
     print(f"tail p: measured {tail.p:.6f} (K0 fit on r in [{tail.window[0]:g}, "
           f"{tail.window[1]:g}]), r^-1/2 exp(pr) fit {tail.p_asymptotic:.6f}, "
           f"predicted {tail.p_predicted:.6f}")
     print(f"largest eigenvalue {lam.real:.3e}: {'stable' if lam.real < 0 else 'unstable'}")
-    oscillon.plot_profile(sol, args.output, tail)
-    print(args.output)
+    print(output)
     return 0
 
 
@@ -194,6 +324,7 @@ def _cmd_oscillon_branch(args: argparse.Namespace) -> int:
         if args.table:
             oscillon.write_csv(rows, args.table)
         return 0
+    output = _figure(args.output, "fig3.png" if modes is None else "fig3_modes.png")
     space = oscillon.radial_space(args.R, args.h)
     fig2 = oscillon.solve(oscillon.FIG2, space=space, mode=args.mode)
     start = oscillon.solve(oscillon.fig3_params(1.8), space=space, mode=args.mode, guess=fig2.X)
@@ -201,10 +332,10 @@ def _cmd_oscillon_branch(args: argparse.Namespace) -> int:
     if modes is not None:
         mb = oscillon_modes.mode_branch(branch, modes)
         print("\n".join(oscillon_modes.summary(mb)))
-        oscillon_modes.plot_mode_branch(mb, args.output)
+        oscillon_modes.plot_mode_branch(mb, output)
         if args.table:
             oscillon.write_csv(mb.table(), args.table)
-        print(args.output)
+        print(output)
         return 0
     for name, fold in zip(("gamma_c1", "gamma_c2"), branch.bounding_folds(), strict=True):
         if fold is not None:
@@ -212,10 +343,10 @@ def _cmd_oscillon_branch(args: argparse.Namespace) -> int:
                   f"{fold.mass_deficit:.4f})")
     print("all folds: " + ", ".join(f"{f.gamma:.7f}" for f in branch.folds))
     print("lambda = 0 at: " + ", ".join(f"{g:.7f}" for g in branch.crossings))
-    oscillon.plot_branch(branch, args.output)
+    oscillon.plot_branch(branch, output)
     if args.table:
         oscillon.write_csv(branch.table(), args.table)
-    print(args.output)
+    print(output)
     return 0
 
 
@@ -249,12 +380,12 @@ def _cmd_study(args: argparse.Namespace) -> int:
         for sig, handler in before.items():
             signal.signal(sig, handler)
     rows = result.rows
-    print(f"{len(rows) - len(result.failed)} of {len(rows)} runs completed "
+    print(f"{len(rows) - len(result.failed)} of {_count(len(rows), 'run')} completed "
           f"({len(result.skipped)} kept from before); table {result.table}")
     for r in result.failed:
         print(f"  {r['run']}: {r.get('status')}: {r.get('error', '')}", file=sys.stderr)
     if result.summary is not None:
-        print(f"summary {result.summary}; {len(result.montages)} montages in "
+        print(f"summary {result.summary}; {_count(len(result.montages), 'montage')} in "
               f"{result.montages[0].parent}")
     return 1 if result.failed else 0
 
@@ -278,23 +409,35 @@ def _log_handler(args: argparse.Namespace) -> logging.Handler:
     return handler
 
 
+def _set_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                   help="override one key of the case, e.g. --set model.gamma=1.81 or --set "
+                   "initial.psi='\"noise\"' (VALUE is a TOML value; repeatable, the last of a "
+                   "key wins); checked like the case file")
+
+
 def parser() -> argparse.ArgumentParser:
     """The argument parser of ``fem-granular``."""
-    p = argparse.ArgumentParser(prog="fem-granular", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="fem-granular", description=DESCRIPTION, epilog=EPILOG,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run a case file, writing VTU/PVD frames and diagnostics")
     r.add_argument("case", help="TOML case file")
     r.add_argument("-o", "--output", help="run folder (default: [output] folder)")
     r.add_argument("--overwrite", action="store_true", help="replace an existing run folder")
+    _set_option(r)
     _verbosity(r)
     r.set_defaults(func=_cmd_run)
     c = sub.add_parser("resume", help="continue an interrupted run from its last checkpoint")
     c.add_argument("folder", help="run folder")
     _verbosity(c)
     c.set_defaults(func=_cmd_resume)
-    t = sub.add_parser("theory", help="print the linear theory (k_c, gamma_c, epsilon) of a case")
-    t.add_argument("case", help="TOML case file")
+    t = sub.add_parser("theory", help="print the linear theory (k_c, gamma_c, epsilon) of a "
+                       "case or a run")
+    t.add_argument("case", help="TOML case file, or a run folder (its case.toml)")
+    _set_option(t)
+    t.add_argument("--json", action="store_true", help="print one JSON object instead")
     t.set_defaults(func=_cmd_theory)
     e = sub.add_parser("cases", help="list the shipped cases and studies, or copy one (with "
                        "the meshes it uses) to run or edit")
@@ -313,7 +456,8 @@ def parser() -> argparse.ArgumentParser:
     z.set_defaults(func=_cmd_analyze)
     a = sub.add_parser("phase-diagram", help="Fig. 1: rolls and squares from Eq. (A), with "
                        "stable oscillons")
-    a.add_argument("-o", "--output", default="fig1.png", help="image file (default fig1.png)")
+    a.add_argument("-o", "--output", help="image file, or a folder for fig1.png (default "
+                   "figures/fig1.png)")
     a.add_argument("--table", help="also write the region of every grid point as CSV")
     a.add_argument("--mu", type=float, default=0.527, help="fixed mu; eta varies (default 0.527)")
     a.add_argument("--no-oscillons", action="store_true", help="skip the oscillon dots")
@@ -327,11 +471,15 @@ def parser() -> argparse.ArgumentParser:
     o.add_argument("--order", type=int, choices=(1, 2), default=2, help="P1 or P2 (default 2)")
     o.add_argument("--mode", choices=("far-field", "mass"), default="far-field",
                    help="fix rho0 = mu (far-field, default) or the mean density (mass)")
-    o.add_argument("-o", "--output", default="fig2.png", help="image file (default fig2.png)")
+    o.add_argument("-o", "--output", help="image file, or a folder for fig2.png (default "
+                   "figures/fig2.png)")
+    o.add_argument("--json", action="store_true", help="print the numbers as one JSON object "
+                   "(complex numbers as {re, im})")
     o.set_defaults(func=_cmd_oscillon)
     b = sub.add_parser("oscillon-branch", help="Fig. 3: the oscillon branch for eta = 5/gamma, "
                        "its stability and folds")
-    b.add_argument("-o", "--output", default="fig3.png", help="image file (default fig3.png)")
+    b.add_argument("-o", "--output", help="image file, or a folder for fig3.png (with "
+                   "--modes fig3_modes.png; default figures/fig3.png)")
     b.add_argument("--table", help="also write the branch (or the convergence table) as CSV")
     b.add_argument("--R", type=float, default=60.0, help="disk radius (default 60)")
     b.add_argument("--h", type=float, default=0.1, help="element length (default 0.1)")
@@ -348,8 +496,8 @@ def parser() -> argparse.ArgumentParser:
     g = sub.add_parser("render", help="render frames of a run folder to PNG images")
     g.add_argument("run", help="run folder")
     g.add_argument("--field", default="re_psi", help=f"{fields} (default re_psi)")
-    g.add_argument("--frames", default="last",
-                   help="all, first, last (default) or a frame number N (-1 = last)")
+    g.add_argument("--frames", default="last", help="all, first, last (default), a frame "
+                   "number N (-1 = last) or A:B[:STEP] (frames A to B-1, every STEP-th)")
     g.add_argument("-o", "--output", help="image file, or folder for several frames "
                    "(default RUN/images/FIELD_NNNNNN.png)")
     g.add_argument("--mesh", action="store_true", help="draw the mesh edges")
@@ -362,14 +510,16 @@ def parser() -> argparse.ArgumentParser:
     m.add_argument("-o", "--output", help="movie file, .mp4 or .gif "
                    "(default RUN/images/FIELD.mp4)")
     m.add_argument("--fps", type=float, default=10.0, help="frames per second (default 10)")
-    m.add_argument("--frames", default="all", help="all (default), or a frame number")
+    m.add_argument("--frames", default="all", help="all (default), A:B[:STEP] (frames A to "
+                   "B-1, every STEP-th, as a Python slice: 0:20:2, ::5, 10:) or a frame number")
     m.add_argument("--mesh", action="store_true", help="draw the mesh edges")
     m.add_argument("--size", type=int, default=600, help="panel size in pixels (default 600)")
     m.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     m.set_defaults(func=_cmd_movie)
     n = sub.add_parser("montage", help="several runs side by side on one colour scale")
     n.add_argument("runs", nargs="+", help="run folders")
-    n.add_argument("-o", "--output", required=True, help="image file (.png)")
+    n.add_argument("-o", "--output", help="image file (.png; default "
+                   "RUN_A/images/montage_FIELD.png, beside the first run)")
     n.add_argument("--field", default="re_psi", help=f"{fields} (default re_psi)")
     n.add_argument("--frame", default="last", help="first, last (default) or a frame number")
     n.add_argument("--mesh", action="store_true", help="draw the mesh edges")

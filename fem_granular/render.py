@@ -40,7 +40,15 @@ from tqdm.auto import tqdm
 
 from .errors import InputError
 from .extras import needs
-from .runfolder import FIELDS, Frame, RunFolder, RunFolderError, open_run, select_frames
+from .runfolder import (
+    FIELDS,
+    Frame,
+    FrameList,
+    RunFolder,
+    RunFolderError,
+    open_run,
+    select_frames,
+)
 
 with needs("render", "Rendering (fem-granular render, movie and montage; fem_granular.render)"):
     import imageio.v3 as iio
@@ -227,7 +235,7 @@ class FrameSeries:
         frame = self.run.frame(k)
         if len(frame.points) != self.n_points:
             raise RunFolderError(
-                f"{self.folder}: frame {k} ({self.run.files[k].name}) has {len(frame.points)} "
+                f"{self.folder}: frame {k} ({self.run.label(k)}) has {len(frame.points)} "
                 f"nodes, frame 0 has {self.n_points}; the run folder is inconsistent.")
         return _grid(frame)
 
@@ -235,7 +243,7 @@ class FrameSeries:
         """The nodal values of ``field`` in frame ``k``."""
         frame = self.run.frame(k)
         if field not in frame.fields:
-            raise RunFolderError(f"{self.folder}: frame {k} ({self.run.files[k].name}) has no "
+            raise RunFolderError(f"{self.folder}: frame {k} ({self.run.label(k)}) has no "
                                  f"point field {field!r}.")
         return frame.fields[field]
 
@@ -247,7 +255,7 @@ class FrameSeries:
         try:
             return self.run.case().container.describe()
         except InputError:
-            return self.folder.name
+            return self.folder.name if self.folder else "run"
 
 
 def _grid(frame: Frame) -> pv.UnstructuredGrid:
@@ -258,15 +266,22 @@ def _grid(frame: Frame) -> pv.UnstructuredGrid:
     return grid
 
 
-def open_series(run_folder: str | Path | RunFolder) -> FrameSeries:
-    """The :class:`FrameSeries` of a run folder (see :func:`fem_granular.runfolder.open_run`).
+def open_series(run_folder: str | Path | RunFolder | FrameList) -> FrameSeries:
+    """The :class:`FrameSeries` of a run folder (see :func:`fem_granular.runfolder.open_run`),
+    an opened one, or a run kept in memory (a :class:`~fem_granular.simulation.Run` of
+    ``write=False``, or its ``series()``).
 
     Raises
     ------
     RunFolderError
         Not a run folder with frames, or an unreadable first frame.
     """
-    run = run_folder if isinstance(run_folder, RunFolder) else open_run(run_folder)
+    if hasattr(run_folder, "series"):          # a Run: its frames, in memory or on disk
+        run_folder = run_folder.series()
+    run = run_folder if isinstance(run_folder, RunFolder | FrameList) else open_run(run_folder)
+    if not len(run):
+        raise RunFolderError("the run holds no frames to draw (was it run with "
+                             "keep_frames=False?)")
     first = run.frame(0)
     return FrameSeries(run, tuple(first.fields), len(first.points))
 
@@ -594,8 +609,9 @@ def render_series(run_folder: str | Path, field: str = "re_psi",
 
     Parameters
     ----------
-    run_folder : str or Path
-        A run folder (see :func:`open_run`).
+    run_folder : str, Path or Run
+        A run folder (see :func:`fem_granular.runfolder.open_run`), or a
+        :class:`~fem_granular.simulation.Run` (its frames in memory, or its folder).
     field : str
         ``re_psi``, ``im_psi``, ``abs_psi`` or ``rho`` (any point array of the frames).
     frames : str, int or sequence of int
@@ -670,8 +686,9 @@ def render_frame(run_folder: str | Path, field: str = "re_psi", frame: int | str
 
     Parameters
     ----------
-    run_folder : str or Path
-        A run folder (see :func:`open_run`).
+    run_folder : str, Path or Run
+        A run folder (see :func:`fem_granular.runfolder.open_run`), or a
+        :class:`~fem_granular.simulation.Run` (its frames in memory, or its folder).
     field : str
         ``re_psi`` (default), ``im_psi``, ``abs_psi`` or ``rho``.
     frame : int or str
@@ -701,13 +718,20 @@ def render_frame(run_folder: str | Path, field: str = "re_psi", frame: int | str
     return dataclasses.replace(pic, path=_write_image(path, pic.image))
 
 
+def _default_out(series: FrameSeries) -> Path:
+    if series.folder is None:
+        raise RenderOptionError("a run kept in memory has no folder for its pictures: give "
+                                "an output path (out=...)")
+    return series.folder
+
+
 def _frame_paths(series: FrameSeries, field: str, ks: list[int],
                  out: str | Path | None) -> list[Path]:
     """File names for frames ``ks``: ``out`` itself for one frame and an image name;
     ``STEM_NNNNNN.SUFFIX`` beside it for several; ``FIELD_NNNNNN.png`` inside ``out`` if
     it is a folder (no image suffix), by default ``RUN/images/``."""
     if out is None:
-        out = series.folder / "images"
+        out = _default_out(series) / "images"
     out = Path(out)
     if out.suffix.lower() in IMAGE_SUFFIXES:
         if len(ks) == 1:
@@ -727,8 +751,9 @@ def render_frames(run_folder: str | Path, field: str = "re_psi",
 
     Parameters
     ----------
-    run_folder : str or Path
-        A run folder (see :func:`open_run`).
+    run_folder : str, Path or Run
+        A run folder (see :func:`fem_granular.runfolder.open_run`), or a
+        :class:`~fem_granular.simulation.Run` (its frames in memory, or its folder).
     field : str
         ``re_psi`` (default), ``im_psi``, ``abs_psi`` or ``rho``.
     frames : str, int or sequence of int
@@ -757,7 +782,8 @@ def render_frames(run_folder: str | Path, field: str = "re_psi",
     paths = _frame_paths(series, field, ks, out)
     pictures = render_series(run_folder, field, ks, size=size, mesh=mesh, colorbar=colorbar,
                              time_label=time_label, clim=clim, cmap=cmap)
-    bar = tqdm(total=len(ks), unit="frame", desc="render", disable=None if progress and len(ks) > 1 else True)
+    bar = tqdm(total=len(ks), unit="frame", desc="render",
+               disable=None if progress and len(ks) > 1 else True)
     with bar:
         for path, pic in zip(paths, pictures, strict=True):
             _write_image(path, pic.image)
@@ -788,8 +814,9 @@ def make_movie(run_folder: str | Path, out: str | Path | None = None, field: str
 
     Parameters
     ----------
-    run_folder : str or Path
-        A run folder (see :func:`open_run`).
+    run_folder : str, Path or Run
+        A run folder (see :func:`fem_granular.runfolder.open_run`), or a
+        :class:`~fem_granular.simulation.Run` (its frames in memory, or its folder).
     out : str or Path, optional
         The movie file, ending in ``.mp4`` or ``.gif``; written through a temporary file
         beside it, so an interrupted movie leaves no partial file under this name.
@@ -815,7 +842,8 @@ def make_movie(run_folder: str | Path, out: str | Path | None = None, field: str
     RunFolderError, UnknownField, RenderOptionError
         A bad run folder, field, frame selection, size, frame rate or output name.
     """
-    path = Path(out) if out is not None else Path(run_folder) / "images" / f"{field}.mp4"
+    path = (Path(out) if out is not None else
+            _default_out(open_series(run_folder)) / "images" / f"{field}.mp4")
     kind = path.suffix.lower()
     if kind not in MOVIE_SUFFIXES:
         raise RenderOptionError(f"{path}: a movie must end in .mp4 or .gif.")

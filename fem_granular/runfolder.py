@@ -77,6 +77,34 @@ class FrameSelectionError(InputError):
     """A frame selection (``--frames``, ``--frame``) that names no frame of the run."""
 
 
+#: The longest file name and path Linux takes, in bytes (NAME_MAX; PATH_MAX less its NUL).
+_NAME_MAX, _PATH_MAX = 255, 4095
+
+
+def path_problem(text: str) -> str | None:
+    """Why ``text`` cannot name a file at all (a NUL byte, a name longer than 255 bytes, a
+    path longer than 4095), or None. Checked before the path reaches the file system, whose
+    ValueError or ENAMETOOLONG would otherwise surface as a traceback."""
+    if "\0" in text:
+        return "it contains a NUL byte"
+    raw = os.fsencode(text)
+    longest = max(len(part) for part in raw.split(b"/"))
+    if longest > _NAME_MAX:
+        return f"one of its names is {longest} bytes long, and at most {_NAME_MAX} are allowed"
+    if len(raw) > _PATH_MAX:
+        return f"it is {len(raw)} bytes long, and at most {_PATH_MAX} are allowed"
+    return None
+
+
+def checked_path(path: str | Path, what: str) -> Path:
+    """``path`` as a Path, or a :class:`RunFolderError` naming ``what`` (e.g. "run folder")
+    when :func:`path_problem` finds it unusable."""
+    problem = path_problem(str(path))
+    if problem is not None:
+        raise RunFolderError(f"{what} {str(path)!r}: not a usable path: {problem}.")
+    return Path(path)
+
+
 # ------------------------------------------------------------------------------- writing
 
 
@@ -354,7 +382,7 @@ def prepare_folder(folder: str | Path, overwrite: bool = False) -> tuple[Path, R
     (folder, lock)
         The folder and the :class:`RunLock` held on it.
     """
-    folder = Path(folder)
+    folder = checked_path(folder, "output folder")
     if folder.is_symlink() and not folder.is_dir() or folder.exists() and not folder.is_dir():
         raise RunFolderError(f"{folder}: the output path exists and is not a folder; "
                              "choose another [output] folder (or -o)")
@@ -417,7 +445,7 @@ def read_status(folder: str | Path) -> dict:
         ``folder`` is not a folder, or its ``status.json`` is unreadable or not a JSON
         object with a string ``status``.
     """
-    folder = Path(folder)
+    folder = checked_path(folder, "run folder")
     if not folder.is_dir():
         raise RunFolderError(f"{folder}: no such run folder")
     path = folder / STATUS
@@ -636,7 +664,8 @@ def read_frame_file(path: str | Path, t: float = float("nan")) -> Frame:
     """
     path = Path(path)
     try:
-        m = meshio.read(path, file_format="vtu")
+        # the VTU reader itself: meshio.read ends the process (sys.exit) on a broken file
+        m = meshio.vtu.read(path)
         tri = np.asarray(m.cells_dict["triangle"])
         fields = {k: np.asarray(v, dtype=float) for k, v in m.point_data.items()
                   if np.ndim(v) == 1}
@@ -721,6 +750,52 @@ class RunFolder:
         return read_status(self.path)
 
 
+    def label(self, k: int) -> str:
+        """How frame ``k`` is named in messages: its file."""
+        return self.files[k].name
+
+
+@dataclass(frozen=True)
+class FrameList:
+    """Frames kept in memory (``fem_granular.run(..., write=False)``), with the interface
+    of :class:`RunFolder` that the readers use (``times``, ``frame(k)``, ``case()``), so that
+    the render and analysis functions take an in-memory run as well as a folder.
+
+    Attributes
+    ----------
+    frames
+        The frames, in time order.
+    run_case
+        The case they were computed from.
+    path
+        None: nothing was written (pictures need an explicit output path).
+    """
+
+    frames: tuple[Frame, ...]
+    run_case: object
+    path: None = None
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    @property
+    def times(self) -> tuple[float, ...]:
+        """Simulated time of each frame."""
+        return tuple(f.t for f in self.frames)
+
+    def frame(self, k: int) -> Frame:
+        """Frame ``k``."""
+        return self.frames[k]
+
+    def case(self):
+        """The case of the run."""
+        return self.run_case
+
+    def label(self, k: int) -> str:
+        """How frame ``k`` is named in messages."""
+        return f"frame {k} (in memory)"
+
+
 def open_run(folder: str | Path) -> RunFolder:
     """Open the frame series of a run folder written by ``fem-granular run``.
 
@@ -730,7 +805,7 @@ def open_run(folder: str | Path) -> RunFolder:
         The folder does not exist, is a file, has no ``run.pvd``, or its ``run.pvd`` is not
         valid, lists no frames or lists a missing file.
     """
-    folder = Path(folder)
+    folder = checked_path(folder, "run folder")
     hint = "give a folder written by `fem-granular run`, such as runs/oscillon_disk"
     if not folder.exists():
         raise RunFolderError(f"{folder}: no such run folder; {hint}.")
@@ -749,6 +824,30 @@ def open_run(folder: str | Path) -> RunFolder:
                      tuple(folder / name for _, name in entries))
 
 
+def _frame_slice(n_frames: int, text: str) -> list[int]:
+    """The frames of ``"A:B[:STEP]"``, a Python slice of ``range(n_frames)``; A and B must
+    lie in the run (-n_frames..n_frames), STEP must not be 0."""
+    parts = text.split(":")
+    if len(parts) > 3:
+        raise FrameSelectionError(f"frames {text!r}: a range is A:B or A:B:STEP.")
+    try:
+        start, stop, step = (int(x) if x.strip() else None for x in parts + [""] * (3 - len(parts)))
+    except ValueError:
+        raise FrameSelectionError(f"frames {text!r}: A, B and STEP in A:B:STEP must be whole "
+                                  "numbers (or left out: ::2, 5:).") from None
+    if step == 0:
+        raise FrameSelectionError(f"frames {text!r}: STEP must not be 0.")
+    for name, k in (("A", start), ("B", stop)):
+        if k is not None and not -n_frames <= k <= n_frames:
+            raise FrameSelectionError(f"frames {text!r}: {name} = {k} is outside the run, which "
+                                      f"has {_frames(n_frames)}, numbered 0..{n_frames - 1}.")
+    return list(range(n_frames))[start:stop:step]
+
+
+def _frames(n: int) -> str:
+    return f"{n} frame" if n == 1 else f"{n} frames"
+
+
 def select_frames(n_frames: int, frames: str | int | Sequence[int]) -> list[int]:
     """The frame indices a selection means.
 
@@ -759,7 +858,10 @@ def select_frames(n_frames: int, frames: str | int | Sequence[int]) -> list[int]
     frames : str, int or sequence of int
         ``"all"``, ``"first"``, ``"last"``, a frame index (the number in
         ``frame_NNNNNN.vtu``; negative counts from the end, -1 being the last), the same
-        as a string (``"3"``), or a sequence of indices.
+        as a string (``"3"``), a range ``"A:B"`` or ``"A:B:STEP"`` (a Python slice: frames
+        A, A + STEP, ... before B; any part may be left out, ``"::5"``, ``"10:"``; a
+        negative A or B counts from the end, a negative STEP goes backwards), or a sequence
+        of indices.
 
     Returns
     -------
@@ -769,7 +871,15 @@ def select_frames(n_frames: int, frames: str | int | Sequence[int]) -> list[int]
     Raises
     ------
     FrameSelectionError
-        An index out of range, or a selection that is none of the above.
+        An index out of range, a range with STEP 0 or an end outside the run, an empty
+        selection, or a selection that is none of the above.
+
+    Examples
+    --------
+    >>> select_frames(10, "2:8:3"), select_frames(10, "::4"), select_frames(10, "-2:")
+    ([2, 5], [0, 4, 8], [8, 9])
+    >>> select_frames(4, "last"), select_frames(4, [0, -1])
+    ([3], [0, 3])
     """
     if isinstance(frames, str):
         key = frames.strip().lower()
@@ -777,19 +887,27 @@ def select_frames(n_frames: int, frames: str | int | Sequence[int]) -> list[int]
             return list(range(n_frames))
         if key in ("last", "first"):
             return [n_frames - 1 if key == "last" else 0]
+        if ":" in key:
+            out = _frame_slice(n_frames, key)
+            if not out:
+                raise FrameSelectionError(f"frames {frames!r}: selects none of the run's "
+                                          f"{_frames(n_frames)}.")
+            return out
         try:
             frames = int(key)
         except ValueError:
-            raise FrameSelectionError(f"frames {frames!r}: give all, first, last or a frame "
-                                    f"number (0..{n_frames - 1}, or -1 for the last).") from None
+            raise FrameSelectionError(f"frames {frames!r}: give all, first, last, a frame "
+                                      f"number (0..{n_frames - 1}, or -1 for the last) or a "
+                                      "range A:B[:STEP].") from None
     items = [frames] if isinstance(frames, int | np.integer) else list(frames)
     out = []
     for k in items:
         if isinstance(k, bool) or not isinstance(k, int | np.integer):
             raise FrameSelectionError(f"frames: {k!r} is not a frame number.")
         if not -n_frames <= k < n_frames:
-            raise FrameSelectionError(f"frames {k}: the run has {n_frames} frames, numbered 0.."
-                                    f"{n_frames - 1} (negative numbers count from the end).")
+            raise FrameSelectionError(f"frames {k}: the run has {_frames(n_frames)}, numbered "
+                                      f"0..{n_frames - 1} (negative numbers count from the "
+                                      "end).")
         out.append(int(k) % n_frames)
     if not out:
         raise FrameSelectionError("frames: the selection is empty.")
@@ -802,18 +920,23 @@ def frame_name(k: int) -> str:
 
 
 def run_files_are_real(folder: Path) -> None:
-    """Refuse a run folder in which a run's own file or folder is a symlink.
+    """Refuse a run folder in which a run's own file or folder is a symlink, or is of the
+    wrong kind (a folder where a file belongs, or the other way round).
 
     Raises
     ------
     RunFolderError
-        Naming the first symlink found.
+        Naming the first such entry found.
     """
     for name in (*RUN_FILES, FRAMES, CHECKPOINTS):
         p = Path(folder) / name
         if p.is_symlink():
             raise RunFolderError(f"{p}: is a symlink; a run reads and writes only real files "
                                  "inside its folder. Remove the link to use this run folder.")
+        if p.exists() and p.is_dir() != (name in (FRAMES, CHECKPOINTS)):
+            kind = "a folder" if name in (FRAMES, CHECKPOINTS) else "a regular file"
+            raise RunFolderError(f"{p}: is not {kind}, which a run writes there; remove or "
+                                 "rename it to use this run folder.")
     for sub in (FRAMES, CHECKPOINTS):
         d = Path(folder) / sub
         if d.is_dir():
@@ -826,9 +949,11 @@ def run_files_are_real(folder: Path) -> None:
 
 
 __all__ = [
-    "CSV_COLUMNS", "FIELDS", "Frame", "FrameSelectionError", "FrameStore", "RunFolder",
+    "CSV_COLUMNS", "FIELDS", "Frame", "FrameList", "FrameSelectionError", "FrameStore",
+    "RunFolder",
     "RunFolderError", "RunLock",
-    "append_line", "check_disk_space", "clear_run_folder", "frame_name", "is_run_folder",
+    "append_line", "check_disk_space", "checked_path", "clear_run_folder", "frame_name",
+    "is_run_folder", "path_problem",
     "open_log", "open_run", "prepare_folder", "read_diagnostics", "read_frame_file",
     "read_provenance", "read_pvd", "write_provenance",
     "read_rows", "read_status", "run_files_are_real", "select_frames", "write_file", "write_mesh",

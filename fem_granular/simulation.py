@@ -12,7 +12,7 @@ import logging
 import math
 import time
 import tomllib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -36,12 +36,17 @@ from .pde import TsimringAranson
 from .runfolder import (
     CASE,
     MESH,
+    Frame,
+    FrameList,
     FrameStore,
+    RunFolder,
     RunFolderError,
     RunLock,
     check_disk_space,
     frame_name,
     open_log,
+    open_run,
+    point_fields,
     prepare_folder,
     read_provenance,
     read_rows,
@@ -175,12 +180,18 @@ class Run:
     Attributes
     ----------
     status
-        ``"completed"``, ``"interrupted"`` (Ctrl-C) or ``"blew-up"``.
+        ``"completed"``, ``"interrupted"`` (SIGINT), ``"terminated"`` (SIGTERM),
+        ``"blew-up"`` or ``"io-error"``.
     diagnostics
-        Column name -> array over the saved frames (``fem_granular.diagnostics.COLUMNS``
-        and ``wall_time``).
+        Column name -> array over the saved frames (``fem_granular.runfolder.CSV_COLUMNS``).
     folder
         The run folder, or ``None`` when nothing was written.
+    files
+        ``(t, name)`` of each frame written, ``name`` relative to ``folder``.
+    frames
+        The saved frames kept in memory (:class:`~fem_granular.runfolder.Frame`: ``t``,
+        ``points``, ``triangles``, ``fields``, ``psi``, ``rho``): by default when nothing is
+        written.
     """
 
     case: Case
@@ -192,7 +203,15 @@ class Run:
     folder: Path | None = None
     message: str = ""
     wall_time: float = 0.0
-    frames: list[tuple[float, str]] = field(default_factory=list)
+    files: list[tuple[float, str]] = field(default_factory=list)
+    frames: list[Frame] = field(default_factory=list)
+
+    def series(self) -> FrameList | RunFolder:
+        """The frames as the readers take them (render, analysis): those in memory, or
+        else the run folder's."""
+        if self.frames or self.folder is None:
+            return FrameList(tuple(self.frames), self.case)
+        return open_run(self.folder)
 
     @property
     def psi(self) -> np.ndarray:
@@ -233,6 +252,8 @@ def run(
     folder: str | Path | None = None,
     overwrite: bool = False,
     write: bool = True,
+    keep_frames: bool | None = None,
+    trackers: Sequence[Callable[[float, State], None] | tuple[float, Callable]] = (),
     progress: bool = False,
     catch_signals: bool = False,
 ) -> Run:
@@ -249,6 +270,14 @@ def run(
     write
         Write the run folder (VTU frames, PVD, CSV, case, mesh, checkpoints). With
         ``False`` only the returned object holds the results.
+    keep_frames
+        Keep every saved frame in memory as ``Run.frames`` (default: when not writing).
+    trackers
+        Callables ``f(t, state)`` called on each saved frame (every ``[output]
+        save_every``), or pairs ``(every, f)`` called whenever the simulated time reaches a
+        multiple of ``every`` (which must be a whole number of steps), and on the last
+        state. ``state`` is the :class:`~fem_granular.state.State` (``state.psi``,
+        ``state.rho``); for a live plot, for instance.
     progress
         Show a progress bar with simulated time, steps per second and the time left.
     catch_signals
@@ -262,11 +291,18 @@ def run(
     RunBlewUp
         The solution blew up; the last good state was kept (and written, with a
         checkpoint).
+    RunIOError
+        A write failed mid-run (a full disk, ...); ``status.json`` says ``io-error``.
+    KeyboardInterrupt
+        Ctrl-C when ``catch_signals`` is off (in a notebook): raised after the final frame
+        and checkpoint are written, so :func:`resume` continues.
     """
     sim = build(case)
     case = sim.case
+    watch = _user_trackers(case, trackers)
+    keep = not write if keep_frames is None else keep_frames
     if not write:
-        return _execute(sim, sim.state, None, [], progress, catch_signals)
+        return _execute(sim, sim.state, None, [], progress, catch_signals, watch, keep)
     out, lock = prepare_folder(Path(folder if folder is not None else case.output.folder),
                                overwrite)
     try:
@@ -283,10 +319,24 @@ def run(
         store = FrameStore(out, sim.mesh.points, sim.mesh.triangles)
         with _recorded(out, "run", sim, sim.state) as record:
             record["status"] = (result := _execute(sim, sim.state, store, [], progress,
-                                                   catch_signals)).status
+                                                   catch_signals, watch, keep)).status
             return result
     finally:
         lock.release()
+
+
+def _user_trackers(case: Case, trackers: Sequence) -> list[TimeTracker]:
+    """The :class:`TimeTracker` of each user tracker of :func:`run`."""
+    out = []
+    for item in trackers:
+        every, fn = item if isinstance(item, tuple) else (case.output.save_every, item)
+        if not callable(fn):
+            raise CaseError(f"trackers: {fn!r} is not callable; give f(t, state) or "
+                            "(every, f)")
+        if every != case.output.save_every:
+            whole_steps(case, every, "trackers: the interval")
+        out.append(TimeTracker(every, lambda s, fn=fn: fn(s.t, s)))
+    return out
 
 
 def _unmake(folder: Path) -> None:
@@ -385,6 +435,9 @@ def _recorded(folder: Path, kind: str, sim: Simulation, start: State) -> Iterato
                  len(sim.mesh.triangles), start.t, sim.case.time.t_end, sim.case.time.dt,
                  sim.case.time.scheme)
         yield record
+    except KeyboardInterrupt:
+        record["status"] = "interrupted"
+        raise
     except RunStopped as err:
         record["status"] = err.run.status
         log.info("%s: %s", err.run.status, err)   # main() prints it for the CLI
@@ -460,7 +513,8 @@ def _changed_keys(before_toml: str, after: Case) -> str:
 
 
 def _execute(sim: Simulation, state: State, store: FrameStore | None, rows: list[dict],
-             progress: bool, catch_signals: bool) -> Run:
+             progress: bool, catch_signals: bool, watch: Sequence = (),
+             keep: bool = False) -> Run:
     """The loop of :func:`run` and :func:`resume`: frames, diagnostics, checkpoints, status.
 
     An ``OSError`` from a write (a full disk, a file-size limit, a read-only file system)
@@ -470,17 +524,26 @@ def _execute(sim: Simulation, state: State, store: FrameStore | None, rows: list
     case = sim.case
     start = time.perf_counter() - (rows[-1]["wall_time"] if rows else 0.0)
 
+    kept: list[Frame] = []
+
     def save(s: State) -> None:
         row = _row(sim, s, time.perf_counter() - start)
         if store is not None:
             store.write_frame(s.t, s.U, s.rho, row)
+        if keep:
+            kept.append(Frame(s.t, sim.mesh.points, sim.mesh.triangles,
+                              point_fields(s.U, s.rho)))
         rows.append(row)
 
     trackers: list = [TimeTracker(case.output.save_every, save, last_step=state.step)]
+    for tr in watch:
+        tr.last_step = state.step
     message = ""
     try:
         if not rows:
             save(state)
+            for tr in watch:
+                tr.handle(state)
         if store is not None:
             case_hash, mesh_hash = case_fingerprint(case), mesh_fingerprint(sim.mesh)
             case_toml = (store.folder / CASE).read_text()
@@ -491,6 +554,7 @@ def _execute(sim: Simulation, state: State, store: FrameStore | None, rows: list
                     "n_frames": len(store.frames), "case_hash": case_hash,
                     "mesh_hash": mesh_hash, "case_toml": case_toml}))
             write_status(store.folder, status="running", t=state.t, step=state.step)
+        trackers += watch
         loop = dict(mu=case.model.mu, progress=progress, catch_signals=catch_signals)
         if sim.ladder is None:
             state, status = integrate(sim.stepper, state, sim.n_steps - state.step, trackers,
@@ -517,11 +581,17 @@ def _execute(sim: Simulation, state: State, store: FrameStore | None, rows: list
     result = Run(case, sim.mesh, sim.ops, state, status,
                  {k: np.array([r[k] for r in rows]) for k in (rows[0] if rows else ())},
                  store.folder if store else None, message, time.perf_counter() - start,
-                 store.frames if store else [])
+                 store.frames if store else [], kept)
     log.info("%s at t = %g after %d steps, %.1f s", status, state.t, state.step,
              result.wall_time)
     if status == "blew-up":
         raise RunBlewUp(message, result)
     if status == "io-error":
         raise RunIOError(message, result)
+    if status == "interrupted" and not catch_signals:
+        # Ctrl-C in a notebook: stop the cell, after the state was saved
+        raise KeyboardInterrupt(
+            f"run interrupted at t = {state.t:g}" + (
+                f"; its last state is saved: fem_granular.resume({str(store.folder)!r})"
+                if store is not None else " (nothing was written: write=False)"))
     return result

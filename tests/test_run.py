@@ -30,8 +30,8 @@ from fem_granular.cli import main
 from fem_granular.containers import CACHE_ENV, build_mesh, load_mesh
 from fem_granular.controller import PSI_MAX, RHO_NEGATIVE_TOL, check_step
 from fem_granular.diagnostics import COLUMNS
-from fem_granular.stepper import IMEXStepper
 from fem_granular.runfolder import CSV_COLUMNS
+from fem_granular.stepper import IMEXStepper
 
 FIELDS = ("re_psi", "im_psi", "abs_psi", "rho")
 
@@ -448,9 +448,9 @@ def test_api_blow_up_raises_with_the_last_good_state(tmp_path):
     assert check_step(r.state, BLOWUP["model"]["mu"]) is None
     assert r.folder == folder
     # what was kept in memory is what was written last
-    assert len(r.frames) == len(r.diagnostics["t"]) == len(read_pvd(folder))
-    assert r.diagnostics["t"][-1] == r.state.t == r.frames[-1][0]
-    last = meshio.read(folder / r.frames[-1][1])
+    assert len(r.files) == len(r.diagnostics["t"]) == len(read_pvd(folder))
+    assert r.diagnostics["t"][-1] == r.state.t == r.files[-1][0]
+    last = meshio.read(folder / r.files[-1][1])
     np.testing.assert_array_equal(last.point_data["re_psi"], r.psi.real)
     np.testing.assert_array_equal(last.point_data["im_psi"], r.psi.imag)
     np.testing.assert_array_equal(last.point_data["rho"], r.rho)
@@ -541,7 +541,7 @@ def test_api_run_without_writing(tmp_path, monkeypatch):
     r = fg.run(case, write=False)
     assert sorted(tmp_path.iterdir()) == [], "write=False wrote something"
     assert r.status == "completed"
-    assert r.folder is None and r.frames == []
+    assert r.folder is None and r.files == []
     count = n_frames(case)
     assert set(r.diagnostics) == set(CSV_COLUMNS)
     for name, values in r.diagnostics.items():

@@ -1,0 +1,82 @@
+"""A notebook-style session with fem-granular: a scan over the drive in a loop, a live plot,
+and a rendered picture. Each ``# %%`` block is a notebook cell.
+
+Run it as a script (``python examples/parameter_scan.py --out figures``) or cell by cell in
+Jupyter or VS Code. ``--quick`` uses a small disk and short runs (the test suite runs that
+mode); the full mode scans the Fig. 2 oscillon on its disk of radius 40 across gamma_c.
+"""
+
+# %% Set-up: the Fig. 2 case, shortened or not
+import argparse
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+import fem_granular as fg
+from fem_granular.render import render_frame
+from fem_granular.theory import threshold
+
+ROOT = Path(__file__).resolve().parents[1]
+args = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+args.add_argument("--quick", action="store_true", help="a small disk and short runs")
+args.add_argument("--out", default="figures", help="folder for the pictures")
+args = args.parse_args()
+out = Path(args.out)
+out.mkdir(parents=True, exist_ok=True)
+
+# a Gaussian seed at the centre rather than the radial oscillon, which exists only in its
+# own gamma range: below gamma_c the seed decays or settles, above it the pattern spreads
+case = fg.with_overrides(fg.load_case(ROOT / "cases" / "oscillon_disk.toml"), initial={
+    "psi": "gaussians", "bumps": [{"x": 0.0, "y": 0.0, "amplitude": 0.6, "width": 4.0}],
+    "rho": "equilibrium"})
+if args.quick:
+    case = fg.with_overrides(case, container={"shape": "disk", "radius": 15.0},
+                             mesh={"h": 1.0}, time={"t_end": 20.0},
+                             output={"save_every": 1.0})
+gamma_c = threshold(case.model).gamma_c
+print(f"gamma_c = {gamma_c:.4f}")
+
+# %% The scan: one run per gamma, in memory, nothing written
+gammas = np.round(gamma_c + np.array([-0.03, -0.01, 0.01]), 4)
+runs = {}
+for gamma in gammas:
+    r = fg.run(fg.with_overrides(case, model={"gamma": float(gamma)}), write=False)
+    runs[gamma] = r
+    print(f"gamma = {gamma}: max|psi| = {r.diagnostics['max_abs_psi'][-1]:.4f} "
+          f"at t = {r.state.t:g}, mass drift {r.diagnostics['mass_drift'][-1]:.1e}")
+
+fig = Figure(figsize=(5, 3.5))
+FigureCanvasAgg(fig)
+ax = fig.add_subplot()
+for gamma, r in runs.items():
+    ax.plot(r.diagnostics["t"], r.diagnostics["max_abs_psi"], label=f"gamma = {gamma}")
+ax.set(xlabel="t", ylabel="max |psi|", title="the oscillon across gamma_c")
+ax.legend()
+fig.savefig(out / "scan.png", dpi=100)
+
+# %% A live plot: a tracker redraws the profile through the centre as the run goes
+live = Figure(figsize=(5, 3.5))
+canvas = FigureCanvasAgg(live)
+lax = live.add_subplot()
+lax.set(xlabel="x", ylabel="Re psi on y = 0", title="live: the oscillon's profile")
+sim = fg.build(case)
+row = np.flatnonzero(np.abs(sim.mesh.points[:, 1]) < 0.6)
+row = row[np.argsort(sim.mesh.points[row, 0])]
+
+
+def draw(t: float, state) -> None:
+    """Called every 5 time units: add the current profile (in a notebook, also show it)."""
+    lax.plot(sim.mesh.points[row, 0], state.u[row], lw=1, label=f"t = {t:g}")
+    canvas.draw()
+
+
+fg.run(case, write=False, keep_frames=False, trackers=[(5.0, draw)])
+lax.legend(fontsize=7)
+live.savefig(out / "live.png", dpi=100)
+
+# %% A picture of the last state of the run closest to gamma_c, straight from memory
+last = runs[gammas[1]]
+pic = render_frame(last, "re_psi", frame=-1, out=out / "picture.png", size=400)
+print(f"wrote {out / 'scan.png'}, {out / 'live.png'} and {pic.path}")

@@ -63,8 +63,8 @@ __all__ = [
     "mode_spectrum",
     "onsets",
     "parse_modes",
-    "summary",
     "plot_mode_branch",
+    "summary",
     "translation_eigenpair",
     "translation_mode",
 ]
@@ -199,7 +199,10 @@ def mode_profile(sol: osc.OscillonSolution, m: int, sigma: float, adjoint: bool 
         mode makes :math:`J_0` singular: take ``sigma`` away from zero.
     """
     J, M, dofs = mode_linearisation(sol, m)
-    lam, V = spla.eigs((J.T if adjoint else J).tocsc(), k=1, M=M.tocsc(), sigma=sigma)
+    # off the given value by 1e-8, so that an eigenvalue passed as sigma (as it is to get
+    # the left eigenvector of a known eigenvalue) does not make J - sigma M exactly singular
+    shift = sigma + 1e-8 * max(1.0, abs(sigma))
+    lam, V = spla.eigs((J.T if adjoint else J).tocsc(), k=1, M=M.tocsc(), sigma=shift)
     if abs(lam[0].imag) > 1e-9 * max(1.0, abs(lam[0])):
         raise ValueError(f"the eigenvalue nearest {sigma} is complex, {lam[0]:.4g}")
     space, n = sol.space, sol.space.n
@@ -218,6 +221,11 @@ def mode_profile(sol: osc.OscillonSolution, m: int, sigma: float, adjoint: bool 
         return (out[0] + 1j * out[1]).reshape(shape), out[2].reshape(shape)
 
     return complex(lam[0]), f
+
+
+#: Largest azimuthal order accepted on the command line (the far-field limit is reached
+#: well before: the centrifugal barrier m^2/r^2 empties the core).
+MAX_MODE = 50
 
 
 def parse_modes(text: str) -> tuple[int, ...]:
@@ -243,11 +251,6 @@ def parse_modes(text: str) -> tuple[int, ...]:
             raise bad
         modes.extend(range(lo, hi + 1))
     return tuple(sorted(set(modes)))
-
-
-#: Largest azimuthal order accepted on the command line (the far-field limit is reached
-#: well before: the centrifugal barrier m^2/r^2 empties the core).
-MAX_MODE = 50
 
 
 @dataclass
@@ -278,7 +281,7 @@ class ModeBranch:
         return slice(c1.index + 1, c2.index + 1)
 
     def table(self) -> list[dict[str, float | int]]:
-        """One row per point: gamma, |psi(0)|, m, on the stable segment or not, and
+        """One row per point: gamma, |psi(0)|, mass deficit, on the stable segment or not, and
         ``lambda_m<m>`` for every order."""
         seg = self.stable_segment()
         inside = np.zeros(len(self.branch.points), dtype=bool)

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import re
 import tomllib
 from collections.abc import Callable, Iterable
@@ -37,6 +38,7 @@ from fem_granular.containers import (
     parse_mesh_options,
 )
 from fem_granular.errors import CaseError
+from fem_granular.runfolder import path_problem
 from fem_granular.schemes import SCHEMES
 
 __all__ = [
@@ -203,6 +205,10 @@ class TimeSpec:
     dt_max: float | None = None
 
 
+#: The values of ``[output] format``.
+OUTPUT_FORMATS = ("vtu", "xdmf")
+
+
 @dataclass(frozen=True)
 class OutputSpec:
     """Where results go (as given; relative to the working directory at run time), how
@@ -214,6 +220,8 @@ class OutputSpec:
     save_every: float
     checkpoint_every: float | None = None   # None: at every saved frame
     checkpoint_wall: float = 600.0
+    format: str = "vtu"    # "vtu": a VTU per frame and run.pvd; "xdmf": mesh.h5 once,
+    #                        an HDF5 file of fields per frame and run.xdmf
 
 
 @dataclass(frozen=True)
@@ -390,21 +398,33 @@ def _parse_model(data: Any, prefix: str) -> ModelParams:
     return ModelParams(gamma, omega, b, alpha, beta, mu, given_eta=True)
 
 
-def _frame_path(t: _Table, value: Any, base_dir: Path) -> str:
-    """A VTU file, or a run folder's last frame, looked up beside the case, then the cwd."""
+def _path(t: _Table, key: str, value: Any, what: str) -> str:
+    """A key naming a file or folder: a non-empty string that can be a path at all
+    (:func:`~fem_granular.runfolder.path_problem`), with a leading ``~`` expanded to the
+    home folder as a shell would."""
     if not isinstance(value, str) or not value.strip():
-        t.fail(f"[initial] path must be the path of a .vtu frame or a run folder; given "
-               f"{_show(value)}.")
+        t.fail(f"{t.name(key)} must be {what}; given {_show(value)}.")
+    problem = path_problem(value)
+    if problem is not None:
+        t.fail(f"{t.name(key)} = {_show(value)} is not a usable path: {problem}.")
+    return os.path.expanduser(value)
+
+
+def _frame_path(t: _Table, value: Any, base_dir: Path) -> str:
+    """A frame file (a VTU, or an XDMF run's HDF5 frame), or a run folder's last frame,
+    looked up beside the case, then the cwd."""
+    value = _path(t, "path", value, "the path of a .vtu frame or a run folder")
     for root in (base_dir, Path.cwd()):
         p = (root / value).resolve()
         if p.is_dir():
-            frames = sorted((p / "frames").glob("frame_*.vtu"))
+            frames = (sorted((p / "frames").glob("frame_*.vtu"))
+                      or sorted((p / "frames").glob("frame_*.h5")))
             if frames:
                 return str(frames[-1])
-        elif p.is_file() and p.suffix == ".vtu":
+        elif p.is_file() and p.suffix in (".vtu", ".h5"):
             return str(p)
-    t.fail(f"[initial] path: {value!r} is neither a .vtu file nor a run folder with frames "
-           f"(looked in {base_dir} and {Path.cwd()}).")
+    t.fail(f"[initial] path: {value!r} is neither a frame (.vtu, or .h5 of an XDMF run) nor "
+           f"a run folder with frames (looked in {base_dir} and {Path.cwd()}).")
 
 
 def _parse_initial(data: Any, container: ContainerSpec, prefix: str,
@@ -558,10 +578,9 @@ def _check_stability_angle(model: ModelParams, time: TimeSpec, prefix: str) -> N
 
 def _parse_output(data: Any, name: str, time: TimeSpec, prefix: str) -> OutputSpec:
     t = _Table(data, "[output]", prefix)
-    t.check_keys(("folder", "save_every", "checkpoint_every", "checkpoint_wall"))
-    folder = t.get("folder", f"runs/{name}", "")
-    if not isinstance(folder, str) or not folder.strip():
-        t.fail(f"[output] folder must be a non-empty string (a path); given {_show(folder)}.")
+    t.check_keys(("folder", "save_every", "checkpoint_every", "checkpoint_wall", "format"))
+    folder = _path(t, "folder", t.get("folder", f"runs/{name}", ""),
+                   "a non-empty string (a path)")
     save_every = t.real("save_every", time.t_end / 20, low=0, strict=True)
     if save_every > time.t_end:
         t.fail(
@@ -571,8 +590,9 @@ def _parse_output(data: Any, name: str, time: TimeSpec, prefix: str) -> OutputSp
     if checkpoint_every is not None:
         checkpoint_every = t.real("checkpoint_every", low=0, strict=True)
     checkpoint_wall = t.real("checkpoint_wall", 600.0, low=0, strict=True)
+    fmt = t.choice("format", OUTPUT_FORMATS, "vtu")
     return OutputSpec(folder=folder, save_every=save_every, checkpoint_every=checkpoint_every,
-                      checkpoint_wall=checkpoint_wall)
+                      checkpoint_wall=checkpoint_wall, format=fmt)
 
 
 def _delegate(parse: Callable[..., Any], *args: Any, prefix: str) -> Any:
@@ -632,7 +652,10 @@ def parse_case(
                 f"of which [initial] and [output] are optional."
             )
     model = _parse_model(data["model"], prefix)
-    container_table = _Table(data["container"], "[container]", prefix).data
+    table = _Table(data["container"], "[container]", prefix)
+    if isinstance(table.data.get("path"), str):     # the rest is parse_container's
+        _path(table, "path", table.data["path"], "the path of a .msh or .geo file")
+    container_table = table.data
     container = _delegate(parse_container, container_table, base_dir, prefix=prefix)
     mesh_table = _Table(data["mesh"], "[mesh]", prefix).data
     mesh = _delegate(parse_mesh_options, mesh_table, prefix=prefix)
@@ -673,6 +696,8 @@ def load_case(path: str | Path) -> Case:
         raise CaseError(f"{path}: a case file must be UTF-8 text ({err.reason}).") from None
     except OSError as err:
         raise CaseError(f"{path}: cannot read the case file ({err.strerror}).") from None
+    except ValueError:      # a NUL byte in the name, which no file can have
+        raise CaseError(f"{str(path)!r}: not a usable path: it contains a NUL byte.") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
@@ -753,7 +778,8 @@ def _case_tables(case: Case) -> dict[str, dict[str, Any]]:
         "time": {"scheme": t.scheme, "dt": t.dt, "t_end": t.t_end, "shift": t.shift}
         | {k: getattr(t, k) for k in ("tol", "dt_min", "dt_max") if getattr(t, k) is not None},
         "output": {"folder": case.output.folder, "save_every": case.output.save_every,
-                   "checkpoint_wall": case.output.checkpoint_wall}
+                   "checkpoint_wall": case.output.checkpoint_wall,
+                   "format": case.output.format}
         | ({"checkpoint_every": case.output.checkpoint_every}
            if case.output.checkpoint_every is not None else {}),
     }

@@ -55,6 +55,8 @@ from .errors import InputError
 STATUS, LOCK, CASE, MESH = "status.json", ".lock", "case.toml", "mesh.msh"
 PVD, CSV, FRAMES, CHECKPOINTS = "run.pvd", "diagnostics.csv", "frames", "checkpoints"
 PROVENANCE, LOG = "provenance.json", "run.log"
+#: The XDMF layout: the mesh once, the fields of each frame in an HDF5 file, one index.
+XDMF, MESH_H5 = "run.xdmf", "mesh.h5"
 #: The point fields of every frame, in this order.
 FIELDS = ("re_psi", "im_psi", "abs_psi", "rho")
 #: The diagnostics of a state, then the step that led to it, the steps rejected so far by
@@ -62,10 +64,11 @@ FIELDS = ("re_psi", "im_psi", "abs_psi", "rho")
 CSV_COLUMNS = (*COLUMNS, "dt", "rejected", "wall_time")
 #: The files a run writes at the top of its folder; with FRAMES and CHECKPOINTS the only
 #: things ``--overwrite`` removes.
-RUN_FILES = (STATUS, LOCK, CASE, MESH, PVD, CSV, PROVENANCE, LOG)
+RUN_FILES = (STATUS, LOCK, CASE, MESH, PVD, CSV, PROVENANCE, LOG, XDMF, MESH_H5)
 #: Files a study adds to each of its run folders (fem_granular.parallel).
 STUDY_FILES = ("result.json", "error.txt")
-_FRAME = "frame_{:06d}.vtu"
+#: A frame's file in each output format (``[output] format``).
+_FRAME = {"vtu": "frame_{:06d}.vtu", "xdmf": "frame_{:06d}.h5"}
 _INT_COLUMNS = ("step", "rejected")
 
 
@@ -311,7 +314,8 @@ def _removable(folder: Path, extra: tuple[str, ...]) -> list[Path]:
         elif name in (FRAMES, CHECKPOINTS) and is_dir:
             for sub in entry.iterdir():
                 if sub.is_file() and not sub.is_symlink() and (
-                        sub.suffix in (".vtu", ".npz", ".tmp") or sub.name.startswith(".")):
+                        sub.suffix in (".vtu", ".h5", ".npz", ".tmp") or
+                        sub.name.startswith(".")):
                     found.append(sub)
                 else:
                     foreign.append(sub)
@@ -556,35 +560,92 @@ def _write_vtu(path: Path, mesh: meshio.Mesh, t: float) -> None:
     path.write_bytes(data.replace(b"<UnstructuredGrid>", field, 1))
 
 
-class FrameStore:
-    """Writes the frames, the PVD index and the diagnostics table of one run folder."""
+def _write_h5(path: Path, datasets: dict[str, np.ndarray], t: float | None = None) -> None:
+    import h5py
 
-    def __init__(self, folder: Path, points: np.ndarray, triangles: np.ndarray) -> None:
-        self.folder = Path(folder)
+    with h5py.File(path, "w") as f:
+        for name, values in datasets.items():
+            f.create_dataset(name, data=values)
+        if t is not None:
+            f.attrs["time"] = t
+
+
+def _xdmf(frames: list[tuple[float, str]], n_points: int, n_triangles: int) -> str:
+    """An XDMF 3 temporal collection: every frame shares ``mesh.h5``'s topology and
+    geometry (written once) and reads its fields from its own HDF5 file."""
+    def item(ref: str, dims: str, kind: str = "Float", prec: int = 8) -> str:
+        return (f'<DataItem DataType="{kind}" Dimensions="{dims}" Format="HDF" '
+                f'Precision="{prec}">{ref}</DataItem>')
+
+    grids = []
+    for t, name in frames:
+        attrs = "".join(
+            f'<Attribute Name="{field}" AttributeType="Scalar" Center="Node">'
+            f"{item(f'{name}:/{field}', str(n_points))}</Attribute>" for field in FIELDS)
+        grids.append(
+            f'    <Grid Name="frame" GridType="Uniform"><Time Value="{t!r}"/>'
+            f'<Topology TopologyType="Triangle" NumberOfElements="{n_triangles}">'
+            f"{item(f'{MESH_H5}:/triangles', f'{n_triangles} 3', 'Int')}</Topology>"
+            f'<Geometry GeometryType="XY">{item(f"{MESH_H5}:/points", f"{n_points} 2")}'
+            f"</Geometry>{attrs}</Grid>")
+    body = "\n".join(grids)
+    return ('<?xml version="1.0"?>\n<Xdmf Version="3.0">\n<Domain>\n'
+            '  <Grid Name="run" GridType="Collection" CollectionType="Temporal">\n'
+            f"{body}\n  </Grid>\n</Domain>\n</Xdmf>\n")
+
+
+class FrameStore:
+    """Writes the frames, their index and the diagnostics table of one run folder.
+
+    ``fmt`` is ``[output] format``: ``"vtu"`` (a VTU per frame, mesh included, indexed by
+    ``run.pvd``) or ``"xdmf"`` (the mesh once in ``mesh.h5``, an HDF5 file of the fields
+    per frame, indexed by ``run.xdmf``). Every file, in both, is written atomically.
+    """
+
+    def __init__(self, folder: Path, points: np.ndarray, triangles: np.ndarray,
+                 fmt: str = "vtu") -> None:
+        self.folder, self.format = Path(folder), fmt
         self._points = np.column_stack([points, np.zeros(len(points))])
-        self._cells = [("triangle", triangles)]
+        self._triangles = np.asarray(triangles)
         self.frames: list[tuple[float, str]] = []
+        if fmt == "xdmf" and not (self.folder / MESH_H5).is_file():
+            write_with(self.folder, MESH_H5, lambda p: _write_h5(
+                p, {"points": np.asarray(points, dtype=float),
+                    "triangles": self._triangles.astype(np.int64)}))
 
     def write_frame(self, t: float, U: np.ndarray, rho: np.ndarray, row: dict) -> Path:
-        """Write the VTU of a state, add it to the PVD index and append ``row`` to the CSV."""
-        name = self.write_vtu(len(self.frames), t, U, rho)
+        """Write a state's frame, add it to the index and append ``row`` to the CSV."""
+        name = self.write_fields(len(self.frames), t, U, rho)
         self.frames.append((t, name))
-        write_file(self.folder, PVD, _pvd(self.frames))
+        self._write_index()
         if not (self.folder / CSV).exists():
             write_file(self.folder, CSV, _header())
         append_line(self.folder, CSV, _row_line(row))
         return self.folder / name
 
-    def write_vtu(self, k: int, t: float, U: np.ndarray, rho: np.ndarray) -> str:
-        """Write frame ``k`` (time ``t`` as field data ``TimeValue``); return its name."""
-        name = frame_name(k)
-        mesh = meshio.Mesh(self._points, self._cells, point_data=point_fields(U, rho))
-        write_with(self.folder, name, lambda p: _write_vtu(p, mesh, t))
+    def write_fields(self, k: int, t: float, U: np.ndarray, rho: np.ndarray) -> str:
+        """Write frame ``k`` at time ``t`` (a VTU holds it as field data ``TimeValue``, an
+        HDF5 frame as the attribute ``time``); return its name."""
+        name = frame_name(k, self.format)
+        fields = point_fields(U, rho)
+        if self.format == "xdmf":
+            write_with(self.folder, name, lambda p: _write_h5(p, fields, t))
+        else:
+            mesh = meshio.Mesh(self._points, [("triangle", self._triangles)],
+                               point_data=fields)
+            write_with(self.folder, name, lambda p: _write_vtu(p, mesh, t))
         return name
 
+    def _write_index(self) -> None:
+        if self.format == "xdmf":
+            write_file(self.folder, XDMF, _xdmf(self.frames, len(self._points),
+                                                len(self._triangles)))
+        else:
+            write_file(self.folder, PVD, _pvd(self.frames))
+
     def rewrite_index(self, rows: list[dict]) -> None:
-        """Rewrite ``run.pvd`` and ``diagnostics.csv`` to list exactly ``self.frames``/``rows``."""
-        write_file(self.folder, PVD, _pvd(self.frames))
+        """Rewrite the index and ``diagnostics.csv`` to list exactly ``self.frames``/``rows``."""
+        self._write_index()
         write_file(self.folder, CSV, _header() + "".join(_row_line(r) for r in rows))
 
 
@@ -654,15 +715,44 @@ class Frame:
         return self.fields["rho"]
 
 
+def _read_h5_frame(path: Path, t: float) -> Frame:
+    """An XDMF run's frame: its fields, and the mesh from ``mesh.h5`` of its run folder."""
+    import h5py
+
+    mesh = path.parent.parent / MESH_H5
+    try:
+        with h5py.File(mesh, "r") as m:
+            points = np.asarray(m["points"], dtype=float)
+            tri = np.asarray(m["triangles"])
+        with h5py.File(path, "r") as f:
+            fields = {k: np.asarray(f[k], dtype=float) for k in f if f[k].ndim == 1}
+            if np.isnan(t) and "time" in f.attrs:
+                t = float(f.attrs["time"])
+        bad = [k for k in FIELDS[:2] + ("rho",) if k not in fields
+               or fields[k].shape != (len(points),)]
+        if (bad or points.ndim != 2 or points.shape[1] != 2 or tri.ndim != 2
+                or tri.shape[1] != 3 or not len(tri)):
+            raise ValueError(f"missing or mis-sized {', '.join(bad) or 'points or triangles'}")
+        if tri.min() < 0 or tri.max() >= len(points):
+            raise ValueError("triangle indices out of range")
+    except Exception as err:  # h5py raises OSError, KeyError, ...; the message is what matters
+        raise RunFolderError(f"{path} (with {mesh.name}): not a readable frame with the "
+                             f"fields re_psi, im_psi, rho ({type(err).__name__}: {err}).") from err
+    return Frame(t, points, tri, fields)
+
+
 def read_frame_file(path: str | Path, t: float = float("nan")) -> Frame:
-    """Read a frame VTU (of a run folder or a lone file) with meshio.
+    """Read a frame: a VTU (of a run folder or a lone file, with meshio) or the HDF5 frame
+    of an XDMF run folder (with its ``mesh.h5``).
 
     Raises
     ------
     RunFolderError
-        Not a readable VTU with triangles and the point fields re_psi, im_psi, rho.
+        Not a readable frame with triangles and the point fields re_psi, im_psi, rho.
     """
     path = Path(path)
+    if path.suffix == ".h5":
+        return _read_h5_frame(path, t)
     try:
         # the VTU reader itself: meshio.read ends the process (sys.exit) on a broken file
         m = meshio.vtu.read(path)
@@ -682,6 +772,43 @@ def read_frame_file(path: str | Path, t: float = float("nan")) -> Frame:
     return Frame(t, np.asarray(m.points, dtype=float)[:, :2], tri, fields)
 
 
+def read_xdmf(folder: Path) -> list[tuple[float, str]]:
+    """The (time, fields file) entries of ``run.xdmf``, unchecked beyond their syntax.
+
+    Raises
+    ------
+    RunFolderError
+        A ``run.xdmf`` that is not the index a run writes.
+    """
+    path = Path(folder) / XDMF
+    try:
+        root = ET.fromstring(path.read_bytes())
+        entries = []
+        for grid in root.iter("Grid"):
+            if grid.get("GridType") != "Uniform":
+                continue
+            t = float(grid.find("Time").attrib["Value"])
+            ref = grid.find("Attribute/DataItem").text.strip()
+            entries.append((t, ref.rpartition(":")[0]))
+    except (ET.ParseError, KeyError, ValueError, AttributeError, OSError) as err:
+        raise RunFolderError(f"{path}: not a valid XDMF index ({err}).") from err
+    return _inside(folder, path, entries)
+
+
+def _inside(folder: Path, index: Path,
+            entries: list[tuple[float, str]]) -> list[tuple[float, str]]:
+    for _, name in entries:
+        p = PurePath(name)
+        if p.is_absolute() or ".." in p.parts:
+            raise RunFolderError(f"{index}: lists {name!r}, which is outside the run folder.")
+    return entries
+
+
+def read_index(folder: Path) -> list[tuple[float, str]]:
+    """The (time, file) of each frame, from ``run.pvd`` or, in an XDMF run, ``run.xdmf``."""
+    return read_xdmf(folder) if (Path(folder) / XDMF).is_file() else read_pvd(folder)
+
+
 def read_pvd(folder: Path) -> list[tuple[float, str]]:
     """The (time, file) entries of ``run.pvd``, unchecked beyond their syntax.
 
@@ -699,11 +826,7 @@ def read_pvd(folder: Path) -> list[tuple[float, str]]:
                              "stopped before its first frame?).") from None
     except (ET.ParseError, KeyError, ValueError, OSError) as err:
         raise RunFolderError(f"{pvd}: not a valid PVD index ({err}).") from err
-    for _, name in entries:
-        p = PurePath(name)
-        if p.is_absolute() or ".." in p.parts:
-            raise RunFolderError(f"{pvd}: lists {name!r}, which is outside the run folder.")
-    return entries
+    return _inside(folder, pvd, entries)
 
 
 @dataclass(frozen=True)
@@ -811,15 +934,16 @@ def open_run(folder: str | Path) -> RunFolder:
         raise RunFolderError(f"{folder}: no such run folder; {hint}.")
     if not folder.is_dir():
         raise RunFolderError(f"{folder}: is a file, not a run folder; {hint}.")
-    if not (folder / PVD).is_file() and not (folder / CASE).exists():
-        raise RunFolderError(f"{folder}: not a fem-granular run folder (it has no {PVD}); "
-                             f"{hint}.")
-    entries = read_pvd(folder)
+    if not any((folder / f).is_file() for f in (PVD, XDMF)) and not (folder / CASE).exists():
+        raise RunFolderError(f"{folder}: not a fem-granular run folder (it has no {PVD} or "
+                             f"{XDMF}); {hint}.")
+    entries = read_index(folder)
+    index = folder / (XDMF if (folder / XDMF).is_file() else PVD)
     if not entries:
-        raise RunFolderError(f"{folder / PVD}: lists no frames.")
+        raise RunFolderError(f"{index}: lists no frames.")
     for _, name in entries:
         if not (folder / name).is_file():
-            raise RunFolderError(f"{folder / PVD}: lists the frame {name}, which is missing.")
+            raise RunFolderError(f"{index}: lists the frame {name}, which is missing.")
     return RunFolder(folder, tuple(t for t, _ in entries),
                      tuple(folder / name for _, name in entries))
 
@@ -914,9 +1038,9 @@ def select_frames(n_frames: int, frames: str | int | Sequence[int]) -> list[int]
     return out
 
 
-def frame_name(k: int) -> str:
-    """The path of frame ``k`` inside a run folder."""
-    return f"{FRAMES}/{_FRAME.format(k)}"
+def frame_name(k: int, fmt: str = "vtu") -> str:
+    """The path of frame ``k`` inside a run folder of output format ``fmt``."""
+    return f"{FRAMES}/{_FRAME[fmt].format(k)}"
 
 
 def run_files_are_real(folder: Path) -> None:
@@ -955,7 +1079,7 @@ __all__ = [
     "append_line", "check_disk_space", "checked_path", "clear_run_folder", "frame_name",
     "is_run_folder", "path_problem",
     "open_log", "open_run", "prepare_folder", "read_diagnostics", "read_frame_file",
-    "read_provenance", "read_pvd", "write_provenance",
+    "read_index", "read_provenance", "read_pvd", "read_xdmf", "write_provenance",
     "read_rows", "read_status", "run_files_are_real", "select_frames", "write_file", "write_mesh",
     "write_status", "write_with",
 ]

@@ -316,7 +316,7 @@ def run(
         as_run = with_overrides(case, output={"folder": str(out)}) if folder else case
         write_file(out, CASE, case_to_toml(as_run))
         write_mesh(out, sim.mesh)
-        store = FrameStore(out, sim.mesh.points, sim.mesh.triangles)
+        store = FrameStore(out, sim.mesh.points, sim.mesh.triangles, case.output.format)
         with _recorded(out, "run", sim, sim.state) as record:
             record["status"] = (result := _execute(sim, sim.state, store, [], progress,
                                                    catch_signals, watch, keep)).status
@@ -464,12 +464,13 @@ def _reopen(folder: Path, sim: Simulation, state: State,
     very state, which makes the series the same as an uninterrupted one.
     """
     every = sim.case.output.save_every
-    store = FrameStore(folder, sim.mesh.points, sim.mesh.triangles)
+    fmt = sim.case.output.format
+    store = FrameStore(folder, sim.mesh.points, sim.mesh.triangles, fmt)
     rows = read_rows(folder, strict=False)[:n_frames]
     last = n_frames - 1
     own = (last == round(state.t / every)) if on_grid(state.t, every) else (
         last == math.floor(state.t / every) + 1)
-    missing = [k for k in range(n_frames) if not (folder / frame_name(k)).is_file()]
+    missing = [k for k in range(n_frames) if not (folder / frame_name(k, fmt)).is_file()]
     lost = [k for k in missing if not (own and k == last)]
     if lost or len(rows) < n_frames - (1 if own else 0):
         what = (f"frames {', '.join(map(str, lost[:5]))}{' ...' if len(lost) > 5 else ''}"
@@ -481,13 +482,15 @@ def _reopen(folder: Path, sim: Simulation, state: State,
     if own and (last in missing or len(rows) < n_frames):
         rows = rows[:last] + [_row(sim, state, rows[last - 1]["wall_time"] if last else 0.0)]
         if last in missing:
-            store.write_vtu(last, state.t, state.U, state.rho)
-    store.frames = [(r["t"], frame_name(k)) for k, r in enumerate(rows)]
+            store.write_fields(last, state.t, state.U, state.rho)
+    store.frames = [(r["t"], frame_name(k, fmt)) for k, r in enumerate(rows)]
     if rows and not on_grid(rows[-1]["t"], every):
         rows.pop()
         store.frames.pop()
-    for stale in sorted((folder / "frames").glob("frame_*.vtu"))[len(rows):]:
-        stale.unlink()
+    for stale in (folder / "frames").glob("frame_*"):     # written after the checkpoint
+        number = stale.stem.removeprefix("frame_")
+        if number.isdigit() and int(number) >= len(rows):
+            stale.unlink()
     store.rewrite_index(rows)
     return store, rows
 

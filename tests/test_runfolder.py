@@ -410,3 +410,76 @@ def test_broken_pipe_ends_quietly(case_file):
     p.stdout.close()                        # the reader goes away before the first line
     err = p.stderr.read().decode()
     assert p.wait(timeout=60) == 0 and "Traceback" not in err, err
+
+
+# ------------------------------------------------------------------ XDMF output
+
+
+XDMF_CASE = CASE.replace("[output]\n", '[output]\nformat = "xdmf"\n')
+
+
+@pytest.fixture(scope="module")
+def xdmf_run(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("xdmf")
+    (d / "case.toml").write_text(XDMF_CASE)
+    assert main(["run", str(d / "case.toml"), "-o", str(d / "run"), "-q"]) == 0
+    return d / "run"
+
+
+def test_xdmf_holds_the_same_frames_as_vtu(reference, xdmf_run):
+    """The same run in both formats: equal times and bit-identical fields; the mesh is
+    written once (mesh.h5), not in every frame."""
+    a, b = rf.open_run(reference), rf.open_run(xdmf_run)
+    assert a.times == b.times and len(b) == 41
+    for k in range(len(a)):
+        fa, fb = a.frame(k), b.frame(k)
+        assert fa.t == fb.t
+        assert np.array_equal(fa.points, fb.points)
+        assert np.array_equal(fa.triangles, fb.triangles)
+        for name in rf.FIELDS:
+            assert np.array_equal(fa.fields[name], fb.fields[name]), name
+    assert not (xdmf_run / "run.pvd").exists()
+    import h5py
+    with h5py.File(xdmf_run / "frames" / "frame_000003.h5") as f:
+        assert sorted(f) == sorted(rf.FIELDS) and f.attrs["time"] == 3.0
+
+
+def test_pyvista_opens_the_xdmf_series(xdmf_run):
+    pyvista = pytest.importorskip("pyvista")
+    reader = pyvista.get_reader(str(xdmf_run / "run.xdmf"))
+    assert reader.number_time_points == 41
+    reader.set_active_time_point(7)
+    grid = reader.read()
+    ours = rf.open_run(xdmf_run).frame(7)
+    assert reader.active_time_value == ours.t == 7.0
+    assert np.array_equal(np.asarray(grid.point_data["rho"]), ours.rho)
+    assert np.array_equal(np.asarray(grid.points)[:, :2], ours.points)
+
+
+def test_xdmf_run_stops_and_resumes_bit_identical(xdmf_run, tmp_path):
+    (tmp_path / "case.toml").write_text(XDMF_CASE)
+    folder = tmp_path / "run"
+    stopped_run(tmp_path / "case.toml", folder, 20.0)
+    (folder / "frames" / "frame_000020.h5").unlink()       # rewritten from the checkpoint
+    assert main(["resume", str(folder), "-q"]) == 0
+    a, b = rf.open_run(xdmf_run), rf.open_run(folder)
+    assert a.times == b.times
+    for k in range(len(a)):
+        assert np.array_equal(a.frame(k).psi, b.frame(k).psi)
+    assert rows_without_wall_time(xdmf_run) == rows_without_wall_time(folder)
+
+
+def test_every_reader_takes_an_xdmf_run(xdmf_run, tmp_path, capsys):
+    """analyze, render and [initial] psi = "file" read it through the one reader."""
+    assert main(["analyze", str(xdmf_run), "--frame", "last", "-o",
+                 str(tmp_path / "a.json")]) == 0
+    assert main(["render", str(xdmf_run), "-o", str(tmp_path / "a.png"), "--size", "120",
+                 "-q"]) == 0
+    assert (tmp_path / "a.png").stat().st_size > 1000
+    (tmp_path / "next.toml").write_text(CASE.replace(
+        'psi = "gaussians"\nbumps = [{ x = 1.0, y = 0.0, amplitude = 1.5, width = 3.0 }]',
+        f'psi = "file"\npath = "{xdmf_run}"').replace("t_end = 40.0", "t_end = 1.0"))
+    assert main(["run", str(tmp_path / "next.toml"), "-o", str(tmp_path / "next"),
+                 "-q"]) == 0, capsys.readouterr().err
+    first = rf.open_run(tmp_path / "next").frame(0)
+    assert np.array_equal(first.psi, rf.open_run(xdmf_run).frame(-1).psi)

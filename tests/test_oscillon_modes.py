@@ -4,6 +4,7 @@ the axisymmetric solver, the translation symmetry and convergence."""
 import numpy as np
 import pytest
 import scipy.linalg as sla
+from scipy.integrate import trapezoid
 from scipy.special import jnp_zeros
 
 from fem_granular import oscillon as osc
@@ -156,6 +157,27 @@ def test_m2_instability_of_the_wide_oscillon_is_a_core_mode():
     assert np.ptp(np.real(lam)) < 1e-6 and min(np.real(lam)) > 5e-4
 
 
+def test_left_eigenvector_is_blind_to_the_other_modes():
+    """mode_profile(adjoint=True) is the left eigenvector: its r-weighted product with the
+    right eigenvector of another eigenvalue vanishes (biorthogonality of J_m x = lambda M x),
+    which is what makes it a modal amplitude in the 2D check. Products by the trapezoid rule
+    on 40 001 points (error ~1e-8 of the P2 profiles' norm); asserted below 1e-5 of the
+    product with its own right eigenvector. Profiles vanish at r = 0 (m != 0) and beyond R."""
+    sol = osc.solve(FIG2, R=30, h=0.5)
+    lam = om.mode_spectrum(sol, 2).eigenvalues[:2].real
+    r = np.linspace(0, 30, 40001)
+
+    def product(left, right):
+        (ypsi, yrho), (dpsi, drho) = left(r), right(r)
+        return trapezoid(r * (ypsi.real * dpsi.real + ypsi.imag * dpsi.imag + yrho * drho), r)
+
+    (_, right0), (_, right1) = (om.mode_profile(sol, 2, x) for x in lam)
+    _, left0 = om.mode_profile(sol, 2, lam[0], adjoint=True)
+    assert abs(product(left0, right1)) < 1e-5 * abs(product(left0, right0))
+    psi, rho = right0(np.array([0.0, 31.0]))
+    assert np.all(psi == 0) and np.all(rho == 0)
+
+
 @pytest.mark.parametrize(("text", "modes"), [("0-6", (0, 1, 2, 3, 4, 5, 6)), ("2", (2,)),
                                              ("0,2,3", (0, 2, 3)), (" 3-4, 1 ", (1, 3, 4))])
 def test_parse_modes(text, modes):
@@ -175,3 +197,93 @@ def test_cli_modes_rejects_bad_values_before_computing(capsys):
     assert main(["oscillon-branch", "--modes", "0-x"]) == 2
     assert "--modes '0-x'" in capsys.readouterr().err
     assert main(["oscillon-branch", "--modes", "2", "--convergence"]) == 2
+
+
+def _modal_decay_in_2d(m, t_end, R=40.0, h=0.5, eps=0.004):
+    """Seed a 2D disk (P1, h, dt = 0.5) with the fixed-mass radial oscillon of radius R plus
+    eps times the leading cos(m theta) eigenvector, run to t_end, and return (the
+    eigenvalue, the rate fitted to the modal amplitude over t >= 50, the largest sin(m theta)
+    amplitude relative to the initial one). The amplitude is the projection on the left
+    eigenvector (mode_profile(adjoint=True)), which is blind to every other mode, so the
+    fitted rate is the mode's own even where its neighbours in the spectrum are close."""
+    import fem_granular as fg
+    from fem_granular.controller import integrate
+    from fem_granular.state import State
+
+    far = osc.solve(FIG2, R=R, h=0.1)
+    base = osc.solve(FIG2, space=far.space, mode=osc.FIXED_MASS, guess=far.X, tau0=None)
+    lam = om.mode_spectrum(base, m).largest.real
+    _, right = om.mode_profile(base, m, lam)
+    _, left = om.mode_profile(base, m, lam, adjoint=True)
+    case = {"model": {"gamma": FIG2.gamma, "omega": 1.0, "b": 2.0, "alpha": 1.0,
+                      "eta": FIG2.eta, "mu": FIG2.mu},
+            "container": {"shape": "disk", "radius": R}, "mesh": {"h": h},
+            "initial": {"psi": "flat"}, "time": {"dt": 0.5, "t_end": t_end},
+            "output": {"folder": "unused", "save_every": t_end}}
+    sim = fg.build(case)
+    x, y = sim.ops.points.T
+    r, theta = np.hypot(x, y), np.arctan2(y, x)
+    psi0, rho0 = osc.profile_function(base)(r)
+    (dpsi, drho), (ypsi, yrho) = right(r), left(r)
+
+    def amplitude(state, angle):
+        return float(sim.ops.m @ ((state.u * ypsi.real + state.v * ypsi.imag
+                                   + (state.rho - rho0) * yrho) * angle))
+
+    cos, sin = np.cos(m * theta), np.sin(m * theta)
+    state = State.initial(psi0 + eps * dpsi * cos, rho0 + eps * drho * cos)
+    base_amp = amplitude(State.initial(psi0, rho0), cos)
+    rows = [(0.0, amplitude(state, cos) - base_amp, amplitude(state, sin))]
+
+    def track(st, final=False):
+        if st.step % 20 == 0:
+            rows.append((st.t, amplitude(st, cos) - base_amp, amplitude(st, sin)))
+
+    integrate(sim.stepper, state, sim.n_steps, trackers=[track], mu=FIG2.mu)
+    t, a, s = np.array(rows).T
+    late = t >= 50
+    rate = np.polyfit(t[late], np.log(np.abs(a[late])), 1)[0]
+    return lam, rate, np.max(np.abs(s)) / abs(a[0])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("m", [2, 3])
+def test_2d_run_decays_at_the_eigenvalue(m):
+    """The Fig. 2 oscillon in a disk of radius 40 (fixed mass, as a 2D run has), with an
+    e^{i m theta} perturbation along the leading eigenvector of order m: the 2D solver's
+    modal amplitude decays at the eigenvalue. Measured (t = 200, fit over t >= 50): m = 3
+    -3.9611e-3 against -3.9622e-3 (3e-4 relative), m = 2 -2.0887e-3 against -2.0890e-3
+    (2e-4). Asserted within 1%. The amplitude must be small: at eps = 0.02 the rates came
+    out 1.7% (m = 2) and 9% (m = 3) off, for m = 3 the same with dt = 0.25 or h = 0.35:
+    with rates of a few 1e-3 the cubic terms, O(eps^2), are not negligible against lambda.
+    The
+    sin(m theta) amplitude stays below 1e-3 of the seeded cos part (measured 2e-4: the
+    unstructured mesh is isotropic only on average). 40-80 s each on the loaded machine
+    (400 steps of a 23 573-node disk)."""
+    lam, rate, leak = _modal_decay_in_2d(m, 200.0)
+    assert lam < 0
+    assert rate == pytest.approx(lam, rel=0.01)
+    assert leak < 1e-3
+
+
+@pytest.mark.slow
+def test_cli_modes_end_to_end(tmp_path, capsys):
+    """``fem-granular oscillon-branch --modes 1-2`` on a coarse space (R = 40, h = 0.4):
+    the m = 2 onset within 1e-5 of the one at R = 60, h = 0.1 (1.8029148; measured
+    1.8029184 here, the branch's own R and h error: gamma_c2 differs by 6e-5 between these
+    radii, the onset far less since it is a mode of the core), m = 1 stable throughout, the
+    figure and the table written. About 1 min of CPU (the continuation dominates)."""
+    import csv
+
+    from fem_granular.cli import main
+
+    png, table = tmp_path / "modes.png", tmp_path / "modes.csv"
+    assert main(["oscillon-branch", "--modes", "1-2", "--R", "40", "--h", "0.4", "-o", str(png),
+                 "--table", str(table)]) == 0
+    out = capsys.readouterr().out
+    line = next(x for x in out.splitlines() if x.startswith("m = 2:"))
+    assert float(line.rsplit("gamma > ", 1)[1]) == pytest.approx(1.8029148, abs=1e-5)
+    assert "m = 1:" in out and "stable throughout" in out.split("m = 1:")[1].splitlines()[0]
+    rows = list(csv.DictReader(table.open()))
+    assert {"gamma", "stable_segment", "lambda_m1", "lambda_m2"} <= set(rows[0])
+    assert 10_000 < png.stat().st_size < 150_000

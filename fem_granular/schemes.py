@@ -63,6 +63,20 @@ class Tableau:
     explicit: tuple[tuple[float, ...], ...]
     implicit: tuple[tuple[float, ...], ...]
 
+    def __post_init__(self) -> None:
+        # ARS form: y^n enters the implicit sums only through m y^n (no L y^n term)
+        if any(row[0] for row in self.implicit):
+            raise ValueError(f"{self.name}: the implicit tableau's first column must be 0")
+
+    def amplification(self, z: np.ndarray) -> np.ndarray:
+        r"""The stability function :math:`R(z)` of the implicit part (:math:`F = 0`,
+        :math:`L = \lambda m`, :math:`z = \lambda\Delta t`), elementwise."""
+        stages = [np.ones_like(z)]
+        for row in self.implicit:
+            acc = 1 + z * sum(a * Y for a, Y in zip(row[1:], stages[1:], strict=True))
+            stages.append(acc / (1 - self.gamma * z))
+        return stages[-1]
+
 
 #: IMEX Euler (SBDF1 as a one-step method): local error O(dt^2).
 IMEX_EULER = Tableau("IMEX Euler", 1, 1.0, ((1.0,),), ((0.0,),))
@@ -93,7 +107,10 @@ class Scheme:
         steps. Starting values with errors :math:`O(\\Delta t^k)` keep the global order
         :math:`k`, so its order must be at least :math:`k - 1`.
     fixed
-        The coefficients at a constant step.
+        The coefficients at a constant step (for a one-step scheme only ``c0``, the
+        weight of ``m`` in its one matrix).
+    tableau
+        ``None`` for a multistep scheme; the method of a one-step scheme.
     """
 
     name: str
@@ -102,6 +119,8 @@ class Scheme:
     variable_step: bool
     startup: Tableau | None
     fixed: Coefficients
+    #: A one-step scheme's method: every step is this tableau (``levels`` = 0).
+    tableau: Tableau | None = None
 
     def coefficients(self, steps: tuple[float, ...]) -> Coefficients:
         """The weights for the steps ``(dt_n, dt_{n-1}, ..., dt_{n-levels})`` (newest first:
@@ -187,8 +206,24 @@ class SBDF4(Scheme):
     fixed = Coefficients(25 / 12, (4.0, -3.0, 4 / 3, -1 / 4), (4.0, -6.0, 4.0, -1.0))
 
 
+class ARS443Scheme(Scheme):
+    r"""ARS(4,4,3) for every step (:data:`ARS443`): order 3, one-step (no history, no
+    start-up), four implicit stages that share one factorization of :math:`2m - \Delta t L`
+    (``fixed.c0`` = 1/gamma), three explicit evaluations a step. Fixed step only (its
+    error estimate would need an embedded pair)."""
+
+    name, order, levels, variable_step, startup = "ars443", 3, 0, False, None
+    tableau = ARS443
+    fixed = Coefficients(1 / ARS443.gamma, (), ())
+
+    @cached_property
+    def angle(self) -> float:
+        return runge_kutta_angle(self.tableau)
+
+
 #: The schemes by their ``[time] scheme`` name.
-SCHEMES: dict[str, Scheme] = {s.name: s for s in (SBDF1(), SBDF2(), SBDF3(), SBDF4())}
+SCHEMES: dict[str, Scheme] = {s.name: s for s in (SBDF1(), SBDF2(), SBDF3(), SBDF4(),
+                                                  ARS443Scheme())}
 
 
 def stability_angle(c: Coefficients, samples: int = 200_001) -> float:
@@ -210,3 +245,16 @@ def stability_angle(c: Coefficients, samples: int = 200_001) -> float:
     width = math.pi / samples
     fine = np.linspace(theta[best] - width, theta[best] + width, 20_001)
     return min(90.0, math.degrees(float(np.min(locus_angle(fine)))))
+
+
+def runge_kutta_angle(rk: Tableau, step: float = 0.1) -> float:
+    r"""The :math:`A(\alpha)` angle, in degrees, of a tableau's implicit part: the largest
+    :math:`\alpha` (to ``step`` degrees) with :math:`|R(z)| \le 1` on every ray
+    :math:`z = -r e^{\pm i\theta}`, :math:`\theta \le \alpha`, sampled at
+    :math:`r = 10^{-3} \dots 10^{5}` (beyond that :math:`R` is at its limit
+    :math:`R(\infty)`)."""
+    theta = np.radians(np.arange(0.0, 90.0 + step / 2, step))
+    r = np.geomspace(1e-3, 1e5, 801)
+    worst = np.abs(rk.amplification(-np.outer(np.exp(1j * theta), r))).max(axis=1)
+    bad = np.flatnonzero(worst > 1 + 1e-12)
+    return 90.0 if not bad.size else float(np.degrees(theta[bad[0] - 1])) if bad[0] else 0.0

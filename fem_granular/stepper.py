@@ -10,15 +10,16 @@ For :math:`m\dot y = L y + F(y)` a scheme of :mod:`~fem_granular.schemes` takes
 applied to :math:`\psi` (the real 2N block) and to :math:`\rho` (an N block) side by side,
 with the scheme's coefficients and the history levels kept in the state. Until the history
 is full (the first ``levels`` steps) a step is taken by the scheme's one-step start-up
-method (IMEX Euler for SBDF2, ARS(4,4,3) for SBDF3 and SBDF4), whose stage matrices are
-not factorized: they are solved by iterative refinement preconditioned with the scheme's
-own factors (:meth:`IMEXStepper._startup`), run to round-off. A second factorization would
-double the peak memory. The matrices are factorized once per (c0, dt) (SuperLU, in the
-nested-dissection order of :mod:`fem_granular.ordering` where that fills in less than
-SuperLU's own ``MMD_AT_PLUS_A``). A time step is then two triangular solves and a handful
-of sparse products: no assembly, no factorization. The ψ and ρ systems are independent
-within a step, and SuperLU releases the GIL, so with :func:`solver_threads` = 2 the ρ
-factorization and solve run on a second thread beside the ψ ones (opt-in:
+method (IMEX Euler for SBDF2, ARS(4,4,3) for SBDF3 and SBDF4). SBDF2's one start-up system
+is not factorized: it is solved by iterative refinement preconditioned with the SBDF2
+factors, run to round-off; ARS(4,4,3)'s matrix is factorized for the start-up and freed
+before the scheme's own is made (:meth:`IMEXStepper._one_step`), so the peak memory is
+that of one set of factors in both cases. The matrices are factorized once per (c0, dt)
+(SuperLU, in the nested-dissection order of :mod:`fem_granular.ordering` where that fills
+in less than SuperLU's own ``MMD_AT_PLUS_A``). A time step is then two triangular solves
+and a handful of sparse products: no assembly, no factorization. The ψ and ρ systems are
+independent within a step, and SuperLU releases the GIL, so with :func:`solver_threads` =
+2 the ρ factorization and solve run on a second thread beside the ψ ones (opt-in:
 ``FEM_GRANULAR_THREADS=2``).
 
 Mass: with :math:`\mathbf 1^T K = 0` and :math:`\mathbf 1^T F_\rho = 0` every step keeps
@@ -30,6 +31,7 @@ from __future__ import annotations
 
 import os
 from concurrent.futures import ThreadPoolExecutor
+from functools import partial
 
 import numpy as np
 import scipy.sparse as sp
@@ -38,7 +40,7 @@ from scipy.sparse.linalg import splu
 from .errors import InputError
 from .ordering import fill_reducing_order
 from .pde import TsimringAranson
-from .schemes import SCHEMES
+from .schemes import SCHEMES, Tableau
 from .state import Level, State
 
 #: Factorizations kept at once: the adaptive ladder visits a few (c0, dt) pairs.
@@ -154,15 +156,18 @@ class IMEXStepper:
     def step(self, state: State, dt: float | None = None) -> State:
         """Advance ``state`` by one step and return the new state.
 
-        While ``state.history`` is shorter than the scheme keeps, the step is a start-up
-        step (:meth:`_startup`). With ``dt`` None the base step is taken and the new time
+        A one-step scheme's steps, and a multistep scheme's steps while ``state.history``
+        is shorter than it keeps (its start-up), are Runge–Kutta steps (:meth:`_one_step`).
+        With ``dt`` None the base step is taken and the new time
         is ``(step + 1) * dt``, not a running sum, so saved times stay exact multiples;
         otherwise ``state.t + dt``.
         """
         pde, hist = self.pde, state.history
         h = self.dt if dt is None else dt
-        if len(hist) < self.scheme.levels:
-            U, rho, F_psi, F_rho = self._startup(state, h)
+        if self.scheme.tableau is not None:
+            U, rho, F_psi, F_rho = self._one_step(state, h, self.scheme.tableau)
+        elif len(hist) < self.scheme.levels:
+            U, rho, F_psi, F_rho = self._one_step(state, h, self.scheme.startup)
         else:
             F_psi, F_rho = pde.explicit(state.U, state.rho)
             co = self.scheme.coefficients((h, *(level.dt for level in hist)))
@@ -183,26 +188,36 @@ class IMEXStepper:
             control=state.control,
         )
 
-    def _startup(self, state: State, h: float) -> tuple[np.ndarray, ...]:
-        r"""One start-up step of length ``h`` by the scheme's one-step method
-        (:class:`~fem_granular.schemes.Tableau`). Returns the new fields and the explicit
+    def _one_step(self, state: State, h: float, rk: Tableau) -> tuple[np.ndarray, ...]:
+        r"""One step of length ``h`` by the one-step method ``rk``: a one-step scheme's
+        own, or a multistep scheme's start-up. Returns the new fields and the explicit
         terms at ``state``.
 
-        Its stages solve :math:`(\gamma^{-1} m - h L) Y_i = r_i`. That matrix is not
-        factorized: it is solved by :func:`_refine`, preconditioned with the scheme's own
-        factors of :math:`c_0 m - h L`. The error contracts by
-        :math:`|c_0 - \gamma^{-1}| / |c_0 - h\lambda| \le |c_0 - \gamma^{-1}|/(c_0 -
-        \tfrac12)` on the modes :math:`\lambda` of the pencil :math:`(L, m)`, since the dt
-        check keeps :math:`h\,\mathrm{Re}\,\lambda \le \tfrac12`: 1/2 for SBDF2 (IMEX
-        Euler, :math:`\gamma^{-1} = 1`), 1/8 and 1/19 for SBDF3 and SBDF4 (ARS(4,4,3),
-        :math:`\gamma^{-1} = 2`). So a start-up costs no second factorization, and no
-        second set of factors in memory.
+        Its stages solve :math:`(\gamma^{-1} m - h L) Y_i = r_i`. For a one-step scheme
+        that is the factorized matrix (:math:`c_0 = \gamma^{-1}`). A start-up of one stage
+        (IMEX Euler, SBDF2's) is solved by :func:`_refine`, preconditioned with the
+        scheme's own factors of :math:`c_0 m - h L`: the error contracts by
+        :math:`|c_0 - \gamma^{-1}| / |c_0 - h\lambda| \le 1/2` on the modes :math:`\lambda`
+        of the pencil :math:`(L, m)` (the dt check keeps :math:`h\,\mathrm{Re}\,\lambda \le
+        \tfrac12`), about 33 solves, the cost of one factorization at 10^4-10^5 nodes, and
+        no second set of factors in memory. A start-up of several stages and steps
+        (ARS(4,4,3), SBDF3's and SBDF4's: 4 stages in 2 or 3 steps) would need 13-17 solves
+        a stage, 110-170 in all, against the 18-67 solves a factorization costs from 10^4
+        to 10^6 nodes; so its matrix is factorized, before the scheme's own (which the
+        start-up does not need) and dropped after the start-up: memory never holds both.
         """
-        pde, rk = self.pde, self.scheme.startup
-        lu_psi, lu_rho = self._factors(self.scheme.fixed.c0, h)
-        scale = 1.0 / rk.gamma
-        A_psi = sp.diags(scale * pde.m2) - h * self._L_psi
-        A_rho = sp.diags(scale * pde.ops.m) - h * self._L_rho
+        pde, scale = self.pde, 1.0 / rk.gamma
+        start_up = rk is self.scheme.startup
+        if not start_up or len(rk.explicit) > 1:
+            lu_psi, lu_rho = self._factors(scale, h)
+            solves = (lu_psi.solve, lu_rho.solve)
+            if start_up and len(state.history) + 1 == self.scheme.levels:
+                self._lu.pop((scale, h))           # the last start-up step: free its factors
+        else:
+            lu_psi, lu_rho = self._factors(self.scheme.fixed.c0, h)
+            A_psi = sp.diags(scale * pde.m2) - h * self._L_psi
+            A_rho = sp.diags(scale * pde.ops.m) - h * self._L_rho
+            solves = (partial(_refine, A_psi, lu_psi), partial(_refine, A_rho, lu_rho))
         Y = [(state.U, state.rho)]
         F = [pde.explicit(state.U, state.rho)]
         LY: list[tuple[np.ndarray, np.ndarray]] = []
@@ -215,8 +230,7 @@ class IMEXStepper:
                 if al:
                     rhs_psi += h * ((scale * al) * LY[j - 1][0])
                     rhs_rho += h * ((scale * al) * LY[j - 1][1])
-            Y.append(self._both(_refine, (A_psi, lu_psi, rhs_psi),
-                                _refine, (A_rho, lu_rho, rhs_rho)))
+            Y.append(self._both(solves[0], (rhs_psi,), solves[1], (rhs_rho,)))
             if i + 1 < len(rk.explicit):                 # the last stage is y^{n+1}
                 F.append(pde.explicit(*Y[-1]))
                 LY.append((self._L_psi @ Y[-1][0], self._L_rho @ Y[-1][1]))

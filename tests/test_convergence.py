@@ -123,3 +123,12 @@ def test_the_start_up_keeps_the_order(settled, settled_reference, monkeypatch):
     errors = _errors(settled, settled_reference, "sbdf4", (0.25, 0.125, 0.0625))
     measured = np.log2(errors[:-1] / errors[1:])
     assert np.all(np.abs(measured - 2.0) < 0.2), measured
+
+
+def test_ars443_is_third_order_with_order_reduction(settled, settled_reference):
+    """ARS(4,4,3) (order 3, stage order 1) on the same run: measured 2.60, 2.78 at these dt
+    and 2.90 from dt = 1/16 to 1/32, the order reduction of a low stage order on the stiff
+    modes. (2.5, 3.2) excludes order 2 and allows that approach to 3."""
+    errors = _errors(settled, settled_reference, "ars443", (0.25, 0.125, 0.0625))
+    measured = np.log2(errors[:-1] / errors[1:])
+    assert np.all((measured > 2.5) & (measured < 3.2)), measured

@@ -11,10 +11,11 @@ import pytest
 from conftest import make_case
 
 from fem_granular.case import parse_case
-from fem_granular.controller import integrate
 from fem_granular.errors import CaseError
 from fem_granular.schemes import ARS443, IMEX_EULER, SCHEMES
 from fem_granular.simulation import build
+
+MULTISTEP = [name for name, s in SCHEMES.items() if s.tableau is None]
 
 
 def _bdf_residual(c, times, p):
@@ -29,7 +30,7 @@ def _extrapolation_residual(c, times, p):
     return sum(b * t**p for b, t in zip(c.b, past, strict=True)) - t1**p
 
 
-@pytest.mark.parametrize("name", SCHEMES)
+@pytest.mark.parametrize("name", MULTISTEP)
 def test_fixed_step_coefficients_have_the_order_they_claim(name):
     """BDFk is exact for polynomials of degree <= k and the extrapolation of F for degree
     <= k - 1; both fail at the next degree (so the order is exactly k). Exact rationals
@@ -66,7 +67,7 @@ def test_fixed_step_schemes_refuse_unequal_steps(name):
         s.coefficients((0.5,) + (0.25,) * s.levels)
 
 
-@pytest.mark.parametrize("name", SCHEMES)
+@pytest.mark.parametrize("name", MULTISTEP)
 def test_predictor_is_exact_for_polynomials_of_degree_k(name):
     """The Hermite predictor through k levels and the slope at t_n reproduces any
     polynomial of degree k at t_{n+1} (on unequal steps too), so the estimate it gives is
@@ -83,8 +84,9 @@ def test_predictor_is_exact_for_polynomials_of_degree_k(name):
 
 
 # Literature values of the A(alpha) angles of BDF1-4 (Hairer & Wanner, Solving ODEs II,
-# Table V.2.1), to the 0.01 degree they are printed with.
-ANGLES = {"sbdf1": 90.0, "sbdf2": 90.0, "sbdf3": 86.03, "sbdf4": 73.35}
+# Table V.2.1), to the 0.01 degree they are printed with; ARS(4,4,3)'s implicit part is
+# L-stable (Ascher, Ruuth & Spiteri 1997), so A(90).
+ANGLES = {"sbdf1": 90.0, "sbdf2": 90.0, "sbdf3": 86.03, "sbdf4": 73.35, "ars443": 90.0}
 
 
 @pytest.mark.parametrize("name", SCHEMES)
@@ -110,14 +112,20 @@ def test_a_scheme_unstable_at_its_angle_really_grows():
     assert max(inside) < 1.0 < max(outside)
 
 
-def test_startup_methods_are_stiffly_accurate_and_consistent():
+@pytest.mark.parametrize("rk", [IMEX_EULER, ARS443], ids=lambda rk: rk.name)
+def test_one_step_methods_are_consistent_and_of_their_order(rk):
     """Row sums give the stage times c_i of both tableaus alike (the same c for F and L),
-    and the last stage reaches t_{n+1}."""
-    for rk in (IMEX_EULER, ARS443):
-        c_exp = [sum(row) for row in rk.explicit]
-        c_imp = [sum(row) + rk.gamma for row in rk.implicit]
-        np.testing.assert_allclose(c_exp, c_imp, atol=1e-15)
-        assert abs(c_exp[-1] - 1.0) < 1e-15
+    the last stage reaches t_{n+1}; the implicit part's R(z) matches exp(z) to order p
+    (R(z) - e^z ~ z^(p+1): the ratio over a halving of z is 2^(p+1) to 2 %) and vanishes
+    at infinity (L-stable: |R(-1e8)| < 1e-7)."""
+    c_exp = [sum(row) for row in rk.explicit]
+    c_imp = [sum(row) + rk.gamma for row in rk.implicit]
+    np.testing.assert_allclose(c_exp, c_imp, atol=1e-15)
+    assert abs(c_exp[-1] - 1.0) < 1e-15
+    z = np.array([-0.02, -0.01])
+    err = np.abs(rk.amplification(z + 0j) - np.exp(z))
+    assert abs(err[0] / err[1] / 2 ** (rk.order + 1) - 1) < 0.02
+    assert abs(rk.amplification(np.array([-1e8 + 0j]))[0]) < 1e-7
 
 
 def _time(scheme, **extra):
@@ -134,7 +142,7 @@ def test_scheme_names_come_from_the_registry():
     assert all(f'"{name}"' in str(err.value) for name in SCHEMES)
 
 
-@pytest.mark.parametrize("name", ["sbdf3", "sbdf4"])
+@pytest.mark.parametrize("name", ["sbdf3", "sbdf4", "ars443"])
 def test_adaptive_step_refuses_a_fixed_step_scheme(name):
     base = make_case({"shape": "disk", "radius": 5.0}, 1.0, dt=0.5, t_end=1.0,
                      initial={"psi": "flat"})
@@ -158,10 +166,16 @@ def test_dispersion_beyond_the_stability_angle_is_refused():
         parse_case({**base, "time": _time("sbdf4")})
 
 
-@pytest.mark.parametrize("name", ["sbdf3", "sbdf4"])
-def test_one_factorization_per_run_start_up_included(name):
+@pytest.mark.parametrize("name,count", [("sbdf2", 1), ("sbdf3", 2), ("sbdf4", 2),
+                                        ("ars443", 1)])
+def test_factorizations_per_run_and_never_two_sets_held(name, count):
+    """SBDF2's start-up reuses its factors; SBDF3/SBDF4 factorize the ARS(4,4,3) start-up
+    matrix, free it, then factorize their own; ARS(4,4,3) has one matrix for all stages."""
     sim = build(make_case({"shape": "disk", "radius": 8.0}, 1.0, dt=0.25, t_end=2.5,
                           scheme=name, initial={"psi": "noise", "amplitude": 0.3, "seed": 4}))
-    state, _ = integrate(sim.stepper, sim.state, sim.n_steps)
-    assert state.step == 10 and len(state.history) == sim.stepper.scheme.levels
-    assert sim.stepper.factorizations == 1
+    st, state, held = sim.stepper, sim.state, []
+    for _ in range(sim.n_steps):
+        state = st.step(state)
+        held.append(len(st._lu))
+    assert state.step == 10 and len(state.history) == st.scheme.levels
+    assert st.factorizations == count and max(held) == 1

@@ -1,4 +1,5 @@
-"""The start-up steps reuse the scheme's own factors: one factorization per run."""
+"""The start-up steps: SBDF2 reuses its own factors (one factorization per run); the
+ARS(4,4,3) start-up of SBDF3/SBDF4 is the tableau it claims."""
 
 import numpy as np
 import pytest
@@ -59,10 +60,11 @@ def test_a_bad_thread_setting_is_an_input_error(monkeypatch):
 
 
 @pytest.mark.parametrize("scheme", ["sbdf3", "sbdf4"])
-def test_ars443_start_up_equals_direct_solves_with_one_factorization(scheme):
-    """The ARS(4,4,3) start-up stages, solved by refinement with the scheme's own factors,
-    agree with stages solved by a direct LU of 2m - dt L: measured 4.0e-15 / 4.9e-15 (psi,
-    SBDF3 / SBDF4 factors) and 1.6e-15 (rho); 1e-13 allows for other meshes and BLAS."""
+def test_ars443_start_up_step_equals_the_tableau_written_out(scheme):
+    """The stepper's ARS(4,4,3) start-up step agrees with the tableau written out here
+    stage by stage (explicit sums, one LU of 2m - dt L): measured 7.1e-15 (psi) and
+    2.3e-15 (rho), the round-off of the different summation order; 1e-13 allows for other
+    meshes and BLAS. It makes one factorization, of that start-up matrix."""
     sim = build(make_case({"shape": "disk", "radius": 12.0}, 0.6, dt=0.5, t_end=1.0,
                           scheme=scheme, initial={"psi": "gaussians", "bumps": [
                               {"x": 0.0, "y": 0.0, "amplitude": 1.5, "width": 4.0}]}))

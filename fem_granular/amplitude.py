@@ -83,6 +83,12 @@ Limits as :math:`\varepsilon \to 0^+` (supercritical, :math:`s < 9/5`): squares 
 **never** both stable in Eq. (A): the bistable region the paper describes at large
 :math:`\varepsilon` is not in this truncation (rectangles fill the gap). Hysteresis (a
 pattern stable together with the flat state, :math:`\varepsilon < 0`) needs :math:`s > 9/5`.
+
+Everything here is Eq. (A) as printed. ``docs/model.md`` (section 6) derives its cubic
+terms from the model and finds that the density's own quintic terms are
+:math:`-d(XY + Y^2/2)` rather than :math:`-d(XY + 2Y^2)`; with those, the paper's printed
+fold (48) and, up to :math:`\varepsilon` printed for :math:`\mu`, its stability
+conditions and its bistable region follow.
 """
 
 from __future__ import annotations

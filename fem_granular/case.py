@@ -26,10 +26,10 @@ import math
 import os
 import re
 import tomllib
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 from fem_granular.containers import (
     ContainerSpec,
@@ -40,6 +40,7 @@ from fem_granular.containers import (
 from fem_granular.errors import CaseError
 from fem_granular.runfolder import path_problem
 from fem_granular.schemes import SCHEMES
+from fem_granular.validation import MISSING, Table, as_float, options, show, toml_string
 
 __all__ = [
     "Bump",
@@ -83,7 +84,7 @@ _KIND_KEYS = {"container": "shape", "initial": "psi"}
 
 @dataclass(frozen=True)
 class ModelParams:
-    """Parameters of the Tsimring-Aranson equations (see ``/work/shared/model.md``).
+    """Parameters of the Tsimring-Aranson equations (see ``docs/model.md``).
 
     Attributes
     ----------
@@ -240,122 +241,19 @@ class Case:
 
 # ----------------------------------------------------------------------------- validation
 
-_MISSING = object()
 
-
-def _show(value: Any) -> str:
-    """The given value as a physicist would recognise it from the TOML file."""
-    if isinstance(value, bool):
-        return f"{str(value).lower()} (a boolean)"
-    if isinstance(value, dict):
-        return "a table"
-    if isinstance(value, str):
-        text = f"{_toml_string(value)} (a string)"
-    elif isinstance(value, int | float | list):
-        text = repr(value)
-    else:
-        return f"a value of type {type(value).__name__}"
-    return text if len(text) <= 60 else f"{text[:50]}... (cut)"
-
-
-def _options(options: Iterable[str]) -> str:
-    return ", ".join(f'"{o}"' for o in options)
-
-
-class _Table:
-    """A TOML table being validated: reads typed values and raises CaseError on misuse."""
-
-    def __init__(self, data: Any, label: str, prefix: str):
-        self.label = label
-        self.prefix = prefix
-        if not isinstance(data, dict):
-            self.fail(f"{label} must be a table of keys, given {_show(data)}.")
-        self.data = data
-
-    def fail(self, message: str) -> NoReturn:
-        raise CaseError(self.prefix + message)
-
-    def name(self, key: str) -> str:
-        return f"{self.label} {key}"
-
-    def check_keys(self, allowed: Iterable[str], context: str = "") -> None:
-        allowed = tuple(allowed)
-        for key in self.data:
-            if key not in allowed:
-                self.fail(
-                    f"Unknown key {self.name(key)}{context}; the allowed keys are "
-                    f"{', '.join(allowed)}."
-                )
-
-    def get(self, key: str, default: Any, what: str) -> Any:
-        if key in self.data:
-            return self.data[key]
-        if default is _MISSING:
-            self.fail(f"Missing required key {self.name(key)}: give {what}.")
-        return default
-
-    def real(
-        self,
-        key: str,
-        default: Any = _MISSING,
-        *,
-        low: float | None = None,
-        strict: bool = False,
-        nonzero: bool = False,
-    ) -> float:
-        """A finite float; ``low`` is a lower bound (exclusive when ``strict``)."""
-        what = "a finite number"
-        if low is not None:
-            what += f" {'>' if strict else '>='} {low:g}"
-        if nonzero:
-            what += " other than 0"
-        value = self.get(key, default, what)
-        number = _as_float(value)
-        if (
-            number is None
-            or (low is not None and (number < low or (strict and number == low)))
-            or (nonzero and number == 0)
-        ):
-            self.fail(f"{self.name(key)} must be {what}; given {_show(value)}.")
-        return number
-
-    def integer(self, key: str, default: Any = _MISSING, *, low: int = 0) -> int:
-        what = f"a whole number >= {low}"
-        value = self.get(key, default, what)
-        if isinstance(value, bool) or not isinstance(value, int) or value < low:
-            self.fail(f"{self.name(key)} must be {what}; given {_show(value)}.")
-        return value
-
-    def choice(self, key: str, options: Iterable[str], default: Any = _MISSING) -> str:
-        options = tuple(options)
-        what = f"one of {_options(options)}"
-        value = self.get(key, default, what)
-        if not isinstance(value, str) or value not in options:
-            self.fail(f"{self.name(key)} must be {what}; given {_show(value)}.")
-        return value
-
-    def phase(self, key: str, default: Any) -> float | str:
-        value = self.get(key, default, "")
-        if value == UNSTABLE and isinstance(value, str):
-            return UNSTABLE
-        number = _as_float(value)
-        if number is None:
-            self.fail(
-                f'{self.name(key)} must be a finite number (radians) or "{UNSTABLE}" (the '
-                f"phase of the growing linear mode); given {_show(value)}."
-            )
-        return number
-
-
-def _as_float(value: Any) -> float | None:
-    """``value`` as a finite float, or None if it is not a finite real number."""
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        return None
-    try:
-        number = float(value)
-    except OverflowError:  # a Python int beyond the float range
-        return None
-    return number if math.isfinite(number) else None
+def _phase(t: Table, key: str, default: Any) -> float | str:
+    """A phase: radians, or ``"unstable"`` for the phase of the growing linear mode."""
+    value = t.get(key, default, "")
+    if value == UNSTABLE and isinstance(value, str):
+        return UNSTABLE
+    number = as_float(value)
+    if number is None:
+        t.fail(
+            f'{t.name(key)} must be a finite number (radians) or "{UNSTABLE}" (the '
+            f"phase of the growing linear mode); given {show(value)}."
+        )
+    return number
 
 
 #: The model is scaled so that its parameters are of order one; beyond this they are typos.
@@ -363,10 +261,10 @@ MODEL_BOUND = 1e6
 
 
 def _parse_model(data: Any, prefix: str) -> ModelParams:
-    t = _Table(data, "[model]", prefix)
+    t = Table(data, "[model]", prefix)
     t.check_keys(("gamma", "omega", "b", "alpha", "beta", "eta", "mu"))
     for key, value in t.data.items():
-        number = _as_float(value)
+        number = as_float(value)
         if number is not None and abs(number) > MODEL_BOUND * (1 + 1e-9):  # round-trip slack
             t.fail(f"[model] {key} = {value!r} is beyond the range of this scaled model "
                    f"(|{key}| <= {MODEL_BOUND:g}); the parameters are of order one.")
@@ -398,19 +296,19 @@ def _parse_model(data: Any, prefix: str) -> ModelParams:
     return ModelParams(gamma, omega, b, alpha, beta, mu, given_eta=True)
 
 
-def _path(t: _Table, key: str, value: Any, what: str) -> str:
+def _path(t: Table, key: str, value: Any, what: str) -> str:
     """A key naming a file or folder: a non-empty string that can be a path at all
     (:func:`~fem_granular.runfolder.path_problem`), with a leading ``~`` expanded to the
     home folder as a shell would."""
     if not isinstance(value, str) or not value.strip():
-        t.fail(f"{t.name(key)} must be {what}; given {_show(value)}.")
+        t.fail(f"{t.name(key)} must be {what}; given {show(value)}.")
     problem = path_problem(value)
     if problem is not None:
-        t.fail(f"{t.name(key)} = {_show(value)} is not a usable path: {problem}.")
+        t.fail(f"{t.name(key)} = {show(value)} is not a usable path: {problem}.")
     return os.path.expanduser(value)
 
 
-def _frame_path(t: _Table, value: Any, base_dir: Path) -> str:
+def _frame_path(t: Table, value: Any, base_dir: Path) -> str:
     """A frame file (a VTU, or an XDMF run's HDF5 frame), or a run folder's last frame,
     looked up beside the case, then the cwd."""
     value = _path(t, "path", value, "the path of a .vtu frame or a run folder")
@@ -429,22 +327,22 @@ def _frame_path(t: _Table, value: Any, base_dir: Path) -> str:
 
 def _parse_initial(data: Any, container: ContainerSpec, prefix: str,
                    base_dir: Path) -> InitialSpec:
-    t = _Table(data, "[initial]", prefix)
+    t = Table(data, "[initial]", prefix)
     psi = t.choice("psi", PSI_KINDS, "noise")
     t.check_keys(_INITIAL_KEYS[psi], f' (not used with psi = "{psi}")')
     rho = t.choice("rho", RHO_KINDS, "file" if psi == "file" else "equilibrium")
     if rho == "file" and psi != "file":
         t.fail('[initial] rho = "file" needs psi = "file" (a frame to read rho from).')
     if psi == "file":
-        path = t.get("path", _MISSING, "the path of a VTU frame or of a run folder")
+        path = t.get("path", MISSING, "the path of a VTU frame or of a run folder")
         return InitialSpec(psi=psi, rho=rho, path=_frame_path(t, path, base_dir))
     if psi == "flat":
         return InitialSpec(psi=psi, rho=rho)
     if psi == "oscillons":
-        items = t.get("oscillons", _MISSING, "an array of tables {x, y, polarity, phase}")
+        items = t.get("oscillons", MISSING, "an array of tables {x, y, polarity, phase}")
         if not isinstance(items, list) or not items:
             t.fail("[initial] oscillons must be a non-empty array of tables "
-                   f"{{x, y, polarity, phase}}; given {_show(items)}.")
+                   f"{{x, y, polarity, phase}}; given {show(items)}.")
         return InitialSpec(
             psi=psi, rho=rho,
             oscillons=tuple(_parse_oscillon(o, i, prefix) for i, o in enumerate(items, 1)),
@@ -457,13 +355,13 @@ def _parse_initial(data: Any, container: ContainerSpec, prefix: str,
             seed=t.integer("seed", 0),
             rho=rho,
         )
-    phase = t.phase("phase", UNSTABLE)
+    phase = _phase(t, "phase", UNSTABLE)
     if psi == "gaussians":
-        bumps = t.get("bumps", _MISSING, "an array of tables {x, y, amplitude, width, phase}")
+        bumps = t.get("bumps", MISSING, "an array of tables {x, y, amplitude, width, phase}")
         if not isinstance(bumps, list) or not bumps:
             t.fail(
                 "[initial] bumps must be a non-empty array of tables "
-                f"{{x, y, amplitude, width, phase}}; given {_show(bumps)}."
+                f"{{x, y, amplitude, width, phase}}; given {show(bumps)}."
             )
         parsed = tuple(_parse_bump(bump, i, phase, prefix) for i, bump in enumerate(bumps, 1))
         return InitialSpec(psi=psi, bumps=parsed, phase=phase, rho=rho)
@@ -477,33 +375,33 @@ def _parse_initial(data: Any, container: ContainerSpec, prefix: str,
 
 
 def _parse_bump(data: Any, index: int, phase: float | str, prefix: str) -> Bump:
-    t = _Table(data, f"[initial] bumps #{index}", prefix)
+    t = Table(data, f"[initial] bumps #{index}", prefix)
     t.check_keys(_BUMP_KEYS)
     return Bump(
         x=t.real("x"),
         y=t.real("y"),
         amplitude=t.real("amplitude", nonzero=True),
         width=t.real("width", low=0, strict=True),
-        phase=t.phase("phase", phase),
+        phase=_phase(t, "phase", phase),
     )
 
 
 def _parse_oscillon(data: Any, index: int, prefix: str) -> Oscillon:
-    t = _Table(data, f"[initial] oscillons #{index}", prefix)
+    t = Table(data, f"[initial] oscillons #{index}", prefix)
     t.check_keys(_OSCILLON_KEYS)
     polarity = t.get("polarity", 1, "+1 or -1")
     if isinstance(polarity, bool) or polarity not in (1, -1):
-        t.fail(f"{t.name('polarity')} must be +1 or -1; given {_show(polarity)}.")
+        t.fail(f"{t.name('polarity')} must be +1 or -1; given {show(polarity)}.")
     return Oscillon(x=t.real("x"), y=t.real("y"), polarity=int(polarity),
                     phase=t.real("phase", 0.0))
 
 
-def _parse_mode(t: _Table, container: ContainerSpec) -> tuple[int, int]:
+def _parse_mode(t: Table, container: ContainerSpec) -> tuple[int, int]:
     shape = container.shape
     if shape not in EIGENMODE_SHAPES:
         t.fail(
             '[initial] psi = "eigenmode" needs a container whose Neumann eigenmodes are known '
-            f"exactly, one of {_options(EIGENMODE_SHAPES)}; [container] shape is "
+            f"exactly, one of {options(EIGENMODE_SHAPES)}; [container] shape is "
             f'"{shape}". Use psi = "noise" or "gaussians" there.'
         )
     if shape == "disk":
@@ -515,7 +413,7 @@ def _parse_mode(t: _Table, container: ContainerSpec) -> tuple[int, int]:
     else:
         what = "[m, n] for cos(m pi x/lx) cos(n pi y/ly) (m, n >= 0)"
         lows = (0, 0)
-    mode = t.get("mode", _MISSING, what)
+    mode = t.get("mode", MISSING, what)
     if not (
         isinstance(mode, list)
         and len(mode) == 2
@@ -525,13 +423,13 @@ def _parse_mode(t: _Table, container: ContainerSpec) -> tuple[int, int]:
         )
     ):
         t.fail(
-            f"[initial] mode on a {shape} must be two whole numbers {what}; given {_show(mode)}."
+            f"[initial] mode on a {shape} must be two whole numbers {what}; given {show(mode)}."
         )
     return (mode[0], mode[1])
 
 
 def _parse_time(data: Any, prefix: str) -> TimeSpec:
-    t = _Table(data, "[time]", prefix)
+    t = Table(data, "[time]", prefix)
     t.check_keys(("scheme", "dt", "t_end", "shift", "tol", "dt_min", "dt_max"))
     scheme = t.choice("scheme", SCHEMES, "sbdf2")
     dt = t.real("dt", low=0, strict=True)
@@ -577,7 +475,7 @@ def _check_stability_angle(model: ModelParams, time: TimeSpec, prefix: str) -> N
 
 
 def _parse_output(data: Any, name: str, time: TimeSpec, prefix: str) -> OutputSpec:
-    t = _Table(data, "[output]", prefix)
+    t = Table(data, "[output]", prefix)
     t.check_keys(("folder", "save_every", "checkpoint_every", "checkpoint_wall", "format"))
     folder = _path(t, "folder", t.get("folder", f"runs/{name}", ""),
                    "a non-empty string (a path)")
@@ -637,7 +535,7 @@ def parse_case(
     if base_dir is None:
         base_dir = Path(source).parent if source else Path.cwd()
     if not isinstance(data, dict):
-        raise CaseError(f"{prefix}A case must be a table of sections; given {_show(data)}.")
+        raise CaseError(f"{prefix}A case must be a table of sections; given {show(data)}.")
     allowed = ", ".join(f"[{s}]" for s in SECTIONS)
     for key, value in data.items():
         if key not in SECTIONS:
@@ -652,12 +550,12 @@ def parse_case(
                 f"of which [initial] and [output] are optional."
             )
     model = _parse_model(data["model"], prefix)
-    table = _Table(data["container"], "[container]", prefix)
+    table = Table(data["container"], "[container]", prefix)
     if isinstance(table.data.get("path"), str):     # the rest is parse_container's
         _path(table, "path", table.data["path"], "the path of a .msh or .geo file")
     container_table = table.data
     container = _delegate(parse_container, container_table, base_dir, prefix=prefix)
-    mesh_table = _Table(data["mesh"], "[mesh]", prefix).data
+    mesh_table = Table(data["mesh"], "[mesh]", prefix).data
     mesh = _delegate(parse_mesh_options, mesh_table, prefix=prefix)
     initial = _parse_initial(data.get("initial", {}), container, prefix, base_dir)
     time = _parse_time(data["time"], prefix)
@@ -812,14 +710,7 @@ _BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
 
 
 def _toml_key(key: str) -> str:
-    return key if _BARE_KEY.fullmatch(key) else _toml_string(key)
-
-
-def _toml_string(text: str) -> str:
-    # TOML basic strings forbid raw control characters and DEL; escape them as \uXXXX.
-    escaped = text.replace("\\", "\\\\").replace('"', '\\"')
-    escaped = re.sub(r"[\x00-\x1f\x7f]", lambda c: f"\\u{ord(c.group()):04x}", escaped)
-    return f'"{escaped}"'
+    return key if _BARE_KEY.fullmatch(key) else toml_string(key)
 
 
 def _toml_value(value: Any, multiline: bool = False) -> str:
@@ -829,7 +720,7 @@ def _toml_value(value: Any, multiline: bool = False) -> str:
     if isinstance(value, int | float):
         return repr(value)  # repr round-trips floats and spells inf/nan the TOML way
     if isinstance(value, str):
-        return _toml_string(value)
+        return toml_string(value)
     if isinstance(value, list | tuple):
         items = [_toml_value(v) for v in value]
         if multiline and any(isinstance(v, dict) for v in value):

@@ -29,7 +29,8 @@ where :math:`U = (u_0, v_0, u_1, v_1, \dots)` interleaves the two real parts nod
 The shift :math:`s` moves :math:`-s\psi` to the implicit side; it changes nothing in the
 exact equations but widens the stable step of the IMEX schemes (``docs/numerics.md``).
 The drive :math:`\gamma\bar\psi` stays implicit: it is linear in :math:`(u, v)`, only not
-complex-linear, which is why the unknowns are real pairs.
+complex-linear, which is why the unknowns are real pairs. The model, its walls and its
+theory: ``docs/model.md``.
 """
 
 from __future__ import annotations

@@ -21,6 +21,8 @@ with eigenvalues :math:`\lambda_\pm(k) = -a \pm \sqrt{\gamma^2 - c^2}` (complex 
 
 The density does not enter the linear problem beyond the constant :math:`\rho_0`: a
 perturbation of :math:`\rho` obeys pure diffusion, decaying at rate :math:`\beta k^2`.
+The derivation, and why :math:`\varepsilon` is the growth rate at :math:`k_c` to first order
+in :math:`\gamma - \gamma_c`: ``docs/model.md``, sections 4-5.
 """
 
 from __future__ import annotations

@@ -371,6 +371,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
     before = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         result = run_study(study, scheduler=args.scheduler, n_workers=args.workers,
+                           memory_limit=args.memory_limit, worker_folder=args.worker_folder,
                            resume=args.resume, progress=not args.quiet,
                            report=not args.no_report)
     except KeyboardInterrupt:
@@ -534,7 +535,12 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("study", help="TOML study file")
     s.add_argument("--scheduler", help="address of a running Dask scheduler, e.g. "
                    "tcp://HOST:8786 (default: a LocalCluster on this machine)")
-    s.add_argument("--workers", type=int, help="LocalCluster workers (default: all cores)")
+    s.add_argument("--workers", type=int, help="LocalCluster workers (default: the cores "
+                   "this process may use)")
+    s.add_argument("--memory-limit", help="memory of each LocalCluster worker, e.g. 4GB "
+                   "(default: the machine's memory shared equally)")
+    s.add_argument("--worker-folder", help="the study folder as the workers see it, if the "
+                   "shared file system is mounted elsewhere there (with --scheduler)")
     s.add_argument("--resume", action="store_true", help="finish an interrupted study: keep "
                    "the completed runs, run the rest")
     s.add_argument("--no-report", action="store_true", help="skip the montages and summary")

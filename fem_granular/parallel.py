@@ -45,7 +45,7 @@ from .checkpoint import list_checkpoints
 from .containers import load_mesh
 from .errors import InputError
 from .extras import needs
-from .runfolder import STUDY_FILES, clear_run_folder, read_status, write_file
+from .runfolder import LOCK, STUDY_FILES, RunLock, clear_run_folder, read_status, write_file
 from .simulation import Run, RunBlewUp, resume, run
 from .stepper import THREADS_ENV
 from .study import PlannedRun, Study, plan
@@ -97,7 +97,7 @@ def _start_or_continue(case_toml: str, run_id: str, folder: Path) -> Run | None:
         if read_status(folder).get("status") == "completed":
             return None                    # finished; only the analysis was missing
         return resume(folder)
-    if folder.exists():
+    if any(p.name != LOCK for p in folder.iterdir()):
         clear_run_folder(folder, STUDY_FILES)   # the study's own unfinished attempt
     case = parse_case(tomllib.loads(case_toml), name=run_id)
     return run(case, folder=folder)
@@ -121,11 +121,28 @@ def run_one(case_toml: str, run_id: str, folder: str | Path) -> dict[str, Any]:
         The :data:`RESULT_COLUMNS` that the run knows (not the study's parameters), also
         written to ``folder/result.json``. Errors do not propagate: they are the row's
         ``status`` (``"failed"``, ``"blew-up"``) and ``error``.
+
+    The task holds the run folder's lock throughout, so that a cancelled task still
+    running on a remote worker and its resubmission never write one folder at once: the
+    second is recorded as failed, naming the holder.
     """
     folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        lock = RunLock(folder)
+    except (OSError, InputError) as err:
+        return {"status": "failed", "error": f"{type(err).__name__}: {err}",
+                "folder": str(folder), "worker": socket.gethostname() + f":{os.getpid()}"}
+    try:
+        return _run_locked(case_toml, run_id, folder)
+    finally:
+        lock.release()
+
+
+def _run_locked(case_toml: str, run_id: str, folder: Path) -> dict[str, Any]:
     existing = folder / RESULT_FILE
     if existing.is_file():
-        row = json.loads(existing.read_text())
+        row = read_result(existing)
         if row.get("status") == "completed":
             return row
         existing.unlink()
@@ -199,8 +216,10 @@ def columns(study: Study) -> list[str]:
 
 
 def _row(planned: PlannedRun, shape: str, result: dict[str, Any]) -> dict[str, Any]:
+    # the folder as the client sees it (a worker may see the shared folder elsewhere)
     return {"run": planned.run_id, "container": planned.container, "shape": shape,
-            "point": planned.point, **planned.params, **result}
+            "point": planned.point, **planned.params, **result,
+            "folder": str(planned.folder)}
 
 
 def _write_csv(study: Study, rows: list[dict[str, Any]]) -> Path:
@@ -241,8 +260,31 @@ def read_results(folder: str | Path) -> list[dict[str, str]]:
     path = Path(folder) / "results.csv"
     if not path.is_file():
         raise StudyError(f"{folder}: no results.csv; not a study folder, or no run finished.")
-    with path.open(newline="") as fh:
-        return list(csv.DictReader(fh))
+    try:
+        with path.open(newline="") as fh:
+            return list(csv.DictReader(fh))
+    except (OSError, UnicodeDecodeError, csv.Error) as err:
+        raise StudyError(f"{path}: unreadable results table ({err}).") from err
+
+
+def _read_json(path: Path, what: str, remedy: str) -> dict[str, Any]:
+    """A JSON object that a study wrote (``what`` says which), or a StudyError naming the
+    file and the ``remedy``: these are written atomically, so a bad one was damaged later."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as err:       # UnicodeDecodeError is a ValueError
+        data, reason = None, f"{type(err).__name__}: {err}"
+    else:
+        reason = f"a JSON {type(data).__name__}, not an object"
+    if not isinstance(data, dict):
+        raise StudyError(f"{path}: not a readable {what} ({reason}); it was damaged after "
+                         f"it was written. Restore it from a copy, or {remedy}.")
+    return data
+
+
+def read_result(path: Path) -> dict[str, Any]:
+    """A run's ``result.json``, checked to be a JSON object (:class:`StudyError` if not)."""
+    return _read_json(path, "study result", "remove it to run that run again")
 
 
 def _prepare(study: Study, runs: list[PlannedRun], resume_study: bool) -> None:
@@ -252,7 +294,7 @@ def _prepare(study: Study, runs: list[PlannedRun], resume_study: bool) -> None:
         if not resume_study:
             raise StudyError(f"{study.folder}: a study was already run here; pass --resume "
                              "(resume=True) to finish it, or set [study] folder to a new path.")
-        before = json.loads(plan_path.read_text())
+        before = _read_json(plan_path, "study plan", "run the study in a new folder")
         changed = sorted(k for k in wanted.keys() | before.keys()
                          if wanted.get(k) != before.get(k))
         if changed:
@@ -273,7 +315,7 @@ def _completed(planned: PlannedRun) -> dict[str, Any] | None:
     path = planned.folder / RESULT_FILE
     if not path.is_file():
         return None
-    row = json.loads(path.read_text())
+    row = read_result(path)
     return row if row.get("status") == "completed" else None
 
 
@@ -281,29 +323,81 @@ def _stderr(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
 
 
-def _connect(scheduler: str | None, n_workers: int | None, log: Callable[[str], None]):
+#: Packages whose versions the workers must share with the client: different ones give
+#: different arithmetic (or fail to unpickle the tasks).
+SAME_VERSIONS = ("fem-granular", "numpy", "scipy", "scikit-fem", "meshio", "gmsh")
+
+
+def package_versions() -> dict[str, str]:
+    """This process's versions of :data:`SAME_VERSIONS` (run on every worker, too)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for name in SAME_VERSIONS:
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = "missing"
+    return out
+
+
+def check_versions(client: Any) -> None:
+    """Refuse a cluster whose workers run other versions than the client.
+
+    Dask's own check (``get_versions(check=True)``: Python, dask, distributed, msgpack,
+    cloudpickle, ...) and the same for :data:`SAME_VERSIONS` on every worker.
+
+    Raises
+    ------
+    StudyError
+        Naming each worker and package that differs.
+    """
+    try:
+        client.get_versions(check=True)
+    except ValueError as err:
+        raise StudyError(f"the Dask workers do not match this client: {err}") from None
+    here = package_versions()
+    differ = [f"{worker}: {name} {v.get(name)} (here {here[name]})"
+              for worker, v in client.run(package_versions).items()
+              for name in SAME_VERSIONS if v.get(name) != here[name]]
+    if differ:
+        raise StudyError("the Dask workers run other versions than this client, so their "
+                         "runs would not repeat here: " + "; ".join(differ[:6]) +
+                         ". Install the same versions on the workers.")
+
+
+def _connect(scheduler: str | None, n_workers: int | None, memory_limit: str | None,
+             log: Callable[[str], None]):
     """A Dask client: on ``scheduler``'s cluster, or on a new LocalCluster."""
     with needs("study", _DASK_USER):
+        from dask.system import CPU_COUNT
         from distributed import Client, LocalCluster
 
     if scheduler is not None:
         try:
-            return Client(scheduler, timeout="10s"), None
+            client = Client(scheduler, timeout="10s")
         except (OSError, TimeoutError) as err:
             raise StudyError(f"cannot reach the Dask scheduler at {scheduler} ({err}); start "
                              "it with `dask scheduler` and its workers with `dask worker "
                              f"{scheduler}`.") from None
-    n = n_workers if n_workers is not None else os.cpu_count() or 1
-    log(f"starting a LocalCluster with {n} single-threaded workers")
+        check_versions(client)
+        return client, None
+    # dask's count respects cgroup limits and CPU affinity, unlike os.cpu_count()
+    n = n_workers if n_workers is not None else CPU_COUNT
+    log(f"starting a LocalCluster with {n} single-threaded workers"
+        + (f" of {memory_limit} each" if memory_limit else ""))
     # one solver thread per run: the workers already fill the cores
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=":0", env={THREADS_ENV: "1"})
+                           dashboard_address=":0", env={THREADS_ENV: "1"},
+                           memory_limit=memory_limit or "auto")
     return Client(cluster), cluster
 
 
 def run_study(study: Study, *, scheduler: str | None = None, client: Any = None,
-              n_workers: int | None = None, resume: bool = False, progress: bool = False,
-              report: bool = True, log: Callable[[str], None] = _stderr) -> StudyResult:
+              n_workers: int | None = None, memory_limit: str | None = None,
+              worker_folder: str | Path | None = None, resume: bool = False,
+              progress: bool = False, report: bool = True,
+              log: Callable[[str], None] = _stderr) -> StudyResult:
     """Run every run of a study on Dask, one task per run, and tabulate the results.
 
     Parameters
@@ -317,7 +411,16 @@ def run_study(study: Study, *, scheduler: str | None = None, client: Any = None,
     client
         An existing ``distributed.Client`` to use instead (a notebook's).
     n_workers
-        Workers of the LocalCluster; default the machine's cores.
+        Workers of the LocalCluster; default the cores this process may use
+        (``dask.system.CPU_COUNT``, which respects cgroups and CPU affinity).
+    memory_limit
+        Memory of each LocalCluster worker, e.g. ``"4GB"`` (default: Dask's ``"auto"``,
+        the machine's memory shared equally); a worker past it is restarted and its run
+        recorded as failed.
+    worker_folder
+        The study folder as the workers see it, when the shared file system is mounted
+        at another path there than on the client (a cluster): each run's folder is passed
+        to its task below this path instead of ``study.folder``.
     resume
         Continue the study in ``study.folder``: completed runs are kept, the others run.
         Without it an existing study folder is an error.
@@ -362,7 +465,7 @@ def run_study(study: Study, *, scheduler: str | None = None, client: Any = None,
     dashboard = None
     if todo:
         dashboard = _run_tasks(study, todo, shapes, results, ordered, scheduler, client,
-                               n_workers, progress, log)
+                               n_workers, memory_limit, worker_folder, progress, log)
     rows = ordered()
     out = StudyResult(study, rows, skipped, _write_csv(study, rows), _write_parquet(study, rows),
                       dashboard=dashboard)
@@ -375,14 +478,21 @@ def run_study(study: Study, *, scheduler: str | None = None, client: Any = None,
 
 def _run_tasks(study: Study, todo: list[PlannedRun], shapes: dict[str, str],
                results: dict[str, dict[str, Any]], ordered: Callable[[], list[dict]],
-               scheduler: str | None, client: Any, n_workers: int | None, progress: bool,
+               scheduler: str | None, client: Any, n_workers: int | None,
+               memory_limit: str | None, worker_folder: str | Path | None, progress: bool,
                log: Callable[[str], None]) -> str | None:
     with needs("study", _DASK_USER):
         from distributed import as_completed
     from tqdm import tqdm
 
     own_client, cluster = (client, None) if client is not None else \
-        _connect(scheduler, n_workers, log)
+        _connect(scheduler, n_workers, memory_limit, log)
+
+    def on_worker(folder: Path) -> str:
+        if worker_folder is None:
+            return str(folder)
+        return str(Path(worker_folder) / folder.relative_to(study.folder))
+
     dashboard = getattr(own_client, "dashboard_link", None)
     if dashboard:
         log(f"Dask dashboard: {dashboard}")
@@ -390,7 +500,7 @@ def _run_tasks(study: Study, todo: list[PlannedRun], shapes: dict[str, str],
     futures = []
     for planned in todo:
         fut = own_client.submit(run_one, planned.case_toml, planned.run_id,
-                                str(planned.folder), key=f"fem-granular-{planned.run_id}-"
+                                on_worker(planned.folder), key=f"fem-granular-{planned.run_id}-"
                                 f"{planned.fingerprint[:12]}-{time.time_ns()}", pure=False)
         by_key[fut.key] = planned
         futures.append(fut)

@@ -39,6 +39,7 @@ import shutil
 import socket
 import stat
 import tempfile
+import threading
 import time
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Iterator, Sequence
@@ -253,12 +254,24 @@ class RunLock:
 
     The lock file records the holder's pid, host and start time, so that a second writer
     is refused with a message naming them. The kernel releases the lock when the process
-    ends, however it ends, so a killed run leaves no stale lock.
+    ends, however it ends, so a killed run leaves no stale lock. Like an ``RLock`` it may
+    be taken again by the thread that holds it (a study's task holds its run folder while
+    the run inside it takes the lock too); any other thread or process is refused.
     """
+
+    #: (thread, device, inode) of each folder this process holds -> [descriptor, depth]
+    _held: dict[tuple[int, int, int], list[int]] = {}
 
     def __init__(self, folder: Path) -> None:
         self.folder = Path(folder)
         fd = _open_dir(self.folder, (), create=False)
+        info = os.fstat(fd)
+        self._key = (threading.get_ident(), info.st_dev, info.st_ino)
+        if self._key in RunLock._held:
+            os.close(fd)
+            RunLock._held[self._key][1] += 1
+            self._fd = RunLock._held[self._key][0]
+            return
         try:
             self._fd = os.open(LOCK, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644, dir_fd=fd)
         except OSError as err:
@@ -281,12 +294,19 @@ class RunLock:
         os.pwrite(self._fd, (f"pid {os.getpid()} on host {socket.gethostname()} since "
                              f"{time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())}\n").encode(),
                   0)
+        RunLock._held[self._key] = [self._fd, 1]
 
     def release(self) -> None:
-        """Give the lock up (also done when the process ends)."""
-        if self._fd >= 0:
-            os.close(self._fd)
-            self._fd = -1
+        """Give the lock up (also done when the process ends); a lock taken again by its
+        thread is given up when the outermost holder releases it."""
+        held = RunLock._held.get(self._key)
+        if self._fd < 0 or held is None:
+            return
+        self._fd = -1
+        held[1] -= 1
+        if held[1] == 0:
+            del RunLock._held[self._key]
+            os.close(held[0])
 
 
 # ------------------------------------------------------------------------ making a folder
@@ -309,6 +329,8 @@ def _removable(folder: Path, extra: tuple[str, ...]) -> list[Path]:
     for entry in sorted(folder.iterdir()):
         name = entry.name
         is_dir = entry.is_dir() and not entry.is_symlink()
+        if name == LOCK and not is_dir:
+            continue                # held by whoever clears: removing it would free it
         if name in allowed and not is_dir:
             found.append(entry)
         elif name in (FRAMES, CHECKPOINTS) and is_dir:

@@ -348,37 +348,58 @@ def test_write_file_refuses_paths_out_of_the_folder(tmp_path):
             rf.write_file(tmp_path, rel, "x")
 
 
+def hold_lock(folder: Path) -> subprocess.Popen:
+    """Another process that takes the folder's lock and keeps it until killed."""
+    p = subprocess.Popen([sys.executable, "-c", (
+        "import sys, time; from fem_granular.runfolder import RunLock; "
+        f"RunLock({str(folder)!r}); print('locked', flush=True); time.sleep(120)")],
+        stdout=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "locked"
+    return p
+
+
 def test_second_writer_is_refused_naming_the_holder(tmp_path, capsys):
     folder = tmp_path / "run"
     (tmp_path / "case.toml").write_text(CASE)
     stopped_run(tmp_path / "case.toml", folder, 20.0)
-    lock = rf.RunLock(folder)
+    holder = hold_lock(folder)
     try:
         before = tree(folder)
         assert main(["resume", str(folder), "-q"]) == 2
         err = capsys.readouterr().err
-        assert f"pid {os.getpid()}" in err and os.uname().nodename in err
+        assert f"pid {holder.pid}" in err and os.uname().nodename in err
         assert main(["run", str(tmp_path / "case.toml"), "-o", str(folder), "--overwrite",
                      "-q"]) == 2
         assert tree(folder) == before
     finally:
-        lock.release()
+        holder.kill()
+        holder.wait()
     assert main(["resume", str(folder), "-q"]) == 0
 
 
+def test_lock_is_reentrant_in_its_thread_only(tmp_path):
+    import threading
+
+    outer = rf.RunLock(tmp_path)
+    inner = rf.RunLock(tmp_path)          # the same thread: a study task and its run
+    inner.release()
+    errors = []
+    worker = threading.Thread(target=lambda: errors.append(
+        pytest.raises(rf.RunFolderError, rf.RunLock, tmp_path)))
+    worker.start()
+    worker.join()
+    assert errors and "another fem-granular process" in str(errors[0].value)
+    outer.release()
+    rf.RunLock(tmp_path).release()        # free again
+
+
 def test_lock_is_released_by_a_killed_process(tmp_path):
-    folder = tmp_path / "run"
-    folder.mkdir()
-    p = subprocess.Popen([sys.executable, "-c", (
-        "import sys, time; from fem_granular.runfolder import RunLock; "
-        f"RunLock({str(folder)!r}); print('locked', flush=True); time.sleep(60)")],
-        stdout=subprocess.PIPE, text=True)
-    assert p.stdout.readline().strip() == "locked"
+    p = hold_lock(tmp_path)
     with pytest.raises(rf.RunFolderError, match=f"pid {p.pid}"):
-        rf.RunLock(folder)
+        rf.RunLock(tmp_path)
     p.send_signal(signal.SIGKILL)
     p.wait()
-    rf.RunLock(folder).release()          # the kernel dropped the dead holder's lock
+    rf.RunLock(tmp_path).release()          # the kernel dropped the dead holder's lock
 
 
 # ------------------------------------------------------------- 8: the initial state

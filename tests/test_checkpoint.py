@@ -201,3 +201,19 @@ def test_history_levels_round_trip_bit_identically(tmp_path, scheme, at):
         a, b = sim.stepper.step(a), sim.stepper.step(b)
     np.testing.assert_array_equal(a.U, b.U)
     np.testing.assert_array_equal(a.rho, b.rho)
+
+
+def test_sbdf4_run_resumed_from_an_older_checkpoint_is_bit_identical(tmp_path, caplog):
+    """SBDF4 keeps three history levels; a run whose newest checkpoint is corrupt resumes
+    from the older one (t = 8) and ends on the uninterrupted run's bits."""
+    case = copy.deepcopy(CASE)
+    case["time"]["scheme"] = "sbdf4"
+    r = fg.run(case, folder=tmp_path / "run")
+    older, newest = sorted((tmp_path / "run" / "checkpoints").glob("ckpt_*.npz"))
+    _flip_a_bit(newest)
+    with caplog.at_level(logging.WARNING, logger="fem_granular"):
+        again = resume(tmp_path / "run")
+    assert again.status == "completed" and newest.name in caplog.text
+    np.testing.assert_array_equal(again.state.U, r.state.U)
+    np.testing.assert_array_equal(again.state.rho, r.state.rho)
+    assert [len(lv.U) for lv in again.state.history] == [len(r.state.U)] * 3

@@ -73,3 +73,29 @@ def test_ladder_respects_the_implicit_growth_bound():
     lad = ladder(case)
     rate = max_growth_rate(case.model, rho0=0.0) - case.time.shift
     assert lad.dt(lad.k_max) * rate <= MAX_IMPLICIT_GROWTH < lad.dt(lad.k_max + 1) * rate
+
+
+def test_sbdf1_adapts_to_its_tolerance():
+    """SBDF1 has an error estimate of its own (the explicit Euler predictor, O(dt^2) like
+    its local error): a ten times smaller tol takes more steps and gives a smaller error
+    (measured 55 and 145 steps, errors 9.0e-3 and 2.6e-3 against SBDF2 at dt = 1/64).
+    Before the scheme interface an adaptive SBDF1 run had no estimate, accepted every step
+    and doubled to dt_max whatever tol was (42 steps and error 2.1e-2 for both: this test
+    failed)."""
+    def run(tol, scheme="sbdf1", dt=0.25):
+        case = make_case({"shape": "disk", "radius": 10.0}, 1.0, dt=dt, t_end=20.0,
+                         initial=SEED, scheme=scheme)
+        if tol is not None:
+            case["time"].update(tol=tol, dt_min=0.25 / 64, dt_max=4.0)
+        sim = build(case)
+        if tol is None:
+            return integrate(sim.stepper, sim.state, sim.n_steps, mu=0.527)[0], sim.n_steps
+        state, _ = integrate_adaptive(sim.stepper, sim.state, 20.0, sim.ladder, tol, mu=0.527)
+        return state, state.control.accepted + state.control.rejected
+
+    ref = run(None, "sbdf2", 1 / 64)[0]
+    results = [run(tol) for tol in (1e-2, 1e-3)]
+    errors = [np.abs(s.U - ref.U).max() for s, _ in results]
+    steps = [n for _, n in results]
+    assert steps[1] > steps[0], steps
+    assert errors[1] < errors[0], errors

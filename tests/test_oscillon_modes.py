@@ -199,25 +199,33 @@ def test_cli_modes_rejects_bad_values_before_computing(capsys):
     assert main(["oscillon-branch", "--modes", "2", "--convergence"]) == 2
 
 
-def _modal_decay_in_2d(m, t_end, R=40.0, h=0.5, eps=0.004):
-    """Seed a 2D disk (P1, h, dt = 0.5) with the fixed-mass radial oscillon of radius R plus
-    eps times the leading cos(m theta) eigenvector, run to t_end, and return (the
-    eigenvalue, the rate fitted to the modal amplitude over t >= 50, the largest sin(m theta)
-    amplitude relative to the initial one). The amplitude is the projection on the left
-    eigenvector (mode_profile(adjoint=True)), which is blind to every other mode, so the
-    fitted rate is the mode's own even where its neighbours in the spectrum are close."""
+def _fixed_mass(params, R, guess):
+    """The radial oscillon of a closed disk of radius R (mean density mu, as in a 2D run) at
+    ``params``, by Newton from ``guess`` (a solution at nearby parameters), h = 0.1."""
+    profile = osc.profile_function(guess)
+    return osc.solve(params, R=R, h=0.1, mode=osc.FIXED_MASS, guess=lambda r: profile(r)[0],
+                     tau0=None)
+
+
+def _modal_rate_in_2d(base, m, t_end, h=0.5, eps=0.004):
+    """Seed a 2D disk of the base's radius (P1, h, dt = 0.5) with the radial steady state
+    ``base`` plus eps times its leading cos(m theta) eigenvector, run to t_end, and return
+    (the eigenvalue, the rate fitted to the modal amplitude over t >= 50, the largest
+    sin(m theta) amplitude relative to the initial cos one). The amplitude is the
+    projection on the left eigenvector (mode_profile(adjoint=True)), which is blind to
+    every other mode, so the fitted rate is the mode's own even where its neighbours in the
+    spectrum are close."""
     import fem_granular as fg
     from fem_granular.controller import integrate
     from fem_granular.state import State
 
-    far = osc.solve(FIG2, R=R, h=0.1)
-    base = osc.solve(FIG2, space=far.space, mode=osc.FIXED_MASS, guess=far.X, tau0=None)
+    p = base.params
     lam = om.mode_spectrum(base, m).largest.real
     _, right = om.mode_profile(base, m, lam)
     _, left = om.mode_profile(base, m, lam, adjoint=True)
-    case = {"model": {"gamma": FIG2.gamma, "omega": 1.0, "b": 2.0, "alpha": 1.0,
-                      "eta": FIG2.eta, "mu": FIG2.mu},
-            "container": {"shape": "disk", "radius": R}, "mesh": {"h": h},
+    case = {"model": {"gamma": p.gamma, "omega": p.omega, "b": p.b, "alpha": p.alpha,
+                      "eta": p.eta, "mu": p.mu},
+            "container": {"shape": "disk", "radius": base.R}, "mesh": {"h": h},
             "initial": {"psi": "flat"}, "time": {"dt": 0.5, "t_end": t_end},
             "output": {"folder": "unused", "save_every": t_end}}
     sim = fg.build(case)
@@ -239,7 +247,7 @@ def _modal_decay_in_2d(m, t_end, R=40.0, h=0.5, eps=0.004):
         if st.step % 20 == 0:
             rows.append((st.t, amplitude(st, cos) - base_amp, amplitude(st, sin)))
 
-    integrate(sim.stepper, state, sim.n_steps, trackers=[track], mu=FIG2.mu)
+    integrate(sim.stepper, state, sim.n_steps, trackers=[track], mu=p.mu)
     t, a, s = np.array(rows).T
     late = t >= 50
     rate = np.polyfit(t[late], np.log(np.abs(a[late])), 1)[0]
@@ -256,13 +264,35 @@ def test_2d_run_decays_at_the_eigenvalue(m):
     (2e-4). Asserted within 1%. The amplitude must be small: at eps = 0.02 the rates came
     out 1.7% (m = 2) and 9% (m = 3) off, for m = 3 the same with dt = 0.25 or h = 0.35:
     with rates of a few 1e-3 the cubic terms, O(eps^2), are not negligible against lambda.
-    The
-    sin(m theta) amplitude stays below 1e-3 of the seeded cos part (measured 2e-4: the
+    The sin(m theta) amplitude stays below 1e-3 of the seeded cos part (measured 2e-4: the
     unstructured mesh is isotropic only on average). 40-80 s each on the loaded machine
     (400 steps of a 23 573-node disk)."""
-    lam, rate, leak = _modal_decay_in_2d(m, 200.0)
+    base = _fixed_mass(FIG2, 40.0, osc.solve(FIG2, R=40.0, h=0.1))
+    lam, rate, leak = _modal_rate_in_2d(base, m, 200.0)
     assert lam < 0
     assert rate == pytest.approx(lam, rel=0.01)
+    assert leak < 1e-3
+
+
+@pytest.mark.slow
+def test_2d_run_grows_at_the_unstable_m2_eigenvalue():
+    """An axisymmetrically stable oscillon that m = 2 destabilises, followed in 2D: the
+    fixed-mass oscillon of a disk of radius 40 on the Fig. 3 family at gamma = 1.812
+    (|psi(0)| = 0.532, mass deficit -58, largest m = 0 eigenvalue -5.3e-4; with fixed mass
+    the branch is shifted to larger gamma, section 3), whose m = 2 eigenvalue is +6.27e-4.
+    Measured over t = 400: +6.22e-4 (0.7% below; the local rate falls slightly as the
+    amplitude grows), sin(2 theta) leak 1e-6; asserted within 2% and 1e-3. 85 s on the
+    loaded machine (a short continuation to reach gamma = 1.812, and 800 steps)."""
+    gamma = 1.812
+    start = osc.solve(osc.fig3_params(1.8), R=40.0, h=0.2, mode=osc.FIXED_MASS)
+    branch = osc.continue_branch(start, ds_max=0.1, max_folds=0, gamma_range=(1.79, 1.8125),
+                                 eigen=False, max_steps=80)
+    near = min(branch.points, key=lambda q: abs(q.gamma - gamma)).solution
+    base = _fixed_mass(osc.fig3_params(gamma), 40.0, near)
+    assert osc.stability(base).largest.real < 0
+    lam, rate, leak = _modal_rate_in_2d(base, 2, 400.0)
+    assert lam > 0
+    assert rate == pytest.approx(lam, rel=0.02)
     assert leak < 1e-3
 
 

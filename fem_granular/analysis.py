@@ -98,8 +98,8 @@ TAPER = 0.25
 #: mean of ideal hexagons above half its maximum (its minimum is 0.57 of it; 0.40 at 1/4).
 ENVELOPE_WIDTH = 1.0 / 3.0
 #: A state fills the container when its active or patterned fraction reaches this: filled
-#: boxes measure 0.99-1.00 (active), oscillons on flat in boxes two or more wavelengths
-#: across at most 0.63 (the 1 + 4 state on a 60 x 60 square; docs/analysis.md).
+#: boxes measure 0.99-1.00 (active), oscillons on flat at most 0.78 (a pair in the paper's
+#: 40 x 40 square; the 1 + 4 state 0.63 on a 60 x 60 one; docs/analysis.md).
 FILLED = 0.9
 #: A chain: at least this many oscillons, and at least CHAIN_SHARE of them with exactly two
 #: neighbours ((n - 2)/n for a chain of n; 0 for the 1 + 3 and 1 + 4 stars).
@@ -709,12 +709,12 @@ def classify(frame: dict) -> str:
     2. ``uniform``: :math:`\max_i|\psi_i - \langle\psi\rangle| < 0.1`, a homogeneous
        oscillation (the :math:`k_c = 0` branch).
     3. ``chain`` or ``localized`` (oscillons on flat) when the state does not fill the
-       container, :math:`\max(A, P) < 0.9` (:data:`FILLED`), or when it has oscillons in a
-       container too small to show a cellular pattern, :math:`w < 2`. ``chain`` when at
-       least 5 oscillons (:data:`CHAIN_MIN`) and at least half of them
-       (:data:`CHAIN_SHARE`) have exactly two neighbours.
+       container, :math:`\max(A, P) < 0.9` (:data:`FILLED`); ``chain`` when at least 5
+       oscillons (:data:`CHAIN_MIN`) and at least half of them (:data:`CHAIN_SHARE`) have
+       exactly two neighbours.
     4. ``disordered`` when the spectrum cannot show a cellular pattern: the ring holds less
-       than 25 % of all spectral power (broad band) or :math:`w < 2`.
+       than 25 % of all spectral power (broad band) or :math:`w < 2`
+       (:data:`MIN_WAVELENGTHS`).
     5. ``rolls``: :math:`C \ge 0.4` and :math:`p \ge 0.3` (:data:`ROLL_COHERENCE`,
        :data:`ROLL_PEAK`): stripes, straight or curved (a labyrinth), whatever their
        orientations.
@@ -739,12 +739,10 @@ def classify(frame: dict) -> str:
         return "flat"
     if frame["psi_variation"] < FLAT_MAX:
         return "uniform"
-    osc, dirs = frame["oscillons"], frame["directions"]
-    small = dirs["wavelengths"] < MIN_WAVELENGTHS
-    filled = max(frame["active_fraction"], frame["patterned_fraction"]) >= FILLED
-    if not filled or (small and osc["count"]):
-        return "chain" if _is_chain(osc["items"]) else "localized"
-    if dirs["ring_share"] < RING_SHARE or small:
+    dirs = frame["directions"]
+    if max(frame["active_fraction"], frame["patterned_fraction"]) < FILLED:
+        return "chain" if _is_chain(frame["oscillons"]["items"]) else "localized"
+    if dirs["ring_share"] < RING_SHARE or dirs["wavelengths"] < MIN_WAVELENGTHS:
         return "disordered"
     if frame["stripe_coherence"] >= ROLL_COHERENCE and frame["peak_fraction"] >= ROLL_PEAK:
         return "rolls"

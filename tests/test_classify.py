@@ -145,16 +145,22 @@ def test_stars_of_real_oscillons_are_localized_not_chains(square, oscillon_profi
     assert r["classification"] == "localized" and r["oscillons"]["count"] == arms + 1
 
 
-def test_small_box_clusters_stay_localized(oscillon_profile):
-    """The paper's L = 40 box is under two wavelengths across (w = 1.8): the 1 + 3 state's
-    tails fill it (active fraction 0.99), but no cellular pattern fits, so its oscillons
-    describe it: localized, 4."""
+def test_clusters_that_fill_the_papers_box_are_not_localized(oscillon_profile):
+    """The paper's L = 40 box is under two wavelengths across (w = 1.8). The tails of the
+    1 + 3 state fill it (active fraction 0.99 >= 0.9), so it is not oscillons on flat, and
+    no order can show in it: disordered, with its four oscillons still counted. The +-
+    pair leaves a quarter of the box flat (0.78): localized."""
     frame = Frame(ContainerSpec("rectangle", lx=40.0, ly=40.0), 0.5)
-    psi = sum(s * oscillon_profile(np.hypot(frame.x - x0, frame.y - y0))
-              for x0, y0, s in _star(3, 90.0))
-    r = frame.analyze(psi, FIG2)
+
+    def state(centres):
+        return sum(s * oscillon_profile(np.hypot(frame.x - x0, frame.y - y0))
+                   for x0, y0, s in centres)
+
+    r = frame.analyze(state(_star(3, 90.0)), FIG2)
     assert r["active_fraction"] >= A.FILLED and r["directions"]["wavelengths"] < 2
-    assert r["classification"] == "localized" and r["oscillons"]["count"] == 4
+    assert r["classification"] == "disordered" and r["oscillons"]["count"] == 4
+    r = frame.analyze(state(_line(2, BOND, 0.0)), FIG2)
+    assert r["classification"] == "localized" and r["oscillons"]["count"] == 2
 
 
 # ----------------------------------------------------------------------------- chains

@@ -193,7 +193,7 @@ def measure_one(target: float, steps: int, warmup: int, startup_max: float,
     from fem_granular.operators import assemble
     from fem_granular.pde import TsimringAranson
     from fem_granular.state import Level, State
-    from fem_granular.stepper import IMEXStepper, coefficients
+    from fem_granular.stepper import IMEXStepper
 
     h = h_for_nodes(target)
     record["h"] = h
@@ -224,9 +224,10 @@ def measure_one(target: float, steps: int, warmup: int, startup_max: float,
     pde, stepper = timed(record, "linear", "linear ops", linear)
     record["stage"] = "factorization"
     timed(record, "factorization", "factorization (prepare)", stepper.prepare)
-    c0, a0, a1, b0, b1 = coefficients(stepper.order)
+    co = stepper.scheme.fixed                 # SBDF2 at a fixed step: 3/2; 2, -1/2; 2, -1
+    (a0, a1), (b0, b1) = co.a, co.b
     # no public accessor: after prepare() this returns the cached SBDF2 factors
-    lu_psi, lu_rho = stepper._factors(c0, stepper.dt)
+    lu_psi, lu_rho = stepper._factors(co.c0, stepper.dt)
     record["lu_nnz_psi"], record["lu_nnz_rho"] = int(lu_psi.nnz), int(lu_rho.nnz)
     record["matrix_nnz_psi"] = int(stepper._L_psi.nnz)
     record["stage"] = "initial"
@@ -237,7 +238,7 @@ def measure_one(target: float, steps: int, warmup: int, startup_max: float,
     state0 = State.initial(psi, rho)
     F_psi, F_rho = pde.explicit(state0.U, state0.rho)
     state = State(0.0, 0, state0.U, state0.rho,
-                  Level(state0.U, state0.rho, F_psi, F_rho, case.time.dt))
+                  (Level(state0.U, state0.rho, F_psi, F_rho, case.time.dt),))
 
     record["stage"] = "steps"
     log(f"    {warmup} warm-up + {steps} timed steps ...")
@@ -254,7 +255,7 @@ def measure_one(target: float, steps: int, warmup: int, startup_max: float,
         start = time.perf_counter()
         F_psi, F_rho = pde.explicit(state.U, state.rho)
         pieces["explicit"].append(time.perf_counter() - start)
-        p = state.prev
+        p = state.history[0]
         rhs_psi = pde.m2 * (a0 * state.U + a1 * p.U) + dt * (b0 * F_psi + b1 * p.F_psi)
         rhs_rho = ops.m * (a0 * state.rho + a1 * p.rho) + dt * (b0 * F_rho + b1 * p.F_rho)
         start = time.perf_counter()

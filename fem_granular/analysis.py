@@ -47,9 +47,9 @@ from scipy import fft, ndimage
 from scipy.interpolate import RegularGridInterpolator
 from scipy.spatial import cKDTree
 
-from .case import ModelParams
 from .containers import ContainerSpec
 from .errors import InputError
+from .model import ModelParams
 from .runfolder import RunFolder, RunFolderError, open_run, select_frames, write_file
 from .theory import supercriticality, threshold, unstable_phase
 

@@ -99,9 +99,15 @@ from skfem import (
     asm,
 )
 
-from .case import ModelParams
 from .errors import InputError
-from .theory import threshold, unstable_phase
+from .model import (
+    ModelParams,
+    boltzmann_density,
+    psi_linear_blocks,
+    supercriticality,
+    threshold,
+)
+from .theory import unstable_phase
 
 __all__ = [
     "FAR_FIELD",
@@ -271,10 +277,11 @@ def radial_space(R: float, h: float, order: int = 2) -> RadialSpace:
 
 
 def _linear_blocks(space: RadialSpace, p: ModelParams) -> sp.csr_matrix:
-    """The constant linear part of the (u, v) residual, a 2x2 block operator."""
+    """The constant linear part of the (u, v) residual, a 2x2 block operator: the model's
+    blocks (:func:`fem_granular.model.psi_linear_blocks`) on the r-weighted M and K."""
+    B0, B2 = psi_linear_blocks(p)
     M, K = space.M, space.K
-    return sp.bmat([[(p.gamma - 1) * M - K, -p.omega * M + p.b * K],
-                    [p.omega * M - p.b * K, -(p.gamma + 1) * M - K]]).tocsr()
+    return sp.bmat([[B0[i, j] * M + B2[i, j] * K for j in range(2)] for i in range(2)]).tocsr()
 
 
 def _fields(space: RadialSpace, U: np.ndarray) -> tuple[object, object]:
@@ -293,7 +300,7 @@ def _residual_and_jacobian(space: RadialSpace, p: ModelParams, X: np.ndarray, mo
     fu, fv = _fields(space, X)
     u, v = np.asarray(fu), np.asarray(fv)
     rho0 = X[2 * n] if mode == FIXED_MASS else p.mu
-    g = np.exp(-eta * (u**2 + v**2))
+    g = boltzmann_density(u**2 + v**2, eta)
     rho = rho0 * g
     c = u**2 + v**2 + rho
     L = _linear_blocks(space, p)
@@ -376,7 +383,7 @@ class OscillonSolution:
     @property
     def rho(self) -> np.ndarray:
         """:math:`\\rho = \\rho_0 e^{-\\eta|\\psi|^2}` at :attr:`r`."""
-        return self.rho0 * np.exp(-self.params.eta * np.abs(self.psi) ** 2)
+        return boltzmann_density(np.abs(self.psi) ** 2, self.params.eta, self.rho0)
 
     @property
     def psi0(self) -> float:
@@ -387,7 +394,7 @@ class OscillonSolution:
     def mass_deficit(self) -> float:
         r""":math:`m = 2\pi\rho_0\int_0^R r(e^{-\eta|\psi|^2} - 1)\,dr` (negative: a deficit)."""
         fu, fv = _fields(self.space, self.X)
-        g = np.exp(-self.params.eta * (np.asarray(fu) ** 2 + np.asarray(fv) ** 2))
+        g = boltzmann_density(np.asarray(fu) ** 2 + np.asarray(fv) ** 2, self.params.eta)
         return 2 * np.pi * self.rho0 * self.space.integrate(g - 1)
 
     @property
@@ -526,7 +533,7 @@ def profile_function(sol: OscillonSolution) -> Callable[[np.ndarray], tuple[np.n
             P = space.basis.probes(flat[inside][None, :])
             psi[inside] = P @ u_dofs + 1j * (P @ v_dofs)
         psi = psi.reshape(r.shape)
-        return psi, rho0 * np.exp(-eta * np.abs(psi) ** 2)
+        return psi, boltzmann_density(np.abs(psi) ** 2, eta, rho0)
 
     return f
 
@@ -637,7 +644,7 @@ def linearisation(sol: OscillonSolution) -> tuple[sp.csr_matrix, sp.csr_matrix]:
     fu, fv = _fields(space, sol.X)
     u, v, du, dv = np.asarray(fu), np.asarray(fv), fu.grad[0], fv.grad[0]
     q = u**2 + v**2
-    rho = sol.rho0 * np.exp(-p.eta * q)
+    rho = boltzmann_density(q, p.eta, sol.rho0)
     W = space.weighted_mass
     b = space.basis
     Wpsi = sp.bmat([[W(q + rho + 2 * u**2), W(2 * u * v)], [W(2 * u * v), W(q + rho + 2 * v**2)]])
@@ -1101,10 +1108,8 @@ def stable_points(R: float = 60.0, h: float = 0.1, n: int = 8) -> list[dict[str,
     The Fig. 2 oscillon and ``n`` points spread over the Fig. 3 branch between its folds
     (found by a continuation without spectra), each kept only if :func:`stability` finds
     every eigenvalue in the left half-plane. :math:`\varepsilon` is
-    :func:`fem_granular.theory.supercriticality` at :math:`\rho_0 = \mu`.
+    :func:`fem_granular.model.supercriticality` at :math:`\rho_0 = \mu`.
     """
-    from .theory import supercriticality
-
     space = radial_space(R, h)
     fig2 = solve(FIG2, space=space)
     candidates = [("Fig. 2", fig2)]

@@ -54,6 +54,7 @@ from skfem import BilinearForm, asm
 
 from . import oscillon as osc
 from .errors import InputError
+from .model import boltzmann_density
 
 __all__ = [
     "ModeBranch",
@@ -102,7 +103,7 @@ def mode_linearisation(sol: osc.OscillonSolution, m: int
     if m:
         space, p, n = sol.space, sol.params, sol.space.n
         u0, v0 = (np.asarray(space.at(sol.X[i * n:(i + 1) * n])) for i in (0, 1))
-        rho = sol.rho0 * np.exp(-p.eta * (u0**2 + v0**2))
+        rho = boltzmann_density(u0**2 + v0**2, p.eta, sol.rho0)
 
         def N(c: np.ndarray | float) -> sp.csr_matrix:
             return asm(_centrifugal, space.basis, c=c * np.ones_like(u0)).tocsr()
@@ -171,8 +172,8 @@ def translation_mode(sol: osc.OscillonSolution) -> np.ndarray:
     space, n, eta = sol.space, sol.space.n, sol.params.eta
     fu, fv = (space.at(sol.X[i * n:(i + 1) * n]) for i in (0, 1))
     u0, v0 = np.asarray(fu), np.asarray(fv)
-    drho = -2 * eta * sol.rho0 * np.exp(-eta * (u0**2 + v0**2)) * (u0 * fu.grad[0]
-                                                                   + v0 * fv.grad[0])
+    drho = -2 * eta * sol.rho0 * boltzmann_density(u0**2 + v0**2, eta) * (u0 * fu.grad[0]
+                                                                          + v0 * fv.grad[0])
     M = space.M.tocsc()
     x = np.concatenate([spla.spsolve(M, space.load(g)) for g in (fu.grad[0], fv.grad[0], drho)])
     return x[_regular_dofs(space, 1)]

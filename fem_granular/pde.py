@@ -35,15 +35,11 @@ theory: ``docs/model.md``.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 import scipy.sparse as sp
 
+from .model import ModelParams, psi_linear_blocks
 from .operators import Operators
-
-if TYPE_CHECKING:
-    from .case import ModelParams
 
 
 class TsimringAranson:
@@ -70,11 +66,11 @@ class TsimringAranson:
         return self.ops.n_nodes
 
     def linear_psi(self) -> sp.csr_matrix:
-        r"""The constant linear operator :math:`L_\psi` (2N x 2N, interleaved)."""
-        p, s = self.params, self.shift
-        B0 = np.array([[p.gamma - 1.0 - s, -p.omega], [p.omega, -p.gamma - 1.0 - s]])
-        B1 = np.array([[-1.0, p.b], [-p.b, -1.0]])
-        return (sp.kron(sp.diags(self.ops.m), B0) + sp.kron(self.ops.K, B1)).tocsr()
+        r"""The constant linear operator :math:`L_\psi` (2N x 2N, interleaved): the model's
+        blocks (:func:`fem_granular.model.psi_linear_blocks`, the shift as the loss) on the
+        lumped mass and the stiffness."""
+        B0, B2 = psi_linear_blocks(self.params, loss=self.shift)
+        return (sp.kron(sp.diags(self.ops.m), B0) + sp.kron(self.ops.K, B2)).tocsr()
 
     def linear_rho(self) -> sp.csr_matrix:
         r"""The constant linear operator :math:`-\beta K` of the density."""

@@ -10,7 +10,8 @@ Tsimring-Aranson equations reduce to the 2x2 system
     \begin{pmatrix}u\\ v\end{pmatrix},
     \qquad a = 1 + \rho_0 + k^2,\quad c = \omega - b k^2,
 
-with eigenvalues :math:`\lambda_\pm(k) = -a \pm \sqrt{\gamma^2 - c^2}` (complex when
+the symbol :func:`fem_granular.model.psi_symbol` with the loss :math:`\rho_0`, with
+eigenvalues :math:`\lambda_\pm(k) = -a \pm \sqrt{\gamma^2 - c^2}` (complex when
 :math:`\gamma^2 < c^2`). The flat state first loses stability where
 :math:`\min_k (a^2 + c^2) = \gamma^2`:
 
@@ -18,6 +19,9 @@ with eigenvalues :math:`\lambda_\pm(k) = -a \pm \sqrt{\gamma^2 - c^2}` (complex 
   :math:`\gamma_c^2 = (\omega + b(1 + \rho_0))^2/(1 + b^2)`;
 * otherwise :math:`k_c = 0` and :math:`\gamma_c^2 = (1 + \rho_0)^2 + \omega^2`. (The paper
   prints :math:`1 + \rho + \omega^2`; the square is missing there.)
+
+(:func:`threshold` and :func:`supercriticality` live in :mod:`fem_granular.model`, which owns
+the model; they are re-exported here with the rest of the linear theory.)
 
 The density does not enter the linear problem beyond the constant :math:`\rho_0`: a
 perturbation of :math:`\rho` obeys pure diffusion, decaying at rate :math:`\beta k^2`.
@@ -27,19 +31,27 @@ in :math:`\gamma - \gamma_c`: ``docs/model.md``, sections 4-5.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
-
 import numpy as np
 
-if TYPE_CHECKING:
-    from .case import ModelParams
+from .model import ModelParams, Threshold, psi_symbol, supercriticality, threshold
 
+__all__ = [
+    "Threshold",
+    "growth_rate",
+    "growth_rates",
+    "max_growth_rate",
+    "neutral_gamma",
+    "summary",
+    "supercriticality",
+    "threshold",
+    "unstable_phase",
+]
 
 
 def _a_c(k: np.ndarray | float, p: ModelParams, rho0: float) -> tuple[np.ndarray, np.ndarray]:
-    k2 = np.asarray(k, dtype=float) ** 2
-    return 1.0 + rho0 + k2, p.omega - p.b * k2
+    """``a`` and ``c`` of the symbol ``[[gamma - a, -c], [c, -gamma - a]]`` at ``k``."""
+    L = psi_symbol(p, k, loss=rho0)
+    return -0.5 * (L[..., 0, 0] + L[..., 1, 1]), L[..., 1, 0]
 
 
 def growth_rates(
@@ -103,42 +115,6 @@ def max_growth_rate(p: ModelParams, rho0: float | None = None, k_max: float = 10
     i = int(np.argmax(growth_rate(k, p, rho0)))
     k = np.linspace(k[max(i - 1, 0)], k[min(i + 1, k.size - 1)], 2001)
     return float(np.max(growth_rate(k, p, rho0)))
-
-
-@dataclass(frozen=True)
-class Threshold:
-    """Onset of the parametric instability of the flat state.
-
-    Attributes
-    ----------
-    k_c
-        Critical wavenumber (0 for a uniform instability).
-    gamma_c
-        Critical drive.
-    branch
-        ``"finite-k"`` when :math:`\\omega b > 1 + \\rho_0`, else ``"uniform"``.
-    """
-
-    k_c: float
-    gamma_c: float
-    branch: str
-
-
-def threshold(p: ModelParams, rho0: float | None = None) -> Threshold:
-    r"""Critical wavenumber and drive :math:`(k_c, \gamma_c)` of the flat state."""
-    rho0 = p.mu if rho0 is None else rho0
-    if p.omega * p.b > 1.0 + rho0:
-        k_c2 = (p.omega * p.b - 1.0 - rho0) / (1.0 + p.b**2)
-        g_c = abs(p.omega + p.b * (1.0 + rho0)) / np.sqrt(1.0 + p.b**2)
-        return Threshold(float(np.sqrt(k_c2)), float(g_c), "finite-k")
-    return Threshold(0.0, float(np.hypot(1.0 + rho0, p.omega)), "uniform")
-
-
-def supercriticality(p: ModelParams, rho0: float | None = None) -> float:
-    r"""The paper's :math:`\varepsilon = \gamma_c(\gamma - \gamma_c)/(1 + \mu + k_c^2)`."""
-    rho0 = p.mu if rho0 is None else rho0
-    th = threshold(p, rho0)
-    return th.gamma_c * (p.gamma - th.gamma_c) / (1.0 + rho0 + th.k_c**2)
 
 
 def summary(p: ModelParams) -> dict[str, float | str]:

@@ -1,0 +1,113 @@
+"""Who may import whom: the layering of the package, read from the source (ast) and checked
+by importing in a fresh interpreter.
+
+* The physics (the model, the solvers, the linear theory, the radial oscillon, the initial
+  state) does not import the case parser ``fem_granular.case``: the parser depends on the
+  container shapes and gmsh, and the physics must run without it. ``ModelParams`` and the
+  model's shared pieces live in ``fem_granular.model``.
+* No module uses ``matplotlib.pyplot``: figures are ``matplotlib.figure.Figure`` objects on
+  the Agg canvas, so that importing or calling the package never changes the backend (or
+  the open figures) of a notebook.
+* ``import fem_granular.analysis`` does not load pyvista (VTK): pattern analysis, and every
+  Dask worker of a study, reads run folders without it.
+"""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "fem_granular"
+
+#: The physics modules (paths relative to the package); the radial oscillon is a
+#: subpackage, every module of which counts.
+PHYSICS = ("model.py", "pde.py", "theory.py", "initial.py", "amplitude.py", "operators.py",
+           "stepper.py", "schemes.py", "controller.py", "imex_stability.py")
+
+
+def _physics_files() -> list[Path]:
+    files = [PACKAGE / name for name in PHYSICS]
+    files += sorted((PACKAGE / "oscillon").glob("*.py")) + sorted(PACKAGE.glob("oscillon*.py"))
+    return files
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _is_type_checking(test: ast.expr) -> bool:
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+
+
+def _runtime_imports(path: Path, module: str | None = None) -> set[str]:
+    """Absolute names of the modules (and ``module.name`` for ``from module import name``)
+    that ``path`` imports when it runs: every import statement, at any depth, except those
+    under ``if TYPE_CHECKING:``, which only annotations see. ``module``: the file's dotted
+    name, by default from its place in the package."""
+    module = _module_name(path) if module is None else module
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    found: set[str] = set()
+
+    def visit(node: ast.AST) -> None:
+        if isinstance(node, ast.If) and _is_type_checking(node.test):
+            for child in node.orelse:
+                visit(child)
+            return
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[:len(package.split(".")) - node.level + 1]
+                source = ".".join(base + ([node.module] if node.module else []))
+            else:
+                source = node.module or ""
+            found.add(source)
+            found.update(f"{source}.{alias.name}" for alias in node.names)
+        for child in ast.iter_child_nodes(node):
+            visit(child)
+
+    visit(ast.parse(path.read_text(), filename=str(path)))
+    return found
+
+
+def _imports(found: set[str], module: str) -> bool:
+    return any(name == module or name.startswith(module + ".") for name in found)
+
+
+def test_import_reader_resolves_relative_and_type_checking_imports(tmp_path):
+    # the checks below are only as good as this reader: a relative import, a function-level
+    # one, one in a TYPE_CHECKING block (ignored), and 'from . import case'
+    source = ("from typing import TYPE_CHECKING\nfrom .model import ModelParams\n"
+              "if TYPE_CHECKING:\n    from .case import Case\n"
+              "def f():\n    from . import case\n    import matplotlib.pyplot as plt\n")
+    (tmp_path / "x.py").write_text(source)
+    found = _runtime_imports(tmp_path / "x.py", "fem_granular.x")
+    assert "fem_granular.model.ModelParams" in found
+    assert "fem_granular.case" in found  # from 'from . import case' inside f
+    assert "fem_granular.case.Case" not in found  # the TYPE_CHECKING block
+    assert _imports(found, "matplotlib.pyplot")
+
+
+@pytest.mark.parametrize("path", _physics_files(), ids=lambda p: _module_name(p))
+def test_physics_does_not_import_the_case_parser(path):
+    assert path.is_file(), f"{path} is listed as a physics module but does not exist"
+    found = _runtime_imports(path)
+    assert not _imports(found, "fem_granular.case"), (
+        f"{_module_name(path)} imports fem_granular.case; take ModelParams and the model's "
+        "pieces from fem_granular.model (type-only imports go under TYPE_CHECKING)")
+
+
+def test_analysis_does_not_load_pyvista():
+    code = ("import sys, fem_granular.analysis\n"
+            "assert 'fem_granular.analysis' in sys.modules\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('pyvista', 'vtk', "
+            "'vtkmodules')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "[]", out.stdout

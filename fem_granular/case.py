@@ -1,8 +1,9 @@
 """Case files: the TOML description of one simulation, validated into frozen dataclasses.
 
 A case file has the sections ``[model]``, ``[container]``, ``[mesh]`` and ``[time]``
-(required) and ``[initial]``, ``[output]`` (optional). ``[container]`` and ``[mesh]`` are
-validated by :mod:`fem_granular.containers`; everything else here. Every mistake a user can
+(required) and ``[initial]``, ``[output]`` (optional). ``[container]`` is validated by
+:mod:`fem_granular.shapes` and ``[mesh]`` by :mod:`fem_granular.mesh_sizes`; everything
+else here, all through the reader of :mod:`fem_granular.validation`. Every mistake a user can
 make in a case file raises :class:`~fem_granular.errors.CaseError` whose message names the
 field as ``[section] key``, says what is allowed and what was given.
 
@@ -31,16 +32,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from fem_granular.containers import (
-    ContainerSpec,
-    MeshOptions,
-    parse_container,
-    parse_mesh_options,
-)
 from fem_granular.errors import CaseError
-from fem_granular.model import ModelParams  # re-exported: the case's [model]
+from fem_granular.mesh_sizes import MeshOptions, parse_mesh_options
 from fem_granular.runfolder import path_problem
 from fem_granular.schemes import SCHEMES
+from fem_granular.shapes import REGISTRY, ContainerSpec, parse_container
 from fem_granular.validation import MISSING, Table, as_float, options, show, toml_string
 
 __all__ = [
@@ -63,7 +59,7 @@ PSI_KINDS = ("flat", "noise", "gaussians", "eigenmode", "oscillons", "file")
 RHO_KINDS = ("uniform", "equilibrium", "file")
 UNSTABLE = "unstable"
 # Containers whose Neumann eigenfunctions are known in closed form.
-EIGENMODE_SHAPES = ("rectangle", "disk")
+EIGENMODE_SHAPES = tuple(name for name, shape in REGISTRY.items() if shape.modes is not None)
 
 # The [initial] keys each kind of psi reads; any other key is a mistake worth reporting.
 _INITIAL_KEYS = {
@@ -81,6 +77,43 @@ _KIND_KEYS = {"container": "shape", "initial": "psi"}
 
 
 # ----------------------------------------------------------------------------- dataclasses
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    """Parameters of the Tsimring-Aranson equations (see ``docs/model.md``).
+
+    Attributes
+    ----------
+    gamma : float
+        Drive amplitude, >= 0.
+    omega : float
+        Frequency detuning.
+    b : float
+        Dispersion.
+    alpha : float
+        Drift strength, >= 0.
+    beta : float
+        Granular diffusion, > 0.
+    mu : float
+        Mean density over the container, >= 0.
+    given_eta : bool
+        True when the case file gave ``eta`` rather than ``beta``; only used to write the
+        case back the way the user wrote it.
+    """
+
+    gamma: float
+    omega: float
+    b: float
+    alpha: float
+    beta: float
+    mu: float
+    given_eta: bool = False
+
+    @property
+    def eta(self) -> float:
+        """Ratio ``alpha / beta`` that sets the equilibrium density ``exp(-eta |psi|^2)``."""
+        return self.alpha / self.beta
 
 
 @dataclass(frozen=True)
@@ -126,7 +159,7 @@ class InitialSpec:
     bumps : tuple of Bump
         Gaussians: the bumps, each with its phase resolved (its own or ``phase``).
     mode : tuple of int or None
-        Eigenmode: ``(m, n)`` on a rectangle, ``(m, j)`` on a disk.
+        Eigenmode: ``(m, n)`` on a rectangle, ``(m, j)`` on a disk or a sector.
     phase : float or str
         Eigenmode phase, and the default phase of bumps; ``"unstable"`` or radians.
     rho : str
@@ -362,21 +395,13 @@ def _parse_oscillon(data: Any, index: int, prefix: str) -> Oscillon:
 
 def _parse_mode(t: Table, container: ContainerSpec) -> tuple[int, int]:
     shape = container.shape
-    if shape not in EIGENMODE_SHAPES:
+    what, lows = container.geometry.modes, container.geometry.mode_lows
+    if what is None:
         t.fail(
             '[initial] psi = "eigenmode" needs a container whose Neumann eigenmodes are known '
             f"exactly, one of {options(EIGENMODE_SHAPES)}; [container] shape is "
             f'"{shape}". Use psi = "noise" or "gaussians" there.'
         )
-    if shape == "disk":
-        what = (
-            "[m, j] for J_m(k r) cos(m theta) with k R the j-th positive zero of J_m' "
-            "(m >= 0, j >= 1)"
-        )
-        lows = (0, 1)
-    else:
-        what = "[m, n] for cos(m pi x/lx) cos(n pi y/ly) (m, n >= 0)"
-        lows = (0, 0)
     mode = t.get("mode", MISSING, what)
     if not (
         isinstance(mode, list)
@@ -458,7 +483,7 @@ def _parse_output(data: Any, name: str, time: TimeSpec, prefix: str) -> OutputSp
 
 
 def _delegate(parse: Callable[..., Any], *args: Any, prefix: str) -> Any:
-    """Run a parser of :mod:`fem_granular.containers`, adding the file name to its errors."""
+    """Run the parser of ``[container]`` or ``[mesh]``, adding the file name to its errors."""
     try:
         return parse(*args)
     except CaseError as err:

@@ -8,8 +8,9 @@ r"""Initial states: nodal :math:`\psi` and :math:`\rho` from the ``[initial]`` s
 * ``gaussians``: :math:`\psi = \sum_j A_j e^{i\phi_j} \exp(-|x - x_j|^2/w_j^2)`;
 * ``eigenmode``: an exact eigenfunction of the Neumann Laplacian,
   :math:`\cos(m\pi x'/L_x)\cos(n\pi y'/L_y)` on a rectangle (:math:`x' = x + L_x/2`), or
-  :math:`J_m(kr)\cos(m\theta)` on a disk of radius *R* with :math:`J_m'(kR) = 0`, times
-  ``amplitude`` :math:`e^{i\phi}`;
+  :math:`J_m(kr)\cos(m\theta)` on a disk of radius *R* with :math:`J_m'(kR) = 0`, or
+  :math:`J_\nu(kr)\cos(\nu(\theta + \alpha/2))`, :math:`\nu = m\pi/\alpha`, on a sector of
+  opening :math:`\alpha` (:mod:`fem_granular.shapes`), times ``amplitude`` :math:`e^{i\phi}`;
 * ``oscillons``: :math:`\psi = \sum_j s_j e^{i\phi_j} \psi_o(|x - x_j|)`, the stationary
   axisymmetric oscillon :math:`\psi_o(r)` of the case's parameters
   (:func:`fem_granular.oscillon.solve`, far field at density :math:`\mu`) placed at
@@ -35,52 +36,32 @@ scaled to mean :math:`\mu`), or ``equilibrium``,
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.interpolate import LinearNDInterpolator, NearestNDInterpolator
-from scipy.special import jnp_zeros, jv
 
+from .case import Case, InitialSpec, ModelParams
 from .containers import ContainerSpec
 from .errors import CaseError
-from .model import ModelParams, boltzmann_density, threshold
 from .operators import Operators
 from .runfolder import RunFolderError, read_frame_file
-from .theory import unstable_phase
-
-if TYPE_CHECKING:  # only annotations: the physics does not import the case parser
-    from .case import Case, InitialSpec
+from .theory import threshold, unstable_phase
 
 
 def eigenmode_wavenumber(container: ContainerSpec, mode: tuple[int, int]) -> float:
-    r"""Wavenumber *k* of the Neumann eigenmode ``mode`` of a rectangle or a disk.
+    r"""Wavenumber *k* of the exact Neumann eigenmode ``mode`` of the container.
 
     Rectangle: :math:`k^2 = (m\pi/L_x)^2 + (n\pi/L_y)^2`. Disk: :math:`kR` is the
-    *j*-th positive zero of :math:`J_m'` (``mode = (m, j)``, *j* >= 1).
+    *j*-th positive zero of :math:`J_m'` (``mode = (m, j)``, *j* >= 1). Sector: the same
+    with :math:`J_\nu`, :math:`\nu = m\pi/\alpha`. The shape's class knows its modes
+    (:meth:`fem_granular.shapes.base.Shape.eigenmode_wavenumber`).
     """
-    m, n = mode
-    if container.shape == "rectangle":
-        return float(np.hypot(m * np.pi / container.lx, n * np.pi / container.ly))
-    if container.shape == "disk":
-        return float(jnp_zeros(m, n)[-1] / container.radius)
-    raise CaseError(
-        f"[initial] mode: exact eigenmodes exist for a rectangle or a disk, "
-        f"not for the container shape {container.shape!r}"
-    )
+    return container.geometry.eigenmode_wavenumber(mode)
 
 
 def eigenmode_shape(container: ContainerSpec, mode: tuple[int, int], xy: np.ndarray) -> np.ndarray:
     """The real eigenfunction of ``mode`` at the points ``xy`` (N, 2), maximum 1 in modulus."""
-    m, n = mode
-    x, y = xy[:, 0], xy[:, 1]
-    if container.shape == "rectangle":
-        return np.cos(m * np.pi * (x / container.lx + 0.5)) * np.cos(
-            n * np.pi * (y / container.ly + 0.5)
-        )
-    k = eigenmode_wavenumber(container, mode)
-    r, theta = np.hypot(x, y), np.arctan2(y, x)
-    f = jv(m, k * r) * np.cos(m * theta)
-    return f / np.max(np.abs(f))
+    return container.geometry.eigenmode(mode, xy)
 
 
 def _phase(phase: float | str, k: float, p: ModelParams) -> float:
@@ -136,7 +117,7 @@ def oscillon_profile(p: ModelParams, extent: float,
 
 def equilibrium_rho(psi: np.ndarray, p: ModelParams, ops: Operators) -> np.ndarray:
     r""":math:`\rho_0 e^{-\eta|\psi|^2}`, :math:`\rho_0` making the lumped mean :math:`\mu`."""
-    g = boltzmann_density(np.abs(psi) ** 2, p.eta)
+    g = np.exp(-p.eta * np.abs(psi) ** 2)
     return g * (p.mu * ops.m.sum() / (ops.m @ g))
 
 

@@ -48,11 +48,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from .case import Case, case_to_toml, load_case, parse_case, with_overrides
-from .containers import ContainerSpec, parse_container
 from .errors import CaseError
+from .shapes import ContainerSpec, parse_container
+from .validation import Table
 
 __all__ = ["PlannedRun", "Study", "StudyContainer", "extent", "load_study", "parse_study",
            "plan", "point_labels", "safe_label", "scale_container"]
@@ -63,8 +62,6 @@ FIELDS = ("re_psi", "im_psi", "abs_psi", "rho")
 POINT_SECTIONS = ("model", "mesh", "initial", "time")
 _STUDY_KEYS = ("base", "folder", "scale", "area", "size", "field")
 _TOP_KEYS = ("study", "base", "container", "grid", "point")
-# The lengths of each shape that scale with the container (all of them but a file's path).
-_LENGTHS = ("radius", "lx", "ly", "rx", "ry", "r_inner", "r_outer")
 
 
 @dataclass(frozen=True)
@@ -150,20 +147,7 @@ class PlannedRun:
 
 def extent(spec: ContainerSpec) -> float | None:
     """Longest side of the container's bounding box (None for a ``file`` container)."""
-    match spec.shape:
-        case "disk":
-            return 2.0 * spec.radius
-        case "rectangle":
-            return max(spec.lx, spec.ly)
-        case "ellipse":
-            return 2.0 * max(spec.rx, spec.ry)
-        case "annulus":
-            return 2.0 * spec.r_outer
-        case "stadium":
-            return spec.lx + 2.0 * spec.radius
-        case "polygon":
-            return float(np.ptp(np.asarray(spec.vertices), axis=0).max())
-    return None
+    return spec.extent()
 
 
 def scale_container(spec: ContainerSpec, factor: float) -> ContainerSpec:
@@ -171,13 +155,7 @@ def scale_container(spec: ContainerSpec, factor: float) -> ContainerSpec:
 
     Areas scale as ``factor**2``. A ``file`` container is returned unchanged.
     """
-    if spec.shape == "file":
-        return spec
-    changes: dict[str, Any] = {k: getattr(spec, k) * factor for k in _LENGTHS
-                               if getattr(spec, k) is not None}
-    if spec.vertices is not None:
-        changes["vertices"] = tuple((x * factor, y * factor) for x, y in spec.vertices)
-    return dataclasses.replace(spec, **changes)
+    return spec.scaled(factor)
 
 
 def _scaled(spec: ContainerSpec, scale: str, target: float) -> ContainerSpec:
@@ -193,47 +171,35 @@ def _scaled(spec: ContainerSpec, scale: str, target: float) -> ContainerSpec:
 # ------------------------------------------------------------------------------ parsing
 
 
-def _fail(where: str, message: str) -> CaseError:
-    return CaseError(f"{where}{message}")
-
-
 def safe_label(text: str) -> str:
     """``text`` made safe as part of a folder name."""
     return re.sub(r"[^A-Za-z0-9._=+-]+", "-", text).strip("-") or "run"
 
 
-def _number(where: str, field: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) \
-            or value <= 0:
-        raise _fail(where, f"{field} must be a positive number, got {value!r}.")
-    return float(value)
-
-
-def _base_case(data: dict, study: dict, where: str, base_dir: Path,
-               first_container: dict) -> Case:
-    inline, path = data.get("base"), study.get("base")
+def _base_case(top: Table, study: Table, base_dir: Path, first_container: dict) -> Case:
+    inline, path = top.data.get("base"), study.data.get("base")
     if inline is not None and not isinstance(inline, dict):
-        raise _fail(where, f"[base] must be a table of case sections, got {inline!r}.")
+        top.fail(f"[base] must be a table of case sections, got {inline!r}.")
     if path is None and inline is None:
-        raise _fail(where, "a study needs a base case: [study] base = \"case.toml\" (relative "
-                           "to the study file) or a [base] table with the case's sections.")
+        top.fail("a study needs a base case: [study] base = \"case.toml\" (relative "
+                 "to the study file) or a [base] table with the case's sections.")
     if path is not None:
         if not isinstance(path, str):
-            raise _fail(where, f"[study] base must be the path of a case file, got {path!r}.")
+            top.fail(f"[study] base must be the path of a case file, got {path!r}.")
         base = load_case(base_dir / path)
         return with_overrides(base, **inline) if inline else base
     tables = {"container": first_container, **inline}
     try:
         return parse_case(tables, name="base", base_dir=base_dir)
     except CaseError as err:
-        raise _fail(where, f"[base]: {err}") from None
+        top.fail(f"[base]: {err}")
 
 
-def _containers(data: dict, where: str, base_dir: Path) -> list[StudyContainer]:
-    raw = data.get("container")
+def _containers(top: Table, base_dir: Path) -> list[StudyContainer]:
+    raw = top.data.get("container")
     if not isinstance(raw, list) or not raw or not all(isinstance(c, dict) for c in raw):
-        raise _fail(where, "a study needs at least one [[container]] table, e.g. "
-                           "[[container]] shape = \"disk\" radius = 1.0.")
+        top.fail("a study needs at least one [[container]] table, e.g. "
+                 "[[container]] shape = \"disk\" radius = 1.0.")
     out: list[StudyContainer] = []
     for k, table in enumerate(raw, start=1):
         table = dict(table)
@@ -241,10 +207,10 @@ def _containers(data: dict, where: str, base_dir: Path) -> list[StudyContainer]:
         try:
             spec = parse_container(table, base_dir)
         except CaseError as err:
-            raise _fail(where, f"[[container]] #{k}: {err}") from None
+            top.fail(f"[[container]] #{k}: {err}")
         if label is not None and not (isinstance(label, str) and label.strip()):
-            raise _fail(where, f"[[container]] #{k}: label must be a non-empty string, got "
-                               f"{label!r}.")
+            top.fail(f"[[container]] #{k}: label must be a non-empty string, got "
+                     f"{label!r}.")
         name = safe_label(label if label is not None else spec.shape)
         taken = {c.label for c in out}
         if label is None:            # a repeated shape is numbered: disk, disk-2, ...
@@ -253,50 +219,50 @@ def _containers(data: dict, where: str, base_dir: Path) -> list[StudyContainer]:
                 n += 1
                 name = f"{base}-{n}"
         elif name in taken:
-            raise _fail(where, f"[[container]] #{k}: label {name!r} is used twice; labels "
-                               "name the run folders and must be unique.")
+            top.fail(f"[[container]] #{k}: label {name!r} is used twice; labels "
+                     "name the run folders and must be unique.")
         out.append(StudyContainer(name, spec))
     return out
 
 
-def _flat(table: Any, where: str, what: str) -> dict[str, Any]:
+def _flat(table: Any, top: Table, what: str) -> dict[str, Any]:
     """``{"model": {"gamma": v}}`` -> ``{"model.gamma": v}``, with the sections checked."""
     if not isinstance(table, dict):
-        raise _fail(where, f"{what} must be a table of section.key = value entries, got "
-                           f"{table!r}.")
+        top.fail(f"{what} must be a table of section.key = value entries, got "
+                 f"{table!r}.")
     out = {}
     for section, keys in table.items():
         if section not in POINT_SECTIONS:
-            raise _fail(where, f"{what}: {section!r} is not a section a study may vary; the "
-                               f"sections are {', '.join(POINT_SECTIONS)} (the containers "
-                               "come from [[container]], the folders from [study]).")
+            top.fail(f"{what}: {section!r} is not a section a study may vary; the "
+                     f"sections are {', '.join(POINT_SECTIONS)} (the containers "
+                     "come from [[container]], the folders from [study]).")
         if not isinstance(keys, dict) or not keys:
-            raise _fail(where, f"{what}: write {section}.KEY = ..., e.g. {section}.gamma; "
-                               f"got {section} = {keys!r}.")
+            top.fail(f"{what}: write {section}.KEY = ..., e.g. {section}.gamma; "
+                     f"got {section} = {keys!r}.")
         for key, value in keys.items():
             out[f"{section}.{key}"] = value
     return out
 
 
-def _points(data: dict, where: str) -> list[dict[str, Any]]:
-    grid, points = data.get("grid"), data.get("point")
+def _points(top: Table) -> list[dict[str, Any]]:
+    grid, points = top.data.get("grid"), top.data.get("point")
     if grid is not None and points is not None:
-        raise _fail(where, "give either [grid] (every combination) or [[point]] (a list), "
-                           "not both.")
+        top.fail("give either [grid] (every combination) or [[point]] (a list), "
+                 "not both.")
     if grid is not None:
-        flat = _flat(grid, where, "[grid]")
+        flat = _flat(grid, top, "[grid]")
         for key, values in flat.items():
             if not isinstance(values, list) or not values:
-                raise _fail(where, f"[grid] {key} must be a non-empty list of values, e.g. "
-                                   f"{key} = [1.8, 1.85]; got {values!r}.")
+                top.fail(f"[grid] {key} must be a non-empty list of values, e.g. "
+                         f"{key} = [1.8, 1.85]; got {values!r}.")
         keys = list(flat)
         return [dict(zip(keys, combo, strict=True))
                 for combo in itertools.product(*(flat[k] for k in keys))]
     if points is not None:
         if not isinstance(points, list) or not points:
-            raise _fail(where, "[[point]] must be a list of tables, e.g. [[point]] "
-                               "model.gamma = 1.84.")
-        return [_flat(p, where, f"[[point]] #{k}") for k, p in enumerate(points, start=1)]
+            top.fail("[[point]] must be a list of tables, e.g. [[point]] "
+                     "model.gamma = 1.84.")
+        return [_flat(p, top, f"[[point]] #{k}") for k, p in enumerate(points, start=1)]
     return [{}]
 
 
@@ -336,54 +302,42 @@ def parse_study(data: dict, name: str = "study", base_dir: Path | None = None,
     """
     where = f"{source}: " if source else ""
     base_dir = Path(base_dir) if base_dir is not None else Path.cwd()
-    if not isinstance(data, dict):
-        raise _fail(where, f"a study file is a table of sections, got {data!r}.")
-    for key in data:
+    top = Table(data, "a study file", where)
+    for key in top.data:
         if key not in _TOP_KEYS:
-            raise _fail(where, f"unknown section [{key}]; a study file has [study], [base], "
-                               "[[container]], and [grid] or [[point]].")
-    study = data.get("study", {})
-    if not isinstance(study, dict):
-        raise _fail(where, f"[study] must be a table, got {study!r}.")
-    for key in study:
-        if key not in _STUDY_KEYS:
-            raise _fail(where, f"unknown key [study] {key}; the keys are "
-                               f"{', '.join(_STUDY_KEYS)}.")
-    scale = study.get("scale", "area")
-    if scale not in SCALES:
-        raise _fail(where, f"[study] scale = {scale!r}; allowed values are "
-                           f"{', '.join(repr(s) for s in SCALES)}.")
-    field = study.get("field", "re_psi")
-    if field not in FIELDS:
-        raise _fail(where, f"[study] field = {field!r}; allowed values are "
-                           f"{', '.join(repr(f) for f in FIELDS)}.")
+            top.fail(f"unknown section [{key}]; a study file has [study], [base], "
+                     "[[container]], and [grid] or [[point]].")
+    study = Table(top.data.get("study", {}), "[study]", where)
+    study.check_keys(_STUDY_KEYS)
+    scale = study.choice("scale", SCALES, "area")
+    field = study.choice("field", FIELDS, "re_psi")
     for key in ("area", "size"):
-        if key in study and scale != key:
-            raise _fail(where, f"[study] {key} is used only with scale = {key!r} (scale is "
-                               f"{scale!r}).")
-    containers = _containers(data, where, base_dir)
-    base = _base_case(data, study, where, base_dir, containers[0].spec.to_table())
+        if key in study.data and scale != key:
+            study.fail(f"[study] {key} is used only with scale = {key!r} (scale is "
+                       f"{scale!r}).")
+    containers = _containers(top, base_dir)
+    base = _base_case(top, study, base_dir, containers[0].spec.to_table())
     target = None
     if scale == "area":
-        target = (_number(where, "[study] area", study["area"]) if "area" in study
+        target = (study.real("area", low=0, strict=True) if "area" in study.data
                   else base.container.area())
     elif scale == "size":
-        target = (_number(where, "[study] size", study["size"]) if "size" in study
+        target = (study.real("size", low=0, strict=True) if "size" in study.data
                   else extent(base.container))
     if scale != "none" and target is None:
-        raise _fail(where, f"[study] {scale} is needed: the base container is a file, whose "
-                           f"{scale} is not known before meshing.")
+        top.fail(f"[study] {scale} is needed: the base container is a file, whose "
+                 f"{scale} is not known before meshing.")
     if target is not None:
         containers = [StudyContainer(c.label, _scaled(c.spec, scale, target))
                       for c in containers]
-    folder = study.get("folder", f"runs/studies/{name}")
+    folder = study.data.get("folder", f"runs/studies/{name}")
     if not isinstance(folder, str) or not folder.strip():
-        raise _fail(where, f"[study] folder must be a path, got {folder!r}.")
+        top.fail(f"[study] folder must be a path, got {folder!r}.")
     folder_path = Path(folder)
     if not folder_path.is_absolute():
         folder_path = Path.cwd() / folder_path
     result = Study(name=name, base=base, containers=tuple(containers),
-                   points=tuple(_nested(p) for p in _points(data, where)),
+                   points=tuple(_nested(p) for p in _points(top)),
                    folder=folder_path, scale=scale, target=target, field=field, source=source)
     plan(result)
     return result

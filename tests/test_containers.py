@@ -1,4 +1,4 @@
-"""Tests for fem_granular.containers: parsing, mesh generation, caching and mesh checks.
+"""Tests for the containers: parsing, mesh generation, caching and mesh checks.
 
 The generated meshes are checked against the analytic geometry (area, wall position,
 orientation, resolution), not against printed output.
@@ -19,7 +19,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fem_granular import containers
+from fem_granular import containers, mesh_sizes, meshing
 from fem_granular.containers import (
     SHAPES,
     ContainerSpec,
@@ -33,6 +33,7 @@ from fem_granular.containers import (
     parse_mesh_options,
 )
 from fem_granular.errors import CaseError, MeshError
+from fem_granular.shapes import polygon
 
 
 @pytest.fixture(autouse=True)
@@ -240,7 +241,7 @@ def test_refine_wall(tmp_path):
     length, mid = edge_lengths_and_midpoints(mesh)
     depth = 8.0 - np.hypot(mid[:, 0], mid[:, 1])
     near = length[depth < 0.5].mean()
-    far = length[depth > 1.0 + (1.0 - 0.25) / containers._GRADING + 0.5].mean()
+    far = length[depth > 1.0 + (1.0 - 0.25) / mesh_sizes.GRADING + 0.5].mean()
     assert near == pytest.approx(0.25, rel=0.25)
     assert far == pytest.approx(1.0, rel=0.25)
 
@@ -252,7 +253,7 @@ def test_refine_point(tmp_path):
     length, mid = edge_lengths_and_midpoints(mesh)
     dist = np.hypot(mid[:, 0] - 2.0, mid[:, 1] + 1.0)
     near = length[dist < 1.0].mean()
-    far = length[dist > 1.5 + (1.0 - 0.2) / containers._GRADING + 1.0].mean()
+    far = length[dist > 1.5 + (1.0 - 0.2) / mesh_sizes.GRADING + 1.0].mean()
     assert near == pytest.approx(0.2, rel=0.25)
     assert far == pytest.approx(1.0, rel=0.25)
     # the uniform mesh is much coarser near the point
@@ -280,7 +281,7 @@ def test_cache_hit_does_not_run_gmsh(tmp_path, monkeypatch):
     def no_gmsh(*args, **kwargs):
         raise AssertionError("gmsh was called on a cache hit")
 
-    monkeypatch.setattr(containers, "_run_gmsh", no_gmsh)
+    monkeypatch.setattr(meshing, "_run_gmsh", no_gmsh)
     again = generate_mesh(ContainerSpec("disk", radius=5), MeshOptions(h=1), tmp_path)
     assert again == first
     assert len(build_mesh(spec, MeshOptions(h=1.0), tmp_path).points) > 0
@@ -427,7 +428,7 @@ def brute_force_first_meeting(a, b, eps, slack):
     n = len(a)
     for i in range(n - 2):
         for k in range(i + 2, n if i > 0 else n - 1):
-            if containers._segments_meet(a[i:i + 1], b[i:i + 1], a[k:k + 1], b[k:k + 1],
+            if polygon.segments_meet(a[i:i + 1], b[i:i + 1], a[k:k + 1], b[k:k + 1],
                                          eps, slack)[0]:
                 return i, k
     return None
@@ -451,8 +452,8 @@ def test_sweep_finds_the_pair_the_brute_force_finds(vertices, batch):
     a, b = v, np.roll(v, -1, axis=0)
     eps, slack = 1e-12 * scale**2, 1e-12 * scale
     # small batches exercise the batching (a pair found in a later batch)
-    with mock.patch.object(containers, "_PAIR_BATCH", batch):
-        found = containers._first_meeting_edges(a, b, eps, slack)
+    with mock.patch.object(polygon, "PAIR_BATCH", batch):
+        found = polygon.first_meeting_edges(a, b, eps, slack)
     assert found == brute_force_first_meeting(a, b, eps, slack)
 
 
@@ -491,7 +492,7 @@ def test_resolution_limits(tmp_path, monkeypatch):
         check_resolution(disk, MeshOptions(h=1.0, refine_wall=(0.002, 1.0)))
     check_resolution(disk, MeshOptions(h=0.1, refine_wall=(0.05, 1.0)))
     # generate_mesh refuses before calling gmsh
-    monkeypatch.setattr(containers, "_run_gmsh", None)
+    monkeypatch.setattr(meshing, "_run_gmsh", None)
     with pytest.raises(CaseError):
         generate_mesh(disk, MeshOptions(h=11.0), tmp_path)
 
@@ -548,7 +549,7 @@ def test_user_msh_file_is_used_as_is(tmp_path, monkeypatch):
     source = generate_mesh(ContainerSpec("disk", radius=3.0), MeshOptions(h=1.0), tmp_path)
     (tmp_path / "case").mkdir()
     spec = parse_container({"shape": "file", "path": f"../{source.name}"}, tmp_path / "case")
-    monkeypatch.setattr(containers, "_run_gmsh", None)
+    monkeypatch.setattr(meshing, "_run_gmsh", None)
     assert generate_mesh(spec, MeshOptions(h=0.1)) == source
     assert len(build_mesh(spec, MeshOptions(h=0.1)).points) == len(load_mesh(source).points)
 

@@ -16,7 +16,7 @@ import gmsh
 import numpy as np
 import pytest
 
-from fem_granular import containers, mesh_checks
+from fem_granular import containers, mesh_checks, mesh_sizes, meshing
 from fem_granular.containers import (
     ContainerSpec,
     MeshOptions,
@@ -111,8 +111,8 @@ def test_chord_deficit_bounds_the_lost_area_of_a_regular_polygon(n):
 
 def test_areas_from_the_geometry_and_from_the_1d_mesh():
     """The parametrisation gives the exact area; the 1D mesh the inscribed polygon's."""
-    with containers._gmsh_model("annulus"):
-        containers._add_occ_geometry(ContainerSpec("annulus", r_inner=3.0, r_outer=7.0))
+    with meshing._gmsh_model("annulus"):
+        meshing.add_geometry(ContainerSpec("annulus", r_inner=3.0, r_outer=7.0))
         gmsh.model.occ.synchronize()
         loops = mesh_checks.boundary_loops(gmsh.model.getEntities(2))
         area, length = mesh_checks.enclosed_area(loops, meshed=False)
@@ -156,8 +156,8 @@ def test_geo_estimate_is_close_to_gmsh(lc, h, tmp_path, monkeypatch):
     (tmp_path / "square.geo").write_text(SQUARE.format(lc=lc))
     spec = parse_container({"shape": "file", "path": "square.geo"}, tmp_path)
     seen = []
-    estimate = containers._geo_estimate
-    monkeypatch.setattr(containers, "_geo_estimate",
+    estimate = meshing._geo_estimate
+    monkeypatch.setattr(meshing, "_geo_estimate",
                         lambda *a: seen.append(estimate(*a)) or seen[-1])
     mesh = build_mesh(spec, MeshOptions(h=h), tmp_path / "cache")
     size = min(lc, h)
@@ -190,7 +190,7 @@ def test_geo_refinements_are_estimated_and_checked(tmp_path):
     spec = parse_container({"shape": "file", "path": "square.geo"}, tmp_path)
     opts = MeshOptions(h=0.5, refine_wall=(0.1, 0.3), refine_point=(1.5, 1.0, 0.05, 0.2))
     mesh = build_mesh(spec, opts, tmp_path / "cache")
-    estimate = containers._estimate(6.0, 10.0, opts)
+    estimate = mesh_sizes.estimate(6.0, 10.0, opts)
     assert 1 / NODE_FACTOR < len(mesh.points) / estimate < NODE_FACTOR
     with pytest.raises(InputError, match="refine_point"):
         build_mesh(spec, MeshOptions(h=0.5, refine_point=(1.5, 1.0, 1e-4, 1.0)),
@@ -200,9 +200,9 @@ def test_geo_refinements_are_estimated_and_checked(tmp_path):
 def test_target_sizes_follow_the_size_fields():
     opts = MeshOptions(h=1.0, refine_wall=(0.2, 1.0), refine_point=(5.0, 0.0, 0.1, 0.5))
     wall = np.array([[0.0, y] for y in np.linspace(-10, 10, 2001)])
-    points = np.array([[0.5, 0.0], [1.0 + 0.8 / containers._GRADING / 2, 0.0], [9.0, 0.0],
-                       [5.0, 0.0], [5.0 + 0.5 + 0.9 / containers._GRADING, 0.0]])
-    sizes = containers._target_sizes(points, opts, wall)
+    points = np.array([[0.5, 0.0], [1.0 + 0.8 / mesh_sizes.GRADING / 2, 0.0], [9.0, 0.0],
+                       [5.0, 0.0], [5.0 + 0.5 + 0.9 / mesh_sizes.GRADING, 0.0]])
+    sizes = meshing._target_sizes(points, opts, wall)
     # in the band, half way up the ramp, far away, at the point, at the end of its ramp
     np.testing.assert_allclose(sizes, [0.2, 0.6, 1.0, 0.1, 1.0], atol=1e-9)
 

@@ -134,8 +134,9 @@ def test_plan_is_every_combination_with_its_values(tmp_path):
 
 
 @pytest.mark.parametrize("edit, message", [
-    (('scale = "area"', 'scale = "volume"'), "[study] scale = 'volume'; allowed values are"),
-    (('scale = "area"', 'scale = "area"\nworkers = 3'), "unknown key [study] workers"),
+    (('scale = "area"', 'scale = "volume"'),
+     '[study] scale must be one of "area", "size", "none"; given "volume"'),
+    (('scale = "area"', 'scale = "area"\nworkers = 3'), "Unknown key [study] workers"),
     (("model.gamma = [1.8, 1.9]", "model.gamma = 1.8"), "[grid] model.gamma must be a "
                                                         "non-empty list"),
     (("model.gamma = [1.8, 1.9]", "output.folder = ['a']"), "'output' is not a section a "
@@ -143,9 +144,10 @@ def test_plan_is_every_combination_with_its_values(tmp_path):
     (("model.gamma = [1.8, 1.9]", "model.gamma = [1.8, -1.0]"), "point model.gamma=-1"),
     (("model.gamma = [1.8, 1.9]", "mesh.h = [0.0]"), "[mesh] h"),
     (("[base.mesh]", "[base.mesh]\nsize = 3"), "[mesh]"),
-    (('shape = "ellipse"', 'shape = "oval"'), "[[container]] #3: [container] shape = 'oval'"),
+    (('shape = "ellipse"', 'shape = "oval"'),
+     '[[container]] #3: [container] shape = "oval" (a string) is not a known shape'),
     (("[grid]", "[[point]]\nmodel.gamma = 1.8\n[grid]"), "either [grid]"),
-    (("area = 400.0", "area = -4"), "[study] area must be a positive number"),
+    (("area = 400.0", "area = -4"), "[study] area must be a finite number > 0; given -4"),
 ])
 def test_bad_study_files_name_the_field(tmp_path, edit, message):
     path = write_study(tmp_path)

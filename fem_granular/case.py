@@ -34,6 +34,7 @@ from typing import Any
 
 from fem_granular.errors import CaseError
 from fem_granular.mesh_sizes import MeshOptions, parse_mesh_options
+from fem_granular.model import ModelParams  # re-exported: the case's [model]
 from fem_granular.runfolder import path_problem
 from fem_granular.schemes import SCHEMES
 from fem_granular.shapes import REGISTRY, ContainerSpec, parse_container
@@ -77,43 +78,6 @@ _KIND_KEYS = {"container": "shape", "initial": "psi"}
 
 
 # ----------------------------------------------------------------------------- dataclasses
-
-
-@dataclass(frozen=True)
-class ModelParams:
-    """Parameters of the Tsimring-Aranson equations (see ``docs/model.md``).
-
-    Attributes
-    ----------
-    gamma : float
-        Drive amplitude, >= 0.
-    omega : float
-        Frequency detuning.
-    b : float
-        Dispersion.
-    alpha : float
-        Drift strength, >= 0.
-    beta : float
-        Granular diffusion, > 0.
-    mu : float
-        Mean density over the container, >= 0.
-    given_eta : bool
-        True when the case file gave ``eta`` rather than ``beta``; only used to write the
-        case back the way the user wrote it.
-    """
-
-    gamma: float
-    omega: float
-    b: float
-    alpha: float
-    beta: float
-    mu: float
-    given_eta: bool = False
-
-    @property
-    def eta(self) -> float:
-        """Ratio ``alpha / beta`` that sets the equilibrium density ``exp(-eta |psi|^2)``."""
-        return self.alpha / self.beta
 
 
 @dataclass(frozen=True)

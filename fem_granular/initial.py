@@ -36,16 +36,20 @@ scaled to mean :math:`\mu`), or ``equilibrium``,
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.interpolate import LinearNDInterpolator, NearestNDInterpolator
 
-from .case import Case, InitialSpec, ModelParams
 from .containers import ContainerSpec
 from .errors import CaseError
+from .model import ModelParams, boltzmann_density, threshold
 from .operators import Operators
 from .runfolder import RunFolderError, read_frame_file
-from .theory import threshold, unstable_phase
+from .theory import unstable_phase
+
+if TYPE_CHECKING:  # only annotations: the physics does not import the case parser
+    from .case import Case, InitialSpec
 
 
 def eigenmode_wavenumber(container: ContainerSpec, mode: tuple[int, int]) -> float:
@@ -117,7 +121,7 @@ def oscillon_profile(p: ModelParams, extent: float,
 
 def equilibrium_rho(psi: np.ndarray, p: ModelParams, ops: Operators) -> np.ndarray:
     r""":math:`\rho_0 e^{-\eta|\psi|^2}`, :math:`\rho_0` making the lumped mean :math:`\mu`."""
-    g = np.exp(-p.eta * np.abs(psi) ** 2)
+    g = boltzmann_density(np.abs(psi) ** 2, p.eta)
     return g * (p.mu * ops.m.sum() / (ops.m @ g))
 
 

@@ -333,15 +333,15 @@ def plot_phase_diagram(diagram: PhaseDiagram, path: str,
     oscillons
         ``(mu_eta, eps, label)`` of stable oscillons to mark.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.colors import ListedColormap
+    from matplotlib.figure import Figure
     from matplotlib.patches import Patch
 
     mu, s, eps = diagram.mu, diagram.s, diagram.eps
-    fig, ax = plt.subplots(figsize=(7.5, 5.5))
+    fig = Figure(figsize=(7.5, 5.5))  # the Agg canvas, not pyplot: a notebook's backend stays
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
     cmap = ListedColormap([_COLOURS[r] for r in REGIONS])
     ax.pcolormesh(s, eps, diagram.labels, cmap=cmap, vmin=-0.5, vmax=len(REGIONS) - 0.5,
                   shading="nearest", rasterized=True)
@@ -379,4 +379,3 @@ def plot_phase_diagram(diagram: PhaseDiagram, path: str,
     ax.set_title("Eq. (A): stable rolls and squares (weakly nonlinear theory)")
     fig.tight_layout()
     fig.savefig(path, dpi=150)
-    plt.close(fig)

@@ -83,6 +83,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
@@ -108,6 +109,9 @@ from .model import (
     threshold,
 )
 from .theory import unstable_phase
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = [
     "FAR_FIELD",
@@ -1018,21 +1022,23 @@ def continue_branch(start: OscillonSolution,
 # ----------------------------------------------------------------------------- figures
 
 
-def _pyplot():  # noqa: ANN202 - matplotlib is imported lazily, only for figures
-    import matplotlib
+def _figure(width: float, height: float) -> Figure:
+    """A figure on the Agg canvas (not pyplot, so a notebook's backend is left alone);
+    matplotlib is imported here, on the first figure, not with the solver."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    fig = Figure(figsize=(width, height))
+    FigureCanvasAgg(fig)
+    return fig
 
 
 def plot_profile(sol: OscillonSolution, path: str, tail: TailFit | None = None) -> None:
     r"""Fig. 2: :math:`\mathrm{Re}\,\psi`, :math:`\mathrm{Im}\,\psi`; :math:`|\psi|` (log,
     with the fitted tail); :math:`\rho` against *r*."""
-    plt = _pyplot()
     p, r, psi = sol.params, sol.r, sol.psi
-    fig, ax = plt.subplots(3, 1, figsize=(6, 8), sharex=True)
+    fig = _figure(6, 8)
+    ax = fig.subplots(3, 1, sharex=True)
     ax[0].plot(r, psi.real, label=r"Re $\psi$")
     ax[0].plot(r, psi.imag, label=r"Im $\psi$")
     ax[0].axhline(0, color="0.6", lw=0.5)
@@ -1054,7 +1060,6 @@ def plot_profile(sol: OscillonSolution, path: str, tail: TailFit | None = None) 
     ax[2].set_xlim(0, min(sol.R, 50))
     fig.tight_layout()
     fig.savefig(path, dpi=150)
-    plt.close(fig)
 
 
 def _segments(points: list[BranchPoint]) -> list[tuple[bool, list[BranchPoint]]]:
@@ -1073,8 +1078,8 @@ def _segments(points: list[BranchPoint]) -> list[tuple[bool, list[BranchPoint]]]
 def plot_branch(branch: Branch, path: str) -> None:
     r"""Fig. 3: largest eigenvalue, :math:`|\psi(0)|` and *m* against :math:`\gamma`; stable
     solid, unstable dashed; folds marked."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(3, 1, figsize=(6, 9), sharex=True)
+    fig = _figure(6, 9)
+    ax = fig.subplots(3, 1, sharex=True)
     for stable, run in _segments(branch.points):
         g = [q.gamma for q in run]
         style = dict(color="k", ls="-" if stable else "--", lw=1.4 if stable else 1.0)
@@ -1096,7 +1101,6 @@ def plot_branch(branch: Branch, path: str) -> None:
     ax[2].set_xlabel(r"$\gamma$  ($\mu$ = 0.527, b = 2, $\omega = \alpha$ = 1, $\eta = 5/\gamma$)")
     fig.tight_layout()
     fig.savefig(path, dpi=150)
-    plt.close(fig)
 
 
 # ----------------------------------------------------------------------------- Fig. 1 dots

@@ -103,6 +103,14 @@ def test_physics_does_not_import_the_case_parser(path):
         "pieces from fem_granular.model (type-only imports go under TYPE_CHECKING)")
 
 
+def test_no_module_uses_pyplot():
+    modules = sorted(PACKAGE.rglob("*.py"))
+    assert len(modules) > 30  # the whole package was read, not an empty glob
+    users = [_module_name(p) for p in modules if _imports(_runtime_imports(p),
+                                                          "matplotlib.pyplot")]
+    assert users == [], f"these modules use matplotlib.pyplot: {users}"
+
+
 def test_analysis_does_not_load_pyvista():
     code = ("import sys, fem_granular.analysis\n"
             "assert 'fem_granular.analysis' in sys.modules\n"

@@ -56,8 +56,10 @@ __all__ = [
 
 SECTIONS = ("model", "container", "mesh", "initial", "time", "output")
 REQUIRED_SECTIONS = ("model", "container", "mesh", "time")
-PSI_KINDS = ("flat", "noise", "gaussians", "eigenmode", "oscillons", "file")
-RHO_KINDS = ("uniform", "equilibrium", "file")
+PSI_KINDS = ("flat", "noise", "gaussians", "eigenmode", "oscillons", "rolls", "squares", "file")
+RHO_KINDS = ("uniform", "equilibrium", "far-field", "file")
+#: Plane-wave seeds: rolls cos(k x'), squares cos(k x') + cos(k y') (fem_granular.initial).
+WAVE_KINDS = ("rolls", "squares")
 UNSTABLE = "unstable"
 # Containers whose Neumann eigenfunctions are known in closed form.
 EIGENMODE_SHAPES = tuple(name for name, shape in REGISTRY.items() if shape.modes is not None)
@@ -70,7 +72,11 @@ _INITIAL_KEYS = {
     "eigenmode": ("psi", "mode", "amplitude", "phase", "rho"),
     "file": ("psi", "path", "rho"),
     "oscillons": ("psi", "oscillons", "radial_extent", "radial_h", "rho"),
+    "rolls": ("psi", "amplitude", "k", "phase", "noise", "seed", "rho"),
+    "squares": ("psi", "amplitude", "k", "phase", "noise", "seed", "rho"),
 }
+# rho = "far-field" reads one more key, with every kind of psi.
+_FAR_FIELD_KEYS = ("rho_far",)
 _BUMP_KEYS = ("x", "y", "amplitude", "width", "phase")
 _OSCILLON_KEYS = ("x", "y", "polarity", "phase")
 # The key that selects what the rest of a section means (used when merging overrides).
@@ -115,11 +121,12 @@ class InitialSpec:
     Attributes
     ----------
     psi : str
-        ``"flat"``, ``"noise"``, ``"gaussians"`` or ``"eigenmode"``.
+        One of :data:`PSI_KINDS` (:mod:`fem_granular.initial` says what each is).
     amplitude : float
-        Noise: standard deviation of u and v. Eigenmode: amplitude of the mode.
+        Noise: standard deviation of u and v. Eigenmode: amplitude of the mode. Rolls and
+        squares: amplitude of each standing wave.
     seed : int
-        Noise: seed of the random generator.
+        Noise, and the added noise of rolls and squares: seed of the random generator.
     bumps : tuple of Bump
         Gaussians: the bumps, each with its phase resolved (its own or ``phase``).
     mode : tuple of int or None
@@ -128,7 +135,15 @@ class InitialSpec:
         Eigenmode phase, and the default phase of bumps; ``"unstable"`` or radians.
     rho : str
         ``"uniform"`` (rho = mu), ``"equilibrium"`` (rho = rho0 exp(-eta |psi|^2), mean mu),
-        or ``"file"`` (psi = "file" only: the file's rho, rescaled to mean mu).
+        ``"far-field"`` (rho = rho_far exp(-eta |psi|^2): the far field is held at rho_far
+        and the mean follows from it), or ``"file"`` (psi = "file" only: the file's rho,
+        rescaled to mean mu).
+    rho_far : float or None
+        Far-field: the density where psi = 0; ``None`` means [model] mu.
+    k : float or None
+        Rolls and squares: the wavenumber; ``None`` means k_c of [model].
+    noise : float
+        Rolls and squares: standard deviation of nodal noise added to u and v.
     oscillons : tuple of Oscillon
         Oscillons: where, with which polarity and phase; the radial profile is solved on
         0 < r < ``radial_extent`` with elements of ``radial_h`` (fem_granular.oscillon).
@@ -148,6 +163,9 @@ class InitialSpec:
     oscillons: tuple[Oscillon, ...] = ()
     radial_extent: float = 40.0
     radial_h: float = 0.1
+    rho_far: float | None = None
+    k: float | None = None
+    noise: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -290,31 +308,32 @@ def _parse_initial(data: Any, container: ContainerSpec, prefix: str,
                    base_dir: Path) -> InitialSpec:
     t = Table(data, "[initial]", prefix)
     psi = t.choice("psi", PSI_KINDS, "noise")
-    t.check_keys(_INITIAL_KEYS[psi], f' (not used with psi = "{psi}")')
+    t.check_keys(_INITIAL_KEYS[psi] + _FAR_FIELD_KEYS, f' (not used with psi = "{psi}")')
     rho = t.choice("rho", RHO_KINDS, "file" if psi == "file" else "equilibrium")
     if rho == "file" and psi != "file":
         t.fail('[initial] rho = "file" needs psi = "file" (a frame to read rho from).')
+    density = {"rho": rho, "rho_far": _rho_far(t, rho)}
     if psi == "file":
         path = t.get("path", MISSING, "the path of a VTU frame or of a run folder")
-        return InitialSpec(psi=psi, rho=rho, path=_frame_path(t, path, base_dir))
+        return InitialSpec(psi=psi, path=_frame_path(t, path, base_dir), **density)
     if psi == "flat":
-        return InitialSpec(psi=psi, rho=rho)
+        return InitialSpec(psi=psi, **density)
     if psi == "oscillons":
         items = t.get("oscillons", MISSING, "an array of tables {x, y, polarity, phase}")
         if not isinstance(items, list) or not items:
             t.fail("[initial] oscillons must be a non-empty array of tables "
                    f"{{x, y, polarity, phase}}; given {show(items)}.")
         return InitialSpec(
-            psi=psi, rho=rho,
+            psi=psi,
             oscillons=tuple(_parse_oscillon(o, i, prefix) for i, o in enumerate(items, 1)),
             radial_extent=t.real("radial_extent", 40.0, low=0, strict=True),
-            radial_h=t.real("radial_h", 0.1, low=0, strict=True))
+            radial_h=t.real("radial_h", 0.1, low=0, strict=True), **density)
     if psi == "noise":
         return InitialSpec(
             psi=psi,
             amplitude=t.real("amplitude", 0.01, low=0),
             seed=t.integer("seed", 0),
-            rho=rho,
+            **density,
         )
     phase = _phase(t, "phase", UNSTABLE)
     if psi == "gaussians":
@@ -325,14 +344,42 @@ def _parse_initial(data: Any, container: ContainerSpec, prefix: str,
                 f"{{x, y, amplitude, width, phase}}; given {show(bumps)}."
             )
         parsed = tuple(_parse_bump(bump, i, phase, prefix) for i, bump in enumerate(bumps, 1))
-        return InitialSpec(psi=psi, bumps=parsed, phase=phase, rho=rho)
+        return InitialSpec(psi=psi, bumps=parsed, phase=phase, **density)
+    if psi in WAVE_KINDS:
+        return InitialSpec(
+            psi=psi,
+            amplitude=t.real("amplitude", 0.01),
+            k=None if t.get("k", None, "") is None else t.real("k", low=0, strict=True),
+            phase=phase,
+            noise=t.real("noise", 0.0, low=0),
+            seed=t.integer("seed", 0),
+            **density,
+        )
     return InitialSpec(
         psi=psi,
         amplitude=t.real("amplitude", 0.01),
         mode=_parse_mode(t, container),
         phase=phase,
-        rho=rho,
+        **density,
     )
+
+
+def _rho_far(t: Table, rho: str) -> float | None:
+    """``[initial] rho_far``, the density held where psi = 0; read only with
+    ``rho = "far-field"``, and ``None`` (meaning [model] mu) when not given."""
+    if rho != "far-field":
+        if "rho_far" in t.data:
+            t.fail(f'[initial] rho_far is used only with rho = "far-field" (the density held '
+                   f'where psi = 0, default [model] mu); here rho = "{rho}". Remove rho_far, '
+                   'or set rho = "far-field".')
+        return None
+    if t.get("rho_far", None, "") is None:
+        return None
+    value = t.real("rho_far", low=0)
+    if value > MODEL_BOUND:
+        t.fail(f"[initial] rho_far = {value!r} is beyond the range of this scaled model "
+               f"(0 <= rho_far <= {MODEL_BOUND:g}, like [model] mu).")
+    return value
 
 
 def _parse_bump(data: Any, index: int, phase: float | str, prefix: str) -> Bump:
@@ -619,13 +666,17 @@ def _case_tables(case: Case) -> dict[str, dict[str, Any]]:
         "oscillons": [dataclasses.asdict(o) for o in ini.oscillons],
         "radial_extent": ini.radial_extent,
         "radial_h": ini.radial_h,
+        "k": ini.k,
+        "noise": ini.noise,
+        "rho_far": ini.rho_far,
     }
     t = case.time
     return {
         "model": model,
         "container": case.container.to_table(),
         "mesh": case.mesh.to_table(),
-        "initial": {key: full[key] for key in _INITIAL_KEYS[ini.psi]},
+        "initial": {key: full[key] for key in _INITIAL_KEYS[ini.psi] + _FAR_FIELD_KEYS
+                    if full[key] is not None},     # None: the default from [model]
         "time": {"scheme": t.scheme, "dt": t.dt, "t_end": t.t_end, "shift": t.shift}
         | {k: getattr(t, k) for k in ("tol", "dt_min", "dt_max") if getattr(t, k) is not None},
         "output": {"folder": case.output.folder, "save_every": case.output.save_every,

@@ -15,7 +15,17 @@ r"""Initial states: nodal :math:`\psi` and :math:`\rho` from the ``[initial]`` s
   axisymmetric oscillon :math:`\psi_o(r)` of the case's parameters
   (:func:`fem_granular.oscillon.solve`, far field at density :math:`\mu`) placed at
   :math:`x_j` with polarity :math:`s_j = \pm 1` and an extra phase :math:`\phi_j`. A sum
-  of oscillons is a seed, not a stationary state; where the tails overlap it relaxes;
+  of oscillons is a seed, not a stationary state; where the tails overlap it relaxes.
+  With ``rho = "far-field"`` the profile is solved with its far field at ``rho_far``;
+* ``rolls``: :math:`\psi = A e^{i\phi}\cos(k x')` and ``squares``:
+  :math:`\psi = A e^{i\phi}[\cos(k x') + \cos(k y')]`, :math:`x' = x - \min x`,
+  :math:`y' = y - \min y` over the nodes, *k* = ``k`` (default :math:`k_c`), plus nodal
+  noise of standard deviation ``noise`` in *u* and *v* (generator ``seed``). In a rectangle
+  whose sides are whole multiples of :math:`\pi/k` every term satisfies the Neumann
+  condition of the walls, so the seed is a superposition of exact linear modes: one
+  standing wave (rolls) or two orthogonal ones of equal amplitude (squares), the states
+  :math:`(A, 0)` and :math:`(A, A)` of Eq. (A) (``docs/model.md``, section 6, with
+  :math:`\sin` shifted to :math:`\cos` by the choice of origin);
 * ``file``: the re_psi, im_psi (and rho) of a saved VTU frame, for example the last state
   of another run, to continue at new parameters. On the same mesh the values are copied
   exactly; on another mesh they are interpolated linearly (scipy's Delaunay-based
@@ -26,15 +36,32 @@ A phase ``"unstable"`` is the phase of the growing eigenvector of the flat state
 (:func:`fem_granular.theory.unstable_phase`) at the mode's wavenumber, or at :math:`k_c`
 for Gaussians, so that a small seed grows without first rotating.
 
+What ``[model] mu`` means
+-------------------------
+The density equation conserves the mass, so the container's mean density after seeding
+is fixed for the whole run. ``[model] mu`` is the density of the flat layer that the
+linear theory refers to (:math:`k_c`, :math:`\gamma_c`, :math:`\varepsilon`, the phase
+``"unstable"``, the oscillon's far field), and with ``uniform``, ``equilibrium`` and
+``file`` it is also that conserved mean. With ``far-field`` it is not: the far field
+(:math:`\psi = 0`) is held at :math:`\rho_\infty` = ``rho_far`` (default ``mu``), as in
+an open layer where grains come in from outside, and the mean becomes
+:math:`\mu_{eff} = \rho_\infty \langle e^{-\eta|\psi|^2}\rangle < \rho_\infty`
+(lumped mean), about :math:`\rho_\infty + N m/S` for *N* oscillons of deficit *m* in an
+area *S*. From then on :math:`\mu_{eff}` is conserved, and the far field moves only as
+the oscillons change their deficits. :func:`density_note` says which is held; the run
+writes it to ``run.log``.
+
 :math:`\rho` is ``uniform`` (:math:`\rho = \mu`), ``file`` (the frame's :math:`\rho`,
-scaled to mean :math:`\mu`), or ``equilibrium``,
+scaled to mean :math:`\mu`), ``equilibrium``,
 :math:`\rho = \rho_0 e^{-\eta|\psi|^2}` with :math:`\rho_0` set so that the discrete mean
 (lumped mass) is exactly :math:`\mu`: the zero-flux state of the density equation for that
-:math:`\psi`.
+:math:`\psi`, or ``far-field``, the same zero-flux state with :math:`\rho_0 = \rho_\infty`
+instead (above).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
@@ -95,12 +122,15 @@ def initial_psi(spec: InitialSpec, container: ContainerSpec, p: ModelParams,
         shape = eigenmode_shape(container, spec.mode, xy)
         return spec.amplitude * np.exp(1j * _phase(spec.phase, k, p)) * shape
     if spec.psi == "oscillons":
-        profile = oscillon_profile(p, spec.radial_extent, spec.radial_h)
+        far = dataclasses.replace(p, mu=far_field_density(spec, p))
+        profile = oscillon_profile(far, spec.radial_extent, spec.radial_h)
         psi = np.zeros(n, dtype=complex)
         for o in spec.oscillons:
             r = np.hypot(xy[:, 0] - o.x, xy[:, 1] - o.y)
             psi += o.polarity * np.exp(1j * o.phase) * profile(r)[0]
         return psi
+    if spec.psi in ("rolls", "squares"):
+        return wave_seed(spec, p, xy)
     raise CaseError(f"[initial] psi: {spec.psi!r} is not implemented")
 
 
@@ -119,10 +149,46 @@ def oscillon_profile(p: ModelParams, extent: float,
     return oscillon.profile_function(sol)
 
 
+def wave_seed(spec: InitialSpec, p: ModelParams, xy: np.ndarray) -> np.ndarray:
+    r"""Rolls :math:`A e^{i\phi}\cos(kx')` or squares :math:`A e^{i\phi}[\cos(kx') + \cos(ky')]`
+    at the points ``xy`` (N, 2), plus the spec's noise (module docstring)."""
+    k = threshold(p).k_c if spec.k is None else spec.k
+    shifted = xy - xy.min(axis=0)      # the lower-left wall of a rectangle is a crest
+    waves = np.cos(k * shifted[:, 0])
+    if spec.psi == "squares":
+        waves = waves + np.cos(k * shifted[:, 1])
+    psi = spec.amplitude * np.exp(1j * _phase(spec.phase, k, p)) * waves
+    if spec.noise > 0:
+        rng = np.random.default_rng(spec.seed)
+        psi = psi + spec.noise * (rng.standard_normal(len(xy)) + 1j * rng.standard_normal(len(xy)))
+    return psi
+
+
+def far_field_density(spec: InitialSpec, p: ModelParams) -> float:
+    r"""The density held where :math:`\psi = 0` by ``rho = "far-field"``: ``rho_far``, or
+    ``[model] mu`` when it is not given."""
+    return p.mu if spec.rho_far is None else spec.rho_far
+
+
 def equilibrium_rho(psi: np.ndarray, p: ModelParams, ops: Operators) -> np.ndarray:
     r""":math:`\rho_0 e^{-\eta|\psi|^2}`, :math:`\rho_0` making the lumped mean :math:`\mu`."""
     g = boltzmann_density(np.abs(psi) ** 2, p.eta)
     return g * (p.mu * ops.m.sum() / (ops.m @ g))
+
+
+def density_note(case: Case, ops: Operators, mass: float) -> str | None:
+    r"""For ``rho = "far-field"``, one sentence saying which density is held and what the
+    conserved mean :math:`\mu_{eff}` = ``mass`` / area came out as; ``None`` otherwise
+    (then the mean is ``[model] mu``)."""
+    if case.initial.rho != "far-field":
+        return None
+    far, area = far_field_density(case.initial, case.model), float(ops.m.sum())
+    mean = mass / area
+    return (f'[initial] rho = "far-field": the far field (psi = 0) was set to rho_far = '
+            f"{far:.6g}; the mean density, conserved from here on, is mu_eff = {mean:.6g} "
+            f"(the seed lacks {far * area - mass:.4g} of mass against rho_far x area "
+            f"{area:.6g}); [model] mu = {case.model.mu:g} is the flat-layer density of the "
+            "linear theory")
 
 
 def frame_fields(path: str, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -152,4 +218,7 @@ def initial_fields(case: Case, ops: Operators) -> tuple[np.ndarray, np.ndarray]:
         return psi, np.full(ops.n_nodes, case.model.mu)
     if case.initial.rho == "file":
         return psi, rho * (case.model.mu * ops.m.sum() / ops.integrate(rho))
+    if case.initial.rho == "far-field":
+        far = far_field_density(case.initial, case.model)
+        return psi, boltzmann_density(np.abs(psi) ** 2, case.model.eta, far)
     return psi, equilibrium_rho(psi, case.model, ops)

@@ -30,7 +30,7 @@ from .containers import Mesh2D, build_mesh, load_mesh
 from .controller import BlowUp, Ladder, TimeTracker, check_step, integrate, integrate_adaptive
 from .diagnostics import diagnostics
 from .errors import CaseError
-from .initial import initial_fields
+from .initial import density_note, initial_fields
 from .operators import Operators, assemble
 from .pde import TsimringAranson
 from .runfolder import (
@@ -434,6 +434,8 @@ def _recorded(folder: Path, kind: str, sim: Simulation, start: State) -> Iterato
                  kind, folder, sim.case.container.describe(), sim.ops.n_nodes,
                  len(sim.mesh.triangles), start.t, sim.case.time.t_end, sim.case.time.dt,
                  sim.case.time.scheme)
+        if (note := density_note(sim.case, sim.ops, sim.mass0)) is not None:
+            log.info("%s", note)
         yield record
     except KeyboardInterrupt:
         record["status"] = "interrupted"

@@ -1,4 +1,5 @@
-"""Initial states that depend on the mesh: eigenmodes and frames read from a file."""
+"""Initial states: eigenmodes and frames read from a file (on a mesh), and the validation and
+round trip of rho = "far-field" and psi = "rolls" / "squares" (their values: test_seeds.py)."""
 
 import numpy as np
 import pytest
@@ -80,3 +81,63 @@ def test_oscillon_seeds_take_the_radial_solution_with_polarity():
     with pytest.raises(CaseError, match="polarity"):
         parse_case({**case, "initial": {"psi": "oscillons",
                                         "oscillons": [{"x": 0.0, "y": 0.0, "polarity": 2}]}})
+
+
+# ------------------------------------------- rho = "far-field", psi = "rolls" / "squares"
+
+SQUARE = {"shape": "rectangle", "lx": 40.0, "ly": 40.0}
+
+
+def _initial(**initial):
+    return parse_case(make_case(SQUARE, 1.0, dt=0.5, t_end=1.0, initial=initial))
+
+
+@pytest.mark.parametrize("initial, message", [
+    ({"psi": "flat", "rho": "far field"},
+     r'\[initial\] rho must be one of "uniform", "equilibrium", "far-field", "file"'),
+    ({"psi": "flat", "rho": "equilibrium", "rho_far": 0.5},
+     r'\[initial\] rho_far is used only with rho = "far-field"'),
+    ({"psi": "flat", "rho_far": 0.5}, r'rho_far is used only with rho = "far-field"'),
+    ({"psi": "flat", "rho": "far-field", "rho_far": -0.1},
+     r"\[initial\] rho_far must be a finite number >= 0; given -0.1"),
+    ({"psi": "flat", "rho": "far-field", "rho_far": "mu"},
+     r"\[initial\] rho_far must be a finite number >= 0"),
+    ({"psi": "flat", "rho": "far-field", "rho_far": 1e9},
+     r"\[initial\] rho_far = 1000000000.0 is beyond the range"),
+    ({"psi": "rolls", "k": 0.0}, r"\[initial\] k must be a finite number > 0; given 0"),
+    ({"psi": "squares", "noise": -0.01}, r"\[initial\] noise must be a finite number >= 0"),
+    ({"psi": "squares", "seed": 1.5}, r"\[initial\] seed must be a whole number"),
+    ({"psi": "rolls", "phase": "growing"}, r'\[initial\] phase must be .*"unstable"'),
+    ({"psi": "rolls", "mode": [1, 1]}, r'mode.*not used with psi = "rolls"'),
+    ({"psi": "stripes"}, r'\[initial\] psi must be one of .*"rolls", "squares"'),
+])
+def test_far_field_and_wave_errors_name_the_key_and_what_is_allowed(initial, message):
+    with pytest.raises(CaseError, match=message):
+        _initial(**initial)
+
+
+@pytest.mark.parametrize("initial", [
+    {"psi": "flat", "rho": "far-field"},
+    {"psi": "noise", "rho": "far-field", "rho_far": 0.5},
+    {"psi": "rolls", "amplitude": 0.2, "k": 0.31, "noise": 0.01, "seed": 4},
+    {"psi": "squares", "rho": "far-field", "rho_far": 0.52},
+])
+def test_far_field_and_wave_cases_round_trip(initial):
+    """case_to_toml writes rho_far and k only when given (None: the [model] default), and
+    reads back into an equal case."""
+    import tomllib
+
+    from fem_granular.case import case_to_toml
+
+    case = _initial(**initial)
+    text = case_to_toml(case)
+    assert ("rho_far" in text) == ("rho_far" in initial)
+    assert ("\nk = " in text) == ("k" in initial)
+    assert parse_case(tomllib.loads(text), name=case.name) == case
+
+
+def test_wave_and_far_field_defaults():
+    case = _initial(psi="squares")
+    ini = case.initial
+    assert (ini.amplitude, ini.k, ini.phase, ini.noise, ini.seed, ini.rho, ini.rho_far) == (
+        0.01, None, "unstable", 0.0, 0, "equilibrium", None)

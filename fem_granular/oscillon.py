@@ -109,6 +109,7 @@ from .model import (
     threshold,
 )
 from .theory import unstable_phase
+from .validation import real
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -153,18 +154,21 @@ def model_params(gamma: float, mu: float, b: float, omega: float, alpha: float,
                  eta: float) -> ModelParams:
     r"""Model parameters from the command line's values, with :math:`\beta = \alpha/\eta`.
 
+    Checked like the case file's ``[model]`` (:mod:`fem_granular.validation`).
+
     Raises
     ------
     InputError
-        If ``alpha`` or ``eta`` is not positive, or ``gamma`` or ``mu`` is negative.
+        If ``alpha`` or ``eta`` is not positive, ``gamma`` or ``mu`` is negative, or any
+        value is not finite.
     """
-    for name, value, positive in (("alpha", alpha, True), ("eta", eta, True),
-                                  ("gamma", gamma, False), ("mu", mu, False)):
-        if not np.isfinite(value) or value < 0 or (positive and value == 0):
-            need = "positive" if positive else "non-negative"
-            raise InputError(f"--{name} must be a {need} number; given {value!r}.")
-    return ModelParams(gamma=gamma, omega=omega, b=b, alpha=alpha, beta=alpha / eta, mu=mu,
-                       given_eta=True)
+    def flag(name: str, value: float, low: float | None = None, strict: bool = False) -> float:
+        return real(f"--{name}", value, low=low, strict=strict, error=InputError)
+
+    return ModelParams(gamma=flag("gamma", gamma, 0), omega=flag("omega", omega),
+                       b=flag("b", b), alpha=flag("alpha", alpha, 0, strict=True),
+                       beta=alpha / flag("eta", eta, 0, strict=True),
+                       mu=flag("mu", mu, 0), given_eta=True)
 
 
 # ----------------------------------------------------------------------------- forms

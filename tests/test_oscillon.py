@@ -242,6 +242,6 @@ def test_cli_oscillon_end_to_end(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "|psi(0)| = 0.5414" in text and "stable" in text and out.stat().st_size > 10_000
     assert main(["oscillon", "--eta", "0"]) == 2
-    assert "--eta must be a positive number" in capsys.readouterr().err
+    assert "--eta must be a finite number > 0; given 0.0" in capsys.readouterr().err
     assert main(["oscillon", "--gamma", "1.75", "--R", "30", "--h", "0.5"]) == 1
     assert "no oscillon found" in capsys.readouterr().err

@@ -50,7 +50,14 @@ from scipy.spatial import cKDTree
 from .containers import ContainerSpec
 from .errors import InputError
 from .model import ModelParams
-from .runfolder import RunFolder, RunFolderError, open_run, select_frames, write_file
+from .runfolder import (
+    RunFolder,
+    RunFolderError,
+    checked_path,
+    open_run,
+    select_frames,
+    write_file,
+)
 from .theory import supercriticality, threshold, unstable_phase
 
 __all__ = [
@@ -101,6 +108,11 @@ ENVELOPE_WIDTH = 1.0 / 3.0
 #: boxes measure 0.99-1.00 (active), oscillons on flat at most 0.78 (a pair in the paper's
 #: 40 x 40 square; the 1 + 4 state 0.63 on a 60 x 60 one; docs/analysis.md).
 FILLED = 0.9
+#: In a container under MIN_WAVELENGTHS across, up to this many oscillons are a cluster
+#: (the paper's largest bound state, 1 + 4), even when their tails fill it; a filled
+#: pattern there has about 2 (L / lambda_c)^2, 8 in L = 40, 15-17 measured in the 2 x 1
+#: rectangle and the stadium of the shape study.
+CLUSTER_MAX = 5
 #: A chain: at least this many oscillons, and at least CHAIN_SHARE of them with exactly two
 #: neighbours ((n - 2)/n for a chain of n; 0 for the 1 + 3 and 1 + 4 stars).
 CHAIN_MIN = 5
@@ -709,9 +721,11 @@ def classify(frame: dict) -> str:
     2. ``uniform``: :math:`\max_i|\psi_i - \langle\psi\rangle| < 0.1`, a homogeneous
        oscillation (the :math:`k_c = 0` branch).
     3. ``chain`` or ``localized`` (oscillons on flat) when the state does not fill the
-       container, :math:`\max(A, P) < 0.9` (:data:`FILLED`); ``chain`` when at least 5
-       oscillons (:data:`CHAIN_MIN`) and at least half of them (:data:`CHAIN_SHARE`) have
-       exactly two neighbours.
+       container, :math:`\max(A, P) < 0.9` (:data:`FILLED`), or when it is 1 to 5
+       oscillons (:data:`CLUSTER_MAX`) in a container too small for a cellular pattern,
+       :math:`w < 2`, whose tails fill it; ``chain`` when at least 5 oscillons
+       (:data:`CHAIN_MIN`) and at least half of them (:data:`CHAIN_SHARE`) have exactly
+       two neighbours.
     4. ``disordered`` when the spectrum cannot show a cellular pattern: the ring holds less
        than 25 % of all spectral power (broad band) or :math:`w < 2`
        (:data:`MIN_WAVELENGTHS`).
@@ -739,10 +753,12 @@ def classify(frame: dict) -> str:
         return "flat"
     if frame["psi_variation"] < FLAT_MAX:
         return "uniform"
-    dirs = frame["directions"]
-    if max(frame["active_fraction"], frame["patterned_fraction"]) < FILLED:
-        return "chain" if _is_chain(frame["oscillons"]["items"]) else "localized"
-    if dirs["ring_share"] < RING_SHARE or dirs["wavelengths"] < MIN_WAVELENGTHS:
+    osc, dirs = frame["oscillons"], frame["directions"]
+    small = dirs["wavelengths"] < MIN_WAVELENGTHS
+    if (max(frame["active_fraction"], frame["patterned_fraction"]) < FILLED
+            or (small and 0 < osc["count"] <= CLUSTER_MAX)):
+        return "chain" if _is_chain(osc["items"]) else "localized"
+    if dirs["ring_share"] < RING_SHARE or small:
         return "disordered"
     if frame["stripe_coherence"] >= ROLL_COHERENCE and frame["peak_fraction"] >= ROLL_PEAK:
         return "rolls"
@@ -1007,7 +1023,8 @@ def write_analysis(folder: str | Path, summary: dict, rows: list[dict],
     -------
     (json_path, csv_path)
     """
-    path = Path(out) if out is not None else Path(folder) / "analysis.json"
+    path = checked_path(out if out is not None else Path(folder) / "analysis.json",
+                        "analysis file")
     if path.suffix.lower() != ".json":
         raise AnalysisError(f"{path}: the output must be a .json file (the CSV goes beside "
                             "it with the suffix .csv).")

@@ -283,8 +283,16 @@ def _read_json(path: Path, what: str, remedy: str) -> dict[str, Any]:
 
 
 def read_result(path: Path) -> dict[str, Any]:
-    """A run's ``result.json``, checked to be a JSON object (:class:`StudyError` if not)."""
-    return _read_json(path, "study result", "remove it to run that run again")
+    """A run's ``result.json``: a JSON object of numbers, text, booleans and nulls, which
+    go into the results table as they are (:class:`StudyError` naming the file if not)."""
+    remedy = "remove it to run that run again"
+    row = _read_json(path, "study result", remedy)
+    for key, value in row.items():
+        if value is not None and not isinstance(value, bool | int | float | str):
+            raise StudyError(f"{path}: not a study result: {key} holds a JSON "
+                             f"{type(value).__name__}, where a number or a text belongs. "
+                             f"Restore it from a copy, or {remedy}.")
+    return row
 
 
 def _prepare(study: Study, runs: list[PlannedRun], resume_study: bool) -> None:
@@ -295,6 +303,10 @@ def _prepare(study: Study, runs: list[PlannedRun], resume_study: bool) -> None:
             raise StudyError(f"{study.folder}: a study was already run here; pass --resume "
                              "(resume=True) to finish it, or set [study] folder to a new path.")
         before = _read_json(plan_path, "study plan", "run the study in a new folder")
+        for table in (study.folder / "results.csv", study.folder / "results.parquet"):
+            if table.exists() and not table.is_file():      # rewritten below: must be a file
+                raise StudyError(f"{table}: is not a file, and the study writes its results "
+                                 "table there; remove or rename it, then resume.")
         changed = sorted(k for k in wanted.keys() | before.keys()
                          if wanted.get(k) != before.get(k))
         if changed:
@@ -313,9 +325,9 @@ def _prepare(study: Study, runs: list[PlannedRun], resume_study: bool) -> None:
 
 def _completed(planned: PlannedRun) -> dict[str, Any] | None:
     path = planned.folder / RESULT_FILE
-    if not path.is_file():
+    if not path.exists():
         return None
-    row = read_result(path)
+    row = read_result(path)             # a folder there is refused, not run again
     return row if row.get("status") == "completed" else None
 
 

@@ -18,7 +18,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from .errors import InputError
-from .runfolder import RunFolderError, read_diagnostics
+from .runfolder import RunFolderError, checked_path, read_diagnostics
 
 __all__ = ["DiagnosticsError", "diagnostics_figure", "plot_diagnostics"]
 
@@ -39,7 +39,7 @@ class DiagnosticsError(InputError):
 
 
 def _table(run_folder: str | Path) -> dict[str, np.ndarray]:
-    folder = Path(run_folder)
+    folder = checked_path(run_folder, "run folder")
     hint = "give a folder written by `fem-granular run`, such as runs/oscillon_disk"
     if not folder.is_dir():
         what = "is a file, not" if folder.exists() else "no such"
@@ -128,7 +128,8 @@ def plot_diagnostics(run_folder: str | Path, out: str | Path | None = None, *,
     DiagnosticsError
         A bad run folder or diagnostics table, or an unknown image type.
     """
-    path = Path(out) if out is not None else Path(run_folder) / "images" / "diagnostics.png"
+    path = checked_path(out if out is not None else Path(run_folder) / "images" /
+                        "diagnostics.png", "image file")
     if path.suffix.lower() not in IMAGE_SUFFIXES:
         raise DiagnosticsError(f"{path}: unknown image type {path.suffix or '(none)'!r}; "
                                f"give a file name ending in {', '.join(IMAGE_SUFFIXES)}.")

@@ -46,6 +46,7 @@ from .runfolder import (
     FrameList,
     RunFolder,
     RunFolderError,
+    checked_path,
     open_run,
     select_frames,
 )
@@ -591,6 +592,7 @@ def _image_out(out: str | Path) -> Path:
 
 
 def _write_image(path: Path, image: np.ndarray) -> Path:
+    checked_path(path, "image file")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         iio.imwrite(path, image)

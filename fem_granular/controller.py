@@ -224,7 +224,8 @@ class Ladder:
         return self.dt(self.k_min)
 
 
-#: Grow the step only after this many accepted steps at the current one.
+#: After a rejected step, grow again only after this many accepted steps (no
+#: reject-grow-reject cycles; while nothing is rejected the step may grow at every step).
 GROW_AFTER = 4
 
 
@@ -233,6 +234,23 @@ def grow_below(order: int) -> float:
     estimate scales as dt^(order+1), so a doubled step lands near half of tol (1/16 for
     SBDF2)."""
     return 2.0 ** -(order + 2)
+
+
+def level_change(err: float, order: int) -> int:
+    r"""The ladder levels ``j`` to move so that the estimate lands at or below half of tol.
+
+    The local error estimate of an order-:math:`p` scheme scales as
+    :math:`\Delta t^{p+1}`, so ``j`` levels change it by :math:`2^{j(p+1)}`: ``j`` is the
+    largest integer with :math:`\mathrm{err}\, 2^{j(p+1)} \le \tfrac12`, i.e.
+    :math:`\lfloor -\log_2(2\,\mathrm{err})/(p+1) \rfloor` (``err`` = estimate / tol). It
+    is at least 1 exactly when ``err`` < :func:`grow_below`, and at most -1 when ``err``
+    > 1/2; a failed step (``err`` = inf) moves one level down.
+    """
+    if err == 0.0:
+        return 1 << 30
+    if not math.isfinite(err):
+        return -1
+    return math.floor(-math.log2(2.0 * err) / (order + 1))
 
 
 def integrate_adaptive(
@@ -247,57 +265,155 @@ def integrate_adaptive(
     catch_signals: bool = False,
     align: float | None = None,
 ) -> tuple[State, str]:
-    """Step from ``state`` to ``t_end`` with an adaptive dt on ``ladder``.
+    r"""Step from ``state`` to ``t_end`` with an adaptive dt on ``ladder``.
 
-    A step whose error estimate (:meth:`IMEXStepper.error_estimate`) exceeds ``tol``, or
-    that fails :func:`check_step`, is rejected and retried at half the step; after
-    :data:`GROW_AFTER` accepted steps with an estimate below :func:`grow_below` ``* tol``
-    the step doubles. Steps never cross ``t_end`` or a multiple of ``align`` (the save interval),
-    and change by a factor of 2 at a time, within the zero-stability bound of
-    variable-step BDF2. Accepted and rejected counts are kept in ``state.control``.
-    Returns and raises as :func:`integrate`.
+    **Start.** A fresh run (``state.control`` None) is probed (:func:`_probe`): from
+    ``state`` the scheme's start-up steps and its first step with an error estimate are
+    taken at the base level (``dt0``). Their estimate ``err`` (of tol) moves the start by
+    :func:`level_change` levels: down (repeatedly) while ``err`` > 1, up once if it is
+    below :func:`grow_below`, each time restarting from ``state`` (a one-step start-up
+    can begin at any step: no climb through the levels in between, one factorization per
+    level probed). The discarded probe steps count as rejected.
+
+    **Steps.** A step whose error estimate (:meth:`IMEXStepper.error_estimate`) exceeds
+    ``tol``, or that fails :func:`check_step`, is rejected and retried
+    :func:`level_change` levels lower (one for a failed step). An accepted step whose
+    estimate is below :func:`grow_below` ``* tol`` doubles the next one, at every step
+    unless a step was rejected in the last :data:`GROW_AFTER`; so a climb of ``j``
+    levels takes ``j`` steps. The step ratio :math:`\omega` is at most 2 per step,
+    inside variable-step BDF2's zero-stability bound :math:`\omega < 1 + \sqrt 2`
+    (smaller ratios, after a rejection, are zero-stable too). A step with
+    :math:`\omega \ne 1` has :math:`c_0 = (1+2\omega)/(1+\omega) \ne 3/2` and is solved
+    by refinement with its level's own factors (:meth:`IMEXStepper._solvers`), so a
+    level costs one factorization, which the stepper's cache keeps. Steps never
+    cross ``t_end`` or a multiple of ``align`` (the save interval). Accepted and rejected
+    counts are kept in ``state.control``, which is all a resume needs. Returns and raises
+    as :func:`integrate`.
     """
-    # a fresh run starts at the smallest step: its start-up steps have no error estimate
-    state = dataclasses.replace(state, control=state.control or StepControl(level=ladder.k_min))
     return _drive(_adaptive_steps(stepper, state, t_end, ladder, tol, mu, align), state,
                   t_end, trackers, progress, catch_signals)
+
+
+@dataclass(frozen=True)
+class _Course:
+    """What the adaptive loop holds fixed: ladder, end and save grid (in ticks), tol."""
+
+    stepper: IMEXStepper
+    ladder: Ladder
+    end: int
+    grid: int
+    tol: float
+    mu: float
+
+    def fit(self, k: int, now: int) -> int:
+        """The level ``k``, lowered until the step starts on its own multiple of ticks and
+        crosses neither the end nor a save time."""
+        lad = self.ladder
+        while k > lad.k_min and (now % lad.ticks(k) or (now // self.grid + 1) * self.grid
+                                 < now + lad.ticks(k) or now + lad.ticks(k) > self.end):
+            k -= 1
+        return k
+
+    def attempt(self, state: State, now: int, k: int) -> tuple[State, str | None, float | None]:
+        """One step at level ``k`` from ``state`` (at tick ``now``): the new state (its
+        time on the tick grid), why it fails :func:`check_step` (or None), and its error
+        estimate / tol (None in a start-up step or a failed one)."""
+        dt = self.ladder.dt(k)
+        with np.errstate(over="ignore", invalid="ignore"):
+            new = self.stepper.step(state, dt)
+            reason = check_step(new, self.mu)
+            est = (self.stepper.error_estimate(state, new, dt, self.mu)
+                   if reason is None else None)
+        new = dataclasses.replace(new, t=(now + self.ladder.ticks(k)) * self.ladder.tick)
+        return new, reason, None if est is None else est / self.tol
+
+    def accepted(self, ctrl: StepControl, k: int, err: float | None) -> StepControl:
+        """The control after an accepted step at level ``k`` with estimate ``err``: one
+        level up when the estimate allows (:func:`level_change` >= 1) and no step was
+        rejected in the last :data:`GROW_AFTER`. A step shortened only to fit keeps the
+        level it aimed at."""
+        since, level = ctrl.since_change + 1, ctrl.level     # level >= k: the aim
+        if (err is not None and since >= GROW_AFTER
+                and level_change(err, self.stepper.scheme.order) >= 1):
+            level = max(level, k + 1)
+        return StepControl(min(level, self.ladder.k_max), since, ctrl.accepted + 1,
+                           ctrl.rejected)
+
+    def blow_up(self, new: State, state: State, reason: str) -> BlowUp:
+        return BlowUp(
+            f"blow-up at t = {new.t:.6g} (step {new.step}) even at the smallest "
+            f"step dt_min = {self.ladder.tick:g}: {reason}. The last good state, t = "
+            f"{state.t:.6g}, was kept. Try a smaller [time] dt_min or tol, a "
+            f"larger [time] shift, or a finer [mesh] h.", state)
+
+
+def _probe(course: _Course, state: State, now: int) -> tuple[list[State], StepControl]:
+    """The first level of a fresh run, and the accepted states of its probe.
+
+    From ``state`` (history dropped: the scheme starts afresh) steps are taken at one level
+    until one has an error estimate ``err``; then the probe restarts from ``state``
+    :func:`level_change` levels lower while ``err`` > 1 (or the step failed), or once
+    higher if ``err`` < :func:`grow_below`; otherwise its steps are kept. Each returned
+    state carries the control the main loop would have given it, so a resume from any of
+    them continues exactly."""
+    lad, order = course.ladder, course.stepper.scheme.order
+    start = dataclasses.replace(state, history=())
+    k, lowered, raised, rejected = min(max(0, lad.k_min), lad.k_max), False, False, 0
+    while True:
+        taken, err, s, t, kk = [], None, start, now, k
+        while err is None and t < course.end:
+            kk = course.fit(k, t)
+            new, reason, err = course.attempt(s, t, kk)
+            if reason is not None:
+                if k == lad.k_min:
+                    raise course.blow_up(new, s, reason)
+                err = math.inf
+                break
+            taken.append((new, kk, err))
+            s, t = new, t + lad.ticks(kk)
+        move = 0 if err is None else level_change(err, order)
+        if err is not None and err > 1 and k > lad.k_min:
+            move, lowered = min(move, -1), True
+        elif move >= 1 and not (lowered or raised) and k < lad.k_max:
+            raised = True
+        else:
+            break
+        rejected += len(taken) + (err == math.inf)
+        k = min(max(kk + move, lad.k_min), lad.k_max)     # from the level measured
+    ctrl = StepControl(level=k, since_change=0 if lowered else GROW_AFTER, rejected=rejected)
+    kept = []
+    for new, kk, e in taken:
+        ctrl = course.accepted(ctrl, kk, e)
+        kept.append(dataclasses.replace(new, control=ctrl))
+    return kept, ctrl
 
 
 def _adaptive_steps(stepper: IMEXStepper, state: State, t_end: float, ladder: Ladder,
                     tol: float, mu: float, align: float | None) -> Iterator[tuple[State, str]]:
     end = round(t_end / ladder.tick)
-    grid = round(align / ladder.tick) if align else end
+    course = _Course(stepper, ladder, end, round(align / ladder.tick) if align else end,
+                     tol, mu)
     now, ctrl = round(state.t / ladder.tick), state.control
-    grow = grow_below(stepper.scheme.order)
+    if ctrl is None:
+        kept, ctrl = _probe(course, state, now)
+        for state in kept:
+            yield state, f"dt={ladder.dt(ctrl.level):.3g}, {ctrl.rejected} rejected (probe)"
+        now = round(state.t / ladder.tick)
     while now < end:
         k = ctrl.level
         if state.history:      # at most double: BDF2 needs omega < 1 + sqrt 2
             k = min(k, ladder.level(state.history[0].dt) + 1)
-        while k > ladder.k_min and (now % ladder.ticks(k) or (now // grid + 1) * grid
-                                    < now + ladder.ticks(k) or now + ladder.ticks(k) > end):
-            k -= 1
-        dt = ladder.dt(k)
-        with np.errstate(over="ignore", invalid="ignore"):
-            new = stepper.step(state, dt)
-            reason = check_step(new, mu)
-            est = stepper.error_estimate(state, new, dt, mu) if reason is None else None
-            err = 0.0 if est is None else est / tol
-        if (reason is not None or err > 1) and k > ladder.k_min:
-            ctrl = dataclasses.replace(ctrl, level=k - 1, since_change=0,
-                                       rejected=ctrl.rejected + 1)
+        k = course.fit(k, now)
+        new, reason, err = course.attempt(state, now, k)
+        if (reason is not None or (err or 0.0) > 1) and k > ladder.k_min:
+            move = level_change(math.inf if reason else err, stepper.scheme.order)
+            ctrl = dataclasses.replace(ctrl, level=max(k + min(move, -1), ladder.k_min),
+                                       since_change=0, rejected=ctrl.rejected + 1)
             state = dataclasses.replace(state, control=ctrl)
             continue
         if reason is not None:
-            raise BlowUp(
-                f"blow-up at t = {new.t:.6g} (step {new.step}) even at the smallest "
-                f"step dt_min = {dt:g}: {reason}. The last good state, t = "
-                f"{state.t:.6g}, was kept. Try a smaller [time] dt_min or tol, a "
-                f"larger [time] shift, or a finer [mesh] h.", state)
-        # a step shortened only to land on a save time keeps the level it aimed at
-        level, since = ctrl.level, ctrl.since_change + 1
-        if err < grow and since >= GROW_AFTER and level < ladder.k_max:
-            level, since = level + 1, 0
-        ctrl = StepControl(level, since, ctrl.accepted + 1, ctrl.rejected)
+            raise course.blow_up(new, state, reason)
+        ctrl = course.accepted(ctrl, k, err)
         now += ladder.ticks(k)
-        state = dataclasses.replace(new, t=now * ladder.tick, control=ctrl)
-        yield state, f"dt={dt:.3g}, {ctrl.rejected} rejected"
+        state = dataclasses.replace(new, control=ctrl)
+        yield state, f"dt={ladder.dt(k):.3g}, {ctrl.rejected} rejected"

@@ -35,7 +35,7 @@ from functools import partial
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.linalg import splu
+from scipy.sparse.linalg import LinearOperator, splu
 
 from .errors import InputError
 from .ordering import fill_reducing_order
@@ -43,7 +43,9 @@ from .pde import TsimringAranson
 from .schemes import SCHEMES, Tableau
 from .state import Level, State
 
-#: Factorizations kept at once: the adaptive ladder visits a few (c0, dt) pairs.
+#: Factorizations kept at once (least recently used evicted). An adaptive step factorizes
+#: only the scheme's own c0 at its dt (:meth:`IMEXStepper._solvers`): one pair a ladder
+#: level, so 6 keep six levels, more than a run moving between neighbouring levels needs.
 CACHE = 6
 #: Iterations of the preconditioned start-up solves (they contract by 1/2 or faster).
 STARTUP_ITERATIONS = 80
@@ -108,6 +110,9 @@ class IMEXStepper:
         The :class:`~fem_granular.schemes.Scheme`.
     factorizations
         How many pairs of LU factorizations have been made (each new (c0, dt) costs one).
+    factored
+        The (c0, dt) of each of them, in order (a pair evicted from the cache and needed
+        again appears twice).
     """
 
     def __init__(self, pde: TsimringAranson, scheme: str, dt: float) -> None:
@@ -118,6 +123,7 @@ class IMEXStepper:
         self._L_rho = pde.linear_rho()
         self._lu: dict[tuple[float, float], tuple] = {}
         self.factorizations = 0
+        self.factored: list[tuple[float, float]] = []
         ops = pde.ops
         self._perm = fill_reducing_order(ops.points, ops.K, ops.m, factorize)
         #: What factorizes and in which order (recorded in a run's provenance).
@@ -145,9 +151,32 @@ class IMEXStepper:
                 factorize, (sp.diags(c0 * self.pde.m2) - dt * self._L_psi, self._perm2),
                 factorize, (sp.diags(c0 * self.pde.ops.m) - dt * self._L_rho, self._perm))
             self.factorizations += 1
+            self.factored.append(key)
         else:
             self._lu[key] = self._lu.pop(key)           # most recently used last
         return self._lu[key]
+
+    def _solvers(self, c0: float, h: float) -> tuple:
+        r"""The solves of :math:`(c_0 m - h L) y = r` for ψ and ρ.
+
+        At the scheme's own :math:`c_0'` (every fixed step) by its factors. At another
+        :math:`c_0` (an adaptive step with ratio :math:`\omega \ne 1`: SBDF2's
+        :math:`c_0 = (1+2\omega)/(1+\omega)` = 4/3, 5/3 for :math:`\omega` = 1/2, 2) by
+        :func:`_refine` with the factors of :math:`c_0' m - h L` at the same h, with no
+        matrix formed: the error contracts by :math:`|c_0 - c_0'| / |c_0' - h\lambda|
+        \le (1/6)/1` on the modes of :math:`(L, m)` (:math:`h\,\mathrm{Re}\,\lambda \le
+        \tfrac12`), 1/9 on the slow ones: 16-18 solves to round-off (measured), against the 29
+        (10^4 nodes) to 67 (10^6) a factorization costs, and no second factor set. So a
+        ladder level costs one factorization, which its steps at :math:`\omega = 1`
+        need anyway.
+        """
+        own = self.scheme.fixed.c0
+        if c0 == own:
+            lu_psi, lu_rho = self._factors(c0, h)
+            return lu_psi.solve, lu_rho.solve
+        lu_psi, lu_rho = self._factors(own, h)
+        return (partial(_refine, _pencil(c0 * self.pde.m2, h, self._L_psi), lu_psi),
+                partial(_refine, _pencil(c0 * self.pde.ops.m, h, self._L_rho), lu_rho))
 
     def prepare(self) -> None:
         """Factorize for the base step up front (otherwise done when first needed)."""
@@ -176,8 +205,8 @@ class IMEXStepper:
             for a, b, level in zip(co.a[1:], co.b[1:], hist, strict=True):
                 rhs_psi += pde.m2 * (a * level.U) + h * (b * level.F_psi)
                 rhs_rho += pde.ops.m * (a * level.rho) + h * (b * level.F_rho)
-            lu_psi, lu_rho = self._factors(co.c0, h)
-            U, rho = self._both(lu_psi.solve, (rhs_psi,), lu_rho.solve, (rhs_rho,))
+            solve_psi, solve_rho = self._solvers(co.c0, h)
+            U, rho = self._both(solve_psi, (rhs_psi,), solve_rho, (rhs_rho,))
         new_level = Level(state.U, state.rho, F_psi, F_rho, h)
         return State(
             t=(state.step + 1) * h if dt is None else state.t + h,
@@ -269,7 +298,12 @@ class IMEXStepper:
         return ((self._L_psi @ U + F_psi) / pde.m2, (self._L_rho @ rho + F_rho) / pde.ops.m)
 
 
-def _refine(A: sp.spmatrix, lu, b: np.ndarray) -> np.ndarray:
+def _pencil(cm: np.ndarray, h: float, L: sp.spmatrix) -> LinearOperator:
+    r""":math:`x \mapsto c_0 m x - h L x` (``cm`` = :math:`c_0 m`, lumped): nothing assembled."""
+    return LinearOperator(L.shape, matvec=lambda x: cm * x - h * (L @ x), dtype=float)
+
+
+def _refine(A: sp.spmatrix | LinearOperator, lu, b: np.ndarray) -> np.ndarray:
     """Solve ``A x = b`` by iterative refinement with the factors ``lu`` of a nearby matrix,
     until the residual stops falling (round-off), at most :data:`STARTUP_ITERATIONS` times."""
     x = lu.solve(b)

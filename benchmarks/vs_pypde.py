@@ -47,8 +47,10 @@ stopping at the first that passes); the reported cost is CPU and wall seconds pe
 simulated time, the median of ``--reps`` repetitions at 129^2 and one run at 513^2.
 
 Settings searched
-    fem-granular: SBDF2, shift 1, fixed dt (``OUR_DTS``), and at 129^2 the adaptive ladder
-    (``[time] tol``, one value); a supplementary row with shift = mu for ``mode``.
+    fem-granular: SBDF2, SBDF3 and SBDF4 (``OUR_SCHEMES``), shift 1, fixed dt
+    (``OUR_DTS``: searched per scheme, the cheapest passing scheme is kept), and at 129^2
+    the adaptive SBDF2 ladder (``[time] tol``); a supplementary SBDF2 row with shift = mu
+    for ``mode``.
     py-pde: ``EulerSolver(adaptive=True, tolerance=...)`` (what ``solver="explicit"``
     gives by default: two half Euler steps per step, first order; ``EULER_TOLS``), and
     ``RungeKuttaSolver(adaptive=False)`` at dt = f * dt_max (classical RK4 at a fixed
@@ -117,9 +119,20 @@ T_SHORT = 2.0           # the interval timed at 513^2 when a full run does not f
 T_SCREEN = 10.0         # the interval of the screening runs
 N1, N2, N3 = 128, 256, 512   # mesh intervals per side: 129^2, 257^2, 513^2 unknowns/field
 THR_LO, THR_HI = 1e-3, 1e-4  # thresholds at N1 and at N3
+#: fem-granular's schemes searched at fixed dt (schemes.SCHEMES; SBDF2 first)
+OUR_SCHEMES = ("sbdf2", "sbdf3", "sbdf4")
 #: fem-granular's fixed steps, cheap to dear (each divides t_end)
 OUR_DTS = {"mode": [0.25, 0.2, 0.125, 0.1, 0.08, 0.0625, 0.05, 0.04, 0.03125, 0.025, 0.02],
            "oscillon": [1.6, 1.25, 1.0, 0.8, 0.625, 0.5, 0.4, 0.25]}
+#: SBDF3/SBDF4: their time error is O(dt^3)/O(dt^4), so larger steps are tried first on the
+#: accuracy-bound mode task; their stable step on the oscillon is about 1.3 (numerics.md)
+HIGH_ORDER_DTS = {"mode": [1.0, 0.5, 0.4, 0.25, 0.2, 0.125, 0.1, 0.0625],
+                  "oscillon": [1.25, 1.0, 0.8, 0.625, 0.5, 0.4, 0.25]}
+
+
+def our_dts(task: str, scheme: str) -> list[float]:
+    """The fixed steps searched for ``scheme`` on ``task``, cheap to dear."""
+    return OUR_DTS[task] if scheme == "sbdf2" else HIGH_ORDER_DTS[task]
 #: py-pde adaptive Euler tolerances, loose to tight. Looser ones than listed run at the
 #: stability limit at the same cost (the quick run shows tol 1e-3..1e-5 alike for mode).
 EULER_TOLS = {"quick": {"mode": [1e-5, 1e-7, 1e-8], "oscillon": [1e-3, 1e-4]},
@@ -212,7 +225,7 @@ def structured_mesh(n: int) -> Mesh2D:
 
 
 def our_case(task: str, n: int, dt: float, t_end: float, shift: float,
-             tol: float | None) -> dict:
+             tol: float | None, scheme: str = "sbdf2") -> dict:
     p = params(task)
     model = dict(FIG2, gamma=p.gamma)
     if task == "mode":
@@ -221,7 +234,7 @@ def our_case(task: str, n: int, dt: float, t_end: float, shift: float,
     else:
         initial = dict(psi="gaussians", rho="equilibrium",
                        bumps=[dict(x=0.0, y=0.0, amplitude=1.5, width=4.0)])
-    t = dict(scheme="sbdf2", dt=dt, t_end=t_end, shift=shift)
+    t = dict(scheme=scheme, dt=dt, t_end=t_end, shift=shift)
     if tol is not None:
         t["tol"] = tol
     return {"model": model, "container": dict(shape="rectangle", lx=L, ly=L),
@@ -230,35 +243,38 @@ def our_case(task: str, n: int, dt: float, t_end: float, shift: float,
 
 
 def run_ours(task: str, n: int, dt: float, *, shift: float = 1.0, tol: float | None = None,
-             t_end: float | None = None, t_timed: float | None = None) -> Result:
+             t_end: float | None = None, t_timed: float | None = None,
+             scheme: str = "sbdf2") -> Result:
     """One fem-granular run; with ``t_timed`` only that interval is stepped and the cost of
-    the full run is extrapolated: the first two steps (both factorizations) once, plus the
-    mean time of the later steps for all the others."""
+    the full run is extrapolated: the start-up steps and the first step of the scheme itself
+    (``levels + 1`` steps, with every factorization) once, plus the mean time of the later
+    steps for all the others."""
     t_end = T_END[task] if t_end is None else t_end
-    setting = f"SBDF2 s={shift:g} " + (f"tol={tol:g}" if tol else f"dt={dt:g}")
+    setting = f"{scheme.upper()} s={shift:g} " + (f"tol={tol:g}" if tol else f"dt={dt:g}")
     w0 = time.perf_counter()
     mesh = structured_mesh(n)
-    sim = fg.build(our_case(task, n, dt, t_end, shift, tol), mesh=mesh)
+    sim = fg.build(our_case(task, n, dt, t_end, shift, tol, scheme), mesh=mesh)
     setup = time.perf_counter() - w0
     centre = int(np.argmin(np.hypot(*sim.mesh.points.T)))
     ok, note = True, ""
     if t_timed is not None:
-        n_timed = max(round(t_timed / dt), 4)
+        start = sim.stepper.scheme.levels + 1
+        n_timed = max(round(t_timed / dt), start + 2)
         w0, c0 = time.perf_counter(), time.process_time()
-        state, _ = integrate(sim.stepper, sim.state, 2, mu=MU)
+        state, _ = integrate(sim.stepper, sim.state, start, mu=MU)
         w1, c1 = time.perf_counter(), time.process_time()
-        state, _ = integrate(sim.stepper, state, n_timed - 2, mu=MU)
+        state, _ = integrate(sim.stepper, state, n_timed - start, mu=MU)
         w2, c2 = time.perf_counter(), time.process_time()
-        per_w, per_c = (w2 - w1) / (n_timed - 2), (c2 - c1) / (n_timed - 2)
-        wall = (w1 - w0) + per_w * (sim.n_steps - 2)
-        cpu = (c1 - c0) + per_c * (sim.n_steps - 2)
+        per_w, per_c = (w2 - w1) / (n_timed - start), (c2 - c1) / (n_timed - start)
+        wall = (w1 - w0) + per_w * (sim.n_steps - start)
+        cpu = (c1 - c0) + per_c * (sim.n_steps - start)
         note = (f"stepped t = 0..{t_timed:g}, cost extrapolated to t = {t_end:g}: start-up "
-                f"(2 steps, with the factorization) {c1 - c0:.1f} CPU-s, "
+                f"({start} steps, with the factorizations) {c1 - c0:.1f} CPU-s, "
                 f"{per_c * 1e3:.0f} CPU-ms/step")
         return Result("fem-granular", task, n, setting, t_end, wall, cpu, float("nan"),
                       abs(sim.ops.integrate(state.rho) / (MU * L * L) - 1.0), sim.n_steps,
                       setup, True, note, extra=dict(shift=shift, dt=dt, tol=tol,
-                                                    timed=t_timed))
+                                                    timed=t_timed, scheme=scheme))
     w0, c0 = time.perf_counter(), time.process_time()
     try:
         if tol is None:
@@ -276,7 +292,7 @@ def run_ours(task: str, n: int, dt: float, *, shift: float = 1.0, tol: float | N
     return Result("fem-granular", task, n, setting, t_end, wall, cpu,
                   float(abs(state.psi[centre])) if ok else float("nan"),
                   abs(sim.ops.integrate(state.rho) / (MU * L * L) - 1.0), steps, setup, ok,
-                  note, extra=dict(shift=shift, dt=dt, tol=tol))
+                  note, extra=dict(shift=shift, dt=dt, tol=tol, scheme=scheme))
 
 
 # ------------------------------------------------------------------------------ py-pde
@@ -573,14 +589,17 @@ def reference(task: str, coarse: int, fine: int) -> dict:
     return info
 
 
-def time_error_128(task: str, dt: float, shift: float, f0_128: float) -> float:
-    """fem-granular's time error at (dt, shift) on the n = 128 mesh (run if not in the log)."""
+def time_error_128(task: str, dt: float, shift: float, f0_128: float,
+                   scheme: str = "sbdf2") -> float:
+    """fem-granular's time error at (scheme, dt, shift) on the n = 128 mesh (run if not in
+    the log; ``nan`` if that run blew up)."""
     r = next((x for x in LOG if x.tool == "fem-granular" and x.task == task and x.n == N1
               and x.extra.get("dt") == dt and x.extra.get("shift") == shift
-              and x.extra.get("tol") is None and x.t_sim == T_END[task] and x.ok), None)
+              and x.extra.get("scheme") == scheme and x.extra.get("tol") is None
+              and x.t_sim == T_END[task]), None)
     if r is None:
-        r = record(run_ours(task, N1, dt, shift=shift))
-    return r.psi0 - f0_128
+        r = record(run_ours(task, N1, dt, shift=shift, scheme=scheme))
+    return r.psi0 - f0_128 if r.ok else float("nan")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -616,9 +635,11 @@ def main(argv: list[str] | None = None) -> int:
         # ---- 129^2
         n, thr = N1, THR_LO
         say(f"  n = {n} (129^2 unknowns per field), threshold {thr:g}")
-        dts = OUR_DTS[task]
-        ours = search([ours_candidate(task, n, dt) for dt in dts], ref["value"], thr, reps,
-                      "fem-granular")
+        per_scheme = [search([ours_candidate(task, n, dt, scheme=sc) for dt in our_dts(task, sc)],
+                             ref["value"], thr, reps, f"fem-granular {sc}")
+                      for sc in OUR_SCHEMES]
+        ours = min((x for x in per_scheme if x is not None), key=lambda x: x.cpu_per,
+                   default=None)
         extra_rows = []
         if not args.quick:
             tols = [1e-3] if task == "oscillon" else [1e-7]
@@ -658,16 +679,18 @@ def main(argv: list[str] | None = None) -> int:
             f"{ref['value']:.9f}: relative difference {abs(pp_extrap / ref['value'] - 1):.1e}")
         # fem-granular's time error does not depend on h: check at 257^2 with one setting
         if ours is not None and ours.extra.get("tol") is None:
-            dt = ours.extra["dt"]
-            chk = record(run_ours(task, N2, dt), ref["value"])
-            pred = ref["psi"][N2] + ref["c_time"] + time_error_128(task, dt, 1.0, f0)
+            dt, sc = ours.extra["dt"], ours.extra["scheme"]
+            chk = record(run_ours(task, N2, dt, scheme=sc), ref["value"])
+            pred = ref["psi"][N2] + ref["c_time"] + time_error_128(task, dt, 1.0, f0, sc)
             say(f"  additivity check at n = 256, dt = {dt:g}: measured {chk.psi0:.9f}, "
                 f"predicted {pred:.9f} (difference {abs(chk.psi0 / pred - 1):.1e} relative)")
         # ---- 513^2
         n, thr = N3, THR_HI
         say(f"  n = {n} (513^2 unknowns per field), threshold {thr:g}")
         space_512 = ref["psi"][N3] + ref["c_time"] - ref["value"]     # = -c_space
-        ours512 = _ours_512(task, thr, ref, f0, space_512)
+        ours512 = min((x for x in (_ours_512(task, thr, ref, f0, space_512, scheme=sc)
+                                   for sc in OUR_SCHEMES) if x is not None),
+                      key=lambda x: x.cpu_per, default=None)
         extra512 = []
         if task == "mode":
             extra512.append(_ours_512(task, thr, ref, f0, space_512, shift=MU))
@@ -692,23 +715,24 @@ def _rk4_run(pde, task: str, n: int, ref: float) -> Result:
     return r
 
 
-def _ours_512(task, thr, ref, f0, space_512, shift=1.0) -> Result | None:
-    """The cheapest dt at 513^2. The error is estimated first (513^2 spatial error plus the
-    time error of the same dt on the 129^2 mesh); oscillon: the first dt whose estimate is
-    within 1.5x the threshold is run full length and measured (smaller dt if it fails);
-    mode: the first dt whose estimate passes is timed on t = 0..T_SHORT."""
-    label = "fem-granular" + ("" if shift == 1.0 else " shift=mu")
-    dts = OUR_DTS[task] if shift == 1.0 else (0.5, 0.25, 0.2, 0.125, 0.1)
+def _ours_512(task, thr, ref, f0, space_512, shift=1.0, scheme="sbdf2") -> Result | None:
+    """The cheapest dt of ``scheme`` at 513^2. The error is estimated first (513^2 spatial
+    error plus the time error of the same scheme and dt on the 129^2 mesh); oscillon: the
+    first dt whose estimate is within 1.5x the threshold is run full length and measured
+    (smaller dt if it fails); mode: the first dt whose estimate passes is timed on
+    t = 0..T_SHORT. A dt that blew up at 129^2 has a nan estimate and is skipped."""
+    label = f"fem-granular {scheme}" + ("" if shift == 1.0 else " shift=mu")
+    dts = our_dts(task, scheme) if shift == 1.0 else (0.5, 0.25, 0.2, 0.125, 0.1)
     for dt in dts:
-        est = abs(space_512 + time_error_128(task, dt, shift, f0)) / ref["value"]
+        est = abs(space_512 + time_error_128(task, dt, shift, f0, scheme)) / ref["value"]
         say(f"    {label} dt={dt:g}: estimated error at 513^2 {est:.2e}")
         if task == "oscillon" and est <= 1.5 * thr:
-            r = record(run_ours(task, N3, dt, shift=shift), ref["value"])
+            r = record(run_ours(task, N3, dt, shift=shift, scheme=scheme), ref["value"])
             if r.ok and r.err <= thr:
                 say(f"  -> {label} 513^2: {r.setting}, measured err {r.err:.2e}")
                 return r
         elif task == "mode" and est <= thr:
-            r = run_ours(task, N3, dt, shift=shift, t_timed=T_SHORT)
+            r = run_ours(task, N3, dt, shift=shift, t_timed=T_SHORT, scheme=scheme)
             r.err, r.estimated = est, True
             say(f"  -> {label} 513^2: {r.setting}, estimated err {r.err:.2e}")
             return record(r)

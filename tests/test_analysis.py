@@ -131,13 +131,12 @@ def oscillon_profile():
     return lambda r: np.interp(r, sol.r, sol.psi.real) + 1j * np.interp(r, sol.r, sol.psi.imag)
 
 
-def test_fig4_bound_states_in_a_40_square(oscillon_profile):
+def test_fig4_bound_states_in_a_40_square_are_localized(oscillon_profile):
     """Fig. 4a, b with the real oscillon profile, superposed at the first minimum of the
     tail's projection (r = 12.4): a +- pair and the 1 + 3 triangle, on the paper's L = 40.
-    The pair leaves part of the box flat (active fraction 0.78 < 0.9): localized. The
-    triangle's tails fill it (0.99), and it is under two wavelengths across: disordered,
-    the paper's box being too small to tell a cluster from a pattern (docs/analysis.md,
-    Classes). The oscillons are found all the same. The neighbours' tails shift
+    The pair leaves part of the box flat (active fraction 0.78 < 0.9); the triangle's
+    tails fill it (0.99), but the box is under two wavelengths across and it holds only 4
+    oscillons, a cluster (docs/analysis.md, Classes). The neighbours' tails shift
     each maximum (measured by up to 0.27, 0.4 on the distances), still within h and 2h."""
     frame = Frame(ContainerSpec("rectangle", lx=40.0, ly=40.0), 0.5)
     d = 12.4
@@ -150,10 +149,9 @@ def test_fig4_bound_states_in_a_40_square(oscillon_profile):
     triangle = [(0.0, 0.0, 1.0)] + [(d * math.cos(math.radians(a)),
                                      d * math.sin(math.radians(a)), -1.0)
                                     for a in (90.0, 210.0, 330.0)]
-    for centres, coordination, cls in ((pair, [1, 1], "localized"),
-                                       (triangle, [3, 1, 1, 1], "disordered")):
+    for centres, coordination in ((pair, [1, 1]), (triangle, [3, 1, 1, 1])):
         r = frame.analyze(state(centres), FIG2)
-        assert r["classification"] == cls
+        assert r["classification"] == "localized"
         items = r["oscillons"]["items"]
         assert len(items) == len(centres)
         for x0, y0, s in centres:

@@ -11,6 +11,8 @@ turned by angles that are not multiples of the mesh's or the box's symmetry, so 
 class cannot come from the grid. Classes are discrete; what makes each test able to fail
 is a neighbour it must be told from, with the measured margins (docs/analysis.md):
 
+* in the paper's L = 40 box (under two wavelengths) the 1 + 3 state, whose tails fill it, is
+  still ``localized``, and squares filling the same box are not;
 * a chain of five oscillons is ``chain``, four in a row are not (at least five, with half of
   them two-coordinated), nor are the 1 + 3 and 1 + 4 stars of the same bonds;
 * rolls have stripe coherence above 0.9 even with the noise (threshold 0.4);
@@ -145,22 +147,22 @@ def test_stars_of_real_oscillons_are_localized_not_chains(square, oscillon_profi
     assert r["classification"] == "localized" and r["oscillons"]["count"] == arms + 1
 
 
-def test_clusters_that_fill_the_papers_box_are_not_localized(oscillon_profile):
+def test_small_box_a_cluster_is_localized_a_pattern_is_not(oscillon_profile):
     """The paper's L = 40 box is under two wavelengths across (w = 1.8). The tails of the
-    1 + 3 state fill it (active fraction 0.99 >= 0.9), so it is not oscillons on flat, and
-    no order can show in it: disordered, with its four oscillons still counted. The +-
-    pair leaves a quarter of the box flat (0.78): localized."""
+    1 + 3 state fill it (active fraction 0.99 >= 0.9), but 4 oscillons are a cluster (at
+    most 5): localized. Squares at k_c filling the same box have more |psi| maxima than
+    that (about 2 (L/lambda_c)^2 = 8): disordered, as no order can show in it."""
     frame = Frame(ContainerSpec("rectangle", lx=40.0, ly=40.0), 0.5)
-
-    def state(centres):
-        return sum(s * oscillon_profile(np.hypot(frame.x - x0, frame.y - y0))
-                   for x0, y0, s in centres)
-
-    r = frame.analyze(state(_star(3, 90.0)), FIG2)
+    psi = sum(s * oscillon_profile(np.hypot(frame.x - x0, frame.y - y0))
+              for x0, y0, s in _star(3, 90.0))
+    r = frame.analyze(psi, FIG2)
     assert r["active_fraction"] >= A.FILLED and r["directions"]["wavelengths"] < 2
-    assert r["classification"] == "disordered" and r["oscillons"]["count"] == 4
-    r = frame.analyze(state(_line(2, BOND, 0.0)), FIG2)
-    assert r["classification"] == "localized" and r["oscillons"]["count"] == 2
+    assert r["classification"] == "localized" and r["oscillons"]["count"] == 4
+    k = threshold(FIG2).k_c
+    r = _classified(frame, (np.cos(k * frame.along(21.0)) + np.cos(k * frame.along(111.0))) / 2,
+                    FIG2, seed=13)
+    assert r["oscillons"]["count"] > A.CLUSTER_MAX
+    assert r["classification"] == "disordered"
 
 
 # ----------------------------------------------------------------------------- chains

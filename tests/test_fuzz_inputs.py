@@ -730,18 +730,31 @@ def test_study_resume_refuses_damaged_study_files(capsys, study_folder, target, 
                names=(target,)) == 2
 
 
+@pytest.mark.parametrize("where", ["file name", "[study] folder"])
+def test_study_paths_that_cannot_be_paths_are_refused(tmp_path, capsys, where):
+    """A NUL byte in the study file's name or in its [study] folder: exit 2, not the
+    ValueError of the first open or mkdir."""
+    path = tmp_path / "s.toml"
+    path.write_text(study_toml(tmp_path / "out\0x" if where != "file name" else tmp_path))
+    argv = ["study", f"{path}\0" if where == "file name" else path, "--no-report", "-q"]
+    assert cli("fixed", argv, capsys, names=("study",)) == 2
+
+
 # ------------------------------------------------------------------- 5. broken pipes
 
 
-@pytest.mark.parametrize("command", ["theory", "analyze"])
-def test_a_closed_stdout_ends_quietly(pristine, tmp_path, command):
+@pytest.mark.parametrize("command,reader", [("theory", "head -c1"), ("analyze", "head -c1"),
+                                            ("theory", "true")])
+def test_a_closed_stdout_ends_quietly(pristine, tmp_path, command, reader):
     """``fem-granular theory case.toml | head -c1``: the reader goes away; the command ends
-    with exit 0 and nothing on stderr (no BrokenPipeError, no 'Exception ignored')."""
+    with exit 0 and nothing on stderr (no BrokenPipeError, no 'Exception ignored'). With
+    ``true`` as the reader the pipe is closed before the command has started, so its first
+    write certainly fails (head may still be reading when a short output is written)."""
     work = tmp_path / "run"
     shutil.copytree(pristine, work)
     target = work / rf.CASE if command == "theory" else work
     p = subprocess.run(["bash", "-c", f'{sys.executable} -m fem_granular {command} "$0" | '
-                        'head -c1 >/dev/null; exit "${PIPESTATUS[0]}"', target],
+                        f'{reader} >/dev/null; exit "${{PIPESTATUS[0]}}"', target],
                        capture_output=True, text=True, timeout=300)
     assert p.returncode == 0 and p.stderr == "", p.stderr
 

@@ -31,6 +31,7 @@ if TYPE_CHECKING:
     from types import ModuleType
 
     from .case import Case
+    from .model import ModelParams
     from .simulation import Run
 
 EXIT_INPUT, EXIT_BLOWUP, EXIT_IO = 2, 3, 4
@@ -86,6 +87,86 @@ def _overrides(items: list[str]) -> dict[str, dict[str, Any]]:
                              "array [...] or an inline table {...}.")
         sections.setdefault(found.group(1), {})[found.group(2)] = data["value"]
     return sections
+
+
+def model_params(gamma: float, mu: float, b: float, omega: float, alpha: float,
+                 eta: float) -> ModelParams:
+    r"""Model parameters from the command line's values, with :math:`\beta = \alpha/\eta`.
+
+    Checked like the case file's ``[model]`` (:mod:`fem_granular.validation`).
+
+    Raises
+    ------
+    InputError
+        If ``alpha`` or ``eta`` is not positive, ``gamma`` or ``mu`` is negative, or any
+        value is not finite.
+    """
+    from .model import ModelParams
+    from .validation import real
+
+    def flag(name: str, value: float, low: float | None = None, strict: bool = False) -> float:
+        return real(f"--{name}", value, low=low, strict=strict, error=InputError)
+
+    return ModelParams(gamma=flag("gamma", gamma, 0), omega=flag("omega", omega),
+                       b=flag("b", b), alpha=flag("alpha", alpha, 0, strict=True),
+                       beta=alpha / flag("eta", eta, 0, strict=True),
+                       mu=flag("mu", mu, 0), given_eta=True)
+
+
+#: Largest azimuthal order accepted on the command line (the far-field limit is reached
+#: well before: the centrifugal barrier m^2/r^2 empties the core).
+MAX_MODE = 50
+
+
+def parse_modes(text: str) -> tuple[int, ...]:
+    """Azimuthal orders from ``"0-6"``, ``"2"`` or ``"0,2,3"`` (ranges and lists may mix).
+
+    Raises
+    ------
+    InputError
+        For anything but non-negative integers and increasing ranges ``a-b``, or more than
+        :data:`MAX_MODE`.
+    """
+    modes: list[int] = []
+    bad = InputError(
+        f"--modes {text!r}: give azimuthal orders m as non-negative integers, a range "
+        f"such as 0-6, or a comma-separated list such as 0,2,3 (each m at most "
+        f"{MAX_MODE}).")
+    for part in text.split(","):
+        ends = part.strip().split("-")
+        if len(ends) > 2 or not all(e.strip().isdigit() for e in ends):
+            raise bad
+        lo, hi = int(ends[0]), int(ends[-1])
+        if hi < lo or hi > MAX_MODE:
+            raise bad
+        modes.extend(range(lo, hi + 1))
+    return tuple(sorted(set(modes)))
+
+
+def _picture_options(parser: argparse.ArgumentParser, size: int) -> None:
+    """``--mesh``, ``--size`` and ``-q`` of ``render`` and ``movie``."""
+    parser.add_argument("--mesh", action="store_true", help="draw the mesh edges")
+    parser.add_argument("--size", type=int, default=size,
+                        help=f"panel size in pixels (default {size})")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
+
+def _figure_output(parser: argparse.ArgumentParser, name: str, note: str = "") -> None:
+    """``-o/--output`` of a command that draws one of the paper's figures into figures/."""
+    parser.add_argument("-o", "--output", help=f"image file, or a folder for {name} "
+                        f"({note}default {FIGURES / name})")
+
+
+def _radial_options(parser: argparse.ArgumentParser, order: bool = False) -> None:
+    """The radial problem's ``--R``, ``--h`` (with ``order``, ``--order``) and ``--mode``,
+    shared by ``oscillon`` and ``oscillon-branch``."""
+    parser.add_argument("--R", type=float, default=60.0, help="disk radius (default 60)")
+    parser.add_argument("--h", type=float, default=0.1, help="element length (default 0.1)")
+    if order:
+        parser.add_argument("--order", type=int, choices=(1, 2), default=2,
+                            help="P1 or P2 (default 2)")
+    parser.add_argument("--mode", choices=("far-field", "mass"), default="far-field",
+                        help="fix rho0 = mu (far-field, default) or the mean density (mass)")
 
 
 def _case(args: argparse.Namespace, run_folder: bool = False) -> Case:
@@ -280,7 +361,7 @@ def _cmd_phase_diagram(args: argparse.Namespace) -> int:
 def _cmd_oscillon(args: argparse.Namespace) -> int:
     from . import oscillon
 
-    p = oscillon.model_params(args.gamma, args.mu, args.b, args.omega, args.alpha, args.eta)
+    p = model_params(args.gamma, args.mu, args.b, args.omega, args.alpha, args.eta)
     try:
         sol = oscillon.solve(p, R=args.R, h=args.h, order=args.order, mode=args.mode)
     except oscillon.ConvergenceError as err:
@@ -311,9 +392,11 @@ def _cmd_oscillon(args: argparse.Namespace) -> int:
 
 
 def _cmd_oscillon_branch(args: argparse.Namespace) -> int:
-    from . import oscillon, oscillon_modes
+    from . import oscillon
+    from .oscillon.figures import plot_mode_branch
+    from .oscillon.modes import mode_branch, summary
 
-    modes = None if args.modes is None else oscillon_modes.parse_modes(args.modes)
+    modes = None if args.modes is None else parse_modes(args.modes)
     if modes is not None and args.convergence:
         raise InputError("--modes and --convergence exclude each other: the convergence "
                          "table has no spectra; run them separately.")
@@ -330,9 +413,9 @@ def _cmd_oscillon_branch(args: argparse.Namespace) -> int:
     start = oscillon.solve(oscillon.fig3_params(1.8), space=space, mode=args.mode, guess=fig2.X)
     branch = oscillon.continue_branch(start, eigen=modes is None)
     if modes is not None:
-        mb = oscillon_modes.mode_branch(branch, modes)
-        print("\n".join(oscillon_modes.summary(mb)))
-        oscillon_modes.plot_mode_branch(mb, output)
+        mb = mode_branch(branch, modes)
+        print("\n".join(summary(mb)))
+        plot_mode_branch(mb, output)
         if args.table:
             oscillon.write_csv(mb.table(), args.table)
         print(output)
@@ -457,8 +540,7 @@ def parser() -> argparse.ArgumentParser:
     z.set_defaults(func=_cmd_analyze)
     a = sub.add_parser("phase-diagram", help="Fig. 1: rolls and squares from Eq. (A), with "
                        "stable oscillons")
-    a.add_argument("-o", "--output", help="image file, or a folder for fig1.png (default "
-                   "figures/fig1.png)")
+    _figure_output(a, "fig1.png")
     a.add_argument("--table", help="also write the region of every grid point as CSV")
     a.add_argument("--mu", type=float, default=0.527, help="fixed mu; eta varies (default 0.527)")
     a.add_argument("--no-oscillons", action="store_true", help="skip the oscillon dots")
@@ -467,25 +549,16 @@ def parser() -> argparse.ArgumentParser:
     for name, default in (("gamma", 1.8), ("mu", 0.527), ("b", 2.0), ("omega", 1.0),
                           ("alpha", 1.0), ("eta", 2.78)):
         o.add_argument(f"--{name}", type=float, default=default, help=f"(default {default:g})")
-    o.add_argument("--R", type=float, default=60.0, help="disk radius (default 60)")
-    o.add_argument("--h", type=float, default=0.1, help="element length (default 0.1)")
-    o.add_argument("--order", type=int, choices=(1, 2), default=2, help="P1 or P2 (default 2)")
-    o.add_argument("--mode", choices=("far-field", "mass"), default="far-field",
-                   help="fix rho0 = mu (far-field, default) or the mean density (mass)")
-    o.add_argument("-o", "--output", help="image file, or a folder for fig2.png (default "
-                   "figures/fig2.png)")
+    _radial_options(o, order=True)
+    _figure_output(o, "fig2.png")
     o.add_argument("--json", action="store_true", help="print the numbers as one JSON object "
                    "(complex numbers as {re, im})")
     o.set_defaults(func=_cmd_oscillon)
     b = sub.add_parser("oscillon-branch", help="Fig. 3: the oscillon branch for eta = 5/gamma, "
                        "its stability and folds")
-    b.add_argument("-o", "--output", help="image file, or a folder for fig3.png (with "
-                   "--modes fig3_modes.png; default figures/fig3.png)")
+    _figure_output(b, "fig3.png", "with --modes fig3_modes.png; ")
     b.add_argument("--table", help="also write the branch (or the convergence table) as CSV")
-    b.add_argument("--R", type=float, default=60.0, help="disk radius (default 60)")
-    b.add_argument("--h", type=float, default=0.1, help="element length (default 0.1)")
-    b.add_argument("--mode", choices=("far-field", "mass"), default="far-field",
-                   help="fix rho0 = mu (far-field, default) or the mean density (mass)")
+    _radial_options(b)
     b.add_argument("--convergence", action="store_true",
                    help="instead: |psi(0)|, m and the folds for R = 40, 60, 80, h = 0.2, 0.1, "
                    "0.05")
@@ -501,9 +574,7 @@ def parser() -> argparse.ArgumentParser:
                    "number N (-1 = last) or A:B[:STEP] (frames A to B-1, every STEP-th)")
     g.add_argument("-o", "--output", help="image file, or folder for several frames "
                    "(default RUN/images/FIELD_NNNNNN.png)")
-    g.add_argument("--mesh", action="store_true", help="draw the mesh edges")
-    g.add_argument("--size", type=int, default=800, help="panel size in pixels (default 800)")
-    g.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _picture_options(g, 800)
     g.set_defaults(func=_cmd_render)
     m = sub.add_parser("movie", help="make an MP4 or GIF movie of a run's frames")
     m.add_argument("run", help="run folder")
@@ -513,9 +584,7 @@ def parser() -> argparse.ArgumentParser:
     m.add_argument("--fps", type=float, default=10.0, help="frames per second (default 10)")
     m.add_argument("--frames", default="all", help="all (default), A:B[:STEP] (frames A to "
                    "B-1, every STEP-th, as a Python slice: 0:20:2, ::5, 10:) or a frame number")
-    m.add_argument("--mesh", action="store_true", help="draw the mesh edges")
-    m.add_argument("--size", type=int, default=600, help="panel size in pixels (default 600)")
-    m.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _picture_options(m, 600)
     m.set_defaults(func=_cmd_movie)
     n = sub.add_parser("montage", help="several runs side by side on one colour scale")
     n.add_argument("runs", nargs="+", help="run folders")

@@ -10,6 +10,7 @@ import fem_granular as fg
 from fem_granular import oscillon as osc
 from fem_granular.controller import integrate
 from fem_granular.operators import skfem_mesh
+from fem_granular.oscillon.radial import residual_and_jacobian
 from fem_granular.state import State
 from fem_granular.theory import growth_rates, threshold
 
@@ -24,7 +25,7 @@ def fig2():
 
 def test_newton_converges_to_the_residual_asked_for(fig2):
     assert fig2.residual < 1e-10
-    F, _ = osc._residual_and_jacobian(fig2.space, FIG2, fig2.X, osc.FAR_FIELD, jac=False)
+    F, _ = residual_and_jacobian(fig2.space, FIG2, fig2.X, osc.FAR_FIELD, jac=False)
     assert np.linalg.norm(F) < 1e-10
     assert fig2.psi0 == pytest.approx(0.5414135, abs=1e-6)
     assert fig2.mass_deficit == pytest.approx(-24.11690, abs=1e-4)

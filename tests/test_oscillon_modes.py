@@ -8,8 +8,10 @@ from scipy.integrate import trapezoid
 from scipy.special import jnp_zeros
 
 from fem_granular import oscillon as osc
-from fem_granular import oscillon_modes as om
+from fem_granular.cli import parse_modes
 from fem_granular.errors import InputError
+from fem_granular.oscillon import modes as om
+from fem_granular.oscillon.stability import eigs_near
 from fem_granular.theory import growth_rates
 
 FIG2 = osc.FIG2
@@ -109,7 +111,7 @@ def test_translation_eigenvector_and_its_removal():
     sol = osc.solve(FIG2, R=R, h=0.4)
     lam_t, cos = om.translation_eigenpair(sol)
     assert cos > 1 - 1e-5 and abs(lam_t) < 1e-7
-    full = osc._eigs_near(*(A.tocsc() for A in om.mode_linearisation(sol, 1)[:2]),
+    full = eigs_near(*(A.tocsc() for A in om.mode_linearisation(sol, 1)[:2]),
                           (0.0, 0.3), 8)
     kept = om.mode_spectrum(sol, 1).eigenvalues
     assert len(kept) == len(full) - 1 and np.min(np.abs(kept - lam_t)) > 1e-5
@@ -181,13 +183,13 @@ def test_left_eigenvector_is_blind_to_the_other_modes():
 @pytest.mark.parametrize(("text", "modes"), [("0-6", (0, 1, 2, 3, 4, 5, 6)), ("2", (2,)),
                                              ("0,2,3", (0, 2, 3)), (" 3-4, 1 ", (1, 3, 4))])
 def test_parse_modes(text, modes):
-    assert om.parse_modes(text) == modes
+    assert parse_modes(text) == modes
 
 
 @pytest.mark.parametrize("text", ["", "a", "3-1", "-1", "1,,2", "0-6-7", "2.5", "0-51"])
 def test_parse_modes_rejects_bad_values(text):
     with pytest.raises(InputError, match="--modes"):
-        om.parse_modes(text)
+        parse_modes(text)
 
 
 def test_cli_modes_rejects_bad_values_before_computing(capsys):

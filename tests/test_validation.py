@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fem_granular import oscillon
+from fem_granular import cli
 from fem_granular.case import parse_case
 from fem_granular.containers import ContainerSpec, MeshOptions, parse_mesh_options
 from fem_granular.errors import CaseError, InputError
@@ -131,11 +131,11 @@ def test_the_same_fault_reads_the_same_in_cases_containers_meshes_studies_and_fl
              "base": {k: v for k, v in case.items() if k != "container"}}
     assert message(lambda: parse_study(study)) == \
         "[study] area must be a finite number > 0; given -2."
-    assert message(lambda: oscillon.model_params(1.8, 0.5, 2.0, 1.0, 1.0, -2.0)) == \
+    assert message(lambda: cli.model_params(1.8, 0.5, 2.0, 1.0, 1.0, -2.0)) == \
         "--eta must be a finite number > 0; given -2.0."
     # the flags are checked for finiteness like the case file's [model]
-    assert message(lambda: oscillon.model_params(1.8, 0.5, math.nan, 1.0, 1.0, 2.0)) == \
+    assert message(lambda: cli.model_params(1.8, 0.5, math.nan, 1.0, 1.0, 2.0)) == \
         "--b must be a finite number; given nan."
-    p = oscillon.model_params(1.8, 0.5, 2.0, 1.0, 1.0, 2.78)
+    p = cli.model_params(1.8, 0.5, 2.0, 1.0, 1.0, 2.78)
     assert p == parse_case({**case, "container": {"shape": "disk", "radius": 2}}
                            | {"model": {**model, "mu": 0.5}}).model

@@ -52,9 +52,10 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from skfem import BilinearForm, asm
 
-from . import oscillon as osc
-from .errors import InputError
-from .model import boltzmann_density
+from ..model import ModelParams, boltzmann_density
+from .continuation import Branch, fig3_params
+from .radial import OscillonSolution, RadialSpace, solve
+from .stability import Spectrum, eigs_near, linearisation, stability
 
 __all__ = [
     "ModeBranch",
@@ -63,8 +64,6 @@ __all__ = [
     "mode_profile",
     "mode_spectrum",
     "onsets",
-    "parse_modes",
-    "plot_mode_branch",
     "summary",
     "translation_eigenpair",
     "translation_mode",
@@ -77,14 +76,14 @@ def _centrifugal(u, v, w):
     return w.c * u * v / w.x[0]
 
 
-def _regular_dofs(space: osc.RadialSpace, m: int) -> np.ndarray:
+def _regular_dofs(space: RadialSpace, m: int) -> np.ndarray:
     """Indices into ``[u', v', rho']`` of the dofs kept for mode ``m``: all for ``m = 0``,
     all but those at :math:`r = 0` otherwise."""
     inner = space.basis.doflocs[0] > 0 if m else np.ones(space.n, dtype=bool)
     return np.flatnonzero(np.tile(inner, 3))
 
 
-def mode_linearisation(sol: osc.OscillonSolution, m: int
+def mode_linearisation(sol: OscillonSolution, m: int
                        ) -> tuple[sp.csr_matrix, sp.csr_matrix, np.ndarray]:
     r"""The linearisation :math:`(J_m, M)` about ``sol`` for perturbations
     :math:`\propto\cos m\theta`, on the regular dofs.
@@ -98,7 +97,7 @@ def mode_linearisation(sol: osc.OscillonSolution, m: int
     """
     if m < 0:
         raise ValueError(f"m must be non-negative (m and -m are the same problem), not {m}")
-    J, M = osc.linearisation(sol)
+    J, M = linearisation(sol)
     dofs = _regular_dofs(sol.space, m)
     if m:
         space, p, n = sol.space, sol.params, sol.space.n
@@ -115,8 +114,8 @@ def mode_linearisation(sol: osc.OscillonSolution, m: int
     return (J.tocsr()[dofs][:, dofs].tocsr(), M[dofs][:, dofs].tocsr(), dofs)
 
 
-def mode_spectrum(sol: osc.OscillonSolution, m: int, k: int = 8,
-                  shifts: tuple[float, ...] = (0.0, 0.3)) -> osc.Spectrum:
+def mode_spectrum(sol: OscillonSolution, m: int, k: int = 8,
+                  shifts: tuple[float, ...] = (0.0, 0.3)) -> Spectrum:
     r"""Eigenvalues of :math:`J_m x = \lambda Mx` nearest each shift, largest real part first.
 
     :math:`m = 0` is :func:`fem_granular.oscillon.stability` (the mass-changing zero mode
@@ -127,14 +126,14 @@ def mode_spectrum(sol: osc.OscillonSolution, m: int, k: int = 8,
     discretisation and the wall, so its sign carries no information.
     """
     if m == 0:
-        return osc.stability(sol, k, shifts)
+        return stability(sol, k, shifts)
     J, M, _ = mode_linearisation(sol, m)
-    lam = osc._eigs_near(J.tocsc(), M.tocsc(), shifts, k)
+    lam = eigs_near(J.tocsc(), M.tocsc(), shifts, k)
     if m == 1:
         lam_t, cos = translation_eigenpair(sol)
         if cos > TRANSLATION_COSINE:
             lam = np.delete(lam, np.argmin(abs(lam - lam_t)))
-    return osc.Spectrum(lam[np.argsort(-lam.real)])
+    return Spectrum(lam[np.argsort(-lam.real)])
 
 
 #: An m = 1 eigenvector this close (cosine in the r-weighted L2 norm) to the translation is
@@ -143,7 +142,7 @@ def mode_spectrum(sol: osc.OscillonSolution, m: int, k: int = 8,
 TRANSLATION_COSINE = 0.99
 
 
-def translation_eigenpair(sol: osc.OscillonSolution) -> tuple[complex, float]:
+def translation_eigenpair(sol: OscillonSolution) -> tuple[complex, float]:
     r"""The :math:`m = 1` eigenvalue nearest zero whose eigenvector is closest to the
     translation (:func:`translation_mode`), and that cosine
     :math:`|\langle x_T, y\rangle_M| / (\|x_T\|_M\|y\|_M)`.
@@ -161,7 +160,7 @@ def translation_eigenpair(sol: osc.OscillonSolution) -> tuple[complex, float]:
     return complex(lam[i]), float(cos[i])
 
 
-def translation_mode(sol: osc.OscillonSolution) -> np.ndarray:
+def translation_mode(sol: OscillonSolution) -> np.ndarray:
     r"""The translation :math:`\partial_x` of ``sol`` as an :math:`m = 1` vector
     :math:`(u_0', v_0', \rho_s')` on the regular dofs of :func:`mode_linearisation`.
 
@@ -179,7 +178,7 @@ def translation_mode(sol: osc.OscillonSolution) -> np.ndarray:
     return x[_regular_dofs(space, 1)]
 
 
-def mode_profile(sol: osc.OscillonSolution, m: int, sigma: float, adjoint: bool = False
+def mode_profile(sol: OscillonSolution, m: int, sigma: float, adjoint: bool = False
                  ) -> tuple[complex, Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]]:
     r"""The order-*m* eigenpair nearest ``sigma``, the eigenvector as a function of *r*.
 
@@ -224,36 +223,6 @@ def mode_profile(sol: osc.OscillonSolution, m: int, sigma: float, adjoint: bool 
     return complex(lam[0]), f
 
 
-#: Largest azimuthal order accepted on the command line (the far-field limit is reached
-#: well before: the centrifugal barrier m^2/r^2 empties the core).
-MAX_MODE = 50
-
-
-def parse_modes(text: str) -> tuple[int, ...]:
-    """Azimuthal orders from ``"0-6"``, ``"2"`` or ``"0,2,3"`` (ranges and lists may mix).
-
-    Raises
-    ------
-    InputError
-        For anything but non-negative integers and increasing ranges ``a-b``, or more than
-        :data:`MAX_MODE`.
-    """
-    modes: list[int] = []
-    bad = InputError(
-        f"--modes {text!r}: give azimuthal orders m as non-negative integers, a range "
-        f"such as 0-6, or a comma-separated list such as 0,2,3 (each m at most "
-        f"{MAX_MODE}).")
-    for part in text.split(","):
-        ends = part.strip().split("-")
-        if len(ends) > 2 or not all(e.strip().isdigit() for e in ends):
-            raise bad
-        lo, hi = int(ends[0]), int(ends[-1])
-        if hi < lo or hi > MAX_MODE:
-            raise bad
-        modes.extend(range(lo, hi + 1))
-    return tuple(sorted(set(modes)))
-
-
 @dataclass
 class ModeBranch:
     """The largest :math:`\\mathrm{Re}\\,\\lambda` of each azimuthal order along a branch.
@@ -269,7 +238,7 @@ class ModeBranch:
         ``modes[j]``.
     """
 
-    branch: osc.Branch
+    branch: Branch
     modes: tuple[int, ...]
     lam: np.ndarray
 
@@ -293,52 +262,14 @@ class ModeBranch:
                 for i, q in enumerate(self.branch.points)]
 
 
-def mode_branch(branch: osc.Branch, modes: tuple[int, ...] = tuple(range(7))) -> ModeBranch:
+def mode_branch(branch: Branch, modes: tuple[int, ...] = tuple(range(7))) -> ModeBranch:
     """:func:`mode_spectrum` at every point of ``branch`` for every order in ``modes``."""
     lam = np.array([[mode_spectrum(q.solution, m).largest.real for m in modes]
                     for q in branch.points])
     return ModeBranch(branch, tuple(modes), lam.reshape(len(branch.points), len(modes)))
 
 
-def plot_mode_branch(mb: ModeBranch, path: str) -> None:
-    r"""Largest :math:`\mathrm{Re}\,\lambda` for each *m* (symlog axis): (a) against
-    :math:`\gamma` along the whole branch, the stable segment thick, the folds
-    :math:`\gamma_{c1}, \gamma_{c2}` marked; (b) on the stable segment against the mass
-    deficit, which spreads out the narrow range of :math:`\gamma` below :math:`\gamma_{c2}`
-    where the oscillon widens. matplotlib's Agg canvas, no pyplot."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(7, 7.5))
-    FigureCanvasAgg(fig)
-    ax, bx = fig.subplots(2, 1)
-    g = np.array([q.gamma for q in mb.branch.points])
-    deficit = -np.array([q.mass_deficit for q in mb.branch.points])
-    seg = mb.stable_segment()
-    for j, m in enumerate(mb.modes):
-        line, = ax.plot(g, mb.lam[:, j], lw=0.8, alpha=0.5)
-        ax.plot(g[seg], mb.lam[seg, j], lw=1.8, color=line.get_color(), label=f"m = {m}")
-        bx.plot(deficit[seg], mb.lam[seg, j], lw=1.5, color=line.get_color(), label=f"m = {m}")
-    for i, f in enumerate(f for f in mb.branch.bounding_folds() if f is not None):
-        ax.axvline(f.gamma, color="tab:red", lw=0.6, ls=":")
-        ax.annotate(rf"$\gamma_{{c{i + 1}}}$", (f.gamma, 1), xycoords=("data", "axes fraction"),
-                    xytext=(2, -12), textcoords="offset points", fontsize=8)
-    for a in (ax, bx):
-        a.axhline(0, color="k", lw=0.5)
-        a.set_yscale("symlog", linthresh=1e-4)
-        a.set_ylabel(r"largest Re $\lambda$ for $\cos m\theta$")
-    ax.set_xlabel(r"$\gamma$  ($\mu$ = 0.527, b = 2, $\omega = \alpha$ = 1, $\eta = 5/\gamma$)")
-    ax.set_title("(a) the branch; thick: axisymmetrically stable, between the folds",
-                 fontsize=9)
-    ax.legend(fontsize=8, ncol=2)
-    bx.set_xlabel(r"mass deficit $-m$ along the stable segment ($\gamma_{c1}$ left, "
-                  r"$\gamma_{c2}$ right)")
-    bx.set_title("(b) the stable segment (m = 1 without the neutral translation)", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-
-
-def onsets(mb: ModeBranch, params_of: Callable[[float], osc.ModelParams] = osc.fig3_params,
+def onsets(mb: ModeBranch, params_of: Callable[[float], ModelParams] = fig3_params,
            xtol: float = 1e-9) -> dict[int, float]:
     r"""For each order whose largest :math:`\mathrm{Re}\,\lambda` turns positive on the
     stable segment, the drive where it first does.
@@ -356,8 +287,8 @@ def onsets(mb: ModeBranch, params_of: Callable[[float], osc.ModelParams] = osc.f
             if mb.lam[i, j] < 0 <= mb.lam[i + 1, j]:
                 left = points[i].solution
 
-                def lam(g: float, m: int = m, left: osc.OscillonSolution = left) -> float:
-                    sol = osc.solve(params_of(g), space=left.space, mode=left.mode,
+                def lam(g: float, m: int = m, left: OscillonSolution = left) -> float:
+                    sol = solve(params_of(g), space=left.space, mode=left.mode,
                                     guess=left.X, tau0=None)
                     return mode_spectrum(sol, m).largest.real
 

@@ -272,7 +272,7 @@ def run_ours(task: str, n: int, dt: float, *, shift: float = 1.0, tol: float | N
                 f"({start} steps, with the factorizations) {c1 - c0:.1f} CPU-s, "
                 f"{per_c * 1e3:.0f} CPU-ms/step")
         return Result("fem-granular", task, n, setting, t_end, wall, cpu, float("nan"),
-                      abs(sim.ops.integrate(state.rho) / (MU * L * L) - 1.0), sim.n_steps,
+                      abs(sim.ops.integral(state.rho) / (MU * L * L) - 1.0), sim.n_steps,
                       setup, True, note, extra=dict(shift=shift, dt=dt, tol=tol,
                                                     timed=t_timed, scheme=scheme))
     w0, c0 = time.perf_counter(), time.process_time()
@@ -291,7 +291,7 @@ def run_ours(task: str, n: int, dt: float, *, shift: float = 1.0, tol: float | N
         note += f"{state.control.rejected} rejected, {sim.stepper.factorizations} LU"
     return Result("fem-granular", task, n, setting, t_end, wall, cpu,
                   float(abs(state.psi[centre])) if ok else float("nan"),
-                  abs(sim.ops.integrate(state.rho) / (MU * L * L) - 1.0), steps, setup, ok,
+                  abs(sim.ops.integral(state.rho) / (MU * L * L) - 1.0), steps, setup, ok,
                   note, extra=dict(shift=shift, dt=dt, tol=tol, scheme=scheme))
 
 

@@ -22,7 +22,7 @@ COLUMNS = ("t", "step", "mass", "mass_drift", "max_abs_psi", "min_rho", "max_rho
 def diagnostics(state: State, ops: Operators, mu: float, mass0: float) -> dict[str, float]:
     """The diagnostics row of ``state`` (see the module docstring)."""
     q = state.u**2 + state.v**2
-    mass = ops.integrate(state.rho)
+    mass = ops.integral(state.rho)
     return {
         "t": state.t,
         "step": state.step,

@@ -217,7 +217,7 @@ def initial_fields(case: Case, ops: Operators) -> tuple[np.ndarray, np.ndarray]:
     if case.initial.rho == "uniform":
         return psi, np.full(ops.n_nodes, case.model.mu)
     if case.initial.rho == "file":
-        return psi, rho * (case.model.mu * ops.m.sum() / ops.integrate(rho))
+        return psi, rho * (case.model.mu * ops.m.sum() / ops.integral(rho))
     if case.initial.rho == "far-field":
         far = far_field_density(case.initial, case.model)
         return psi, boltzmann_density(np.abs(psi) ** 2, case.model.eta, far)

@@ -68,7 +68,7 @@ class Operators:
         w = self.area * (self.A @ rho)
         return self.GT @ (np.concatenate([w, w]) * (self.G @ q))
 
-    def integrate(self, f: np.ndarray) -> float:
+    def integral(self, f: np.ndarray) -> float:
         r""":math:`\int_\Omega f` of a nodal field with the lumped mass, :math:`\sum_i m_i f_i`."""
         return float(self.m @ f)
 

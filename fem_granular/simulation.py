@@ -152,7 +152,7 @@ def build(case: Case | dict | str | Path, mesh: Mesh2D | None = None) -> Simulat
         raise CaseError(f"{_where(case)}[initial]: the initial state is not acceptable: "
                         f"{reason}. Choose a smaller [initial] amplitude, or check the "
                         "[initial] file.")
-    return Simulation(case, mesh, ops, pde, stepper, state, ops.integrate(rho), n_steps,
+    return Simulation(case, mesh, ops, pde, stepper, state, ops.integral(rho), n_steps,
                       ladder(case))
 
 

@@ -34,7 +34,7 @@ def test_mass_conserved_to_round_off(name):
     sim = build(case)
     masses = []
     final, status = integrate(sim.stepper, sim.state, sim.n_steps,
-                              [Tracker(10, lambda s: masses.append(sim.ops.integrate(s.rho)))],
+                              [Tracker(10, lambda s: masses.append(sim.ops.integral(s.rho)))],
                               mu=0.527)
     assert status == "completed" and final.step == 1000
     drift = np.abs(np.array(masses) - sim.mass0) / sim.mass0
@@ -70,8 +70,8 @@ def _relax_density(h: float):
         st = dataclasses.replace(stepper.step(st), U=U0)
     q = st.u**2 + st.v**2
     target = np.exp(-2.0 * q)
-    target *= sim.ops.integrate(st.rho) / sim.ops.integrate(target)
-    return np.abs(st.rho - target).max() / 0.527, abs(sim.ops.integrate(st.rho) / sim.mass0 - 1)
+    target *= sim.ops.integral(st.rho) / sim.ops.integral(target)
+    return np.abs(st.rho - target).max() / 0.527, abs(sim.ops.integral(st.rho) / sim.mass0 - 1)
 
 
 def test_frozen_psi_density_relaxes_to_boltzmann_profile():

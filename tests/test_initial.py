@@ -42,7 +42,7 @@ def test_file_on_another_mesh_is_interpolated(finished):
     near = np.argmin((src.points[:, 0] - 1.0) ** 2 + (src.points[:, 1] - 0.5) ** 2)
     here = np.argmin((x - src.points[near, 0]) ** 2 + (y - src.points[near, 1]) ** 2)
     assert abs(sim.state.psi[here] - src.psi[near]) < 2e-2
-    assert sim.ops.integrate(sim.state.rho) / sim.ops.m.sum() == pytest.approx(0.6, rel=1e-13)
+    assert sim.ops.integral(sim.state.rho) / sim.ops.m.sum() == pytest.approx(0.6, rel=1e-13)
 
 
 def test_file_errors_name_the_key(tmp_path):

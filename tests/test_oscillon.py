@@ -175,7 +175,7 @@ def _seed_and_run(sol, case, n_runs=1):
     def measure(st):
         q = st.u**2 + st.v**2
         return (float(np.sqrt((centre @ st.u) ** 2 + (centre @ st.v) ** 2)[0]),
-                sim.ops.integrate(st.rho[wall] * (np.exp(-eta * q) - 1)),
+                sim.ops.integral(st.rho[wall] * (np.exp(-eta * q) - 1)),
                 float(np.max(r[q > 0.01 * q.max()])))
 
     psi, rho = osc.profile_function(sol)(r)

@@ -151,7 +151,7 @@ def test_far_field_density_and_mean(shape):
     c = ETA * amp**2
     deficit = -math.pi * width**2 / 2 * (exp1(c) + math.log(c) + np.euler_gamma)
     assert (mean * area - far * area) == pytest.approx(far * deficit, rel=1e-9)
-    note = density_note(sim.case, sim.ops, sim.ops.integrate(rho))
+    note = density_note(sim.case, sim.ops, sim.ops.integral(rho))
     assert "rho_far = 0.55" in note and f"mu_eff = {mean:.6g}" in note
 
 
@@ -162,7 +162,7 @@ def test_far_field_defaults_to_mu_and_other_kinds_keep_mu_as_the_mean():
     quiet = np.abs(far.state.psi) < 1e-8
     assert np.allclose(far.state.rho[quiet], 0.527, rtol=1e-15, atol=0)
     eq = _far_field({"shape": "disk", "radius": 20.0}, 0.6, 3.0, rho="equilibrium")
-    assert eq.ops.integrate(eq.state.rho) / eq.ops.m.sum() == pytest.approx(0.527, rel=1e-14)
+    assert eq.ops.integral(eq.state.rho) / eq.ops.m.sum() == pytest.approx(0.527, rel=1e-14)
     assert density_note(eq.case, eq.ops, eq.mass0) is None
 
 

@@ -103,6 +103,12 @@ def test_physics_does_not_import_the_case_parser(path):
         "pieces from fem_granular.model (type-only imports go under TYPE_CHECKING)")
 
 
+def test_the_model_imports_nothing_of_the_package():
+    # fem_granular.model is the bottom layer: every solver may import it, it imports no solver
+    found = _runtime_imports(PACKAGE / "model.py")
+    assert not any(name.startswith("fem_granular") for name in found), sorted(found)
+
+
 def test_no_module_uses_pyplot():
     modules = sorted(PACKAGE.rglob("*.py"))
     assert len(modules) > 30  # the whole package was read, not an empty glob

@@ -353,10 +353,16 @@ def _probe(course: _Course, state: State, now: int) -> tuple[list[State], StepCo
     From ``state`` (history dropped: the scheme starts afresh) steps are taken at one level
     until one has an error estimate ``err``; then the probe restarts from ``state``
     :func:`level_change` levels lower while ``err`` > 1 (or the step failed), or once
-    higher if ``err`` < :func:`grow_below`; otherwise its steps are kept. Each returned
+    higher if ``err`` < :func:`grow_below`; otherwise its steps are kept. The levels are
+    counted with the power of dt of the start-up's local error where that is lower than
+    the scheme's (SBDF2's IMEX Euler start-up: dt^2, not dt^3), which that first estimate
+    contains. Each returned
     state carries the control the main loop would have given it, so a resume from any of
     them continues exactly."""
-    lad, order = course.ladder, course.stepper.scheme.order
+    lad, scheme = course.ladder, course.stepper.scheme
+    # the first estimate also sees the start-up's local error, O(dt^(q+1)) for a start-up
+    # of order q (IMEX Euler: dt^2): scale the move by the smaller of the two powers
+    order = min(scheme.order, scheme.startup.order) if scheme.startup else scheme.order
     start = dataclasses.replace(state, history=())
     k, lowered, raised, rejected = min(max(0, lad.k_min), lad.k_max), False, False, 0
     while True:

@@ -321,6 +321,26 @@ def is_run_folder(folder: str | Path) -> bool:
         return False
 
 
+def _scratch(p: Path) -> bool:
+    """Whether ``p`` is a temporary that a killed writer left: a hidden ``*.tmp`` file of
+    :func:`write_file`, or a hidden private folder of :func:`write_with` (never a link)."""
+    return (p.name.startswith(".") and p.name != LOCK and not p.is_symlink()
+            and (p.is_dir() or (p.is_file() and p.name.endswith(".tmp"))))
+
+
+def remove_scratch(folder: Path) -> list[Path]:
+    """Remove the temporaries a killed writer left in a run folder (call it holding the
+    folder's lock: then no other writer's temporaries can be there). Returns them."""
+    gone = []
+    for d in (Path(folder), Path(folder) / FRAMES, Path(folder) / CHECKPOINTS):
+        if d.is_dir() and not d.is_symlink():
+            for p in d.iterdir():
+                if _scratch(p):
+                    shutil.rmtree(p) if p.is_dir() else p.unlink()
+                    gone.append(p)
+    return gone
+
+
 def _removable(folder: Path, extra: tuple[str, ...]) -> list[Path]:
     """The entries of a run folder that a run (or a study, ``extra``) wrote, or a
     RunFolderError naming what else is there."""
@@ -335,14 +355,13 @@ def _removable(folder: Path, extra: tuple[str, ...]) -> list[Path]:
             found.append(entry)
         elif name in (FRAMES, CHECKPOINTS) and is_dir:
             for sub in entry.iterdir():
-                if sub.is_file() and not sub.is_symlink() and (
-                        sub.suffix in (".vtu", ".h5", ".npz", ".tmp") or
-                        sub.name.startswith(".")):
+                if _scratch(sub) or (sub.is_file() and not sub.is_symlink()
+                                     and sub.suffix in (".vtu", ".h5", ".npz")):
                     found.append(sub)
                 else:
                     foreign.append(sub)
             found.append(entry)
-        elif name.startswith(".") and name.endswith(".tmp") and entry.is_file():
+        elif _scratch(entry):
             found.append(entry)
         else:
             foreign.append(entry)
@@ -388,9 +407,9 @@ def clear_run_folder(folder: Path, extra: tuple[str, ...] = ()) -> None:
     further files that may go), the home folder, the root, and folders above the current one.
     """
     for path in _clearable(folder, extra):
-        if path.is_dir() and not path.is_symlink():
-            continue
-        path.unlink()
+        if path.name in (FRAMES, CHECKPOINTS):
+            continue                          # emptied entry by entry, removed below
+        shutil.rmtree(path) if _scratch(path) and path.is_dir() else path.unlink()
     for sub in (FRAMES, CHECKPOINTS):
         with contextlib.suppress(FileNotFoundError):
             (folder / sub).rmdir()
@@ -435,15 +454,18 @@ def prepare_folder(folder: str | Path, overwrite: bool = False) -> tuple[Path, R
     return folder, lock
 
 
-def check_disk_space(folder: Path, n_frames: int, n_nodes: int, n_triangles: int) -> None:
+def check_disk_space(folder: Path, n_frames: int, n_nodes: int, n_triangles: int,
+                     history_levels: int = 1) -> None:
     """Refuse to start when the frames and checkpoints would not fit on the disk.
 
     The estimate is uncompressed (frames are zlib-compressed, so it errs on the safe
     side): per frame 3 coordinates and 4 fields of 8 bytes per node and 3 int64 indices
-    plus an offset and a type per triangle; per checkpoint about 10 doubles per node.
+    plus an offset and a type per triangle; per checkpoint the state (3 doubles per node)
+    and each of the scheme's ``history_levels`` (fields and explicit terms, 6 per node).
     """
     frame = 8 * 7 * n_nodes + 33 * n_triangles
-    need = n_frames * frame + 2 * 80 * n_nodes + (1 << 20)
+    checkpoint = 8 * (3 + 6 * history_levels) * n_nodes
+    need = n_frames * frame + 2 * checkpoint + (1 << 20)
     free = shutil.disk_usage(folder).free
     if need > free:
         raise RunFolderError(
@@ -1087,6 +1109,8 @@ def run_files_are_real(folder: Path) -> None:
         d = Path(folder) / sub
         if d.is_dir():
             for p in d.iterdir():
+                if _scratch(p):
+                    continue                  # a killed writer's temporary: removed later
                 if p.is_symlink():
                     raise RunFolderError(f"{p}: is a symlink; remove it to use this run "
                                          "folder.")
@@ -1101,7 +1125,8 @@ __all__ = [
     "append_line", "check_disk_space", "checked_path", "clear_run_folder", "frame_name",
     "is_run_folder", "path_problem",
     "open_log", "open_run", "prepare_folder", "read_diagnostics", "read_frame_file",
-    "read_index", "read_provenance", "read_pvd", "read_xdmf", "write_provenance",
+    "read_index", "read_provenance", "read_pvd", "read_xdmf", "remove_scratch",
+    "write_provenance",
     "read_rows", "read_status", "run_files_are_real", "select_frames", "write_file", "write_mesh",
     "write_status", "write_with",
 ]

@@ -51,6 +51,7 @@ from .runfolder import (
     read_provenance,
     read_rows,
     read_status,
+    remove_scratch,
     run_files_are_real,
     write_file,
     write_mesh,
@@ -308,7 +309,8 @@ def run(
     try:
         try:
             n_frames = math.ceil(case.time.t_end / case.output.save_every) + 1
-            check_disk_space(out, n_frames, sim.ops.n_nodes, len(sim.mesh.triangles))
+            check_disk_space(out, n_frames, sim.ops.n_nodes, len(sim.mesh.triangles),
+                             sim.stepper.scheme.levels)
         except RunFolderError:
             _unmake(out)
             raise
@@ -374,6 +376,8 @@ def resume(folder: str | Path, *, progress: bool = False, catch_signals: bool = 
     run_files_are_real(folder)
     lock = RunLock(folder)
     try:
+        for left in remove_scratch(folder):   # of a writer killed mid-file; we hold the lock
+            log.info("removed %s, left by a writer that was stopped mid-write", left)
         before = read_status(folder)
         if before.get("status") == "blew-up":
             raise RunFolderError(

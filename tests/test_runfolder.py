@@ -194,6 +194,31 @@ def test_resume_rewrites_a_deleted_last_frame(reference, tmp_path):
     assert_same_series(reference, folder)
 
 
+def plant_scratch(folder: Path) -> list[Path]:
+    """What a writer killed mid-file leaves: meshio's private folder with a partial frame,
+    and a half-written temporary index."""
+    scratch = folder / "frames" / ".frame_000021.vtu.k1ll3d"
+    scratch.mkdir()
+    (scratch / "frame_000021.vtu").write_bytes(b"<?xml version")
+    tmp = folder / ".run.pvd.0123456789ab.tmp"
+    tmp.write_text("<VTKFile")
+    return [scratch, tmp]
+
+
+def test_resume_after_a_kill_mid_write_removes_its_temporaries(reference, tmp_path):
+    folder = tmp_path / "run"
+    (tmp_path / "case.toml").write_text(CASE)
+    stopped_run(tmp_path / "case.toml", folder, 20.0)
+    left = plant_scratch(folder)
+    assert main(["resume", str(folder), "-q"]) == 0
+    assert not any(p.exists() for p in left)
+    assert_same_series(reference, folder)
+    plant_scratch(folder)                             # and --overwrite takes them too
+    assert main(["run", str(tmp_path / "case.toml"), "-o", str(folder), "--overwrite",
+                 "-q"]) == 0
+    assert_same_series(reference, folder)
+
+
 def test_resume_refuses_when_an_earlier_frame_is_missing(tmp_path, capsys):
     folder = tmp_path / "run"
     (tmp_path / "case.toml").write_text(CASE)

@@ -119,7 +119,7 @@ TASKS = [
     ("psi", "superlu-mmd", 1), ("psi", "superlu-metis", 1),
     ("psi", "umfpack", 1), ("psi", "pardiso", 1), ("psi", "pardiso", 2),
     ("psi", "pypardiso", 1),
-    ("psi-c", "superlu-nd", 1), ("psi-c", "umfpack", 1),
+    ("psi-c", "superlu-nd", 1), ("psi-c", "superlu-mmd", 1), ("psi-c", "umfpack", 1),
     ("psi-c", "pardiso", 1), ("psi-c", "pardiso", 2),
     ("rho", "superlu-mmd", 1), ("rho", "superlu-metis", 1), ("rho", "umfpack", 1),
     ("rho", "cholmod", 1), ("rho", "cholmod-nd", 1), ("rho", "cholmod", 2),
@@ -538,8 +538,10 @@ HEADER = ["nodes", "system", "solver", "thr", "factorize wall / CPU", "solve wal
 
 
 def best_case(r: dict) -> float:
-    """A solve's time as on an idle machine: its CPU time with one thread (immune to
-    preemption by other processes), its wall time with two (where the threads pay)."""
+    """A solve's time as on an idle machine: the smaller of its wall and CPU times. With one
+    thread that is its CPU time, which preemption by other processes does not inflate (on
+    this machine it was 1-12 % above the idle wall times of benchmarks/scaling.py); with two
+    it is the wall time where the threads pay, else the CPU time of both, an upper bound."""
     return min(r["solve_s"], r["solve_cpu_s"])
 
 

@@ -113,10 +113,11 @@ def test_mass_mode_is_exactly_neutral(terms):
 
 
 def test_explicit_cubic_limits_small_shifts(terms):
-    """At s = 0.25 SBDF2 is stable only up to a finite dt (1.8 on this grid): the explicit
-    remainder -(q + rho - s) psi limits it. Making the cubic implicit moves the limit
-    past 3, making the rest of it (rho_s psi') implicit too removes it up to dt = 8, while
-    making the drift implicit leaves 2.2 unstable (the documented finding). Point checks
+    """At s = 0.25 SBDF2 is stable only up to a finite dt (between 1.5 and 2.2 on this
+    grid; 1.61 at h = 1): the explicit remainder -(q + rho - s) psi limits it. Making the
+    cubic implicit moves the limit past 3, making the rest of it (rho_s psi') implicit too
+    removes it up to dt = 8, while making the drift implicit leaves 2.2 unstable (the
+    documented finding). Point checks
     at dt away from the limits (1.5, 2.2, 3, 8), so no tolerance is involved beyond
     amplification <= 1 + 1e-7 (dense eigenvalue round-off is 1e-13)."""
     def stable(dt, **kw):

@@ -35,7 +35,8 @@ Two linearisations of the Tsimring–Aranson model are provided:
   :func:`fem_granular.oscillon.linearisation` split into named terms (:func:`radial_terms`),
   any of which can be moved to the implicit side (:func:`split`).
 
-The coefficients are Dedalus's SBDF family (Wang & Ruuth 2008, constant step).
+The coefficients are the constant-step SBDF family of Ascher, Ruuth & Wetton (1995), as in
+Dedalus.
 """
 
 from __future__ import annotations

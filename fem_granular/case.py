@@ -35,10 +35,17 @@ from typing import Any
 from fem_granular.errors import CaseError
 from fem_granular.mesh_sizes import MeshOptions, parse_mesh_options
 from fem_granular.model import ModelParams  # re-exported: the case's [model]
-from fem_granular.runfolder import path_problem
 from fem_granular.schemes import SCHEMES
 from fem_granular.shapes import REGISTRY, ContainerSpec, parse_container
-from fem_granular.validation import MISSING, Table, as_float, options, show, toml_string
+from fem_granular.validation import (
+    MISSING,
+    Table,
+    as_float,
+    options,
+    path_problem,
+    show,
+    toml_string,
+)
 
 __all__ = [
     "Bump",
@@ -277,7 +284,7 @@ def _parse_model(data: Any, prefix: str) -> ModelParams:
 
 def _path(t: Table, key: str, value: Any, what: str) -> str:
     """A key naming a file or folder: a non-empty string that can be a path at all
-    (:func:`~fem_granular.runfolder.path_problem`), with a leading ``~`` expanded to the
+    (:func:`~fem_granular.validation.path_problem`), with a leading ``~`` expanded to the
     home folder as a shell would."""
     if not isinstance(value, str) or not value.strip():
         t.fail(f"{t.name(key)} must be {what}; given {show(value)}.")

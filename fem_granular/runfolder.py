@@ -52,6 +52,7 @@ import numpy as np
 
 from .diagnostics import COLUMNS
 from .errors import InputError
+from .validation import path_problem
 
 STATUS, LOCK, CASE, MESH = "status.json", ".lock", "case.toml", "mesh.msh"
 PVD, CSV, FRAMES, CHECKPOINTS = "run.pvd", "diagnostics.csv", "frames", "checkpoints"
@@ -79,25 +80,6 @@ class RunFolderError(InputError):
 
 class FrameSelectionError(InputError):
     """A frame selection (``--frames``, ``--frame``) that names no frame of the run."""
-
-
-#: The longest file name and path Linux takes, in bytes (NAME_MAX; PATH_MAX less its NUL).
-_NAME_MAX, _PATH_MAX = 255, 4095
-
-
-def path_problem(text: str) -> str | None:
-    """Why ``text`` cannot name a file at all (a NUL byte, a name longer than 255 bytes, a
-    path longer than 4095), or None. Checked before the path reaches the file system, whose
-    ValueError or ENAMETOOLONG would otherwise surface as a traceback."""
-    if "\0" in text:
-        return "it contains a NUL byte"
-    raw = os.fsencode(text)
-    longest = max(len(part) for part in raw.split(b"/"))
-    if longest > _NAME_MAX:
-        return f"one of its names is {longest} bytes long, and at most {_NAME_MAX} are allowed"
-    if len(raw) > _PATH_MAX:
-        return f"it is {len(raw)} bytes long, and at most {_PATH_MAX} are allowed"
-    return None
 
 
 def checked_path(path: str | Path, what: str) -> Path:
@@ -1123,7 +1105,7 @@ __all__ = [
     "RunFolder",
     "RunFolderError", "RunLock",
     "append_line", "check_disk_space", "checked_path", "clear_run_folder", "frame_name",
-    "is_run_folder", "path_problem",
+    "is_run_folder",
     "open_log", "open_run", "prepare_folder", "read_diagnostics", "read_frame_file",
     "read_index", "read_provenance", "read_pvd", "read_xdmf", "remove_scratch",
     "write_provenance",

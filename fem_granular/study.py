@@ -51,7 +51,7 @@ from typing import Any
 from .case import Case, case_to_toml, load_case, parse_case, with_overrides
 from .errors import CaseError
 from .shapes import ContainerSpec, parse_container
-from .validation import Table
+from .validation import Table, path_problem
 
 __all__ = ["PlannedRun", "Study", "StudyContainer", "extent", "load_study", "parse_study",
            "plan", "point_labels", "safe_label", "scale_container"]
@@ -333,6 +333,9 @@ def parse_study(data: dict, name: str = "study", base_dir: Path | None = None,
     folder = study.data.get("folder", f"runs/studies/{name}")
     if not isinstance(folder, str) or not folder.strip():
         top.fail(f"[study] folder must be a path, got {folder!r}.")
+    if path_problem(folder) is not None:
+        top.fail(f"[study] folder = {folder!r} is not a usable path: "
+                 f"{path_problem(folder)}.")
     folder_path = Path(folder)
     if not folder_path.is_absolute():
         folder_path = Path.cwd() / folder_path
@@ -354,8 +357,8 @@ def load_study(path: str | Path) -> Study:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise CaseError(f"{path}: study file not found.") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise CaseError(f"{path}: cannot read the study file ({err}).") from None
+    except (OSError, UnicodeDecodeError, ValueError) as err:   # ValueError: a NUL byte
+        raise CaseError(f"{str(path)!r}: cannot read the study file ({err}).") from None
     except tomllib.TOMLDecodeError as err:
         raise CaseError(f"{path}: not valid TOML: {err}.") from None
     return parse_study(data, name=path.stem, base_dir=path.absolute().parent, source=str(path))

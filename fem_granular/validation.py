@@ -28,6 +28,7 @@ fem_granular.errors.InputError: --eta must be a finite number > 0; given -1.0.
 from __future__ import annotations
 
 import math
+import os
 import re
 from collections.abc import Iterable
 from typing import Any, NoReturn
@@ -199,3 +200,22 @@ class Table:
         allowed = tuple(allowed)
         value = self.get(key, default, f"one of {options(allowed)}")
         return choice(self.name(key), value, allowed, prefix=self.prefix, error=self.error)
+
+
+#: The longest file name and path Linux takes, in bytes (NAME_MAX; PATH_MAX less its NUL).
+_NAME_MAX, _PATH_MAX = 255, 4095
+
+
+def path_problem(text: str) -> str | None:
+    """Why ``text`` cannot name a file at all (a NUL byte, a name longer than 255 bytes, a
+    path longer than 4095), or None. Checked before the path reaches the file system, whose
+    ValueError or ENAMETOOLONG would otherwise surface as a traceback."""
+    if "\0" in text:
+        return "it contains a NUL byte"
+    raw = os.fsencode(text)
+    longest = max(len(part) for part in raw.split(b"/"))
+    if longest > _NAME_MAX:
+        return f"one of its names is {longest} bytes long, and at most {_NAME_MAX} are allowed"
+    if len(raw) > _PATH_MAX:
+        return f"it is {len(raw)} bytes long, and at most {_PATH_MAX} are allowed"
+    return None

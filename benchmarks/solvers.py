@@ -492,19 +492,22 @@ def run_child(args: list[str], threads: int, kill_gib: float) -> dict:
     killing it (by its pid) if its resident set passes ``kill_gib``; its JSON record."""
     env = {**os.environ, **{k: str(threads) for k in
                             ("MKL_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}}
-    proc = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), *args], env=env,
-                            stdout=subprocess.PIPE, text=True)
-    peak, killed = 0, False
-    while proc.poll() is None:
-        try:
-            peak = max(peak, status_kib("VmRSS", proc.pid))
-        except (OSError, KeyError):
-            pass
-        if peak > kill_gib * 2**20 and not killed:
-            proc.kill()
-            killed = True
-        time.sleep(0.2)
-    out = proc.stdout.read()
+    # stdout to a file, not a pipe: a child that prints a lot (gmsh) never blocks on it
+    with tempfile.TemporaryFile("w+") as out_file:
+        proc = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), *args],
+                                env=env, stdout=out_file, text=True)
+        peak, killed = 0, False
+        while proc.poll() is None:
+            try:
+                peak = max(peak, status_kib("VmRSS", proc.pid))
+            except (OSError, KeyError):
+                pass
+            if peak > kill_gib * 2**20 and not killed:
+                proc.kill()
+                killed = True
+            time.sleep(0.2)
+        out_file.seek(0)
+        out = out_file.read()
     lines = [ln for ln in out.splitlines() if ln.startswith(MARKER)]
     if lines:
         return json.loads(lines[-1][len(MARKER):])

@@ -10,8 +10,12 @@ Synthetic checks, no time stepping, in the default suite (about 15 s, mostly mes
   mu_eff = rho_far <exp(-eta |psi|^2)>, and that mean agrees with the closed form of a
   Gaussian's deficit.
 
-Slow (``-m slow``): the paper's L = 40 pair and triangle with the far field held keep their
-oscillons (cases/fig4a_pair_farfield.toml, cases/fig4b_triangle_farfield.toml, shortened).
+Slow (``-m slow``, about 4 min of wall on the loaded 2-core machine, 75 s of CPU): the
+paper's L = 40 pair with the far field held keeps both oscillons (cases/fig4a_pair_farfield
+shortened to t = 400); seeded squares give way to rolls at mu eta = 0.79 at the Eq. (A)
+roll amplitude; seeded squares hold at mu eta = 1.465, epsilon = 0.05 at the amplitude of
+Eq. (A) with the density's quintic coefficient kappa = 1/2 (docs/gallery.md, "Rolls against
+squares, seeded").
 """
 
 from __future__ import annotations
@@ -26,11 +30,12 @@ from scipy.special import exp1
 
 import fem_granular as fg
 from fem_granular import analysis as A
+from fem_granular.amplitude import coefficients, fixed_points
 from fem_granular.case import load_case, parse_case, with_overrides
 from fem_granular.examples import example_path
 from fem_granular.initial import density_note
 from fem_granular.simulation import Simulation, build
-from fem_granular.theory import threshold, unstable_phase
+from fem_granular.theory import supercriticality, threshold, unstable_phase
 
 ETA = 2.78               # the Fig. 2 model of conftest.make_case
 K_C = 0.30757112998459396
@@ -209,8 +214,9 @@ def _pair_distance(result: dict) -> float:
 def test_far_field_pair_holds_in_the_papers_box():
     """cases/fig4a_pair_farfield.toml to t = 400 (about 30 s): two oscillons of opposite
     polarity at the end, their distance within 1.0 of its value at t = 0 (a fifth of the
-    tail lobe's half-width; measured: 12.32 -> 12.3x), and max|psi| within 5 % of the radial
-    oscillon's 0.5414 (it falls by a quarter with the mean held, cases/fig4a_pair.toml)."""
+    tail lobe's half-width; measured: 12.32 -> 12.62), and max|psi| within 5 % of the radial
+    oscillon's 0.5414 (measured 0.5466; with the mean held instead, cases/fig4a_pair.toml,
+    it falls by a quarter over the same time)."""
     case = with_overrides(load_case(example_path("fig4a_pair_farfield")),
                           time={"t_end": 400.0}, output={"save_every": 400.0})
     run = fg.run(case, write=False)
@@ -222,3 +228,73 @@ def test_far_field_pair_holds_in_the_papers_box():
     assert (last["oscillons"]["n_positive"], last["oscillons"]["n_negative"]) == (1, 1)
     assert abs(_pair_distance(last) - _pair_distance(first)) < 1.0
     assert last["max_abs_psi"] == pytest.approx(0.5414, rel=0.05)
+
+
+def _amplitudes(run, case) -> tuple[float, float]:
+    """A and B of Eq. (A): the projections of Re(psi e^{-i phi_u}) on cos(k_c x') and
+    cos(k_c y') with the lumped mass (orthogonal on a box of whole wavelengths)."""
+    m, xy = run.ops.m, run.mesh.points - run.mesh.points.min(axis=0)
+    f = (run.state.psi * np.exp(-1j * unstable_phase(K_C, case.model))).real
+    cx, cy = np.cos(K_C * xy[:, 0]), np.cos(K_C * xy[:, 1])
+    return float(m @ (f * cx) / (m @ cx**2)), float(m @ (f * cy) / (m @ cy**2))
+
+
+@pytest.mark.slow
+def test_squares_give_way_to_rolls_below_mu_eta_one():
+    """mu eta = 0.79, epsilon = 0.020 (cases/seed_squares.toml with --set model.eta=1.5
+    model.gamma=1.83089): Eq. (A) has rolls stable at A = sqrt(-eps/a) = 0.1903 and squares
+    unstable (rate 0.006). The squares seed (A = B = 0.1245) becomes rolls by t = 2000
+    (measured A = 0.1902, B = 0.004, stripe coherence 1.00; about 30 s of CPU). Asserted:
+    the rolls class, A within 1 % of Eq. (A) (measured 0.05 %: the mesh and the harmonics
+    of the full model), |B| < 0.02 (a tenth of A). The rolls seed stays rolls."""
+    base = load_case(example_path("seed_squares"))
+    for kind, amp, t_end in (("squares", 0.1245, 2000.0), ("rolls", 0.1903, 400.0)):
+        case = with_overrides(base, model={"eta": 1.5, "gamma": 1.83089},
+                              initial={"psi": kind, "amplitude": amp, "noise": 0.01,
+                                       "seed": 1},
+                              time={"t_end": t_end}, output={"save_every": t_end})
+        run = fg.run(case, write=False)
+        r = A.analyze_frame(run.mesh.points, run.mesh.triangles, run.state.psi,
+                            run.state.rho, case.container, case.model)
+        a, b = _amplitudes(run, case)
+        assert r["classification"] == "rolls"
+        assert abs(a) == pytest.approx(0.1903, rel=0.01) and abs(b) < 0.02
+
+
+def _squares_amplitude(eps: float, mu: float, eta: float, kappa: float) -> float:
+    r"""Upper squares branch of Eq. (A) with quintic coefficient kappa (docs/model.md §6):
+    :math:`\varepsilon + (a + c)X - d(1 + \kappa)X^2 = 0`, amplitude :math:`\sqrt{X_+}`."""
+    a, c, d = coefficients(mu, eta)
+    q = d * (1 + kappa)
+    return math.sqrt(((a + c) + math.sqrt((a + c) ** 2 + 4 * q * eps)) / (2 * q))
+
+
+@pytest.mark.slow
+def test_squares_hold_where_the_density_quintic_says():
+    """cases/seed_squares.toml to t = 800 (about 12 s of CPU): mu eta = 1.465, epsilon =
+    0.050, where the printed Eq. (A) (kappa = 2) has squares unstable (rate 0.020, so they
+    would be gone by t = 800) and the density's quintic terms (kappa = 1/2) have them
+    stable. The run keeps squares (class), A = B (the antisymmetric mode decays; measured
+    |A - B| < 1e-4, asserted 1e-3) at the kappa = 1/2 amplitude (0.2768; measured 0.2767,
+    asserted 1 %), 10 % above the kappa = 2 one (0.2499)."""
+    case = with_overrides(load_case(example_path("seed_squares")), time={"t_end": 800.0},
+                          output={"save_every": 800.0})
+    eps = supercriticality(case.model)
+    assert eps == pytest.approx(0.05, abs=1e-4)
+    run = fg.run(case, write=False)
+    r = A.analyze_frame(run.mesh.points, run.mesh.triangles, run.state.psi, run.state.rho,
+                        case.container, case.model)
+    a, b = _amplitudes(run, case)
+    mu, eta = case.model.mu, case.model.eta
+    assert r["classification"] == "squares"
+    assert abs(a - b) < 1e-3
+    assert a == pytest.approx(_squares_amplitude(eps, mu, eta, 0.5), rel=0.01)
+    assert a > 1.05 * _squares_amplitude(eps, mu, eta, 2.0)
+
+
+def test_squares_amplitude_with_kappa_two_is_the_printed_eq_a():
+    """The kappa-general branch above, at kappa = 2, is amplitude.fixed_points' squares
+    (Eq. (A) as printed) to round-off, at both sides of mu eta = 1."""
+    for eps, eta in ((0.05, 2.78), (0.02, 1.5)):
+        (sq,) = [f for f in fixed_points(eps, 0.527, eta) if f.kind == "squares"]
+        assert _squares_amplitude(eps, 0.527, eta, 2.0) == pytest.approx(sq.A, rel=1e-14)

@@ -429,14 +429,15 @@ def _csv(draw) -> bytes:
 def _frame(draw, src: Path, dst: Path) -> None:
     m = meshio.read(src)
     pts, tri, data = m.points.copy(), m.cells_dict["triangle"].copy(), dict(m.point_data)
-    kind = draw(st.sampled_from(["drop field", "short field", "non-finite", "2d field",
-                                 "fewer points", "index out of range", "negative index",
-                                 "lines only", "moved points", "extra field"]))
+    kind = draw(st.sampled_from(["drop field", "non-finite", "2d field", "fewer points",
+                                 "points dropped under the triangles", "index out of range",
+                                 "negative index", "lines only", "moved points",
+                                 "extra field"]))
     name = draw(st.sampled_from(sorted(data)))
     if kind == "drop field":
         del data[name]
-    elif kind == "short field":
-        data[name] = data[name][:-1]
+    elif kind == "points dropped under the triangles":     # meshio checks the fields
+        pts, data = pts[:-3], {k: v[:-3] for k, v in data.items()}
     elif kind == "non-finite":
         data[name] = data[name].copy()
         data[name][draw(st.integers(0, len(pts) - 1))] = draw(st.sampled_from(
@@ -781,6 +782,30 @@ def test_resume_keeps_a_damaged_earlier_frame_unnoticed(pristine, tmp_path, caps
     (work / rf.frame_name(1)).write_bytes(b"")
     code = cli("xfail", ["resume", work, "-q"], capsys)
     assert code == 2 or rf.open_run(work).frame(1)
+
+
+@pytest.mark.xfail(strict=False, reason="not in this task's files: cli._cmd_theory stats "
+                   "its argument (is_dir) before load_case; cases --copy NAME DEST mkdirs "
+                   "DEST/cases (examples.py). (phase-diagram -o has the same faults, left out "
+                   "here because it computes the diagram, ~10 s, before writing.)")
+@pytest.mark.parametrize("argv", [["theory", "x" * 256], ["cases", "--copy", "rolls", "a\0b"],
+                                  ["cases", "--copy", "rolls", "x" * 256]],
+                         ids=["theory-long", "cases-nul", "cases-long"])
+def test_other_command_arguments_that_cannot_be_paths_exit_2(tmp_path, monkeypatch, capsys,
+                                                             argv):
+    monkeypatch.chdir(tmp_path)
+    assert cli("xfail", argv, capsys) == 2
+
+
+def test_cases_copy_onto_a_file_exits_2(tmp_path, monkeypatch, capsys):
+    """Not in this task's files either (examples.copy_example): DEST a file."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("x")
+    try:
+        code = cli("xfail", ["cases", "--copy", "rolls", "afile"], capsys)
+    except NotADirectoryError:
+        pytest.xfail("examples.copy_example: a file as DEST gives NotADirectoryError")
+    assert code == 2
 
 
 def test_report_how_many_inputs_were_tried():

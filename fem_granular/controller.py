@@ -270,10 +270,11 @@ def integrate_adaptive(
     **Start.** A fresh run (``state.control`` None) is probed (:func:`_probe`): from
     ``state`` the scheme's start-up steps and its first step with an error estimate are
     taken at the base level (``dt0``). Their estimate ``err`` (of tol) moves the start by
-    :func:`level_change` levels: down (repeatedly) while ``err`` > 1, up once if it is
-    below :func:`grow_below`, each time restarting from ``state`` (a one-step start-up
-    can begin at any step: no climb through the levels in between, one factorization per
-    level probed). The discarded probe steps count as rejected.
+    :func:`level_change` levels (counted with the start-up's power of dt): down
+    (repeatedly) while ``err`` > 1, up once if it is below :func:`grow_below`, each time
+    restarting from ``state`` (a one-step start-up can begin at any step: no climb
+    through the levels in between, one factorization per level probed). The discarded
+    probe steps count as rejected.
 
     **Steps.** A step whose error estimate (:meth:`IMEXStepper.error_estimate`) exceeds
     ``tol``, or that fails :func:`check_step`, is rejected and retried

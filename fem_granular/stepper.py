@@ -31,13 +31,15 @@ from __future__ import annotations
 
 import os
 from concurrent.futures import ThreadPoolExecutor
-from functools import partial
+from functools import cache, partial
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import LinearOperator, splu
+from threadpoolctl import ThreadpoolController
 
 from .errors import InputError
+from .model import psi_linear_blocks
 from .ordering import fill_reducing_order
 from .pde import TsimringAranson
 from .schemes import SCHEMES, Tableau
@@ -91,6 +93,62 @@ class PermutedLU:
         return x
 
 
+class ComplexPsiLU:
+    r"""The ψ system :math:`(m \otimes C_m + K \otimes C_k)\,x = b` (2N real unknowns,
+    interleaved (u, v) per node) solved as one complex N×N system.
+
+    With :math:`C_k^{-1} C_m = V\,\mathrm{diag}(\lambda, \bar\lambda)\,V^{-1}` (a complex
+    pair) and :math:`X` the N×2 array of x, the system reads
+    :math:`m X C_m^T + K X C_k^T = B`, and :math:`Z = X V^{-T}` decouples it into
+    :math:`(\lambda m + K) z = B w` with :math:`w` the first row of
+    :math:`V^{-1} C_k^{-1}`; the second column is the conjugate, so :math:`X = 2\,
+    \mathrm{Re}(z v^T)`, :math:`v` the first column of V. One complex factor of N×N holds
+    4x fewer entries than the real 2N×2N one (a complex number per node pair instead of a
+    2×2 block) and its solves, which are memory-bound, are 1.9–2.8x faster (measured with
+    ``benchmarks/solvers.py``, docs/performance.md). The implicit ψ matrix
+    :math:`c_0 m - \Delta t L` has :math:`C_m = c_0 I - \Delta t B_0`,
+    :math:`C_k = -\Delta t B_2` (:func:`fem_granular.model.psi_linear_blocks`); the pair
+    is complex whenever :math:`b \ne 0` (:meth:`applies`).
+    """
+
+    def __init__(self, m: np.ndarray, K: sp.spmatrix, C_m: np.ndarray, C_k: np.ndarray,
+                 perm: np.ndarray | None = None) -> None:
+        lam, V = np.linalg.eig(np.linalg.solve(C_k, C_m))
+        k = int(np.argmax(lam.imag))                  # the pair as (λ, conj λ)
+        V = np.column_stack([V[:, k], V[:, k].conj()])
+        self.v = V[:, 0]
+        self.w = (np.linalg.inv(V) @ np.linalg.inv(C_k))[0]
+        with _one_blas_thread():
+            self.lu = factorize(sp.diags(lam[k] * m) + sp.csr_matrix(K, dtype=complex), perm)
+        self.nnz = self.lu.nnz
+
+    @staticmethod
+    def applies(C_m: np.ndarray, C_k: np.ndarray) -> bool:
+        """Whether :math:`C_k^{-1} C_m` has a complex pair (else the real form is used)."""
+        lam = np.linalg.eigvals(np.linalg.solve(C_k, C_m))
+        return bool(abs(lam[0].imag) > 1e-9 * abs(lam[0]))
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        """The real 2N solution x of the real 2N system for ``b``."""
+        with _one_blas_thread():
+            z = self.lu.solve(b.reshape(-1, 2) @ self.w)
+        return 2.0 * np.real(np.outer(z, self.v)).ravel()
+
+
+@cache
+def _blas() -> ThreadpoolController:
+    return ThreadpoolController()
+
+
+def _one_blas_thread():
+    """SuperLU's complex kernels call BLAS on tiny blocks, where OpenBLAS's threads cost
+    far more than they bring: on 2 cores a complex factorization at 1.2e5 nodes took 26 s
+    with OpenBLAS's 2 threads and 1.3 s with 1 (the solve 220 ms against 65 ms; the real
+    kernels do not care). The limit is set for the call only (16 us), so that the rest of
+    a user's process keeps its BLAS threads."""
+    return _blas().limit(limits=1, user_api="blas")
+
+
 class IMEXStepper:
     """A :mod:`~fem_granular.schemes` scheme for the Tsimring-Aranson model, at a base step
     ``dt`` or any other.
@@ -120,6 +178,7 @@ class IMEXStepper:
         self.scheme = SCHEMES[scheme]
         self.dt = float(dt)
         self._L_psi = pde.linear_psi()
+        self._blocks = psi_linear_blocks(pde.params, loss=pde.shift)
         self._L_rho = pde.linear_rho()
         self._lu: dict[tuple[float, float], tuple] = {}
         self.factorizations = 0
@@ -127,7 +186,8 @@ class IMEXStepper:
         ops = pde.ops
         self._perm = fill_reducing_order(ops.points, ops.K, ops.m, factorize)
         #: What factorizes and in which order (recorded in a run's provenance).
-        self.solver = {"factorization": "SuperLU (scipy.sparse.linalg.splu)",
+        self.solver = {"factorization": "SuperLU (scipy.sparse.linalg.splu); psi as one "
+                       "complex N x N system where b != 0",
                        "ordering": ("nested dissection" if self._perm is not None
                                     else "MMD_AT_PLUS_A"), "threads": solver_threads()}
         # the psi unknowns are node pairs: keep each pair together, in the node order
@@ -148,13 +208,21 @@ class IMEXStepper:
             if len(self._lu) >= CACHE:
                 self._lu.pop(next(iter(self._lu)))      # the oldest
             self._lu[key] = self._both(
-                factorize, (sp.diags(c0 * self.pde.m2) - dt * self._L_psi, self._perm2),
+                self._factor_psi, (c0, dt),
                 factorize, (sp.diags(c0 * self.pde.ops.m) - dt * self._L_rho, self._perm))
             self.factorizations += 1
             self.factored.append(key)
         else:
             self._lu[key] = self._lu.pop(key)           # most recently used last
         return self._lu[key]
+
+    def _factor_psi(self, c0: float, dt: float):
+        r"""The factor of :math:`c_0 m - \Delta t L_\psi`: complex N×N where it applies."""
+        B0, B2 = self._blocks
+        C_m, C_k = c0 * np.eye(2) - dt * B0, -dt * B2
+        if ComplexPsiLU.applies(C_m, C_k):
+            return ComplexPsiLU(self.pde.ops.m, self.pde.ops.K, C_m, C_k, self._perm)
+        return factorize(sp.diags(c0 * self.pde.m2) - dt * self._L_psi, self._perm2)
 
     def _solvers(self, c0: float, h: float) -> tuple:
         r"""The solves of :math:`(c_0 m - h L) y = r` for ψ and ρ.

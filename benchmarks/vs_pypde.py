@@ -126,7 +126,7 @@ OUR_DTS = {"mode": [0.25, 0.2, 0.125, 0.1, 0.08, 0.0625, 0.05, 0.04, 0.03125, 0.
            "oscillon": [1.6, 1.25, 1.0, 0.8, 0.625, 0.5, 0.4, 0.25]}
 #: SBDF3/SBDF4: their time error is O(dt^3)/O(dt^4), so larger steps are tried first on the
 #: accuracy-bound mode task; their stable step on the oscillon is about 1.3 (numerics.md)
-HIGH_ORDER_DTS = {"mode": [1.0, 0.5, 0.4, 0.25, 0.2, 0.125, 0.1, 0.0625],
+HIGH_ORDER_DTS = {"mode": [2.0, 1.25, 1.0, 0.5, 0.4, 0.25, 0.2, 0.125, 0.1, 0.0625],
                   "oscillon": [1.25, 1.0, 0.8, 0.625, 0.5, 0.4, 0.25]}
 
 

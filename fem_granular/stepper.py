@@ -233,10 +233,10 @@ class IMEXStepper:
         :func:`_refine` with the factors of :math:`c_0' m - h L` at the same h, with no
         matrix formed: the error contracts by :math:`|c_0 - c_0'| / |c_0' - h\lambda|
         \le (1/6)/1` on the modes of :math:`(L, m)` (:math:`h\,\mathrm{Re}\,\lambda \le
-        \tfrac12`), 1/9 on the slow ones: 16-18 solves to round-off (measured), against the 29
-        (10^4 nodes) to 67 (10^6) a factorization costs, and no second factor set. So a
-        ladder level costs one factorization, which its steps at :math:`\omega = 1`
-        need anyway.
+        \tfrac12`), 1/9 on the slow ones: 15-17 solves to round-off (measured), against the
+        42 solves a factorization costs at 1.7·10^4 nodes (measured), and no second factor
+        set. So a ladder level costs one factorization, which its steps at
+        :math:`\omega = 1` need anyway.
         """
         own = self.scheme.fixed.c0
         if c0 == own:

@@ -173,9 +173,9 @@ def _case(args: argparse.Namespace, run_folder: bool = False) -> Case:
     """The case named on the command line (with ``run_folder``, a run folder's
     ``case.toml`` too), with its ``--set`` overrides, validated like a case file."""
     from .case import load_case, with_overrides
-    from .runfolder import CASE
+    from .runfolder import CASE, checked_path
 
-    path = Path(args.case)
+    path = checked_path(args.case, "case file or run folder")
     if run_folder and path.is_dir():
         if not (path / CASE).is_file():
             raise InputError(f"{path}: is a folder without a {CASE}, so not a run folder; "

@@ -130,7 +130,14 @@ def copy_example(name: str, dest: str | Path = ".") -> list[Path]:
     sources = ([example_path(n) for n in example_names()] if name == "all"
                else [example_path(name)])
     files = list(dict.fromkeys(f for s in sources for f in (s.resolve(), *references(s))))
+    from .validation import path_problem
+
+    problem = path_problem(str(dest))
+    if problem is not None:
+        raise InputError(f"{str(dest)!r}: not a usable destination folder: {problem}.")
     root, dest = data_root(), Path(dest)
+    if dest.exists() and not dest.is_dir():
+        raise InputError(f"{dest}: exists and is not a folder; give a folder to copy into.")
     targets = [dest / f.relative_to(root) for f in files]
     clashes = [t for f, t in zip(files, targets, strict=True)
                if t.exists() and t.read_bytes() != f.read_bytes()]

@@ -45,7 +45,15 @@ from .checkpoint import list_checkpoints
 from .containers import load_mesh
 from .errors import InputError
 from .extras import needs
-from .runfolder import LOCK, STUDY_FILES, RunLock, clear_run_folder, read_status, write_file
+from .runfolder import (
+    LOCK,
+    STUDY_FILES,
+    RunLock,
+    clear_run_folder,
+    is_run_folder,
+    read_status,
+    write_file,
+)
 from .simulation import Run, RunBlewUp, resume, run
 from .stepper import THREADS_ENV
 from .study import PlannedRun, Study, plan
@@ -93,7 +101,7 @@ def _area(folder: Path) -> float:
 
 def _start_or_continue(case_toml: str, run_id: str, folder: Path) -> Run | None:
     """Run the case into ``folder``, continuing a stopped attempt where it can."""
-    if folder.is_dir() and (folder / "case.toml").is_file() and list_checkpoints(folder):
+    if is_run_folder(folder) and list_checkpoints(folder):
         if read_status(folder).get("status") == "completed":
             return None                    # finished; only the analysis was missing
         return resume(folder)

@@ -960,9 +960,9 @@ def open_run(folder: str | Path) -> RunFolder:
         raise RunFolderError(f"{folder}: no such run folder; {hint}.")
     if not folder.is_dir():
         raise RunFolderError(f"{folder}: is a file, not a run folder; {hint}.")
-    if not any((folder / f).is_file() for f in (PVD, XDMF)) and not (folder / CASE).exists():
-        raise RunFolderError(f"{folder}: not a fem-granular run folder (it has no {PVD} or "
-                             f"{XDMF}); {hint}.")
+    if not is_run_folder(folder):
+        raise RunFolderError(f"{folder}: not a fem-granular run folder (it has no readable "
+                             f"{STATUS}); {hint}.")
     entries = read_index(folder)
     index = folder / (XDMF if (folder / XDMF).is_file() else PVD)
     if not entries:

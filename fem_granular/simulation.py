@@ -43,7 +43,9 @@ from .runfolder import (
     RunFolderError,
     RunLock,
     check_disk_space,
+    checked_path,
     frame_name,
+    is_run_folder,
     open_log,
     open_run,
     point_fields,
@@ -369,10 +371,12 @@ def resume(folder: str | Path, *, progress: bool = False, catch_signals: bool = 
     RunBlewUp, RunIOError
         As :func:`run`.
     """
-    folder = Path(folder)
-    if not (folder / CASE).is_file() or not (folder / MESH).is_file():
-        raise RunFolderError(f"{folder}: not a fem-granular run folder (no case.toml and "
-                             "mesh.msh); give the folder a run wrote")
+    folder = checked_path(folder, "run folder")
+    if not is_run_folder(folder) or not (folder / CASE).is_file() or not (
+            folder / MESH).is_file():
+        raise RunFolderError(f"{folder}: not a fem-granular run folder that can be resumed "
+                             "(it needs status.json, case.toml and mesh.msh); give the "
+                             "folder a run wrote")
     run_files_are_real(folder)
     lock = RunLock(folder)
     try:
@@ -476,13 +480,13 @@ def _reopen(folder: Path, sim: Simulation, state: State,
     last = n_frames - 1
     own = (last == round(state.t / every)) if on_grid(state.t, every) else (
         last == math.floor(state.t / every) + 1)
-    missing = [k for k in range(n_frames) if not (folder / frame_name(k, fmt)).is_file()]
+    missing = [k for k in range(n_frames) if not _looks_whole(folder / frame_name(k, fmt))]
     lost = [k for k in missing if not (own and k == last)]
     if lost or len(rows) < n_frames - (1 if own else 0):
         what = (f"frames {', '.join(map(str, lost[:5]))}{' ...' if len(lost) > 5 else ''}"
                 if lost else f"rows {len(rows)}..{n_frames - 1} of diagnostics.csv")
         raise RunFolderError(
-            f"{folder}: cannot resume: {what} are missing, and the checkpoint (t = "
+            f"{folder}: cannot resume: {what} are missing or damaged, and the checkpoint (t = "
             f"{state.t:g}) holds only its own state, not those. Restore them from a copy, "
             "or start the run again.")
     if own and (last in missing or len(rows) < n_frames):
@@ -499,6 +503,21 @@ def _reopen(folder: Path, sim: Simulation, state: State,
             stale.unlink()
     store.rewrite_index(rows)
     return store, rows
+
+
+#: The first bytes of a frame of each kind: every frame is written whole (atomically), so
+#: a frame without them was damaged from outside.
+_MAGIC = {".vtu": b"<?xml", ".h5": b"\x89HDF"}
+
+
+def _looks_whole(path: Path) -> bool:
+    """Whether a frame file is there and starts as its kind does (a cheap check, not a
+    full read: resume then treats a damaged frame like a missing one)."""
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(8).startswith(_MAGIC[path.suffix])
+    except OSError:
+        return False
 
 
 def _row(sim: Simulation, s: State, wall_time: float) -> dict:

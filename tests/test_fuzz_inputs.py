@@ -344,10 +344,6 @@ UNUSABLE = pytest.mark.parametrize("value", ["a\0b", "x" * 256, "/".join(["y" * 
 def test_run_folder_arguments_that_cannot_be_paths_exit_2(request, capsys, command, value):
     """A run folder argument with a NUL byte, or too long a name or path, used to end in a
     ValueError or OSError (ENAMETOOLONG) traceback from the first stat."""
-    if command == "resume" and "\0" not in value:
-        request.applymarker(pytest.mark.xfail(strict=False, reason=(
-            "simulation.resume (not this file's to fix) stats FOLDER/case.toml first, which "
-            "raises ENAMETOOLONG; it should start with runfolder.checked_path(folder, ...)")))
     quiet = ["-q"] if command in ("resume", "render", "movie") else []
     cli("run folder arguments", [command, value, *quiet], capsys,
         names=("run folder", "not a usable path"))
@@ -760,52 +756,37 @@ def test_a_closed_stdout_ends_quietly(pristine, tmp_path, command, reader):
     assert p.returncode == 0 and p.stderr == "", p.stderr
 
 
-# -------------------------------------------------- 6. faults left to other modules (xfail)
+# ----------------------------------------- 6. faults found in other modules, fixed there
 
 
-@pytest.mark.xfail(strict=False, reason="containers.py (not this file's to fix): "
-                   "_resolve_mesh_file stats a [container] path before checking it, and "
-                   "Path.expanduser raises RuntimeError for '~name' when no user 'name' exists")
 @pytest.mark.parametrize("value", ["~nosuchuser.msh", "~.geo"])
 def test_container_path_naming_an_unknown_user_exits_2(tmp_path, capsys, value):
     (tmp_path / "case.toml").write_text(case_with_path("container", value))
-    cli("xfail", ["run", tmp_path / "case.toml", "-o", tmp_path / "out", "-q"], capsys,
+    cli("container path", ["run", tmp_path / "case.toml", "-o", tmp_path / "out", "-q"], capsys,
         names=("[container] path",))
 
 
-@pytest.mark.xfail(strict=False, reason="simulation.resume (not this file's to fix): a "
-                   "frame before the checkpoint is only checked to exist, so a damaged one "
-                   "is kept and the resume exits 0 with a series that does not read back")
-def test_resume_keeps_a_damaged_earlier_frame_unnoticed(pristine, tmp_path, capsys):
+def test_resume_refuses_a_damaged_earlier_frame(pristine, tmp_path, capsys):
     work = tmp_path / "run"
     shutil.copytree(pristine, work)
     (work / rf.frame_name(1)).write_bytes(b"")
-    code = cli("xfail", ["resume", work, "-q"], capsys)
-    assert code == 2 or rf.open_run(work).frame(1)
+    assert cli("resume", ["resume", work, "-q"], capsys) == 2
 
 
-@pytest.mark.xfail(strict=False, reason="not in this task's files: cli._cmd_theory stats "
-                   "its argument (is_dir) before load_case; cases --copy NAME DEST mkdirs "
-                   "DEST/cases (examples.py). (phase-diagram -o has the same faults, left out "
-                   "here because it computes the diagram, ~10 s, before writing.)")
 @pytest.mark.parametrize("argv", [["theory", "x" * 256], ["cases", "--copy", "rolls", "a\0b"],
                                   ["cases", "--copy", "rolls", "x" * 256]],
                          ids=["theory-long", "cases-nul", "cases-long"])
 def test_other_command_arguments_that_cannot_be_paths_exit_2(tmp_path, monkeypatch, capsys,
                                                              argv):
     monkeypatch.chdir(tmp_path)
-    assert cli("xfail", argv, capsys) == 2
+    assert cli("other arguments", argv, capsys) == 2
 
 
 def test_cases_copy_onto_a_file_exits_2(tmp_path, monkeypatch, capsys):
     """Not in this task's files either (examples.copy_example): DEST a file."""
     monkeypatch.chdir(tmp_path)
     (tmp_path / "afile").write_text("x")
-    try:
-        code = cli("xfail", ["cases", "--copy", "rolls", "afile"], capsys)
-    except NotADirectoryError:
-        pytest.xfail("examples.copy_example: a file as DEST gives NotADirectoryError")
-    assert code == 2
+    assert cli("cases --copy", ["cases", "--copy", "rolls", "afile"], capsys) == 2
 
 
 def test_report_how_many_inputs_were_tried():

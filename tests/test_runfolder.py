@@ -12,6 +12,7 @@ gave a traceback and left status ``running``, a planted symlink was written thro
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import resource
 import shutil
@@ -529,3 +530,68 @@ def test_every_reader_takes_an_xdmf_run(xdmf_run, tmp_path, capsys):
                  "-q"]) == 0, capsys.readouterr().err
     first = rf.open_run(tmp_path / "next").frame(0)
     assert np.array_equal(first.psi, rf.open_run(xdmf_run).frame(-1).psi)
+
+
+# ------------------------------------------------------------ provenance and the log
+
+
+def test_provenance_records_the_code_and_each_session(reference, tmp_path):
+    """provenance.json: one session per run and resume, with the versions, the command
+    line, UTC times, the status and the solver; run.log holds each session's lines."""
+    import platform
+
+    import numpy
+    import scipy
+
+    import fem_granular
+
+    sessions = json.loads((reference / "provenance.json").read_text())["sessions"]
+    assert len(sessions) == 1
+    first = sessions[0]
+    assert first["kind"] == "run" and first["status"] == "completed"
+    assert first["fem_granular"] == fem_granular.__version__
+    assert first["versions"]["python"] == platform.python_version()
+    assert first["versions"]["numpy"] == numpy.__version__
+    assert first["versions"]["scipy"] == scipy.__version__
+    assert {"skfem", "gmsh", "meshio"} <= set(first["versions"])
+    assert first["host"] == os.uname().nodename and isinstance(first["command"], list)
+    assert first["started"] <= first["ended"] and first["ended"].endswith("Z")
+    assert first["solver"]["ordering"] in ("nested dissection", "MMD_AT_PLUS_A")
+    commit = first["git_commit"]
+    assert commit is None or len(commit) == 40
+    log = (reference / "run.log").read_text()
+    assert "INFO run " in log and "completed at t = 40" in log
+
+    folder = tmp_path / "run"
+    (tmp_path / "case.toml").write_text(CASE)
+    stopped_run(tmp_path / "case.toml", folder, 20.0)
+    assert main(["resume", str(folder), "-q"]) == 0
+    kinds = [(s["kind"], s["status"]) for s in
+             json.loads((folder / "provenance.json").read_text())["sessions"]]
+    assert kinds == [("run", "interrupted"), ("resume", "completed")]
+    assert "INFO resume " in (folder / "run.log").read_text()
+
+
+def test_resume_warns_when_the_code_changed(tmp_path, capsys):
+    folder = tmp_path / "run"
+    (tmp_path / "case.toml").write_text(CASE)
+    stopped_run(tmp_path / "case.toml", folder, 20.0)
+    path = folder / "provenance.json"
+    data = json.loads(path.read_text())
+    data["sessions"][0]["versions"]["numpy"] = "1.0.0"
+    path.write_text(json.dumps(data))
+    assert main(["resume", str(folder), "-q"]) == 0     # a warning, not a refusal
+    warning = "numpy 1.0.0 -> "
+    assert warning in (folder / "run.log").read_text()
+    assert main(["resume", str(folder)]) == 0            # completed: nothing to do
+    capsys.readouterr()
+
+
+def test_a_broken_provenance_never_stops_a_resume(tmp_path):
+    folder = tmp_path / "run"
+    (tmp_path / "case.toml").write_text(CASE)
+    stopped_run(tmp_path / "case.toml", folder, 20.0)
+    (folder / "provenance.json").write_text("{not json")
+    assert main(["resume", str(folder), "-q"]) == 0
+    sessions = json.loads((folder / "provenance.json").read_text())["sessions"]
+    assert [s["kind"] for s in sessions] == ["resume"]

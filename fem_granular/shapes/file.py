@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
-from ..validation import Table, show
+from ..validation import Table, path_problem, show
 from .base import Shape
 
 #: The project's folder of shipped geometry files, searched for relative paths.
@@ -52,7 +53,11 @@ def _resolve(t: Table, value: str, base_dir: Path) -> str:
     A relative path is looked up in ``base_dir``, then in the project's ``meshes/``
     folder, then in the current directory.
     """
-    given = Path(value).expanduser()
+    problem = path_problem(value)
+    if problem is not None:
+        t.fail(f"{t.name('path')} = {value!r} is not a usable path: {problem}.")
+    # os.path's expanduser leaves '~nosuchuser' as it is (Path's raises RuntimeError)
+    given = Path(os.path.expanduser(value))
     if given.is_absolute():
         candidates = [given]
     else:

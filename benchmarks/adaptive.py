@@ -2,7 +2,7 @@
 
 Run from the project root::
 
-    python benchmarks/adaptive.py                      # all three tasks (~10 min loaded)
+    python benchmarks/adaptive.py                      # all three tasks (3.3 min idle)
     python benchmarks/adaptive.py --tasks oscillon     # one of mode, oscillon, worm
 
 For each task it runs SBDF2 at a few fixed dt and adaptively at a few tol, and prints, per

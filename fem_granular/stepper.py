@@ -224,15 +224,15 @@ class IMEXStepper:
             return ComplexPsiLU(self.pde.ops.m, self.pde.ops.K, C_m, C_k, self._perm)
         return factorize(sp.diags(c0 * self.pde.m2) - dt * self._L_psi, self._perm2)
 
-    def _solvers(self, c0: float, h: float) -> tuple:
-        r"""The solves of :math:`(c_0 m - h L) y = r` for ψ and ρ.
+    def _solvers(self, c0: float, dt_n: float) -> tuple:
+        r"""The solves of :math:`(c_0 m - \Delta t_n L) y = r` for ψ and ρ.
 
         At the scheme's own :math:`c_0'` (every fixed step) by its factors. At another
         :math:`c_0` (an adaptive step with ratio :math:`\omega \ne 1`: SBDF2's
         :math:`c_0 = (1+2\omega)/(1+\omega)` = 4/3, 5/3 for :math:`\omega` = 1/2, 2) by
-        :func:`_refine` with the factors of :math:`c_0' m - h L` at the same h, with no
-        matrix formed: the error contracts by :math:`|c_0 - c_0'| / |c_0' - h\lambda|
-        \le (1/6)/1` on the modes of :math:`(L, m)` (:math:`h\,\mathrm{Re}\,\lambda \le
+        :func:`_refine` with the factors of :math:`c_0' m - \Delta t_n L` at the same step, with no
+        matrix formed: the error contracts by :math:`|c_0 - c_0'| / |c_0' - \Delta t_n\lambda|
+        \le (1/6)/1` on the modes of :math:`(L, m)` (:math:`\Delta t_n\,\mathrm{Re}\,\lambda \le
         \tfrac12`), 1/9 on the slow ones: 15-17 solves to round-off (measured), against the
         42 solves a factorization costs at 1.7·10^4 nodes (measured), and no second factor
         set. So a ladder level costs one factorization, which its steps at
@@ -240,11 +240,11 @@ class IMEXStepper:
         """
         own = self.scheme.fixed.c0
         if c0 == own:
-            lu_psi, lu_rho = self._factors(c0, h)
+            lu_psi, lu_rho = self._factors(c0, dt_n)
             return lu_psi.solve, lu_rho.solve
-        lu_psi, lu_rho = self._factors(own, h)
-        return (partial(_refine, _pencil(c0 * self.pde.m2, h, self._L_psi), lu_psi),
-                partial(_refine, _pencil(c0 * self.pde.ops.m, h, self._L_rho), lu_rho))
+        lu_psi, lu_rho = self._factors(own, dt_n)
+        return (partial(_refine, _pencil(c0 * self.pde.m2, dt_n, self._L_psi), lu_psi),
+                partial(_refine, _pencil(c0 * self.pde.ops.m, dt_n, self._L_rho), lu_rho))
 
     def prepare(self) -> None:
         """Factorize for the base step up front (otherwise done when first needed)."""
@@ -260,24 +260,24 @@ class IMEXStepper:
         otherwise ``state.t + dt``.
         """
         pde, hist = self.pde, state.history
-        h = self.dt if dt is None else dt
+        dt_n = self.dt if dt is None else dt
         if self.scheme.tableau is not None:
-            U, rho, F_psi, F_rho = self._one_step(state, h, self.scheme.tableau)
+            U, rho, F_psi, F_rho = self._one_step(state, dt_n, self.scheme.tableau)
         elif len(hist) < self.scheme.levels:
-            U, rho, F_psi, F_rho = self._one_step(state, h, self.scheme.startup)
+            U, rho, F_psi, F_rho = self._one_step(state, dt_n, self.scheme.startup)
         else:
             F_psi, F_rho = pde.explicit(state.U, state.rho)
-            co = self.scheme.coefficients((h, *(level.dt for level in hist)))
-            rhs_psi = pde.m2 * (co.a[0] * state.U) + h * (co.b[0] * F_psi)
-            rhs_rho = pde.ops.m * (co.a[0] * state.rho) + h * (co.b[0] * F_rho)
+            co = self.scheme.coefficients((dt_n, *(level.dt for level in hist)))
+            rhs_psi = pde.m2 * (co.a[0] * state.U) + dt_n * (co.b[0] * F_psi)
+            rhs_rho = pde.ops.m * (co.a[0] * state.rho) + dt_n * (co.b[0] * F_rho)
             for a, b, level in zip(co.a[1:], co.b[1:], hist, strict=True):
-                rhs_psi += pde.m2 * (a * level.U) + h * (b * level.F_psi)
-                rhs_rho += pde.ops.m * (a * level.rho) + h * (b * level.F_rho)
-            solve_psi, solve_rho = self._solvers(co.c0, h)
+                rhs_psi += pde.m2 * (a * level.U) + dt_n * (b * level.F_psi)
+                rhs_rho += pde.ops.m * (a * level.rho) + dt_n * (b * level.F_rho)
+            solve_psi, solve_rho = self._solvers(co.c0, dt_n)
             U, rho = self._both(solve_psi, (rhs_psi,), solve_rho, (rhs_rho,))
-        new_level = Level(state.U, state.rho, F_psi, F_rho, h)
+        new_level = Level(state.U, state.rho, F_psi, F_rho, dt_n)
         return State(
-            t=(state.step + 1) * h if dt is None else state.t + h,
+            t=(state.step + 1) * dt_n if dt is None else state.t + dt_n,
             step=state.step + 1,
             U=U,
             rho=rho,
@@ -285,17 +285,17 @@ class IMEXStepper:
             control=state.control,
         )
 
-    def _one_step(self, state: State, h: float, rk: Tableau) -> tuple[np.ndarray, ...]:
-        r"""One step of length ``h`` by the one-step method ``rk``: a one-step scheme's
+    def _one_step(self, state: State, dt_n: float, rk: Tableau) -> tuple[np.ndarray, ...]:
+        r"""One step of length ``dt_n`` by the one-step method ``rk``: a one-step scheme's
         own, or a multistep scheme's start-up. Returns the new fields and the explicit
         terms at ``state``.
 
-        Its stages solve :math:`(\gamma^{-1} m - h L) Y_i = r_i`. For a one-step scheme
+        Its stages solve :math:`(\gamma^{-1} m - \Delta t_n L) Y_i = r_i`. For a one-step scheme
         that is the factorized matrix (:math:`c_0 = \gamma^{-1}`). A start-up of one stage
         (IMEX Euler, SBDF2's) is solved by :func:`_refine`, preconditioned with the
-        scheme's own factors of :math:`c_0 m - h L`: the error contracts by
-        :math:`|c_0 - \gamma^{-1}| / |c_0 - h\lambda| \le 1/2` on the modes :math:`\lambda`
-        of the pencil :math:`(L, m)` (the dt check keeps :math:`h\,\mathrm{Re}\,\lambda \le
+        scheme's own factors of :math:`c_0 m - \Delta t_n L`: the error contracts by
+        :math:`|c_0 - \gamma^{-1}| / |c_0 - \Delta t_n\lambda| \le 1/2` on the modes :math:`\lambda`
+        of the pencil :math:`(L, m)` (the dt check keeps :math:`\Delta t_n\,\mathrm{Re}\,\lambda \le
         \tfrac12`), about 33 solves, the cost of one factorization at 10^4-10^5 nodes, and
         no second set of factors in memory. A start-up of several stages and steps
         (ARS(4,4,3), SBDF3's and SBDF4's: 4 stages in 2 or 3 steps) would need 13-17 solves
@@ -306,14 +306,14 @@ class IMEXStepper:
         pde, scale = self.pde, 1.0 / rk.gamma
         start_up = rk is self.scheme.startup
         if not start_up or len(rk.explicit) > 1:
-            lu_psi, lu_rho = self._factors(scale, h)
+            lu_psi, lu_rho = self._factors(scale, dt_n)
             solves = (lu_psi.solve, lu_rho.solve)
             if start_up and len(state.history) + 1 == self.scheme.levels:
-                self._lu.pop((scale, h))           # the last start-up step: free its factors
+                self._lu.pop((scale, dt_n))           # the last start-up step: free its factors
         else:
-            lu_psi, lu_rho = self._factors(self.scheme.fixed.c0, h)
-            A_psi = sp.diags(scale * pde.m2) - h * self._L_psi
-            A_rho = sp.diags(scale * pde.ops.m) - h * self._L_rho
+            lu_psi, lu_rho = self._factors(self.scheme.fixed.c0, dt_n)
+            A_psi = sp.diags(scale * pde.m2) - dt_n * self._L_psi
+            A_rho = sp.diags(scale * pde.ops.m) - dt_n * self._L_rho
             solves = (partial(_refine, A_psi, lu_psi), partial(_refine, A_rho, lu_rho))
         Y = [(state.U, state.rho)]
         F = [pde.explicit(state.U, state.rho)]
@@ -322,11 +322,11 @@ class IMEXStepper:
             rhs_psi, rhs_rho = pde.m2 * (scale * state.U), pde.ops.m * (scale * state.rho)
             for j, (af, al) in enumerate(zip(row_f, row_l, strict=True)):
                 if af:
-                    rhs_psi += h * ((scale * af) * F[j][0])
-                    rhs_rho += h * ((scale * af) * F[j][1])
+                    rhs_psi += dt_n * ((scale * af) * F[j][0])
+                    rhs_rho += dt_n * ((scale * af) * F[j][1])
                 if al:
-                    rhs_psi += h * ((scale * al) * LY[j - 1][0])
-                    rhs_rho += h * ((scale * al) * LY[j - 1][1])
+                    rhs_psi += dt_n * ((scale * al) * LY[j - 1][0])
+                    rhs_rho += dt_n * ((scale * al) * LY[j - 1][1])
             Y.append(self._both(solves[0], (rhs_psi,), solves[1], (rhs_rho,)))
             if i + 1 < len(rk.explicit):                 # the last stage is y^{n+1}
                 F.append(pde.explicit(*Y[-1]))
@@ -366,9 +366,10 @@ class IMEXStepper:
         return ((self._L_psi @ U + F_psi) / pde.m2, (self._L_rho @ rho + F_rho) / pde.ops.m)
 
 
-def _pencil(cm: np.ndarray, h: float, L: sp.spmatrix) -> LinearOperator:
-    r""":math:`x \mapsto c_0 m x - h L x` (``cm`` = :math:`c_0 m`, lumped): nothing assembled."""
-    return LinearOperator(L.shape, matvec=lambda x: cm * x - h * (L @ x), dtype=float)
+def _pencil(cm: np.ndarray, dt_n: float, L: sp.spmatrix) -> LinearOperator:
+    r""":math:`x \mapsto c_0 m x - \Delta t_n L x` (``cm`` = :math:`c_0 m`, lumped): nothing
+    assembled."""
+    return LinearOperator(L.shape, matvec=lambda x: cm * x - dt_n * (L @ x), dtype=float)
 
 
 def _refine(A: sp.spmatrix | LinearOperator, lu, b: np.ndarray) -> np.ndarray:

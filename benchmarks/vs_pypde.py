@@ -121,9 +121,12 @@ N1, N2, N3 = 128, 256, 512   # mesh intervals per side: 129^2, 257^2, 513^2 unkn
 THR_LO, THR_HI = 1e-3, 1e-4  # thresholds at N1 and at N3
 #: fem-granular's schemes searched at fixed dt (schemes.SCHEMES; SBDF2 first)
 OUR_SCHEMES = ("sbdf2", "sbdf3", "sbdf4")
-#: fem-granular's fixed steps, cheap to dear (each divides t_end)
+#: fem-granular's fixed steps, cheap to dear (each divides t_end). The oscillon's list
+#: starts above 1.6: that limit was the density guard on a Gaussian seed's first step at a
+#: coarser h, and SBDF2 at s = 1 is linearly stable about the oscillon beyond dt = 8
+#: (docs/numerics.md, "The largest stable step, analysed"), so accuracy decides here.
 OUR_DTS = {"mode": [0.25, 0.2, 0.125, 0.1, 0.08, 0.0625, 0.05, 0.04, 0.03125, 0.025, 0.02],
-           "oscillon": [1.6, 1.25, 1.0, 0.8, 0.625, 0.5, 0.4, 0.25]}
+           "oscillon": [4.0, 2.5, 2.0, 1.6, 1.25, 1.0, 0.8, 0.625, 0.5, 0.4, 0.25]}
 #: SBDF3/SBDF4: their time error is O(dt^3)/O(dt^4), so larger steps are tried first on the
 #: accuracy-bound mode task; their stable step on the oscillon is about 1.3 (numerics.md)
 HIGH_ORDER_DTS = {"mode": [2.0, 1.25, 1.0, 0.5, 0.4, 0.25, 0.2, 0.125, 0.1, 0.0625],

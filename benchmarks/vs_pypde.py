@@ -8,7 +8,7 @@ Run from the project root (py-pde and numba: ``pip install -e '.[bench]'``)::
 
 What is compared
 ----------------
-The Tsimring-Aranson model (``/work/shared/model.md``) on the square [-20, 20]^2 (L = 40)
+The Tsimring-Aranson model (``docs/model.md``) on the square [-20, 20]^2 (L = 40)
 with no-flux walls, Fig. 2 parameters (omega = 1, b = 2, alpha = 1, eta = 2.78, mu = 0.527),
 by two tools, one after the other in this process, both single-threaded:
 

@@ -318,7 +318,10 @@ def remove_scratch(folder: Path) -> list[Path]:
         if d.is_dir() and not d.is_symlink():
             for p in d.iterdir():
                 if _scratch(p):
-                    shutil.rmtree(p) if p.is_dir() else p.unlink()
+                    if p.is_dir():
+                        shutil.rmtree(p)
+                    else:
+                        p.unlink()
                     gone.append(p)
     return gone
 
@@ -391,7 +394,10 @@ def clear_run_folder(folder: Path, extra: tuple[str, ...] = ()) -> None:
     for path in _clearable(folder, extra):
         if path.name in (FRAMES, CHECKPOINTS):
             continue                          # emptied entry by entry, removed below
-        shutil.rmtree(path) if _scratch(path) and path.is_dir() else path.unlink()
+        if _scratch(path) and path.is_dir():
+            shutil.rmtree(path)               # a killed writer's private folder (no link)
+        else:
+            path.unlink()                     # a file, or a link (never followed)
     for sub in (FRAMES, CHECKPOINTS):
         with contextlib.suppress(FileNotFoundError):
             (folder / sub).rmdir()

@@ -87,13 +87,18 @@ def case_file(tmp_path: Path) -> Path:
     return path
 
 
+def made_run(tmp_path_factory, name: str, text: str) -> Path:
+    """The run folder of the case ``text``, run once through the CLI."""
+    d = tmp_path_factory.mktemp(name)
+    (d / "case.toml").write_text(text)
+    assert main(["run", str(d / "case.toml"), "-o", str(d / "run"), "-q"]) == 0
+    return d / "run"
+
+
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory) -> Path:
     """The uninterrupted run."""
-    d = tmp_path_factory.mktemp("ref")
-    (d / "case.toml").write_text(CASE)
-    assert main(["run", str(d / "case.toml"), "-o", str(d / "run"), "-q"]) == 0
-    return d / "run"
+    return made_run(tmp_path_factory, "ref", CASE)
 
 
 def test_reference_is_nontrivial(reference):
@@ -467,10 +472,7 @@ XDMF_CASE = CASE.replace("[output]\n", '[output]\nformat = "xdmf"\n')
 
 @pytest.fixture(scope="module")
 def xdmf_run(tmp_path_factory) -> Path:
-    d = tmp_path_factory.mktemp("xdmf")
-    (d / "case.toml").write_text(XDMF_CASE)
-    assert main(["run", str(d / "case.toml"), "-o", str(d / "run"), "-q"]) == 0
-    return d / "run"
+    return made_run(tmp_path_factory, "xdmf", XDMF_CASE)
 
 
 def test_xdmf_holds_the_same_frames_as_vtu(reference, xdmf_run):

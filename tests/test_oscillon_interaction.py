@@ -9,12 +9,7 @@ import pytest
 from scipy.optimize import minimize
 
 from fem_granular.oscillon import FIG2, FIXED_MASS, profile_function, solve
-from fem_granular.oscillon.interaction import (
-    interaction_law,
-    overlap_velocity,
-    peak_distance,
-    phase_sign,
-)
+from fem_granular.oscillon.interaction import interaction_law, phase_sign
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +33,7 @@ def test_closed_form_matches_the_whole_profile_projection(sol, law):
     # for r < d, against theta-quadrature of the partner's whole interpolated profile. They
     # differ by the partner's nonlinear core and by r > d, both shrinking with d.
     d = np.array([16.0, 20.0, 26.0, 32.0])
-    err = np.array([abs(law.velocity(x, "opposite") - overlap_velocity(sol, x, "opposite"))
+    err = np.array([abs(law.velocity(x, "opposite") - law.overlap_velocity(x, "opposite"))
                     for x in d]) / envelope(law, d)
     assert np.all(np.diff(err) < 0), err
     # measured 1.2e-2, 6.3e-3, 3.4e-4, 1.1e-4: 3 % at d = 20 leaves room for the mesh and
@@ -83,7 +78,7 @@ def test_law_converges_with_the_radial_space():
 
 
 @pytest.mark.parametrize("d", [16.0, 22.0])
-def test_peak_offset_of_the_superposition(sol, d):
+def test_peak_offset_of_the_superposition(sol, law, d):
     # The first-order peak of |psi1(x + d/2) + sigma psi1(x - d/2)| against the maximum
     # found directly in the 2D field. The remainder is second order in the partner's tail
     # (|psi2| / |psi1(0)| is 0.10 at d = 16 and 0.02 at 22 at the core's edge): 10 % of
@@ -100,7 +95,7 @@ def test_peak_offset_of_the_superposition(sol, d):
 
         x = minimize(minus_q, [-d / 2, 0.0], method="Nelder-Mead",
                      options={"xatol": 1e-7, "fatol": 1e-14}).x
-        direct, first_order = -2 * x[0], peak_distance(sol, d, phase, relaxed=False)
+        direct, first_order = -2 * x[0], law.peak_distance(d, phase, relaxed=False)
         assert abs(direct - first_order) < max(0.1 * abs(d - direct), 0.01), (phase, direct)
 
 

@@ -58,10 +58,10 @@ the tail :math:`\psi \sim e^{pr}/\sqrt r`. A pair at rest, :math:`\dot d = 0`, i
 where :math:`\dot d` falls through zero (:func:`InteractionLaw.bound_distances`); the two
 phases alternate, :math:`\pi/\mathrm{Im}\,p` apart.
 
-:func:`overlap_velocity` evaluates the same projection with the partner's whole radial
-profile (its :math:`\cos\theta` part by quadrature in :math:`\theta`), not only the linear
-tail and not only for :math:`r < d`: the difference measures what the tail expansion
-leaves out at a given *d*. What both leave out: the same residual about oscillon 2
+:meth:`InteractionLaw.overlap_velocity` evaluates the same projection with the partner's
+whole radial profile (its :math:`\cos\theta` part by quadrature in :math:`\theta`), not
+only the linear tail and not only for :math:`r < d`: the difference measures what the tail
+expansion leaves out at a given *d*. What both leave out: the same residual about oscillon 2
 projected on oscillon 1's :math:`y`, whose :math:`\psi` part is :math:`O(e^{2\,\mathrm{Re}\,p\,
 d})` and whose density part (:math:`y_\rho \sim 1/r`, so :math:`|\nabla y_\rho| \sim 1/d^2`
 there) is :math:`O(d^{-3/2})` relative to the law; second order in the tails; and the
@@ -71,7 +71,8 @@ delay of the density, which is slaved to the moving pair only on scales shorter 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
@@ -83,14 +84,7 @@ from .modes import mode_linearisation, translation_mode
 from .radial import FAR_FIELD, OscillonSolution, profile_function
 from .tails import predicted_tail_exponent
 
-__all__ = [
-    "PHASES",
-    "InteractionLaw",
-    "interaction_law",
-    "overlap_velocity",
-    "peak_distance",
-    "phase_sign",
-]
+__all__ = ["PHASES", "InteractionLaw", "interaction_law", "phase_sign"]
 
 #: Relative phase of a pair: ``"like"`` (:math:`\psi_2 = \psi_1`), ``"opposite"``
 #: (:math:`\psi_2 = -\psi_1`, the other half of the period-doubled oscillation).
@@ -108,24 +102,45 @@ def phase_sign(phase: str) -> int:
 class _Projection:
     """The pieces of the drift formula on the m = 1 regular dofs."""
 
+    J: sp.csr_matrix  # J_1[u_1]
+    M: sp.csr_matrix
+    MT: np.ndarray  # M times the translation
     y: np.ndarray  # left null vector of J_1
-    dJ: object  # J_1[u_1] - J_1[0], sparse
+    dJ: sp.csr_matrix  # J_1[u_1] - J_1[0]
     dofs: np.ndarray  # kept indices into [u', v', rho']
-    norm: float  # y^T M T
     n: int  # dofs per field
 
+    def residual(self, zu: np.ndarray, zv: np.ndarray) -> np.ndarray:
+        r""":math:`r = \Delta J z` for a partner whose :math:`\cos\theta` part at the dofs
+        is ``zu + i zv``."""
+        return self.dJ @ self.embed(zu, zv)
+
+    def embed(self, zu: np.ndarray, zv: np.ndarray) -> np.ndarray:
+        return np.concatenate([zu, zv, np.zeros(self.n)])[self.dofs]
+
     def drift(self, zu: np.ndarray, zv: np.ndarray) -> float:
-        r""":math:`\dot X_1 = -y^T r / y^T M T` for a partner whose :math:`\cos\theta` part at
-        the dofs is ``zu + i zv``."""
-        z = np.concatenate([zu, zv, np.zeros(self.n)])[self.dofs]
-        return float(-(self.y @ (self.dJ @ z)) / self.norm)
+        r""":math:`\dot X_1 = -y^T r / y^T M T`."""
+        return float(-(self.y @ self.residual(zu, zv)) / (self.y @ self.MT))
+
+    def response(self, zu: np.ndarray, zv: np.ndarray) -> np.ndarray:
+        r"""The core's steady response :math:`w`: :math:`J_1 w = -r - \dot X_1 MT`,
+        :math:`y^TMw = 0` (a bordered solve; solvable because :math:`\dot X_1` is the
+        drift)."""
+        rhs = np.append(-self.residual(zu, zv) - self.drift(zu, zv) * self.MT, 0.0)
+        return self._bordered.solve(rhs)[:-1]
+
+    @cached_property
+    def _bordered(self) -> spla.SuperLU:
+        A = sp.bmat([[self.J, sp.csr_matrix(self.MT[:, None])],
+                     [sp.csr_matrix((self.M.T @ self.y)[None, :]), None]]).tocsc()
+        return spla.splu(A)
 
 
 def _projection(sol: OscillonSolution, density: bool = True) -> _Projection:
-    """Left null vector, residual operator and normalisation about ``sol``.
+    r"""Left null vector, residual operator and normalisation about ``sol``.
 
     With ``density=False`` the density rows of the residual are dropped: the drift the
-    :math:`\\psi` equations alone would give (a diagnostic of the density's share).
+    :math:`\psi` equations alone would give (a diagnostic of the density's share).
     """
     if sol.mode != FAR_FIELD:
         raise ValueError("the interaction law needs the far-field solution (mode='far-field'): "
@@ -138,9 +153,8 @@ def _projection(sol: OscillonSolution, density: bool = True) -> _Projection:
         keep = (dofs < 2 * n).astype(float)
         dJ = dJ.multiply(keep[:, None]).tocsr()
     # shift off zero by 1e-8 so that J - sigma M is not exactly singular
-    lam, Y = spla.eigs(J.T.tocsc(), k=1, M=M.tocsc(), sigma=1e-8)
-    y = Y[:, 0].real
-    return _Projection(y, dJ, dofs, float(y @ (M @ translation_mode(sol))), n)
+    _, Y = spla.eigs(J.T.tocsc(), k=1, M=M.tocsc(), sigma=1e-8)
+    return _Projection(J, M, M @ translation_mode(sol), Y[:, 0].real, dJ, dofs, n)
 
 
 def _tail_amplitudes(sol: OscillonSolution, p: complex) -> tuple[complex, complex]:
@@ -157,6 +171,17 @@ def _tail_amplitudes(sol: OscillonSolution, p: complex) -> tuple[complex, comple
         c, *_ = np.linalg.lstsq(A, comp[keep], rcond=None)
         out.append(complex(c[0], c[1]))
     return out[0], out[1]
+
+
+def _core_coefficient(r: np.ndarray, f: np.ndarray, odd: bool) -> complex:
+    """The leading Taylor coefficient at r = 0 of a smooth even (``f0 + f2 r^2 + ...``:
+    returns ``f2``) or odd (``f1 r + f3 r^3 + ...``: returns ``f1``) radial profile, by
+    least squares on r < 1.5 (a tenth of the core's width scale, so three terms fit)."""
+    keep = r < 1.5
+    powers = (1, 3, 5) if odd else (0, 2, 4)
+    A = np.stack([r[keep] ** k for k in powers], axis=1)
+    coef, *_ = np.linalg.lstsq(A, f[keep], rcond=None)
+    return complex(coef[0] if odd else coef[1])
 
 
 @dataclass(frozen=True)
@@ -183,6 +208,7 @@ class InteractionLaw:
     tail: tuple[complex, complex]
     K: complex
     density: bool = True
+    projection: _Projection | None = field(default=None, repr=False, compare=False)
 
     def velocity(self, d: np.ndarray | float, phase: str) -> np.ndarray:
         r""":math:`\dot d(d)` for ``phase`` (positive: the pair separates)."""
@@ -223,6 +249,64 @@ class InteractionLaw:
         """The stable rest distances of :meth:`rest_distances`."""
         return [d for d, bound in self.rest_distances(phase, d_min, d_max) if bound]
 
+    @cached_property
+    def _profile(self) -> tuple[np.ndarray, np.ndarray]:
+        """The profile on a uniform grid of spacing 0.005 (linear interpolation then errs by
+        at most 0.005^2/8 |psi''|, below 1e-6 of the core)."""
+        r = np.linspace(0.0, self.solution.R, int(round(self.solution.R / 0.005)) + 1)
+        return r, profile_function(self.solution)(r)[0]
+
+    def _partner(self, d: float, phase: str, n_theta: int = 256
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        r"""The :math:`\cos\theta` part :math:`\frac1\pi\int_0^{2\pi}\sigma\psi_2(|x -
+        d\hat x|)\cos\theta\,d\theta` of the partner's whole profile at each dof radius, as
+        ``(Re, Im)``: the trapezoidal rule on ``n_theta`` points (spectrally accurate for the
+        smooth periodic integrand), the profile zero beyond *R* (the flat far field)."""
+        r = self.solution.space.basis.doflocs[0]
+        theta = 2 * np.pi * np.arange(n_theta) / n_theta
+        dist = np.sqrt(r[:, None] ** 2 + d**2 - 2 * d * r[:, None] * np.cos(theta)[None, :])
+        grid, psi = self._profile
+        psi2 = (np.interp(dist, grid, psi.real, right=0.0)
+                + 1j * np.interp(dist, grid, psi.imag, right=0.0))
+        c = 2 * phase_sign(phase) * (psi2 * np.cos(theta)[None, :]).mean(axis=1)
+        return c.real, c.imag
+
+    def overlap_velocity(self, d: float, phase: str) -> float:
+        r""":math:`\dot d = -2\dot X_1` with the partner's whole radial profile at distance
+        *d*, not only its linear tail for :math:`r < d`: the difference from
+        :meth:`velocity` is what the tail expansion leaves out at this *d*."""
+        return -2 * self.projection.drift(*self._partner(d, phase))
+
+    def peak_distance(self, d: float, phase: str, relaxed: bool = True) -> float:
+        r"""The distance between the :math:`|\psi|` maxima of a pair whose centres are *d*
+        apart, to first order in the tails.
+
+        Near oscillon 1 the field is :math:`\psi_1(r) + g(r)\cos\theta` (plus parts
+        :math:`\cos m\theta`, :math:`m \ne 1`, which do not move a maximum at this order):
+        :math:`g` is the partner's :math:`\cos\theta` part and, if ``relaxed``, the core's
+        response to it (:meth:`_Projection.response`). With :math:`g = g_1 r + O(r^3)` and
+        :math:`\psi_1 = \psi_0 + \psi_2 r^2 + O(r^4)`, :math:`|\psi|^2` peaks at
+
+        .. math:: x_p = -\frac{\mathrm{Re}(\bar\psi_0 g_1)}{2\,\mathrm{Re}(\bar\psi_0
+                  \psi_2)},
+
+        so the maxima are :math:`d - 2x_p` apart. ``relaxed=False`` is the plain
+        superposition (a pair as seeded); a measured peak distance compares with it at
+        :math:`t = 0` and with the relaxed value once the cores have adjusted.
+        """
+        proj, sol = self.projection, self.solution
+        zu, zv = self._partner(d, phase)
+        g = proj.embed(zu, zv)
+        if relaxed:
+            g = g + proj.response(zu, zv)
+        n, full = proj.n, np.zeros(3 * proj.n)
+        full[proj.dofs] = g
+        r = sol.space.basis.doflocs[0]
+        g1 = _core_coefficient(r, full[:n] + 1j * full[n:2 * n], odd=True)
+        psi = sol.X[:n] + 1j * sol.X[n:2 * n]
+        psi0, psi2 = psi[np.argmin(r)], _core_coefficient(r, psi, odd=False)
+        return float(d + (np.conj(psi0) * g1).real / (np.conj(psi0) * psi2).real)
+
 
 def interaction_law(sol: OscillonSolution, density: bool = True) -> InteractionLaw:
     r""":math:`\mathcal K` of the pair law from the radial solution ``sol``.
@@ -240,78 +324,4 @@ def interaction_law(sol: OscillonSolution, density: bool = True) -> InteractionL
     i1 = iv(1, -p * sol.space.basis.doflocs[0])
     a = [2 * c * i1 for c in tail]
     K = complex(proj.drift(a[0].real, a[1].real), proj.drift(a[0].imag, a[1].imag))
-    return InteractionLaw(sol, p, tail, K, density)
-
-
-def _partner_harmonic(sol: OscillonSolution, d: float, phase: str, n_theta: int = 256
-                      ) -> tuple[np.ndarray, np.ndarray]:
-    r"""The :math:`\cos\theta` part :math:`\frac1\pi\int_0^{2\pi}\sigma\psi_2(|x - d\hat x|)
-    \cos\theta\,d\theta` of the partner's whole profile at each dof radius, as ``(Re, Im)``.
-
-    The trapezoidal rule on ``n_theta`` points is spectrally accurate for the smooth periodic
-    integrand; the profile is interpolated in its finite-element space
-    (:func:`~.radial.profile_function`).
-    """
-    r = sol.space.basis.doflocs[0]
-    theta = 2 * np.pi * np.arange(n_theta) / n_theta
-    dist = np.sqrt(r[:, None] ** 2 + d**2 - 2 * d * r[:, None] * np.cos(theta)[None, :])
-    psi2, _ = profile_function(sol)(dist)
-    c = 2 * phase_sign(phase) * (psi2 * np.cos(theta)[None, :]).mean(axis=1)
-    return c.real, c.imag
-
-
-def overlap_velocity(sol: OscillonSolution, d: float, phase: str, n_theta: int = 256) -> float:
-    r""":math:`\dot d = -2\dot X_1` with the partner's whole radial profile at distance *d*
-    (:func:`_partner_harmonic`), not only its linear tail for :math:`r < d`."""
-    return -2 * _projection(sol).drift(*_partner_harmonic(sol, d, phase, n_theta))
-
-
-def _core_coefficient(r: np.ndarray, f: np.ndarray, odd: bool) -> complex:
-    """The leading Taylor coefficient at r = 0 of a smooth even (``f0 + f2 r^2 + ...``:
-    returns ``f2``) or odd (``f1 r + f3 r^3 + ...``: returns ``f1``) radial profile, by
-    least squares on r < 1.5 (a tenth of the core's width scale, so three terms fit)."""
-    keep = r < 1.5
-    powers = (1, 3, 5) if odd else (0, 2, 4)
-    A = np.stack([r[keep] ** k for k in powers], axis=1)
-    coef, *_ = np.linalg.lstsq(A, f[keep], rcond=None)
-    return complex(coef[0] if odd else coef[1])
-
-
-def peak_distance(sol: OscillonSolution, d: float, phase: str, relaxed: bool = True) -> float:
-    r"""The distance between the :math:`|\psi|` maxima of a pair whose centres are *d* apart,
-    to first order in the tails.
-
-    Near oscillon 1 the field is :math:`\psi_1(r) + g(r)\cos\theta` (plus parts
-    :math:`\cos m\theta`, :math:`m \ne 1`, which do not move a maximum at this order), with
-    :math:`g` the partner's :math:`\cos\theta` part :math:`z` and, if ``relaxed``, the
-    core's response :math:`w` to it: :math:`J_1 w = -r - \dot X_1 MT`, :math:`y^TMw = 0`
-    (solvable because :math:`\dot X_1` is the drift). With :math:`g = g_1 r + O(r^3)` and
-    :math:`\psi_1 = \psi_0 + \psi_2 r^2 + O(r^4)`, the maximum of :math:`|\psi|^2` lies at
-
-    .. math:: x_p = -\frac{\mathrm{Re}(\bar\psi_0 g_1)}{2\,\mathrm{Re}(\bar\psi_0\psi_2)},
-
-    so the maxima are :math:`d - 2x_p` apart. ``relaxed=False`` gives the plain
-    superposition (a pair as seeded); a measured peak distance is compared with this at
-    :math:`t = 0` and with the relaxed value later.
-    """
-    proj = _projection(sol)
-    zu, zv = _partner_harmonic(sol, d, phase)
-    n = proj.n
-    z = np.concatenate([zu, zv, np.zeros(n)])[proj.dofs]
-    g = z.copy()
-    if relaxed:
-        J, M, _ = mode_linearisation(sol, 1)
-        MT = M @ translation_mode(sol)
-        res = proj.dJ @ z
-        A = sp.bmat([[J, sp.csr_matrix(MT[:, None])],
-                     [sp.csr_matrix((M.T @ proj.y)[None, :]), None]]).tocsc()
-        rhs = np.append(-res - proj.drift(zu, zv) * MT, 0.0)
-        g += spla.spsolve(A, rhs)[:-1]
-    full = np.zeros(3 * n)
-    full[proj.dofs] = g
-    r = sol.space.basis.doflocs[0]
-    g1 = _core_coefficient(r, full[:n] + 1j * full[n:2 * n], odd=True)
-    psi = sol.X[:n] + 1j * sol.X[n:2 * n]
-    psi0, psi2 = psi[np.argmin(r)], _core_coefficient(r, psi, odd=False)
-    x_p = -(np.conj(psi0) * g1).real / (2 * (np.conj(psi0) * psi2).real)
-    return float(d - 2 * x_p)
+    return InteractionLaw(sol, p, tail, K, density, proj)

@@ -9,6 +9,7 @@ figure, not with the solver.
 from __future__ import annotations
 
 import csv
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -18,6 +19,7 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
     from .continuation import Branch, BranchPoint
+    from .interaction import InteractionLaw
     from .modes import ModeBranch
     from .radial import OscillonSolution
     from .tails import TailFit
@@ -136,6 +138,57 @@ def plot_mode_branch(mb: ModeBranch, path: str) -> None:
     bx.set_title("(b) the stable segment (m = 1 without the neutral translation)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
+
+
+def plot_interaction(law: InteractionLaw, path: str,
+                     measured: Sequence[tuple[str, str, np.ndarray, np.ndarray]] = (),
+                     d_range: tuple[float, float] = (8.0, 36.0)) -> None:
+    r"""The pair law: :math:`\dot d` against *d* for opposite and like phase.
+
+    Left, :math:`\dot d`; right, the reduced velocity :math:`\dot d\,\sqrt d\,
+    e^{-\mathrm{Re}\,p\,d}`, in which the asymptotic law is a cosine of constant amplitude.
+    Curves: the law against the centres' distance (solid), its cosine form (dotted), and the
+    law against the distance of the :math:`|\psi|` maxima of the relaxed pair (dashed,
+    :meth:`~.interaction.InteractionLaw.peak_distance`), which is what a peak tracker sees.
+    ``measured`` holds ``(phase, label, d, ddot)`` samples, drawn as points; bound
+    distances are marked on the axis.
+    """
+    d = np.linspace(*d_range, 400)
+    scale = np.sqrt(d) * np.exp(-law.p.real * d)
+    fig = _figure(10, 7)
+    ax = fig.subplots(2, 2, sharex=True)
+    for row, phase in enumerate(("opposite", "like")):
+        v = law.velocity(d, phase)
+        # the first-order peak offset exceeds 1 (and turns back) below d = 13
+        coarse = d[::8][d[::8] >= 13]
+        peaks = np.array([law.peak_distance(x, phase) for x in coarse])
+        for col, k in enumerate((np.ones_like(d), scale)):
+            a = ax[row, col]
+            a.plot(d, v * k, "k-", lw=1.3, label="law, centre distance")
+            a.plot(d, law.asymptotic(d, phase) * k, "k:", lw=1.0, label="cosine form")
+            a.plot(peaks, law.velocity(coarse, phase) * np.interp(peaks, d, k), "--",
+                   color="tab:blue", lw=1.0, label="law, peak distance")
+            for ph, label, dm, vm in measured:
+                if ph == phase:
+                    a.plot(dm, vm * (1 if col == 0 else np.sqrt(dm) * np.exp(-law.p.real * dm)),
+                           ".", ms=3, label=label)
+            for b in law.bound_distances(phase, *d_range):
+                a.axvline(b, color="tab:red", lw=0.6, ls=":")
+            a.axhline(0, color="0.5", lw=0.5)
+            a.set_xlim(*d_range)
+        ax[row, 0].set_ylabel(rf"{phase}: $\dot d$")
+        ax[row, 1].set_ylabel(r"$\dot d\,\sqrt{d}\,e^{-\mathrm{Re}\,p\,d}$")
+        ax[row, 0].set_ylim(-1.5 * abs(v[d > 12]).max(), 1.5 * abs(v[d > 12]).max())
+    ax[0, 1].legend(fontsize=7)
+    for a in ax[1]:
+        a.set_xlabel("d")
+    p = law.p
+    fig.suptitle(rf"two oscillons, $\gamma$ = {law.solution.params.gamma:g}, far field "
+                 rf"$\mu$ = {law.solution.rho0:g}: $\dot d = -2\sigma\,\mathrm{{Re}}"
+                 rf"[\mathcal{{K}} K_1(-pd)]$, p = {p.real:.4f} + {p.imag:.4f}i; dotted red: "
+                 "bound", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
 
 
 def write_csv(rows: list[dict], path: str) -> None:

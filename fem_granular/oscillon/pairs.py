@@ -292,7 +292,10 @@ def fit_pair(points: np.ndarray, mass: np.ndarray, psi: np.ndarray, profile: Rad
 
 #: The columns a :class:`SeparationTracker` records, in order.
 COLUMNS = ("t", "x_left", "y_left", "x_right", "y_right", "a_left", "a_right", "residual",
-           "xc_left", "xc_right", "xp_left", "xp_right", "psi_max", "psi_outside")
+           "xc_left", "xc_right", "xp_left", "xp_right", "psi_max", "psi_outside", "rho_far")
+
+#: The far field: where :math:`|\psi|` < 0.005 (the analysis' far-field density, docs).
+FAR_FIELD_LEVEL = 0.005
 
 
 @dataclass
@@ -305,8 +308,11 @@ class SeparationTracker:
     centroids' x (:func:`half_plane_centroids`); the refined peaks' x
     (:func:`fem_granular.analysis.refine_peak` at the nodal maximum of each half plane,
     with the fit radius of :func:`~fem_granular.analysis.analyze_frame`);
-    :math:`\max|\psi|`; and the largest :math:`|\psi|` farther than
-    :data:`OUTSIDE_RADIUS` from both centres (a third oscillon shows there).
+    :math:`\max|\psi|`; the largest :math:`|\psi|` farther than
+    :data:`OUTSIDE_RADIUS` from both centres (a third oscillon shows there); and the
+    far-field density, the lumped mean of :math:`\rho` where :math:`|\psi|` <
+    :data:`FAR_FIELD_LEVEL` (the oscillon's amplitude and its tail depend on it: at
+    :math:`\gamma` = 1.8 it exists only below 0.531).
 
     The state carries no mesh, so the tracker holds the node coordinates and the lumped
     mass of the mesh the run uses (:func:`measure_pair` takes them from
@@ -338,8 +344,10 @@ class SeparationTracker:
         far = ((x - fl)**2 + (y - gl)**2 > OUTSIDE_RADIUS**2) & (
             (x - fr)**2 + (y - gr)**2 > OUTSIDE_RADIUS**2)
         outside = float(a[far].max()) if far.any() else 0.0
+        flat = self.mass * (a < FAR_FIELD_LEVEL)
+        rho_far = float(flat @ state.rho / flat.sum()) if flat.any() else float("nan")
         self.rows.append((t, fl, gl, fr, gr, *np.abs(fit.amplitudes), fit.residual, xl, xr,
-                          *peaks, float(a.max()), outside))
+                          *peaks, float(a.max()), outside, rho_far))
 
     def columns(self) -> dict[str, np.ndarray]:
         """The records as arrays, by :data:`COLUMNS`."""

@@ -157,16 +157,27 @@ def _figure_output(parser: argparse.ArgumentParser, name: str, note: str = "") -
                         f"({note}default {FIGURES / name})")
 
 
-def _radial_options(parser: argparse.ArgumentParser, order: bool = False) -> None:
-    """The radial problem's ``--R``, ``--h`` (with ``order``, ``--order``) and ``--mode``,
-    shared by ``oscillon`` and ``oscillon-branch``."""
+def _model_options(parser: argparse.ArgumentParser) -> None:
+    """``--gamma`` ... ``--eta`` at the Fig. 2 values, for the radial commands."""
+    for name, default in (("gamma", 1.8), ("mu", 0.527), ("b", 2.0), ("omega", 1.0),
+                          ("alpha", 1.0), ("eta", 2.78)):
+        parser.add_argument(f"--{name}", type=float, default=default,
+                            help=f"(default {default:g})")
+
+
+def _radial_options(parser: argparse.ArgumentParser, order: bool = False,
+                    mode: bool = True) -> None:
+    """The radial problem's ``--R``, ``--h`` (with ``order``, ``--order``; with ``mode``,
+    ``--mode``), shared by the radial commands."""
     parser.add_argument("--R", type=float, default=60.0, help="disk radius (default 60)")
     parser.add_argument("--h", type=float, default=0.1, help="element length (default 0.1)")
     if order:
         parser.add_argument("--order", type=int, choices=(1, 2), default=2,
                             help="P1 or P2 (default 2)")
-    parser.add_argument("--mode", choices=("far-field", "mass"), default="far-field",
-                        help="fix rho0 = mu (far-field, default) or the mean density (mass)")
+    if mode:
+        parser.add_argument("--mode", choices=("far-field", "mass"), default="far-field",
+                            help="fix rho0 = mu (far-field, default) or the mean density "
+                            "(mass)")
 
 
 def _case(args: argparse.Namespace, run_folder: bool = False) -> Case:
@@ -433,6 +444,47 @@ def _cmd_oscillon_branch(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_oscillon_pairs(args: argparse.Namespace) -> int:
+    from . import oscillon
+    from .oscillon.figures import plot_interaction
+    from .oscillon.interaction import PHASES, interaction_law
+
+    p = model_params(args.gamma, args.mu, args.b, args.omega, args.alpha, args.eta)
+    try:
+        law = interaction_law(oscillon.solve(p, R=args.R, h=args.h))
+    except oscillon.ConvergenceError as err:
+        print(f"fem-granular: no oscillon found: {err}", file=sys.stderr)
+        return 1
+    measured = []
+    if args.data is not None:
+        from .oscillon import pairs
+
+        _, tracks = pairs.read_pairs(args.data)
+        for tr in tracks:
+            d, ddot = pairs.velocity(tr, which="peak")
+            measured.append((tr.phase, "2D runs (peak distance)", d, ddot))
+    output = _figure(args.output, "pairs.png")
+    plot_interaction(law, output, measured, (8.0, args.d_max))
+    rest = {ph: [{"d": d, "bound": b, "peak_distance": law.peak_distance(d, ph)}
+                 for d, b in law.rest_distances(ph, 8.0, args.d_max)] for ph in PHASES}
+    if args.json:
+        _print_json({"model": {k: getattr(args, k) for k in ("gamma", "mu", "b", "omega",
+                                                             "alpha", "eta")},
+                     "R": args.R, "h": args.h, "p": law.p, "K": law.K,
+                     "amplitude": law.amplitude, "phi": {ph: law.phi(ph) for ph in PHASES},
+                     "rest_distances": rest, "figure": output})
+        return 0
+    print(f"tail p = {law.p:.5f}; ddot = -2 sigma Re[K K_1(-p d)], K = {law.K:.5f}")
+    for ph in PHASES:
+        print(f"{ph}: ddot ~ {law.amplitude:.4f} exp({law.p.real:.4f} d)/sqrt(d) "
+              f"cos({law.p.imag:.4f} d {law.phi(ph):+.4f})")
+        for row in rest[ph]:
+            print(f"  rest at d = {row['d']:.3f} ({'bound' if row['bound'] else 'unstable'}; "
+                  f"|psi| maxima {row['peak_distance']:.3f} apart)")
+    print(output)
+    return 0
+
+
 def _cmd_study(args: argparse.Namespace) -> int:
     from .extras import require
 
@@ -546,9 +598,7 @@ def parser() -> argparse.ArgumentParser:
     a.add_argument("--no-oscillons", action="store_true", help="skip the oscillon dots")
     a.set_defaults(func=_cmd_phase_diagram)
     o = sub.add_parser("oscillon", help="Fig. 2: the stationary axisymmetric oscillon")
-    for name, default in (("gamma", 1.8), ("mu", 0.527), ("b", 2.0), ("omega", 1.0),
-                          ("alpha", 1.0), ("eta", 2.78)):
-        o.add_argument(f"--{name}", type=float, default=default, help=f"(default {default:g})")
+    _model_options(o)
     _radial_options(o, order=True)
     _figure_output(o, "fig2.png")
     o.add_argument("--json", action="store_true", help="print the numbers as one JSON object "
@@ -566,6 +616,18 @@ def parser() -> argparse.ArgumentParser:
                    "mode cos(m theta) along the branch, e.g. 0-6, 2 or 0,2,3 (-o the plot, "
                    "--table one row per branch point)")
     b.set_defaults(func=_cmd_oscillon_branch)
+    q = sub.add_parser("oscillon-pairs", help="the interaction law of two oscillons: ddot "
+                       "against d from the tail, its bound distances, and 2D data")
+    _model_options(q)
+    _radial_options(q, mode=False)
+    _figure_output(q, "pairs.png")
+    q.add_argument("--data", help="measured pair runs to overlay (a JSON file of "
+                   "fem_granular.oscillon.pairs.write_pairs, e.g. "
+                   "docs/data/oscillon_pairs.json)")
+    q.add_argument("--d-max", type=float, default=36.0, help="largest d (default 36)")
+    q.add_argument("--json", action="store_true", help="print the numbers as one JSON object "
+                   "(complex numbers as {re, im})")
+    q.set_defaults(func=_cmd_oscillon_pairs)
     fields = "re_psi, im_psi, abs_psi or rho"
     g = sub.add_parser("render", help="render frames of a run folder to PNG images")
     g.add_argument("run", help="run folder")

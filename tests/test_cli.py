@@ -197,6 +197,23 @@ def test_oscillon_json(tmp_path, capsys):
     assert data["figure"] == str(out) and out.stat().st_size > 10_000
 
 
+def test_oscillon_pairs_json(tmp_path, capsys):
+    """The pair law's numbers: the phases share their rest distances with the stability
+    swapped, and alternate bound and unstable; the first opposite bound distance at R = 40,
+    h = 0.2 is within 0.05 of the converged 14.09 (R = 60 to 120 and h = 0.05 move it by
+    < 0.01, tests/test_oscillon_interaction.py; the coarse disk by 0.01)."""
+    out = tmp_path / "pairs.png"
+    assert main(["oscillon-pairs", "--R", "40", "--h", "0.2", "--json", "-o", str(out)]) == 0
+    data = _json(capsys)
+    rest = data["rest_distances"]
+    opposite = [(r["d"], r["bound"]) for r in rest["opposite"]]
+    assert [d for d, _ in opposite] == pytest.approx([r["d"] for r in rest["like"]])
+    assert [b for _, b in opposite] == [not r["bound"] for r in rest["like"]]
+    assert [b for _, b in opposite] == [i % 2 == 0 for i in range(len(opposite))]
+    assert opposite[0][0] == pytest.approx(14.09, abs=0.05)
+    assert data["figure"] == str(out) and out.stat().st_size > 10_000
+
+
 def test_no_oscillon_prints_no_json_and_exits_1(capsys):
     assert main(["oscillon", "--gamma", "1.75", "--R", "30", "--h", "0.5", "--json"]) == 1
     out, err = capsys.readouterr()

@@ -84,11 +84,33 @@ Limits as :math:`\varepsilon \to 0^+` (supercritical, :math:`s < 9/5`): squares 
 :math:`\varepsilon` is not in this truncation (rectangles fill the gap). Hysteresis (a
 pattern stable together with the flat state, :math:`\varepsilon < 0`) needs :math:`s > 9/5`.
 
-Everything here is Eq. (A) as printed. ``docs/model.md`` (section 6) derives its cubic
+Everything above is Eq. (A) as printed. ``docs/model.md`` (section 6) derives its cubic
 terms from the model and finds that the density's own quintic terms are
 :math:`-d(XY + Y^2/2)` rather than :math:`-d(XY + 2Y^2)`; with those, the paper's printed
 fold (48) and, up to :math:`\varepsilon` printed for :math:`\mu`, its stability
-conditions and its bistable region follow.
+conditions and its bistable region follow, and the 2D runs agree (``docs/gallery.md``,
+rolls against squares).
+
+Any kappa
+---------
+
+Every function takes the quintic coefficient :math:`\kappa` of
+:math:`g(X, Y) = \varepsilon + aX + cY - d(XY + \kappa Y^2)`: :data:`PRINTED`
+(:math:`\kappa = 2`, the default, which draws the paper's Fig. 1) or :data:`DENSITY`
+(:math:`\kappa = 1/2`). The same steps give squares on
+:math:`\varepsilon + \tfrac{5s - 9}{4}X - d(1 + \kappa)X^2 = 0`, their fold
+:math:`\varepsilon_{sn} = -(5s - 9)^2/(64(1 + \kappa)d)`, rectangles on
+:math:`X + Y = S = (c - a)/(\kappa d)` with :math:`X^2 - SX - Q/((\kappa - 1)d) = 0`,
+:math:`Q = \varepsilon + cS - \kappa dS^2` (none for :math:`\kappa = 1` but on a line),
+:math:`\lambda_{anti} = 2X(\tfrac{3(1 - s)}{4} + 2\kappa dX)`, hence
+
+.. math:: \varepsilon^* = \frac{3(s - 1)[3(1 + \kappa)(s - 1) - 2\kappa(5s - 9)]}
+          {64\kappa^2 d}, \qquad
+          \varepsilon_R = \frac{3(3 - s)(s - 1)}{16\kappa d},
+
+and :math:`\varepsilon^* - \varepsilon_R = 3(s - 1)^2(1 - \kappa)\cdot 3/(64\kappa^2 d)`:
+rolls and squares are bistable between :math:`\varepsilon_R` and :math:`\varepsilon^*`
+exactly when :math:`\kappa < 1` (and :math:`s > 1`).
 """
 
 from __future__ import annotations
@@ -98,6 +120,8 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = [
+    "DENSITY",
+    "PRINTED",
     "REGIONS",
     "FixedPoint",
     "PhaseDiagram",
@@ -116,6 +140,10 @@ __all__ = [
     "squares_stability_limit",
     "stable_kinds",
 ]
+
+#: The quintic coefficient :math:`\kappa` of Eq. (A) as printed, and that of the density's
+#: own quintic terms (docs/model.md, section 6).
+PRINTED, DENSITY = 2.0, 0.5
 
 #: Region labels of the phase diagram, in plotting order.
 REGIONS = (
@@ -136,26 +164,28 @@ def coefficients(mu: float, eta: float) -> tuple[float, float, float]:
     return (s - 3.0) / 4.0, (2.0 * s - 3.0) / 2.0, mu * eta**2 / 2.0
 
 
-def rhs(A: np.ndarray | float, B: np.ndarray | float, eps: float, mu: float, eta: float
-        ) -> tuple[np.ndarray, np.ndarray]:
-    r"""Right-hand side :math:`(\dot A, \dot B)` of Eq. (A)."""
+def rhs(A: np.ndarray | float, B: np.ndarray | float, eps: float, mu: float, eta: float,
+        kappa: float = PRINTED) -> tuple[np.ndarray, np.ndarray]:
+    r"""Right-hand side :math:`(\dot A, \dot B)` of Eq. (A), quintic term
+    :math:`-d(XY + \kappa Y^2)`."""
     a, c, d = coefficients(mu, eta)
     X, Y = np.square(A), np.square(B)
-    return (A * (eps + a * X + c * Y - d * (X * Y + 2 * Y**2)),
-            B * (eps + a * Y + c * X - d * (X * Y + 2 * X**2)))
+    return (A * (eps + a * X + c * Y - d * (X * Y + kappa * Y**2)),
+            B * (eps + a * Y + c * X - d * (X * Y + kappa * X**2)))
 
 
 def jacobian(A: np.ndarray | float, B: np.ndarray | float, eps: np.ndarray | float,
-             mu: np.ndarray | float, eta: np.ndarray | float) -> np.ndarray:
+             mu: np.ndarray | float, eta: np.ndarray | float, kappa: float = PRINTED
+             ) -> np.ndarray:
     r"""Jacobian :math:`\partial(\dot A, \dot B)/\partial(A, B)`, shape ``(2, 2) + broadcast``."""
     a, c, d = (np.asarray(x) for x in coefficients(mu, eta))
     A, B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
     X, Y = A**2, B**2
-    g = eps + a * X + c * Y - d * (X * Y + 2 * Y**2)
-    h = eps + a * Y + c * X - d * (X * Y + 2 * X**2)
+    g = eps + a * X + c * Y - d * (X * Y + kappa * Y**2)
+    h = eps + a * Y + c * X - d * (X * Y + kappa * X**2)
     j11 = g + A * (2 * a * A - 2 * d * A * Y)
-    j12 = A * (2 * c * B - d * (2 * X * B + 8 * B * Y))
-    j21 = B * (2 * c * A - d * (2 * A * Y + 8 * A * X))
+    j12 = A * (2 * c * B - d * (2 * X * B + 4 * kappa * B * Y))
+    j21 = B * (2 * c * A - d * (2 * A * Y + 4 * kappa * A * X))
     j22 = h + B * (2 * a * B - 2 * d * X * B)
     return np.array(np.broadcast_arrays(j11, j12, j21, j22)).reshape((2, 2) + np.shape(j11))
 
@@ -190,33 +220,37 @@ class FixedPoint:
         return bool(np.all(self.eigenvalues.real < 0))
 
 
-def fixed_points(eps: float, mu: float, eta: float) -> list[FixedPoint]:
+def fixed_points(eps: float, mu: float, eta: float, kappa: float = PRINTED
+                 ) -> list[FixedPoint]:
     """All fixed points with :math:`A \\ge B \\ge 0`, from the closed forms of the module
-    docstring, each with its Jacobian eigenvalues."""
+    docstring (section "Any kappa"), each with its Jacobian eigenvalues."""
+    if not kappa > 0:
+        raise ValueError(f"kappa must be positive, not {kappa!r}")
     a, c, d = coefficients(mu, eta)
     s = mu * eta
     found = [(0.0, 0.0, "flat")]
     if a != 0 and -eps / a > 0:
         found.append((np.sqrt(-eps / a), 0.0, "rolls"))
-    disc = (5 * s - 9) ** 2 / 16 + 12 * d * eps
+    q = d * (1 + kappa)
+    disc = (5 * s - 9) ** 2 / 16 + 4 * q * eps
     if disc >= 0:
         for sign in (1, -1):
-            X = ((5 * s - 9) / 4 + sign * np.sqrt(disc)) / (6 * d)
+            X = ((5 * s - 9) / 4 + sign * np.sqrt(disc)) / (2 * q)
             if X > 0 and (sign == 1 or disc > 0):
                 found.append((np.sqrt(X), np.sqrt(X), "squares"))
-    if s > 1:
-        S = (c - a) / (2 * d)
-        Q = eps + c * S - 2 * d * S**2
-        if -d * S**2 / 4 < Q < 0:
-            X = (S + np.sqrt(S**2 + 4 * Q / d)) / 2
+    if s > 1 and kappa != 1:  # at kappa = 1 rectangles exist only on a line
+        S = (c - a) / (kappa * d)
+        u = (eps + c * S - kappa * d * S**2) / ((kappa - 1) * d)
+        if -S**2 / 4 < u < 0:
+            X = (S + np.sqrt(S**2 + 4 * u)) / 2
             found.append((np.sqrt(X), np.sqrt(S - X), "rectangles"))
-    return [FixedPoint(kind, A, B, np.linalg.eigvals(jacobian(A, B, eps, mu, eta)))
+    return [FixedPoint(kind, A, B, np.linalg.eigvals(jacobian(A, B, eps, mu, eta, kappa)))
             for A, B, kind in found]
 
 
-def stable_kinds(eps: float, mu: float, eta: float) -> set[str]:
+def stable_kinds(eps: float, mu: float, eta: float, kappa: float = PRINTED) -> set[str]:
     """The kinds of the stable fixed points of Eq. (A) at one point."""
-    return {fp.kind for fp in fixed_points(eps, mu, eta) if fp.stable}
+    return {fp.kind for fp in fixed_points(eps, mu, eta, kappa) if fp.stable}
 
 
 def region(kinds: set[str]) -> str:
@@ -230,24 +264,31 @@ def region(kinds: set[str]) -> str:
     return f"hysteretic {pattern}" if "flat" in kinds else pattern
 
 
-def squares_saddle_node(mu: np.ndarray | float, eta: np.ndarray | float) -> np.ndarray:
-    r""":math:`\varepsilon_{sn} = -(5s - 9)^2/(96\mu\eta^2)`, the squares' saddle-node
-    (meaningful for :math:`s = \mu\eta > 9/5`)."""
-    return -(5 * np.multiply(mu, eta) - 9) ** 2 / (96 * np.multiply(mu, np.square(eta)))
+def squares_saddle_node(mu: np.ndarray | float, eta: np.ndarray | float,
+                        kappa: float = PRINTED) -> np.ndarray:
+    r""":math:`\varepsilon_{sn} = -(5s - 9)^2/(32(1 + \kappa)\mu\eta^2)` (96 for the
+    printed :math:`\kappa = 2`), the squares' saddle-node (meaningful for
+    :math:`s = \mu\eta > 9/5`)."""
+    return -(5 * np.multiply(mu, eta) - 9) ** 2 / (32 * (1 + kappa)
+                                                    * np.multiply(mu, np.square(eta)))
 
 
-def squares_stability_limit(mu: np.ndarray | float, eta: np.ndarray | float) -> np.ndarray:
-    r""":math:`\varepsilon^* = 3(s - 1)(27 - 11s)/(128\mu\eta^2)`: squares lose stability to
-    rectangles above it (for :math:`1 < s < 9`)."""
+def squares_stability_limit(mu: np.ndarray | float, eta: np.ndarray | float,
+                            kappa: float = PRINTED) -> np.ndarray:
+    r""":math:`\varepsilon^* = 3(s - 1)[3(1 + \kappa)(s - 1) - 2\kappa(5s - 9)]/
+    (32\kappa^2\mu\eta^2)` (:math:`3(s - 1)(27 - 11s)/(128\mu\eta^2)` at :math:`\kappa =
+    2`): squares lose stability to rectangles above it (for :math:`s > 1`)."""
     s = np.multiply(mu, eta)
-    return 3 * (s - 1) * (27 - 11 * s) / (128 * np.multiply(mu, np.square(eta)))
+    return (3 * (s - 1) * (3 * (1 + kappa) * (s - 1) - 2 * kappa * (5 * s - 9))
+            / (32 * kappa**2 * np.multiply(mu, np.square(eta))))
 
 
-def rolls_stability_limit(mu: np.ndarray | float, eta: np.ndarray | float) -> np.ndarray:
-    r""":math:`\varepsilon_R = 3(3 - s)(s - 1)/(16\mu\eta^2)`: rolls are stable above it
+def rolls_stability_limit(mu: np.ndarray | float, eta: np.ndarray | float,
+                          kappa: float = PRINTED) -> np.ndarray:
+    r""":math:`\varepsilon_R = 3(3 - s)(s - 1)/(8\kappa\mu\eta^2)`: rolls are stable above it
     (for :math:`1 < s < 3`; for :math:`s < 1` at every :math:`\varepsilon > 0`)."""
     s = np.multiply(mu, eta)
-    return 3 * (3 - s) * (s - 1) / (16 * np.multiply(mu, np.square(eta)))
+    return 3 * (3 - s) * (s - 1) / (8 * kappa * np.multiply(mu, np.square(eta)))
 
 
 def paper_squares_stable(eps: np.ndarray | float, mu: float, eta: float) -> np.ndarray:
@@ -279,12 +320,15 @@ class PhaseDiagram:
         Grid axes (:math:`s = \mu\eta`).
     labels
         Index into :data:`REGIONS`, shape ``(eps.size, s.size)``.
+    kappa
+        The quintic coefficient (module docstring, "Any kappa").
     """
 
     mu: float
     s: np.ndarray
     eps: np.ndarray
     labels: np.ndarray
+    kappa: float = PRINTED
 
     def table(self) -> list[dict[str, float | str]]:
         """One row per grid point: ``mu_eta``, ``eta``, ``eps``, ``region``."""
@@ -294,7 +338,8 @@ class PhaseDiagram:
 
 
 def phase_diagram(mu: float = 0.527, s_range: tuple[float, float] = (0.05, 4.0),
-                  eps_range: tuple[float, float] = (-0.05, 0.06), n: int = 300) -> PhaseDiagram:
+                  eps_range: tuple[float, float] = (-0.05, 0.06), n: int = 300,
+                  kappa: float = PRINTED) -> PhaseDiagram:
     r"""Classify the :math:`(\mu\eta, \varepsilon)` plane by the stable states of Eq. (A).
 
     Every grid point goes through :func:`fixed_points` and :func:`region`, i.e. through the
@@ -303,9 +348,9 @@ def phase_diagram(mu: float = 0.527, s_range: tuple[float, float] = (0.05, 4.0),
     """
     s = np.linspace(*s_range, n)
     eps = np.linspace(*eps_range, n)
-    labels = np.array([[REGIONS.index(region(stable_kinds(e, mu, si / mu))) for si in s]
+    labels = np.array([[REGIONS.index(region(stable_kinds(e, mu, si / mu, kappa))) for si in s]
                        for e in eps])
-    return PhaseDiagram(mu, s, eps, labels)
+    return PhaseDiagram(mu, s, eps, labels, kappa)
 
 
 _COLOURS = {
@@ -338,7 +383,7 @@ def plot_phase_diagram(diagram: PhaseDiagram, path: str,
     from matplotlib.figure import Figure
     from matplotlib.patches import Patch
 
-    mu, s, eps = diagram.mu, diagram.s, diagram.eps
+    mu, s, eps, kappa = diagram.mu, diagram.s, diagram.eps, diagram.kappa
     fig = Figure(figsize=(7.5, 5.5))  # the Agg canvas, not pyplot: a notebook's backend stays
     FigureCanvasAgg(fig)
     ax = fig.subplots()
@@ -347,11 +392,11 @@ def plot_phase_diagram(diagram: PhaseDiagram, path: str,
                   shading="nearest", rasterized=True)
     eta = s / mu
     lines = [
-        (squares_saddle_node(mu, eta), s > 9 / 5, "-", "k",
-         r"squares saddle-node $\varepsilon_{sn}$ (96)"),
-        (squares_stability_limit(mu, eta), s > 1, "--", "k",
+        (squares_saddle_node(mu, eta, kappa), s > 9 / 5, "-", "k",
+         rf"squares saddle-node $\varepsilon_{{sn}}$ ({32 * (1 + kappa):g})"),
+        (squares_stability_limit(mu, eta, kappa), s > 1, "--", "k",
          r"squares stable below $\varepsilon^*$"),
-        (rolls_stability_limit(mu, eta), (s > 1) & (s < 3), ":", "k",
+        (rolls_stability_limit(mu, eta, kappa), (s > 1) & (s < 3), ":", "k",
          r"rolls stable above $\varepsilon_R$"),
         (paper_squares_saddle_node(mu, eta), s > 9 / 5, "-", "tab:red",
          "saddle-node as printed (48)"),
@@ -376,6 +421,8 @@ def plot_phase_diagram(diagram: PhaseDiagram, path: str,
     ax.set_ylim(eps[0], eps[-1])
     ax.set_xlabel(rf"$\mu\eta$  ($\mu$ = {mu:.3g} fixed, $\eta$ varies)")
     ax.set_ylabel(r"$\varepsilon$")
-    ax.set_title("Eq. (A): stable rolls and squares (weakly nonlinear theory)")
+    quintic = {PRINTED: " (as printed)", DENSITY: " (the density's)"}.get(kappa, "")
+    ax.set_title(rf"Eq. (A): stable rolls and squares, quintic $\kappa$ = {kappa:g}{quintic}",
+                 fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=150)

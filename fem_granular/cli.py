@@ -355,8 +355,14 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
 def _cmd_phase_diagram(args: argparse.Namespace) -> int:
     from . import amplitude, oscillon
 
-    output = _figure(args.output, "fig1.png")
-    diagram = amplitude.phase_diagram(mu=args.mu)
+    if not args.kappa > 0:
+        raise InputError(f"--kappa {args.kappa:g}: the quintic coefficient of Eq. (A) must be "
+                         f"positive: {amplitude.PRINTED:g} as printed (the paper's Fig. 1) or "
+                         f"{amplitude.DENSITY:g}, the density's own (docs/model.md).")
+    name = "fig1.png" if args.kappa == amplitude.PRINTED else f"fig1_kappa{args.kappa:g}.png"
+    output = _figure(args.output, name)
+    diagram = amplitude.phase_diagram(mu=args.mu, kappa=args.kappa,
+                                      eps_range=(-0.05, args.eps_max))
     dots = [] if args.no_oscillons else oscillon.stable_points()
     amplitude.plot_phase_diagram(diagram, output,
                                  [(d["mu_eta"], d["eps"], d["label"]) for d in dots])
@@ -456,10 +462,10 @@ def _cmd_oscillon_pairs(args: argparse.Namespace) -> int:
         print(f"fem-granular: no oscillon found: {err}", file=sys.stderr)
         return 1
     measured = []
-    if args.data is not None:
+    if args.data:
         from .oscillon import pairs
 
-        _, tracks = pairs.read_pairs(args.data)
+        tracks = [tr for path in args.data for tr in pairs.read_pairs(path)[1]]
         for tr in tracks:
             d, ddot = pairs.velocity(tr, which="peak")
             measured.append((tr.phase, "2D runs (peak distance)", d, ddot))
@@ -596,6 +602,11 @@ def parser() -> argparse.ArgumentParser:
     a.add_argument("--table", help="also write the region of every grid point as CSV")
     a.add_argument("--mu", type=float, default=0.527, help="fixed mu; eta varies (default 0.527)")
     a.add_argument("--no-oscillons", action="store_true", help="skip the oscillon dots")
+    a.add_argument("--kappa", type=float, default=2.0, help="quintic coefficient of Eq. (A), "
+                   "-d(XY + kappa Y^2): 2 as printed (default, the paper's Fig. 1; figure "
+                   "fig1.png) or 0.5, the density's own (docs/model.md; fig1_kappa0.5.png)")
+    a.add_argument("--eps-max", type=float, default=0.06, help="top of the epsilon axis "
+                   "(default 0.06; the kappa = 0.5 bistable band lies at 0.10-0.17)")
     a.set_defaults(func=_cmd_phase_diagram)
     o = sub.add_parser("oscillon", help="Fig. 2: the stationary axisymmetric oscillon")
     _model_options(o)
@@ -621,9 +632,9 @@ def parser() -> argparse.ArgumentParser:
     _model_options(q)
     _radial_options(q, mode=False)
     _figure_output(q, "pairs.png")
-    q.add_argument("--data", help="measured pair runs to overlay (a JSON file of "
-                   "fem_granular.oscillon.pairs.write_pairs, e.g. "
-                   "docs/data/oscillon_pairs.json)")
+    q.add_argument("--data", action="append", help="measured pair runs to overlay (a JSON "
+                   "file of fem_granular.oscillon.pairs.write_pairs, e.g. "
+                   "docs/data/oscillon_pairs.json; may be given more than once)")
     q.add_argument("--d-max", type=float, default=36.0, help="largest d (default 36)")
     q.add_argument("--json", action="store_true", help="print the numbers as one JSON object "
                    "(complex numbers as {re, im})")

@@ -228,8 +228,8 @@ def test_figure_commands_write_into_figures(tmp_path, monkeypatch, capsys):
     as -o gets the default name, a file given as -o is used (its folder made)."""
     coarse = amplitude.phase_diagram
 
-    def phase_diagram(mu):  # the 300 x 300 grid takes 18 s of CPU; 30 x 30 draws the same
-        return coarse(mu=mu, n=30)
+    def phase_diagram(**kw):  # the 300 x 300 grid takes 18 s of CPU; 30 x 30 draws the same
+        return coarse(**kw, n=30)
 
     monkeypatch.setattr(amplitude, "phase_diagram", phase_diagram)
     monkeypatch.chdir(tmp_path)
@@ -237,6 +237,9 @@ def test_figure_commands_write_into_figures(tmp_path, monkeypatch, capsys):
     assert main(["phase-diagram", "--no-oscillons"]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["figures"]
     assert sorted(p.name for p in (tmp_path / "figures").iterdir()) == ["fig1.png", "fig2.png"]
+    assert main(["phase-diagram", "--no-oscillons", "--kappa", "0.5"]) == 0
+    assert (tmp_path / "figures" / "fig1_kappa0.5.png").is_file()  # Fig. 1 kept
+    assert main(["phase-diagram", "--no-oscillons", "--kappa", "0"]) == 2
     assert main(["phase-diagram", "--no-oscillons", "-o", "mine"]) == 0
     assert main(["oscillon", "--R", "30", "--h", "0.5", "-o", "deep/er/o.png"]) == 0
     assert (tmp_path / "mine" / "fig1.png").is_file()

@@ -30,7 +30,7 @@ from scipy.special import exp1
 
 import fem_granular as fg
 from fem_granular import analysis as A
-from fem_granular.amplitude import coefficients, fixed_points
+from fem_granular.amplitude import fixed_points
 from fem_granular.case import load_case, parse_case, with_overrides
 from fem_granular.examples import example_path
 from fem_granular.initial import density_note
@@ -262,11 +262,9 @@ def test_squares_give_way_to_rolls_below_mu_eta_one():
 
 
 def _squares_amplitude(eps: float, mu: float, eta: float, kappa: float) -> float:
-    r"""Upper squares branch of Eq. (A) with quintic coefficient kappa (docs/model.md §6):
-    :math:`\varepsilon + (a + c)X - d(1 + \kappa)X^2 = 0`, amplitude :math:`\sqrt{X_+}`."""
-    a, c, d = coefficients(mu, eta)
-    q = d * (1 + kappa)
-    return math.sqrt(((a + c) + math.sqrt((a + c) ** 2 + 4 * q * eps)) / (2 * q))
+    """The upper squares branch of Eq. (A) with quintic coefficient kappa."""
+    (sq,) = [f for f in fixed_points(eps, mu, eta, kappa) if f.kind == "squares"]
+    return sq.A
 
 
 @pytest.mark.slow
@@ -290,11 +288,3 @@ def test_squares_hold_where_the_density_quintic_says():
     assert abs(a - b) < 1e-3
     assert a == pytest.approx(_squares_amplitude(eps, mu, eta, 0.5), rel=0.01)
     assert a > 1.05 * _squares_amplitude(eps, mu, eta, 2.0)
-
-
-def test_squares_amplitude_with_kappa_two_is_the_printed_eq_a():
-    """The kappa-general branch above, at kappa = 2, is amplitude.fixed_points' squares
-    (Eq. (A) as printed) to round-off, at both sides of mu eta = 1."""
-    for eps, eta in ((0.05, 2.78), (0.02, 1.5)):
-        (sq,) = [f for f in fixed_points(eps, 0.527, eta) if f.kind == "squares"]
-        assert _squares_amplitude(eps, 0.527, eta, 2.0) == pytest.approx(sq.A, rel=1e-14)

@@ -749,11 +749,13 @@ def with_overrides(case: Case, **sections: dict[str, Any]) -> Case:
     """A copy of ``case`` with some keys changed, validated like a case file.
 
     Each keyword is a section name whose dict is merged into that section's table, e.g.
-    ``with_overrides(case, model={"gamma": 1.9}, time={"t_end": 10})``. Three rules keep
+    ``with_overrides(case, model={"gamma": 1.9}, time={"t_end": 10})``. Four rules keep
     the merge from producing contradictions: giving ``beta`` or ``eta`` drops the other;
-    an override that changes ``[container] shape`` or ``[initial] psi`` replaces that
-    section instead of merging into it; and a ``save_every`` equal to its default
-    ``t_end/20`` follows a new ``t_end`` unless ``save_every`` is overridden too.
+    an ``[initial] rho`` other than ``"far-field"`` drops ``rho_far`` (which only that
+    density reads) unless ``rho_far`` is given too; an override that changes
+    ``[container] shape`` or ``[initial] psi`` replaces that section instead of merging
+    into it; and a ``save_every`` equal to its default ``t_end/20`` follows a new
+    ``t_end`` unless ``save_every`` is overridden too.
 
     Parameters
     ----------
@@ -790,6 +792,9 @@ def with_overrides(case: Case, **sections: dict[str, Any]) -> Case:
             base = {}
         if section == "model" and override.keys() & {"beta", "eta"}:
             base = {k: v for k, v in base.items() if k not in ("beta", "eta")}
+        if (section == "initial" and override.get("rho", "far-field") != "far-field"
+                and "rho_far" not in override):
+            base = {k: v for k, v in base.items() if k != "rho_far"}
         tables[section] = {**base, **override}
     base_dir = Path(case.source).absolute().parent if case.source else None
     try:

@@ -25,6 +25,7 @@ from fem_granular.case import (
 )
 from fem_granular.containers import parse_container, parse_mesh_options
 from fem_granular.errors import CaseError
+from fem_granular.examples import example_path
 
 # Container tables, valid for fem_granular.containers.
 RECT = {"shape": "rectangle", "lx": 40.0, "ly": 30.0}
@@ -344,6 +345,18 @@ def test_with_overrides():
     flat = with_overrides(case, initial={"psi": "flat"})
     assert flat.initial == InitialSpec(psi="flat")
     assert with_overrides(case) == case
+
+
+def test_overriding_the_density_drops_rho_far():
+    """rho_far is read only with rho = "far-field": switching the density away drops it
+    (instead of failing on a key the new density does not take); giving both keeps it."""
+    case = load_case(example_path("fig4a_pair_farfield"))
+    held = with_overrides(case, initial={"rho_far": 0.52})
+    assert held.initial.rho == "far-field" and held.initial.rho_far == 0.52
+    mean = with_overrides(held, initial={"rho": "equilibrium"})
+    assert mean.initial.rho == "equilibrium" and mean.initial.rho_far is None
+    with pytest.raises(CaseError, match="rho_far is used only with"):
+        with_overrides(held, initial={"rho": "equilibrium", "rho_far": 0.52})
 
 
 @pytest.mark.parametrize(

@@ -17,7 +17,9 @@ numbers that the CLI does not write per frame (the refined distance of a pair at
 frame, the far-field density); they come from ``fem_granular.analysis.analyze_frame`` on
 each saved frame, with the same rules. The existence limit of the oscillon in the
 far-field density comes from ``fem_granular.oscillon.solve``. Everything written into the
-gallery is computed here; nothing is typed in by hand except the prose of NOTES.
+gallery is computed here; nothing is typed in by hand except the prose of NOTES and the
+sections between ``<!-- kept by make_gallery.py: NAME -->`` and ``<!-- end kept -->``
+(runs made by hand, e.g. the seeded rolls and squares), which are kept as they are.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import csv
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 import time
@@ -258,6 +261,32 @@ def rate(series: list[dict], t_from: float) -> float | None:
     return float(np.polyfit(t, d, 1)[0])
 
 
+#: A hand-written section of gallery.md (runs this script does not make): the script writes
+#: an empty block of that name where it belongs, and :func:`write_out` moves the block's
+#: current text into it.
+KEPT = re.compile(r"<!-- kept by make_gallery\.py: (\S+) -->\n.*?<!-- end kept -->\n", re.S)
+
+
+def kept(name: str) -> str:
+    return f"<!-- kept by make_gallery.py: {name} -->\n<!-- end kept -->\n"
+
+
+def splice(old: str, new: str) -> str:
+    """``new`` with every kept block of ``old`` in its place; refuses (SystemExit) if a kept
+    block of ``old`` has no place in ``new``, so that no hand-written text is lost."""
+    for m in KEPT.finditer(old):
+        slot = kept(m.group(1))
+        if slot not in new:
+            raise SystemExit(f"{OUT}: the kept block {m.group(1)!r} has no place in the new "
+                             f"text; add kept({m.group(1)!r}) to compose(). Nothing written.")
+        new = new.replace(slot, m.group(0))
+    return new
+
+
+def write_out(text: str) -> None:
+    OUT.write_text(splice(OUT.read_text() if OUT.exists() else "", text))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reuse", action="store_true", help="reuse run folders made by this script")
@@ -268,7 +297,7 @@ def main(argv: list[str] | None = None) -> int:
     walls = {}
     if args.text_only:
         walls = {n: json.loads((RUNS / n / "gallery_wall.json").read_text()) for n, _ in CASES}
-        OUT.write_text(write_gallery(walls))
+        write_out(write_gallery(walls))
         print(f"wrote {OUT}")
         return 0
     for name, _ in CASES:
@@ -279,7 +308,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{name}: run failed", file=sys.stderr)
             return 1
         analyze_and_render(name)
-    OUT.write_text(write_gallery(walls))
+    write_out(write_gallery(walls))
     big = [p for p in IMG.glob("*.png") if p.stat().st_size > 150_000]
     print(f"wrote {OUT}; images over 150 kB: {big or 'none'}")
     return 0
@@ -464,6 +493,8 @@ def compose(walls: dict, series: dict, rows: dict, summary: dict, limit: tuple[f
           f"(t = {s[-1]['t']:g}) | {s[0]['max_abs_psi']:.3f} → {s[-1]['max_abs_psi']:.3f} |")
     w("")
 
+    w(kept("far-field"))
+
     # ------------------------------------------------------------------ pairs
     w("## Pairs: distance against time\n")
     w(NOTES["pairs"])
@@ -561,6 +592,7 @@ def compose(walls: dict, series: dict, rows: dict, summary: dict, limit: tuple[f
           f"{t_['eq_A']} | {cls(name)} | {f(s['spectrum']['k_ratio'])} |")
     w("")
     w(NOTES["rs"])
+    w(kept("seeded"))
 
     # ------------------------------------------------------------------ gallery
     w("## The cases\n")
@@ -677,14 +709,14 @@ NOTES = {
     "rs": (
         "Both 120 × 120 runs start from the same noise at ε = 0.019. On the μη < 1 side the "
         "state is a labyrinth of curved rolls with defects, still coarsening at t = 1500: "
-        "stripes (coherence 0.57), but with no single orientation, so the direction rule of "
-        "`classify` calls it `disordered`. On the μη > 1 side there are no squares: the "
-        "pattern breaks into a disordered gas of isolated oscillons of both polarities "
-        "filling the box (active fraction 0.99, but `localized` by the relative rule), with "
-        "an amplitude 0.59 far above the weakly nonlinear one (the rolls side saturates at "
-        "0.26): the drift's destabilising term wins before squares form. At the larger ε "
+        "stripes (coherence 0.57) with no single orientation: `rolls` by the stripe "
+        "coherence, though the direction sectors see no orientation. On the μη > 1 side "
+        "there are no squares: the pattern breaks into a disordered gas of isolated "
+        "oscillons of both polarities filling the box (active fraction 0.99: `disordered`), "
+        "with an amplitude 0.59 far above the weakly nonlinear one (the rolls side saturates "
+        "at 0.26): the drift's destabilising term wins before squares form. At the larger ε "
         "of the 60 × 60 cases Eq. (A) predicts rolls for both μη; the μη = 1.465 runs give "
-        "spots (`squares`: coherence 0.20, the noise disk `squares` by the sectors), so "
+        "spots (`squares`: coherence 0.20, and the noise disk, both `disordered`), so "
         "Eq. (A) fails there too.\n"),
     "tests": (
         "## Tests\n\n"

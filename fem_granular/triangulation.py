@@ -17,9 +17,15 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, reverse_cuthill_mckee
 
 from fem_granular.errors import MeshError
+from fem_granular.mesh_sizes import MAX_NODES
 from fem_granular.shapes.polygon import orient
 
-__all__ = ["Mesh2D", "check_triangulation", "load_mesh", "refined"]
+__all__ = ["MAX_MESH_BYTES", "Mesh2D", "check_triangulation", "load_mesh", "refined"]
+
+#: The largest ``.msh`` file :func:`load_mesh` reads: a Gmsh mesh takes 100 (binary) to 150
+#: (ASCII) bytes per node, so a larger file holds more than :data:`MAX_NODES` nodes; refusing
+#: it before meshio reads it keeps an untrusted file from exhausting memory.
+MAX_MESH_BYTES = 200 * MAX_NODES
 
 
 @dataclass(frozen=True, eq=False)
@@ -78,6 +84,18 @@ def load_mesh(path: Path, renumber: bool = True) -> Mesh2D:
     path = Path(path)
     name = path.name
     try:
+        size = path.stat().st_size
+    except FileNotFoundError as exc:
+        raise MeshError(f"Mesh file {path} does not exist.") from exc
+    except OSError as exc:
+        raise MeshError(f"Mesh file {path} cannot be read: {exc.strerror}.") from exc
+    if size > MAX_MESH_BYTES:
+        raise MeshError(
+            f"Mesh file {name} is {size / 2**20:.0f} MiB, more than the limit of "
+            f"{MAX_MESH_BYTES / 2**20:.0f} MiB: it would hold more than the solver's "
+            f"{MAX_NODES:.0e} nodes (a Gmsh mesh takes 100-150 bytes per node). It is not read."
+        )
+    try:
         # meshio.read would first try the ANSYS reader on .msh (printing its failure) and
         # call sys.exit on unreadable files; the Gmsh reader raises instead.
         mesh = meshio.gmsh.read(path)
@@ -121,6 +139,9 @@ def load_mesh(path: Path, renumber: bool = True) -> Mesh2D:
         )
     triangles = np.concatenate(blocks).astype(np.int64)
     points = np.asarray(mesh.points, dtype=np.float64)
+    if len(points) > MAX_NODES:
+        raise MeshError(f"Mesh file {name} has {len(points):.3e} nodes, more than the limit of "
+                        f"{MAX_NODES:.0e} (docs/performance.md: 1e6 nodes take 5.6 GiB).")
     if triangles.min() < 0 or triangles.max() >= len(points):
         raise MeshError(f"Mesh file {name} has triangles that refer to missing nodes.")
 

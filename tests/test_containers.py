@@ -634,3 +634,21 @@ def test_truncated_and_missing_files(tmp_path):
         load_mesh(tmp_path / "text.msh")
     with pytest.raises(MeshError, match="does not exist"):
         load_mesh(tmp_path / "absent.msh")
+
+
+def test_oversized_mesh_files_are_not_read(tmp_path, monkeypatch):
+    """An untrusted .msh beyond MAX_MESH_BYTES is refused from its size alone (a sparse
+    file: nothing is read, so the test takes no time and no disk), and one with more nodes
+    than MAX_NODES after reading."""
+    import fem_granular.triangulation as tri
+
+    huge = tmp_path / "huge.msh"
+    with open(huge, "wb") as fh:
+        fh.truncate(tri.MAX_MESH_BYTES + 1)
+    with pytest.raises(MeshError, match="huge.msh is .* MiB, more than the limit"):
+        load_mesh(huge)
+    good = generate_mesh(ContainerSpec("disk", radius=3.0), MeshOptions(h=0.5), tmp_path)
+    n = len(load_mesh(good).points)
+    monkeypatch.setattr(tri, "MAX_NODES", n - 1)
+    with pytest.raises(MeshError, match=re.escape(f"has {n:.3e} nodes, more than the limit")):
+        load_mesh(good)

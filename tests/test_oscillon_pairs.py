@@ -79,7 +79,7 @@ def test_the_fit_returns_the_centres_of_an_exact_superposition(mesh, profile):
 def _synthetic_track(t, d, flags=()):
     zero = np.zeros_like(t)
     series = {n: zero.copy() for n in P.COLUMNS}
-    series.update(t=t, x_left=-d / 2, x_right=d / 2, xc_left=-d / 2, xc_right=d / 2,
+    series.update(t=t, x_left=-d / 2, x_right=d / 2, xf_left=-d / 2, xf_right=d / 2,
                   xp_left=-d / 2, xp_right=d / 2, psi_max=zero + 0.54)
     return P.PairTrack(12.0, "opposite", {"h": H}, series, list(flags))
 
@@ -145,9 +145,9 @@ def test_a_short_real_pair_run_stays_on_its_axis_and_symmetric():
                            skip=0.0)
     assert track.flags == []
     assert track.t[0] == 0.0 and track.t[-1] == 20.0 and len(track.t) == 11
-    assert track.d[0] == pytest.approx(12.0, abs=1e-5)
+    assert track.d_fit[0] == pytest.approx(12.0, abs=1e-5)
     s = track.series
-    for left, right in (("x_left", "x_right"), ("xc_left", "xc_right"),
+    for left, right in (("x_left", "x_right"), ("xf_left", "xf_right"),
                         ("xp_left", "xp_right")):
         assert np.abs(s[left] + s[right]).max() < 1e-2
     assert max(np.abs(track.y_left).max(), np.abs(track.y_right).max()) < 1e-2
@@ -155,7 +155,7 @@ def test_a_short_real_pair_run_stays_on_its_axis_and_symmetric():
     assert np.all(s["psi_outside"] < P.THIRD_LEVEL)
     # the centroid and the peak agree with each other to a few tenths (both are pulled
     # by the partner's tail: docs); against d0 they are off by the superposition bias
-    assert np.abs(track.d_centroid - track.d_peak).max() < 0.5
+    assert np.abs(track.d - track.d_peak).max() < 0.5
     assert math.isfinite(track.wall_time)
 
 

@@ -17,27 +17,35 @@ The separation
 --------------
 Three estimators of the two centres are recorded (:class:`SeparationTracker`):
 
-* the **fit** (:func:`fit_pair`, the d of :attr:`PairTrack.d`): the centres
+* the **centroids** (:attr:`PairTrack.d`, the default): of :math:`|\psi|^4` in each
+  half plane :math:`H_\mp = \{x \lessgtr 0\}`, with the lumped mass :math:`m_i` as
+  weights (:func:`half_plane_centroids`). The fourth power makes the core dominate
+  (:math:`|\psi|^4` falls from 0.086 at the centre to :math:`2\times10^{-5}` at the first
+  tail lobe, r = 12). A smooth function of the nodal values: its scatter about a local
+  quadratic in t is :math:`10^{-4}`;
+* the **peaks** (:attr:`PairTrack.d_peak`): the vertex of a paraboloid fitted to
+  :math:`|\psi|` around the nodal maximum of each half plane
+  (:func:`fem_granular.analysis.refine_peak` with the radius of
+  :func:`~fem_granular.analysis.analyze_frame`, so the same as the analysis' ``x_fit``
+  to round-off). Sub-mesh, but it jumps by up to :math:`3\times10^{-3}` when the nodal
+  maximum moves to another node;
+* the **fit** (:attr:`PairTrack.d_fit`, :func:`fit_pair`): the centres
   :math:`c_1, c_2` of the superposition :math:`a_1\phi(|x - c_1|) + a_2\phi(|x - c_2|)`
-  of the radial profile that fits :math:`\psi` best on the two cores. These are the
-  collective coordinates of the weak-interaction ansatz, the d of the interaction law,
-  and the fit returns the seeded centres exactly at t = 0;
-* the **centroids** of :math:`|\psi|^4` in each half plane :math:`H_\mp = \{x \lessgtr
-  0\}`, with the lumped mass :math:`m_i` as weights (:func:`half_plane_centroids`);
-* the **peaks**: the vertex of a paraboloid fitted to :math:`|\psi|` around the nodal
-  maximum of each half plane (:func:`fem_granular.analysis.refine_peak`, the analysis'
-  ``x_fit``).
+  of the radial profile that fits :math:`\psi` best on the two cores: the collective
+  coordinates of the weak-interaction ansatz, exact at t = 0 (the seed). As the cores
+  deform beyond the ansatz (the residual, recorded, grows to 0.1-0.2 over t = 2000) the
+  fitted centres drift with the deformation, and the fit's node set jumps (scatter
+  :math:`10^{-3}`).
 
-All three are smooth in the nodal values and resolve motions far below the mesh size
-(a node maximum jumps by a mesh size). They differ by a function of d: the core of the
-oscillon is flat (:math:`|\psi| \approx 0.541 - 0.009 r^2`), so the partner's tail, of
-gradient :math:`g` at the core, moves the maximum (and the :math:`|\psi|^4` centroid) of
-the sum by about :math:`g/0.018`: for the exact superposition the centroid distance is
-:math:`d + b(d)` with :math:`b` = +1.9, +0.5, -1.1 at d = 10, 12, 17 (opposite phase)
-and +1.05, -0.2 at d = 16, 24 (like phase). A velocity measured with such an estimator is
-:math:`(1 + b'(d))\,\dot d`, and :math:`|b'|` reaches 0.8. The fit has no such bias on
-the superposition; on the relaxed pair its residual (recorded) says how far the cores
-have deformed beyond it.
+All three resolve motions far below the mesh size (a node maximum jumps by a mesh size).
+They differ by a function of d: the core of the oscillon is flat (:math:`|\psi| \approx
+0.541 - 0.009 r^2`), so the partner's tail, of gradient :math:`g` at the core, moves the
+maximum (and the :math:`|\psi|^4` centroid) of the sum by about :math:`g/0.018`: for the
+exact superposition (the seed) the centroid distance is :math:`d + b(d)` with
+:math:`b` = +2.6, +1.9, +0.5, -0.5 at d = 9, 10, 12, 14 (opposite phase), so that a
+velocity measured by it is :math:`(1 + b'(d))\,\dot d`, and :math:`|b'|` reaches 0.8.
+The centre distance that an interaction law predicts has to be mapped to the estimator's
+before the two are compared (``InteractionLaw.peak_distance`` does it for the peaks).
 
 The box
 -------
@@ -290,9 +298,10 @@ def fit_pair(points: np.ndarray, mass: np.ndarray, psi: np.ndarray, profile: Rad
     return PairFit(c, a, residual, it)
 
 
-#: The columns a :class:`SeparationTracker` records, in order.
-COLUMNS = ("t", "x_left", "y_left", "x_right", "y_right", "a_left", "a_right", "residual",
-           "xc_left", "xc_right", "xp_left", "xp_right", "psi_max", "psi_outside", "rho_far")
+#: The columns a :class:`SeparationTracker` records, in order: the fit's centres
+#: (``xf``, ``yf``), amplitudes and residual, the centroids' x, the peaks' x, and the rest.
+COLUMNS = ("t", "xf_left", "yf_left", "xf_right", "yf_right", "a_left", "a_right", "residual",
+           "x_left", "x_right", "xp_left", "xp_right", "psi_max", "psi_outside", "rho_far")
 
 #: The far field: where :math:`|\psi|` < 0.005 (the analysis' far-field density, docs).
 FAR_FIELD_LEVEL = 0.005
@@ -301,7 +310,7 @@ FAR_FIELD_LEVEL = 0.005
 @dataclass
 class SeparationTracker:
     r"""A tracker ``f(t, state)`` for :func:`fem_granular.simulation.run`: the pair's
-    centres three ways, and what shows a pair going wrong.
+    centres three ways (module docstring), and what shows a pair going wrong.
 
     Each call records (:data:`COLUMNS`): the centres and :math:`|a_k|` of
     :func:`fit_pair` (started from the previous fit) and its residual; the half-plane
@@ -388,13 +397,13 @@ class PairTrack:
 
     @property
     def d(self) -> np.ndarray:
-        """Distance of the fitted centres (:func:`fit_pair`), the interaction law's d."""
+        """Distance of the half-plane :math:`|\\psi|^4` centroids, the smooth estimator."""
         return self.series["x_right"] - self.series["x_left"]
 
     @property
-    def d_centroid(self) -> np.ndarray:
-        """Distance of the half-plane :math:`|\\psi|^4` centroids."""
-        return self.series["xc_right"] - self.series["xc_left"]
+    def d_fit(self) -> np.ndarray:
+        """Distance of the fitted superposition centres (:func:`fit_pair`)."""
+        return self.series["xf_right"] - self.series["xf_left"]
 
     @property
     def d_peak(self) -> np.ndarray:
@@ -403,11 +412,13 @@ class PairTrack:
 
     @property
     def y_left(self) -> np.ndarray:
-        return self.series["y_left"]
+        """The fitted left centre's y (the pair is seeded on y = 0)."""
+        return self.series["yf_left"]
 
     @property
     def y_right(self) -> np.ndarray:
-        return self.series["y_right"]
+        """The fitted right centre's y."""
+        return self.series["yf_right"]
 
     @property
     def psi_max(self) -> np.ndarray:
@@ -492,7 +503,8 @@ def measure_pair(d0: float, phase: str, *, every: float = 2.0, skip: float = SKI
 
 
 def velocity(track: PairTrack, *, skip: float = SKIP, window: float = WINDOW,
-             spacing: float | None = None, which: str = "fit") -> tuple[np.ndarray, np.ndarray]:
+             spacing: float | None = None,
+             which: str = "centroid") -> tuple[np.ndarray, np.ndarray]:
     r"""Samples :math:`(d, \dot d)` from local least-squares lines through d(t).
 
     On each window :math:`[t_c - W/2, t_c + W/2]`, :math:`t_c` from ``skip`` + W/2 to the
@@ -506,7 +518,8 @@ def velocity(track: PairTrack, *, skip: float = SKIP, window: float = WINDOW,
     Parameters
     ----------
     which
-        ``"fit"`` (:attr:`PairTrack.d`, the default), ``"centroid"`` or ``"peak"``.
+        ``"centroid"`` (:attr:`PairTrack.d`, the default), ``"fit"``
+        (:attr:`PairTrack.d_fit`) or ``"peak"`` (:attr:`PairTrack.d_peak`).
 
     Returns
     -------
@@ -515,7 +528,7 @@ def velocity(track: PairTrack, *, skip: float = SKIP, window: float = WINDOW,
     """
     if track.flags:
         return np.empty(0), np.empty(0)
-    d = {"fit": track.d, "centroid": track.d_centroid, "peak": track.d_peak}[which]
+    d = {"centroid": track.d, "fit": track.d_fit, "peak": track.d_peak}[which]
     spacing = window / 2 if spacing is None else spacing
     t = track.t
     centres = np.arange(skip + window / 2, t[-1] - window / 2 + 1e-9, spacing)
@@ -544,7 +557,7 @@ def measure_pairs(d0s: Sequence[float], phase: str, *, log: Path | None = None,
 
 
 #: The estimators of d that :func:`velocity` takes.
-ESTIMATORS = ("fit", "centroid", "peak")
+ESTIMATORS = ("centroid", "fit", "peak")
 
 
 def write_pairs(path: str | Path, tracks: Sequence[PairTrack], *, skip: float = SKIP,

@@ -453,16 +453,18 @@ def flags_of(track: PairTrack, skip: float) -> list[str]:
     return [name for name, bad in tests.items() if bad]
 
 
-#: The seed's transient: the superposed cores adjust (max|psi| 0.604 -> 0.571 by t = 20
-#: and 0.557 by t = 100 for the opposite pair at 12, then slowly), and the fitted d first
-#: moves outwards for about 40 before the interaction takes over.
-SKIP = 150.0
+#: The seed's transient. The superposed cores lose amplitude fast (max|psi| 0.604 -> 0.577
+#: by t = 10 and 0.557 by t = 100 for the opposite pair at 12), then slowly; in every
+#: opposite run from 9 to 15 the rate |d max|psi|/dt| is below 1e-4 from t = 45-90 on and
+#: below 3e-5 (a change of 3e-3 over one window) from t = 105-215 on. Skipping 200 leaves
+#: the slow evolution only.
+SKIP = 200.0
 #: Fit window of :func:`velocity`: long enough to average the 1e-4-per-unit-time drift
 #: over many steps, short against the time on which the velocity changes (hundreds).
 WINDOW = 100.0
 
 
-def measure_pair(d0: float, phase: str, *, every: float = 2.0, skip: float = SKIP,
+def measure_pair(d0: float, phase: str, *, every: float = 5.0, skip: float = SKIP,
                  **case_options: Any) -> PairTrack:
     r"""Run one pair (:func:`pair_case` with ``case_options``) and track it every ``every``.
 
@@ -470,6 +472,8 @@ def measure_pair(d0: float, phase: str, *, every: float = 2.0, skip: float = SKI
     :func:`fem_granular.simulation.build` of the same case; the run meshes it again (from
     the mesh cache) and the nodes are checked to be the same. The profile of the fit is
     the seed's own (:func:`fem_granular.initial.oscillon_profile` at the far field).
+    Each record costs about as much as two or three steps at h = 0.7 (the fit), hence
+    ``every`` = 5 (10 steps of dt = 0.5; a window of :data:`WINDOW` holds 21 records).
 
     Returns
     -------

@@ -15,6 +15,9 @@ import hashlib
 import json
 import math
 import os
+import pickle
+import subprocess
+import sys
 import tempfile
 import threading
 from collections.abc import Iterator
@@ -45,8 +48,8 @@ from fem_granular.shapes.base import fmt
 from fem_granular.shapes.file import PROJECT_MESHES
 from fem_granular.triangulation import Mesh2D, load_mesh
 
-__all__ = ["CACHE_ENV", "MAX_WALL_EDGES", "MESH_FORMAT_VERSION", "add_geometry", "build_mesh",
-           "default_cache_dir", "generate_mesh"]
+__all__ = ["CACHE_ENV", "GEO_TIME_ENV", "GEO_TIME_LIMIT", "MAX_WALL_EDGES", "MESH_FORMAT_VERSION",
+           "add_geometry", "build_mesh", "default_cache_dir", "generate_mesh", "geo_time_limit"]
 
 #: Bump when the way meshes are generated changes, so that stale cache entries are ignored.
 #: (2: meshes are checked after gmsh returns; older cache entries were not.)
@@ -59,6 +62,13 @@ MAX_WALL_EDGES = MAX_NODES // 10
 
 #: Environment variable that overrides the default mesh cache folder.
 CACHE_ENV = "FEM_GRANULAR_MESH_CACHE"
+
+#: Seconds gmsh may take on a user's .geo file (parse, mesh, check and write), and the
+#: environment variable that changes it. Measured: a .geo disk of 8e5 nodes (R = 120,
+#: h = 0.25) took 378 s here at load 5; an hour bounds a looping file and leaves room
+#: for the 5e6 nodes of MAX_NODES.
+GEO_TIME_LIMIT = 3600.0
+GEO_TIME_ENV = "FEM_GRANULAR_GEO_TIME_LIMIT"
 
 # gmsh keeps global state and is not thread-safe: one model at a time per process.
 _GMSH_LOCK = threading.Lock()
@@ -139,7 +149,10 @@ def generate_mesh(spec: ContainerSpec, opts: MeshOptions, cache_dir: Path | None
     fd, tmp_name = tempfile.mkstemp(dir=folder, prefix=f".{target.stem}-", suffix=".msh")
     os.close(fd)
     try:
-        _run_gmsh(spec, opts, Path(tmp_name))
+        if spec.shape == "file":
+            _run_gmsh_isolated(spec, opts, Path(tmp_name))
+        else:
+            _run_gmsh(spec, opts, Path(tmp_name))
         os.chmod(tmp_name, 0o644)  # mkstemp makes it private; the cache may be shared
         os.replace(tmp_name, target)
     finally:
@@ -249,6 +262,74 @@ def _run_gmsh(spec: ContainerSpec, opts: MeshOptions, out: Path) -> None:
             raise MeshError(
                 f"gmsh could not mesh {spec.describe()} with h = {fmt(opts.h)}: {exc}"
             ) from exc
+
+
+def geo_time_limit() -> float:
+    """Seconds gmsh may take on a user's ``.geo``: ``$FEM_GRANULAR_GEO_TIME_LIMIT``, else
+    :data:`GEO_TIME_LIMIT`.
+
+    Raises
+    ------
+    CaseError
+        If the variable is set to anything but a positive number of seconds.
+    """
+    text = os.environ.get(GEO_TIME_ENV)
+    if text is None:
+        return GEO_TIME_LIMIT
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (value > 0 and math.isfinite(value)):
+        raise CaseError(f"${GEO_TIME_ENV} = {text!r}: give the seconds gmsh may take on a "
+                        f".geo file as a positive number (default {GEO_TIME_LIMIT:g}).")
+    return value
+
+
+def _run_gmsh_isolated(spec: ContainerSpec, opts: MeshOptions, out: Path) -> None:
+    """:func:`_run_gmsh` in a child Python process, killed after :func:`geo_time_limit`.
+
+    A ``.geo`` file is a program: ``For i In {1:1e9}`` keeps gmsh's parser busy and
+    no option of gmsh bounds it, so the file is meshed in a process that can be killed.
+    The child gets ``(spec, opts, out)`` pickled on stdin (from this process, not from the
+    file) and writes its outcome, ``None`` or the ``(kind, message)`` of a CaseError or
+    MeshError, pickled into ``out + ".result"``. A plain subprocess rather than
+    multiprocessing, so that it works inside daemonic worker processes (Dask) too.
+    """
+    limit = geo_time_limit()
+    result = out.with_name(out.name + ".result")
+    code = "from fem_granular.meshing import _gmsh_child; _gmsh_child()"
+    try:
+        proc = subprocess.run([sys.executable, "-c", code],
+                              input=pickle.dumps((spec, opts, str(out), str(result))),
+                              capture_output=True, timeout=limit, check=False)
+        if not result.is_file():
+            tail = proc.stderr.decode(errors="replace").strip().splitlines()[-1:]
+            raise MeshError(f"gmsh stopped without a result on {spec.describe()} (exit code "
+                            f"{proc.returncode}{': ' + tail[0] if tail else ''}).")
+        outcome = pickle.loads(result.read_bytes())
+    except subprocess.TimeoutExpired as exc:
+        raise MeshError(
+            f"gmsh did not finish {spec.describe()} within {limit:g} s and was stopped: the "
+            f"file may loop (For ... In {{1:1e9}}) or mesh far too finely. Set "
+            f"${GEO_TIME_ENV} to allow more time."
+        ) from exc
+    finally:
+        result.unlink(missing_ok=True)
+    if outcome is not None:
+        kind, message = outcome
+        raise (CaseError if kind == "CaseError" else MeshError)(message)
+
+
+def _gmsh_child() -> None:
+    """The child of :func:`_run_gmsh_isolated`."""
+    spec, opts, out, result = pickle.loads(sys.stdin.buffer.read())
+    try:
+        _run_gmsh(spec, opts, Path(out))
+        outcome = None
+    except (CaseError, MeshError) as exc:
+        outcome = (type(exc).__name__, str(exc))
+    Path(result).write_bytes(pickle.dumps(outcome))
 
 
 def _geo_outline(spec: ContainerSpec, opts: MeshOptions,

@@ -24,8 +24,9 @@ from fem_granular.containers import (
     estimated_nodes,
     parse_container,
 )
-from fem_granular.errors import InputError, MeshError
+from fem_granular.errors import CaseError, InputError, MeshError
 from fem_granular.mesh_checks import NODE_FACTOR, check_mesh, chord_deficit
+from fem_granular.triangulation import load_mesh
 
 
 @pytest.mark.skipif(not gmsh.__version__.startswith("4.15"),
@@ -135,8 +136,9 @@ def test_an_unmeshed_geo_surface_is_refused(tmp_path, monkeypatch):
     spec = parse_container({"shape": "file", "path": "square.geo"}, tmp_path)
     real = gmsh.model.mesh.generate
     monkeypatch.setattr(gmsh.model.mesh, "generate", lambda dim=3: real(min(dim, 1)))
+    # in this process: generate_mesh meshes a .geo in a child, out of the patch's reach
     with pytest.raises(MeshError, match="square.geo with h = 0.25 with 0 nodes"):
-        build_mesh(spec, MeshOptions(h=0.25), tmp_path / "cache")
+        meshing._run_gmsh(spec, MeshOptions(h=0.25), tmp_path / "square.msh")
 
 
 SQUARE = """\
@@ -159,11 +161,33 @@ def test_geo_estimate_is_close_to_gmsh(lc, h, tmp_path, monkeypatch):
     estimate = meshing._geo_estimate
     monkeypatch.setattr(meshing, "_geo_estimate",
                         lambda *a: seen.append(estimate(*a)) or seen[-1])
-    mesh = build_mesh(spec, MeshOptions(h=h), tmp_path / "cache")
+    meshing._run_gmsh(spec, MeshOptions(h=h), tmp_path / "square.msh")  # in this process
+    mesh = load_mesh(tmp_path / "square.msh")
     size = min(lc, h)
     assert seen[0] == pytest.approx(2 / math.sqrt(3) * 6.0 / size**2, rel=0.05)
     # measured 1.05-1.10 (wall nodes not in the estimate)
     assert 0.9 < len(mesh.points) / seen[0] < 1.3
+
+
+def test_a_looping_geo_is_stopped_at_the_time_limit(tmp_path, monkeypatch):
+    """gmsh runs a .geo in a child process that is killed at the limit: a loop of 1e9
+    iterations (hours in gmsh's parser) ends in a MeshError after the 3 s set here, plus
+    the child's start (about 1 s), and leaves no file behind."""
+    (tmp_path / "loop.geo").write_text("x = 0;\nFor i In {1:1e9}\n  x = x + 1;\nEndFor\n"
+                                       "Point(1) = {0, 0, 0};\n")
+    spec = parse_container({"shape": "file", "path": "loop.geo"}, tmp_path)
+    monkeypatch.setenv(meshing.GEO_TIME_ENV, "3")
+    start = time.perf_counter()
+    with pytest.raises(MeshError, match="loop.geo within 3 s and was stopped"):
+        build_mesh(spec, MeshOptions(h=0.5), tmp_path / "cache")
+    assert time.perf_counter() - start < 30.0
+    assert list((tmp_path / "cache").iterdir()) == []
+    for bad in ("0", "-1", "soon", "inf"):
+        monkeypatch.setenv(meshing.GEO_TIME_ENV, bad)
+        with pytest.raises(CaseError, match=meshing.GEO_TIME_ENV):
+            meshing.geo_time_limit()
+    monkeypatch.delenv(meshing.GEO_TIME_ENV)
+    assert meshing.geo_time_limit() == meshing.GEO_TIME_LIMIT
 
 
 @pytest.mark.parametrize("lc, h, words", [

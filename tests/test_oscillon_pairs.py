@@ -98,8 +98,20 @@ def test_velocity_recovers_the_derivative_of_an_exponential_approach():
     decay = a * np.exp(-tc / tau)
     np.testing.assert_allclose(ddot, -decay / tau, rtol=0.004)
     assert np.all(np.abs(d - (12.0 + decay)) <= 1.1 * decay * window**2 / (24 * tau**2))
-    # a flagged track gives no samples
-    assert P.velocity(_synthetic_track(t, 12.0 + 0 * t, ["merged"]))[0].size == 0
+
+
+def test_velocity_uses_a_track_only_until_a_third_structure_starts():
+    t = np.arange(0.0, 1500.0 + 1e-9, 5.0)
+    track = _synthetic_track(t, 22.0 + 1e-3 * t, ["third-oscillon"])
+    track.series["psi_outside"] = np.where(t >= 700.0, 0.3, 0.15)
+    assert P.clean_until(track) == 700.0
+    d, ddot = P.velocity(track, skip=200.0, window=100.0)
+    # windows centred 250, 300, ..., 650: the last one ends at 700
+    np.testing.assert_allclose(d, 22.0 + 1e-3 * np.arange(250.0, 651.0, 50.0))
+    np.testing.assert_allclose(ddot, 1e-3)
+    # two cores closer than MERGE_DISTANCE after the skip end it too, before it they don't
+    track = _synthetic_track(t, np.where(t < 100.0, 5.0, np.where(t < 900.0, 8.0, 5.0)))
+    assert P.clean_until(track, skip=200.0) == 900.0
 
 
 def test_pair_case_rejects_a_bad_phase_and_keeps_the_walls_a_margin_away():

@@ -102,6 +102,11 @@ THIRD_LEVEL = 0.27
 DECAY_LEVEL = 0.27
 MERGE_DISTANCE = 6.0
 OFF_AXIS = 1.0
+#: Where a third oscillon starts: |psi| outside both cores above 0.2. Two tail lobes in
+#: phase make 0.13 (a like pair at 21, t = 0), and the flanks of deformed cores reach
+#: 0.18 at r = 9 (the largest in any opposite run to t = 2000); a structure beyond both
+#: is growing. :func:`velocity` uses a track only up to then (:func:`clean_until`).
+ONSET_LEVEL = 0.2
 
 
 def pair_case(d0: float, phase: str, *, gamma: float = 1.8, h: float = 0.7,
@@ -438,6 +443,17 @@ class PairTrack:
                    list(data["flags"]), data["wall_time"])
 
 
+#: The seed's transient. The superposed cores lose amplitude fast (max|psi| 0.604 -> 0.577
+#: by t = 10 and 0.557 by t = 100 for the opposite pair at 12), then slowly; in every
+#: opposite run from 9 to 15 the rate |d max|psi|/dt| is below 1e-4 from t = 45-90 on and
+#: below 3e-5 (a change of 3e-3 over one window) from t = 105-215 on. Skipping 200 leaves
+#: the slow evolution only.
+SKIP = 200.0
+#: Fit window of :func:`velocity`: long enough to average the 1e-4-per-unit-time drift
+#: over many steps, short against the time on which the velocity changes (hundreds).
+WINDOW = 100.0
+
+
 def flags_of(track: PairTrack, skip: float) -> list[str]:
     """What makes a track unfit for the interaction law (after ``skip``, the seed's
     transient): the tests of :data:`MERGE_DISTANCE`, :data:`DECAY_LEVEL`,
@@ -453,15 +469,19 @@ def flags_of(track: PairTrack, skip: float) -> list[str]:
     return [name for name, bad in tests.items() if bad]
 
 
-#: The seed's transient. The superposed cores lose amplitude fast (max|psi| 0.604 -> 0.577
-#: by t = 10 and 0.557 by t = 100 for the opposite pair at 12), then slowly; in every
-#: opposite run from 9 to 15 the rate |d max|psi|/dt| is below 1e-4 from t = 45-90 on and
-#: below 3e-5 (a change of 3e-3 over one window) from t = 105-215 on. Skipping 200 leaves
-#: the slow evolution only.
-SKIP = 200.0
-#: Fit window of :func:`velocity`: long enough to average the 1e-4-per-unit-time drift
-#: over many steps, short against the time on which the velocity changes (hundreds).
-WINDOW = 100.0
+def clean_until(track: PairTrack, skip: float = SKIP) -> float:
+    """The time up to which ``track`` is a clean pair: its first record with a third
+    structure starting (|psi| outside both cores above :data:`ONSET_LEVEL`), off the axis,
+    or, after ``skip``, merged or decayed (the tests of :func:`flags_of`); its last time
+    if none."""
+    s, t = track.series, track.t
+    late = t >= skip
+    bad = ((s["psi_outside"] > ONSET_LEVEL)
+           | (np.maximum(np.abs(track.y_left), np.abs(track.y_right)) > OFF_AXIS)
+           | (late & (track.d < MERGE_DISTANCE)) | (late & (track.psi_max < DECAY_LEVEL)))
+    return float(t[np.argmax(bad)]) if bad.any() else float(t[-1])
+
+
 
 
 def measure_pair(d0: float, phase: str, *, every: float = 5.0, skip: float = SKIP,
@@ -516,8 +536,9 @@ def velocity(track: PairTrack, *, skip: float = SKIP, window: float = WINDOW,
     (t - t_c)` is fitted; :math:`(d_c, \dot d)` is a sample. On a symmetric window the
     fitted slope is :math:`d'(t_c) + d'''(t_c) W^2/40 + O(W^4)` (the even terms drop
     out), so for a d(t) that changes on a time :math:`\tau` the relative error is
-    :math:`W^2/(40\tau^2)`: 0.3 % for W = 100, :math:`\tau` = 300. A flagged track gives
-    no samples.
+    :math:`W^2/(40\tau^2)`: 0.3 % for W = 100, :math:`\tau` = 300. Only windows that
+    end by :func:`clean_until` count: a flagged track gives the samples of its clean
+    part.
 
     Parameters
     ----------
@@ -530,12 +551,11 @@ def velocity(track: PairTrack, *, skip: float = SKIP, window: float = WINDOW,
     (d, ddot)
         Arrays of the samples.
     """
-    if track.flags:
-        return np.empty(0), np.empty(0)
     d = {"centroid": track.d, "fit": track.d_fit, "peak": track.d_peak}[which]
     spacing = window / 2 if spacing is None else spacing
     t = track.t
-    centres = np.arange(skip + window / 2, t[-1] - window / 2 + 1e-9, spacing)
+    centres = np.arange(skip + window / 2, clean_until(track, skip) - window / 2 + 1e-9,
+                        spacing)
     dc, slope = [], []
     for tc in centres:
         sel = np.abs(t - tc) <= window / 2 + 1e-9
@@ -584,7 +604,8 @@ def write_pairs(path: str | Path, tracks: Sequence[PairTrack], *, skip: float = 
         thinned = PairTrack(tr.d0, tr.phase, tr.params,
                             {n: v[keep] for n, v in tr.series.items()}, tr.flags,
                             tr.wall_time)
-        items.append({**thinned.to_json(), "velocity": vel})
+        items.append({**thinned.to_json(), "clean_until": clean_until(tr, skip),
+                      "velocity": vel})
     data = {"written": utc_now(), "skip": skip, "window": window, "thin": thin,
             "machine": {"host": platform.node(), "cpus": os.cpu_count(),
                         "processor": platform.processor() or platform.machine(),

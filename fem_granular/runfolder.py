@@ -747,6 +747,18 @@ class Frame:
         return self.fields["rho"]
 
 
+def _finite(path: Path, frame: Frame) -> Frame:
+    """``frame``, if its coordinates and fields are finite: a run never writes NaN or inf
+    (the blow-up guard stops before such a state is saved), so they mean a damaged file."""
+    bad = [k for k, v in (("points", frame.points), *frame.fields.items())
+           if not np.all(np.isfinite(v))]
+    if bad:
+        raise RunFolderError(f"{path}: holds non-finite values (NaN or inf) in "
+                             f"{', '.join(bad)}; a run never writes them, so the file is "
+                             "damaged.")
+    return frame
+
+
 def _read_h5_frame(path: Path, t: float) -> Frame:
     """An XDMF run's frame: its fields, and the mesh from ``mesh.h5`` of its run folder."""
     import h5py
@@ -770,7 +782,7 @@ def _read_h5_frame(path: Path, t: float) -> Frame:
     except Exception as err:  # h5py raises OSError, KeyError, ...; the message is what matters
         raise RunFolderError(f"{path} (with {mesh.name}): not a readable frame with the "
                              f"fields re_psi, im_psi, rho ({type(err).__name__}: {err}).") from err
-    return Frame(t, points, tri, fields)
+    return _finite(path, Frame(t, points, tri, fields))
 
 
 def read_frame_file(path: str | Path, t: float = float("nan")) -> Frame:
@@ -801,7 +813,7 @@ def read_frame_file(path: str | Path, t: float = float("nan")) -> Frame:
     except Exception as err:  # meshio's readers raise many kinds; the message is what matters
         raise RunFolderError(f"{path}: not a readable frame with triangles and the fields "
                              f"re_psi, im_psi, rho ({type(err).__name__}: {err}).") from err
-    return Frame(t, np.asarray(m.points, dtype=float)[:, :2], tri, fields)
+    return _finite(path, Frame(t, np.asarray(m.points, dtype=float)[:, :2], tri, fields))
 
 
 def read_xdmf(folder: Path) -> list[tuple[float, str]]:

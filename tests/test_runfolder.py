@@ -456,6 +456,21 @@ def test_reader_sees_the_frames_time_and_fields(reference):
     assert rf.is_run_folder(reference) and not rf.is_run_folder(reference / "frames")
 
 
+def test_a_frame_with_non_finite_values_is_refused(reference, tmp_path):
+    """A run never writes NaN (the blow-up guard stops first): a frame holding one is
+    damaged, and the reader says so, naming the file and the field, instead of passing
+    NaN on to analyze or render."""
+    import meshio
+
+    m = meshio.read(rf.open_run(reference).files[5])
+    m.point_data["rho"] = m.point_data["rho"].copy()
+    m.point_data["rho"][7] = np.nan
+    bad = tmp_path / "bad.vtu"
+    meshio.write(bad, m)
+    with pytest.raises(rf.RunFolderError, match=r"bad\.vtu: holds non-finite values .* in rho"):
+        rf.read_frame_file(bad)
+
+
 def test_broken_pipe_ends_quietly(case_file):
     p = subprocess.Popen([sys.executable, "-m", "fem_granular", "theory", str(case_file)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE)

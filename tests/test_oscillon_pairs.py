@@ -139,7 +139,7 @@ def test_json_round_trip_and_a_bad_file(tmp_path):
     header, [back] = P.read_pairs(path)
     assert header["load_start"] == [1.0, 1.0, 1.0] and header["thin"] == 20.0
     np.testing.assert_array_equal(back.t, np.arange(0.0, 401.0, 20.0))
-    np.testing.assert_allclose(back.d, 12.0 - 1e-3 * back.t, rtol=1e-15)
+    np.testing.assert_allclose(back.d, 12.0 - 1e-3 * back.t, rtol=0, atol=2e-7)  # rounded
     (tmp_path / "bad.json").write_text("{\"tracks\": [{}]}")
     with pytest.raises(InputError, match="bad.json"):
         P.read_pairs(tmp_path / "bad.json")

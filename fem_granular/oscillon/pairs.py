@@ -590,8 +590,9 @@ def write_pairs(path: str | Path, tracks: Sequence[PairTrack], *, skip: float = 
     time, notes) to a JSON file (atomically).
 
     The velocity samples of every estimator (:data:`ESTIMATORS`) come from the full
-    track; the series are stored only at multiples of ``thin`` in t, to keep the file
-    small (a window of 100 then still holds 5 records).
+    track; the series are stored only at multiples of ``thin`` in t and rounded to
+    :math:`10^{-7}` (below the estimators' resolution, :math:`10^{-5}`), and the file is
+    compact JSON, to keep it small.
     """
     path = Path(path)
     items = []
@@ -602,8 +603,8 @@ def write_pairs(path: str | Path, tracks: Sequence[PairTrack], *, skip: float = 
             vel[which] = {"d": d.tolist(), "ddot": ddot.tolist()}
         keep = np.isclose(np.round(tr.t / thin) * thin, tr.t, atol=1e-9)
         thinned = PairTrack(tr.d0, tr.phase, tr.params,
-                            {n: v[keep] for n, v in tr.series.items()}, tr.flags,
-                            tr.wall_time)
+                            {n: np.round(v[keep], 7) for n, v in tr.series.items()},
+                            tr.flags, tr.wall_time)
         items.append({**thinned.to_json(), "clean_until": clean_until(tr, skip),
                       "velocity": vel})
     data = {"written": utc_now(), "skip": skip, "window": window, "thin": thin,
@@ -611,7 +612,7 @@ def write_pairs(path: str | Path, tracks: Sequence[PairTrack], *, skip: float = 
                         "processor": platform.processor() or platform.machine(),
                         "python": platform.python_version()},
             **extra, "tracks": items}
-    write_file(path.parent, path.name, json.dumps(data, indent=1) + "\n")
+    write_file(path.parent, path.name, json.dumps(data, separators=(",", ":")) + "\n")
 
 
 def read_pairs(path: str | Path) -> tuple[dict[str, Any], list[PairTrack]]:

@@ -46,6 +46,10 @@ exact superposition (the seed) the centroid distance is :math:`d + b(d)` with
 velocity measured by it is :math:`(1 + b'(d))\,\dot d`, and :math:`|b'|` reaches 0.8.
 The centre distance that an interaction law predicts has to be mapped to the estimator's
 before the two are compared (``InteractionLaw.peak_distance`` does it for the peaks).
+Each estimator also fails its own way: the centroids count whatever grows in their half
+plane (the in-phase tail lobe between a like pair, before it becomes a third oscillon,
+pulls them inwards), the fit's centres slide as the cores deform beyond the profile
+(opposite pairs, residual 0.12-0.18 by t = 2000), and the peaks jump between nodes.
 
 The box
 -------

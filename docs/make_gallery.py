@@ -520,6 +520,7 @@ def compose(walls: dict, series: dict, rows: dict, summary: dict, limit: tuple[f
     w(NOTES["resolution"])
 
     # ------------------------------------------------------------------ clusters
+    w(kept("pair-law"))
     w("## Triangle and four-coordinated state in large boxes\n")
     for name in ("fig4b_triangle_L200", "four_coordinated_L200"):
         s = series[name]

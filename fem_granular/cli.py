@@ -467,8 +467,8 @@ def _cmd_oscillon_pairs(args: argparse.Namespace) -> int:
 
         tracks = [tr for path in args.data for tr in pairs.read_pairs(path)[1]]
         for tr in tracks:
-            d, ddot = pairs.velocity(tr, which="peak")
-            measured.append((tr.phase, "2D runs (peak distance)", d, ddot))
+            d, ddot = pairs.velocity(tr, which="fit")
+            measured.append((tr.phase, "2D runs (fitted centres)", d, ddot))
     output = _figure(args.output, "pairs.png")
     plot_interaction(law, output, measured, (8.0, args.d_max))
     rest = {ph: [{"d": d, "bound": b, "peak_distance": law.peak_distance(d, ph)}

@@ -176,3 +176,26 @@ def test_radial_profile_table_matches_the_solution_between_its_points(profile):
     f = oscillon_profile(FIG2, 40.0, 0.1)
     r = np.linspace(0.0013, 30.0, 777)
     np.testing.assert_allclose(profile(r)[0], f(r)[0], atol=1e-7)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("phase, sign", [("opposite", -1), ("like", +1)])
+def test_pairs_34_apart_move_as_the_law_says(phase, sign):
+    """Two runs 34 apart to t = 700 (about 25 s of CPU each): there the law
+    (fem_granular.oscillon.interaction, R = 60, h = 0.1) gives ddot = +1.37e-4 for a like
+    pair and -1.37e-4 for an opposite one, between the rest distances 32.72 and 42.00, so
+    the two phases must move apart in opposite directions at the same speed. Measured with
+    the fitted centres after the transient (SKIP): within 20 % of the law, allowing the
+    first-order truncation (|psi(17)|/|psi(0)| ~ 5 % at the partner's half distance) and
+    the mesh (h = 0.7 against 0.5 changes the fit's ddot by up to 7 %)."""
+    from fem_granular.oscillon import solve
+    from fem_granular.oscillon.interaction import interaction_law
+
+    law = interaction_law(solve(FIG2, R=60.0, h=0.1))
+    track = P.measure_pair(34.0, phase, t_end=700.0)
+    assert not track.flags
+    d, ddot = P.velocity(track, which="fit")
+    assert len(d) >= 5
+    predicted = law.velocity(d, phase)
+    assert np.all(np.sign(ddot) == sign) and np.all(np.sign(predicted) == sign)
+    assert np.allclose(ddot, predicted, rtol=0.2), (ddot, predicted)

@@ -168,10 +168,13 @@ def plot_interaction(law: InteractionLaw, path: str,
             a.plot(d, law.asymptotic(d, phase) * k, "k:", lw=1.0, label="cosine form")
             a.plot(peaks, law.velocity(coarse, phase) * np.interp(peaks, d, k), "--",
                    color="tab:blue", lw=1.0, label="law, peak distance")
+            labelled = set()
             for ph, label, dm, vm in measured:
                 if ph == phase:
                     a.plot(dm, vm * (1 if col == 0 else np.sqrt(dm) * np.exp(-law.p.real * dm)),
-                           ".", ms=3, label=label)
+                           ".", ms=3, color="tab:orange",
+                           label=None if label in labelled else label)
+                    labelled.add(label)
             for b in law.bound_distances(phase, *d_range):
                 a.axvline(b, color="tab:red", lw=0.6, ls=":")
             a.axhline(0, color="0.5", lw=0.5)

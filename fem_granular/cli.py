@@ -456,16 +456,20 @@ def _cmd_oscillon_pairs(args: argparse.Namespace) -> int:
     from .oscillon.interaction import PHASES, interaction_law
 
     p = model_params(args.gamma, args.mu, args.b, args.omega, args.alpha, args.eta)
+    runs = _pair_runs(args.run, args.write, args.t_end) if args.run else []
     try:
         law = interaction_law(oscillon.solve(p, R=args.R, h=args.h))
     except oscillon.ConvergenceError as err:
         print(f"fem-granular: no oscillon found: {err}", file=sys.stderr)
         return 1
+    data = list(args.data or [])
+    if runs:
+        data.append(_run_pairs(runs, args.write, args.t_end, args.run))
     measured = []
-    if args.data:
+    if data:
         from .oscillon import pairs
 
-        tracks = [tr for path in args.data for tr in pairs.read_pairs(path)[1]]
+        tracks = [tr for path in data for tr in pairs.read_pairs(path)[1]]
         for tr in tracks:
             d, ddot = pairs.velocity(tr, which="fit")
             measured.append((tr.phase, "2D runs (fitted centres)", d, ddot))
@@ -489,6 +493,65 @@ def _cmd_oscillon_pairs(args: argparse.Namespace) -> int:
                   f"|psi| maxima {row['peak_distance']:.3f} apart)")
     print(output)
     return 0
+
+
+def parse_pair_runs(items: list[str]) -> list[tuple[str, float]]:
+    """``--run`` values ``PHASE:D0[,D0...]`` as (phase, d0) pairs.
+
+    Raises
+    ------
+    InputError
+        A phase other than like or opposite, or a distance that is not a positive number.
+    """
+    from .oscillon.interaction import PHASES
+
+    runs = []
+    for item in items:
+        phase, _, rest = item.partition(":")
+        try:
+            d0s = [float(x) for x in rest.split(",")]
+        except ValueError:
+            d0s = []
+        if phase not in PHASES or not d0s or not all(0 < d < 1e3 for d in d0s):
+            raise InputError(f"--run {item!r}: give PHASE:D0[,D0...] with PHASE one of "
+                             f"{', '.join(PHASES)} and positive distances below 1000, e.g. "
+                             "--run opposite:28,30 --run like:34.")
+        runs += [(phase, d) for d in d0s]
+    return runs
+
+
+def _pair_runs(items: list[str], write: str | None, t_end: float) -> list[tuple[str, float]]:
+    """The checked ``--run`` pairs, before anything runs: ``--write`` must name a new file."""
+    runs = parse_pair_runs(items)
+    if write is None:
+        raise InputError("--run needs --write FILE.json: the runs' data are kept there.")
+    if Path(write).exists():
+        raise InputError(f"--write {write}: exists; choose a new file (pair runs never "
+                         "overwrite earlier data).")
+    from .oscillon.pairs import SKIP, WINDOW
+
+    if not (SKIP + WINDOW < t_end < 1e6):
+        raise InputError(f"--t-end {t_end:g}: give a simulated time above the transient and "
+                         f"one fit window, {SKIP + WINDOW:g} (the velocities are measured "
+                         "after them), and below 1e6.")
+    return runs
+
+
+def _run_pairs(runs: list[tuple[str, float]], write: str, t_end: float,
+               items: list[str]) -> str:
+    """Run ``runs`` (:func:`fem_granular.oscillon.pairs.measure_pair`) and write them to
+    ``write``; return its path."""
+    from .oscillon import pairs
+
+    tracks = []
+    for phase, d0 in runs:
+        tracks.append(tr := pairs.measure_pair(d0, phase, t_end=t_end))
+        print(f"{phase} pair from d0 = {d0:g}: fitted centres {tr.d_fit[0]:.3f} -> "
+              f"{tr.d_fit[-1]:.3f} by t = {tr.t[-1]:g} ({tr.wall_time:.0f} s)"
+              + (f", flags {', '.join(tr.flags)}" if tr.flags else ""), flush=True)
+    pairs.write_pairs(write, tracks, command="fem-granular oscillon-pairs --run "
+                      + " --run ".join(items))
+    return write
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
@@ -635,6 +698,12 @@ def parser() -> argparse.ArgumentParser:
     q.add_argument("--data", action="append", help="measured pair runs to overlay (a JSON "
                    "file of fem_granular.oscillon.pairs.write_pairs, e.g. "
                    "docs/data/oscillon_pairs.json; may be given more than once)")
+    q.add_argument("--run", action="append", metavar="PHASE:D0[,D0...]",
+                   help="first run pairs in 2D (fem_granular.oscillon.pairs: walls 30 away, "
+                   "far field held, h = 0.7), e.g. like:31,34; repeatable; needs --write")
+    q.add_argument("--write", help="new JSON file for the data of --run (never overwritten)")
+    q.add_argument("--t-end", type=float, default=2000.0,
+                   help="simulated time of each --run pair (default 2000)")
     q.add_argument("--d-max", type=float, default=36.0, help="largest d (default 36)")
     q.add_argument("--json", action="store_true", help="print the numbers as one JSON object "
                    "(complex numbers as {re, im})")

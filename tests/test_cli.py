@@ -214,6 +214,27 @@ def test_oscillon_pairs_json(tmp_path, capsys):
     assert data["figure"] == str(out) and out.stat().st_size > 10_000
 
 
+def test_oscillon_pairs_runs_a_pair_and_never_overwrites_its_data(tmp_path, capsys):
+    """--run measures a pair in 2D (like, 34 apart, t = 320: one velocity window after the
+    transient; 15 s) into a new --write file, whose velocity has the law's sign (the law
+    gives +1.41e-4 there; tests/test_oscillon_pairs.py checks the size); the same --write
+    again is refused (exit 2) before anything runs and leaves the file as it was; bad
+    --run values and a missing --write are exit 2."""
+    data = tmp_path / "pairs.json"
+    args = ["oscillon-pairs", "--R", "40", "--h", "0.2", "-o", str(tmp_path / "p.png"),
+            "--run", "like:34", "--t-end", "320", "--write", str(data)]
+    assert main(args) == 0
+    track = json.loads(data.read_text())["tracks"][0]
+    assert track["phase"] == "like" and track["velocity"]["fit"]["ddot"][0] > 0
+    before = data.read_bytes()
+    capsys.readouterr()
+    assert main(args) == 2 and "exists" in capsys.readouterr().err
+    assert data.read_bytes() == before
+    for bad in (["--run", "same:3", "--write", "x.json"], ["--run", "like:-1,2"],
+                ["--run", "like:3"], ["--run", "like:3", "--write", "n.json", "--t-end", "9"]):
+        assert main(["oscillon-pairs", *bad]) == 2, bad
+
+
 def test_no_oscillon_prints_no_json_and_exits_1(capsys):
     assert main(["oscillon", "--gamma", "1.75", "--R", "30", "--h", "0.5", "--json"]) == 1
     out, err = capsys.readouterr()

@@ -463,6 +463,8 @@ def flags_of(track: PairTrack, skip: float) -> list[str]:
     transient): the tests of :data:`MERGE_DISTANCE`, :data:`DECAY_LEVEL`,
     :data:`THIRD_LEVEL` and :data:`OFF_AXIS`."""
     late = track.t >= skip
+    if not late.any():  # a run shorter than the transient: nothing to judge it by
+        late = np.ones_like(track.t, dtype=bool)
     s = track.series
     tests = {
         "merged": track.d[late].min() < MERGE_DISTANCE,

@@ -11,6 +11,9 @@ their branch, and their figures. One module per role:
   :math:`\gamma` (Fig. 3), folds, stability changes, Fig. 1's stable dots and the
   convergence study;
 * :mod:`~fem_granular.oscillon.modes`: azimuthal modes :math:`\cos m\theta`;
+* :mod:`~fem_granular.oscillon.interaction`: the interaction law of two oscillons from the
+  tail and the translation mode (:func:`interaction_law`); its 2D measurement is
+  :mod:`fem_granular.oscillon.pairs`, not imported here (it loads the simulation stack);
 * :mod:`~fem_granular.oscillon.figures`: the figures (Agg canvas, no pyplot) and CSV tables.
 
 The model's pieces (the linear blocks, the density :math:`\rho_0 e^{-\eta|\psi|^2}`, the
@@ -31,6 +34,7 @@ from .continuation import (
     stable_points,
 )
 from .figures import plot_branch, plot_profile, write_csv
+from .interaction import InteractionLaw, interaction_law
 from .radial import (
     FAR_FIELD,
     FIG2,
@@ -55,6 +59,7 @@ __all__ = [
     "BranchPoint",
     "ConvergenceError",
     "Fold",
+    "InteractionLaw",
     "OscillonSolution",
     "RadialSpace",
     "Spectrum",
@@ -63,6 +68,7 @@ __all__ = [
     "convergence_study",
     "fig3_params",
     "initial_guess",
+    "interaction_law",
     "linearisation",
     "plot_branch",
     "plot_profile",

@@ -16,6 +16,7 @@ from fem_granular.errors import InputError
 from fem_granular.initial import oscillon_profile
 from fem_granular.oscillon import FIG2
 from fem_granular.oscillon import pairs as P
+from fem_granular.oscillon.interaction import phase_sign
 
 H = 0.7
 
@@ -124,7 +125,7 @@ def test_pair_case_rejects_a_bad_phase_and_keeps_the_walls_a_margin_away():
         lx, ly = case.container.lx, case.container.ly
         osc = case.initial.oscillons
         assert [(o.x, o.y) for o in osc] == [(-d0 / 2, 0.0), (d0 / 2, 0.0)]
-        assert [o.polarity for o in osc] == [1, P.PHASES[phase]]
+        assert [o.polarity for o in osc] == [1, phase_sign(phase)]
         for o in osc:   # the nearest wall, of the four, is at least margin away
             nearest = min(lx / 2 - abs(o.x), ly / 2 - abs(o.y))
             assert nearest >= margin - 1e-12

@@ -81,7 +81,7 @@ from scipy.optimize import brentq
 from scipy.special import iv, kv
 
 from .modes import mode_linearisation, translation_mode
-from .radial import FAR_FIELD, OscillonSolution, profile_function
+from .radial import FAR_FIELD, OscillonSolution, RadialProfile, profile_function
 from .tails import predicted_tail_exponent
 
 __all__ = ["PHASES", "InteractionLaw", "interaction_law", "phase_sign"]
@@ -250,11 +250,9 @@ class InteractionLaw:
         return [d for d, bound in self.rest_distances(phase, d_min, d_max) if bound]
 
     @cached_property
-    def _profile(self) -> tuple[np.ndarray, np.ndarray]:
-        """The profile on a uniform grid of spacing 0.005 (linear interpolation then errs by
-        at most 0.005^2/8 |psi''|, below 1e-6 of the core)."""
-        r = np.linspace(0.0, self.solution.R, int(round(self.solution.R / 0.005)) + 1)
-        return r, profile_function(self.solution)(r)[0]
+    def _profile(self) -> RadialProfile:
+        """The profile tabulated for fast interpolation (:class:`~.radial.RadialProfile`)."""
+        return RadialProfile.of(profile_function(self.solution), self.solution.R)
 
     def _partner(self, d: float, phase: str, n_theta: int = 256
                  ) -> tuple[np.ndarray, np.ndarray]:
@@ -265,9 +263,7 @@ class InteractionLaw:
         r = self.solution.space.basis.doflocs[0]
         theta = 2 * np.pi * np.arange(n_theta) / n_theta
         dist = np.sqrt(r[:, None] ** 2 + d**2 - 2 * d * r[:, None] * np.cos(theta)[None, :])
-        grid, psi = self._profile
-        psi2 = (np.interp(dist, grid, psi.real, right=0.0)
-                + 1j * np.interp(dist, grid, psi.imag, right=0.0))
+        psi2, _ = self._profile(dist)
         c = 2 * phase_sign(phase) * (psi2 * np.cos(theta)[None, :]).mean(axis=1)
         return c.real, c.imag
 

@@ -69,7 +69,7 @@ import json
 import os
 import platform
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -85,9 +85,8 @@ from ..provenance import utc_now
 from ..runfolder import write_file
 from ..simulation import build, run
 from ..state import State
-
-#: The allowed phases and the polarity of the right oscillon (the left one is +1).
-PHASES = {"like": 1, "opposite": -1}
+from .interaction import PHASES, phase_sign
+from .radial import RadialProfile
 
 #: Fig. 2/4 parameters of the paper (gamma is a parameter of :func:`pair_case`).
 PAIR_MODEL = {"omega": 1.0, "b": 2.0, "alpha": 1.0, "eta": 2.78, "mu": 0.527}
@@ -153,7 +152,7 @@ def pair_case(d0: float, phase: str, *, gamma: float = 1.8, h: float = 0.7,
         "mesh": {"h": h},
         "initial": {"psi": "oscillons", "rho": "far-field", "oscillons": [
             {"x": -d0 / 2, "y": 0.0, "polarity": 1},
-            {"x": d0 / 2, "y": 0.0, "polarity": PHASES[phase]}]},
+            {"x": d0 / 2, "y": 0.0, "polarity": phase_sign(phase)}]},
         "time": {"scheme": scheme, "dt": dt, "t_end": t_end, "shift": shift},
         "output": {"folder": f"runs/{name}", "save_every": t_end},
     }
@@ -188,37 +187,6 @@ def half_plane_centroids(x: np.ndarray, y: np.ndarray, mass: np.ndarray,
         total = ws.sum()
         out += [float(ws @ x / total), float(ws @ y / total)]
     return out[0], out[1], out[2], out[3]
-
-
-@dataclass(frozen=True)
-class RadialProfile:
-    r"""The radial oscillon :math:`\phi(r)` and :math:`\phi'(r)` tabulated on a fine grid.
-
-    Linear interpolation on a grid of step :math:`\delta` errs by
-    :math:`|\phi''|\delta^2/8`: with :math:`|\phi''| \le 0.02` and :math:`\delta = 0.005`,
-    :math:`6\times10^{-8}`, far below what the fits resolve. :math:`\phi'` is the central
-    difference of the table. Beyond the table :math:`\phi = 0`, as in the seed.
-    """
-
-    r: np.ndarray
-    phi: np.ndarray
-    dphi: np.ndarray
-
-    @classmethod
-    def of(cls, profile: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
-           extent: float, step: float = 0.005) -> RadialProfile:
-        """Tabulate ``profile(r) -> (psi, rho)`` (as :func:`fem_granular.initial.
-        oscillon_profile` returns it) on :math:`0 \\le r \\le` ``extent``."""
-        r = np.arange(0.0, extent + step / 2, step)
-        phi = profile(r)[0]
-        return cls(r, phi, np.gradient(phi, step))
-
-    def __call__(self, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:math:`(\\phi(r), \\phi'(r))`, complex."""
-        def at(table: np.ndarray) -> np.ndarray:
-            return (np.interp(r, self.r, table.real, right=0.0)
-                    + 1j * np.interp(r, self.r, table.imag, right=0.0))
-        return at(self.phi), at(self.dphi)
 
 
 @dataclass(frozen=True)

@@ -449,3 +449,34 @@ def profile_function(sol: OscillonSolution) -> Callable[[np.ndarray], tuple[np.n
         return psi, boltzmann_density(np.abs(psi) ** 2, eta, rho0)
 
     return f
+
+
+@dataclass(frozen=True)
+class RadialProfile:
+    r"""The radial oscillon :math:`\phi(r)` and :math:`\phi'(r)` tabulated on a fine grid.
+
+    Linear interpolation on a grid of step :math:`\delta` errs by
+    :math:`|\phi''|\delta^2/8`: with :math:`|\phi''| \le 0.02` and :math:`\delta = 0.005`,
+    :math:`6\times10^{-8}`, far below what the fits resolve. :math:`\phi'` is the central
+    difference of the table. Beyond the table :math:`\phi = 0`, as in the seed.
+    """
+
+    r: np.ndarray
+    phi: np.ndarray
+    dphi: np.ndarray
+
+    @classmethod
+    def of(cls, profile: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+           extent: float, step: float = 0.005) -> RadialProfile:
+        """Tabulate ``profile(r) -> (psi, rho)`` (as :func:`fem_granular.initial.
+        oscillon_profile` returns it) on :math:`0 \\le r \\le` ``extent``."""
+        r = np.arange(0.0, extent + step / 2, step)
+        phi = profile(r)[0]
+        return cls(r, phi, np.gradient(phi, step))
+
+    def __call__(self, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:math:`(\\phi(r), \\phi'(r))`, complex."""
+        def at(table: np.ndarray) -> np.ndarray:
+            return (np.interp(r, self.r, table.real, right=0.0)
+                    + 1j * np.interp(r, self.r, table.imag, right=0.0))
+        return at(self.phi), at(self.dphi)

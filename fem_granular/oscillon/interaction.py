@@ -82,7 +82,7 @@ from scipy.special import iv, kv
 
 from .modes import mode_linearisation, translation_mode
 from .radial import FAR_FIELD, OscillonSolution, RadialProfile, profile_function
-from .tails import predicted_tail_exponent
+from .tails import _tail_columns, predicted_tail_exponent
 
 __all__ = ["PHASES", "InteractionLaw", "interaction_law", "phase_sign"]
 
@@ -161,15 +161,16 @@ def _tail_amplitudes(sol: OscillonSolution, p: complex) -> tuple[complex, comple
     r""":math:`C_u, C_v` of :math:`(u, v) \approx \mathrm{Re}[C K_0(\kappa r)] +
     \mathrm{Re}[D I_0(\kappa r)]` fitted on :math:`R/3 \le r \le 2R/3` (the :math:`I_0`
     term is the wall's reflection; below :math:`R/3` the nonlinear terms are above
-    :math:`10^{-3}` of the linear ones)."""
+    :math:`10^{-3}` of the linear ones), with the columns of :func:`~.tails.tail_fit`: a fit
+    :math:`a\,\mathrm{Re}\,k + b\,\mathrm{Im}\,k` of :math:`k = K_0(\kappa r)/K_0(\kappa
+    r_0)` is :math:`\mathrm{Re}[(a - ib)k]`, so :math:`C = (a - ib)/K_0(\kappa r_0)`."""
     r = sol.r
     keep = (r >= sol.R / 3) & (r <= 2 * sol.R / 3)
-    k0, i0 = kv(0, -p * r[keep]), iv(0, -p * r[keep]) * np.exp(p * sol.R)
-    A = np.stack([k0.real, -k0.imag, i0.real, -i0.imag], axis=1)
+    A = _tail_columns("bessel", p, r[keep])
     out = []
     for comp in (sol.psi.real, sol.psi.imag):
         c, *_ = np.linalg.lstsq(A, comp[keep], rcond=None)
-        out.append(complex(c[0], c[1]))
+        out.append(complex(c[0], -c[1]) / kv(0, -p * r[keep][0]))
     return out[0], out[1]
 
 

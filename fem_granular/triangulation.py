@@ -99,8 +99,6 @@ def load_mesh(path: Path, renumber: bool = True) -> Mesh2D:
         # meshio.read would first try the ANSYS reader on .msh (printing its failure) and
         # call sys.exit on unreadable files; the Gmsh reader raises instead.
         mesh = meshio.gmsh.read(path)
-    except FileNotFoundError as exc:
-        raise MeshError(f"Mesh file {path} does not exist.") from exc
     except Exception as exc:  # meshio fails with many exception types on bad input
         raise MeshError(
             f"Mesh file {name} cannot be read as a Gmsh .msh file (truncated or not a mesh?): "

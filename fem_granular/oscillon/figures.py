@@ -154,7 +154,10 @@ def plot_interaction(law: InteractionLaw, path: str,
     distances are marked on the axis.
     """
     d = np.linspace(*d_range, 400)
-    scale = np.sqrt(d) * np.exp(-law.p.real * d)
+
+    def reduced(x: np.ndarray) -> np.ndarray:  # the factor that makes the law a cosine
+        return np.sqrt(x) * np.exp(-law.p.real * x)
+
     fig = _figure(10, 7)
     ax = fig.subplots(2, 2, sharex=True)
     for row, phase in enumerate(("opposite", "like")):
@@ -162,17 +165,16 @@ def plot_interaction(law: InteractionLaw, path: str,
         # the first-order peak offset exceeds 1 (and turns back) below d = 13
         coarse = d[::8][d[::8] >= 13]
         peaks = np.array([law.peak_distance(x, phase) for x in coarse])
-        for col, k in enumerate((np.ones_like(d), scale)):
+        for col, k in enumerate((np.ones_like, reduced)):
             a = ax[row, col]
-            a.plot(d, v * k, "k-", lw=1.3, label="law, centre distance")
-            a.plot(d, law.asymptotic(d, phase) * k, "k:", lw=1.0, label="cosine form")
-            a.plot(peaks, law.velocity(coarse, phase) * np.interp(peaks, d, k), "--",
+            a.plot(d, v * k(d), "k-", lw=1.3, label="law, centre distance")
+            a.plot(d, law.asymptotic(d, phase) * k(d), "k:", lw=1.0, label="cosine form")
+            a.plot(peaks, law.velocity(coarse, phase) * k(peaks), "--",
                    color="tab:blue", lw=1.0, label="law, peak distance")
             labelled = set()
             for ph, label, dm, vm in measured:
                 if ph == phase:
-                    a.plot(dm, vm * (1 if col == 0 else np.sqrt(dm) * np.exp(-law.p.real * dm)),
-                           ".", ms=3, color="tab:orange",
+                    a.plot(dm, vm * k(dm), ".", ms=3, color="tab:orange",
                            label=None if label in labelled else label)
                     labelled.add(label)
             for b in law.bound_distances(phase, *d_range):

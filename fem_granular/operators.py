@@ -1,4 +1,4 @@
-r"""Finite-element operators on a P1 triangle mesh, assembled once with scikit-fem.
+r"""Finite-element operators of a triangle mesh (P1, Lagrange P2-P4), assembled once.
 
 Everything the time loop needs is a sparse matrix or a vector built here:
 
@@ -19,8 +19,20 @@ Everything the time loop needs is a sparse matrix or a vector built here:
   :math:`q`, and :math:`\sum_i d_i = 0` for any inputs because :math:`\sum_i \phi_i = 1`,
   which is what conserves mass to round-off.
 
-Only P1 is offered: the lumped mass and the nodal (group) treatment of the nonlinear
-terms both rely on it.
+These are the P1 operators, used with the lumped mass and the nodal (group) treatment of
+the nonlinear terms. Elements of order 2-4 (:func:`assemble_lagrange`,
+:class:`LagrangeOperators`) keep the consistent mass and evaluate the nonlinear terms at
+quadrature points instead: with :math:`\Phi` (values), :math:`D_x, D_y` (derivatives) the
+maps from the dofs to the quadrature points and :math:`w` the quadrature weights, a load
+vector is :math:`\int f\phi_i = \Phi^T(w f)` and the weak drift
+
+.. math:: d_i = \int_\Omega \rho\,\nabla q\cdot\nabla\phi_i
+          = D_x^T(w\,\rho\,\partial_x q) + D_y^T(w\,\rho\,\partial_y q),
+
+with :math:`\rho, \nabla q` evaluated at the points from the fields
+(:math:`\nabla q = 2(u\nabla u + v\nabla v)` exactly). :math:`\sum_i d_i = 0` again to
+round-off for any inputs, because :math:`\sum_i \nabla\phi_i = 0` at every point, so the
+total mass :math:`\mathbf 1^T M\rho` is conserved as with P1.
 """
 
 from __future__ import annotations
@@ -31,6 +43,8 @@ import numpy as np
 import scipy.sparse as sp
 from skfem import Basis, BilinearForm, ElementTriP1, MeshTri, asm
 from skfem.helpers import dot, grad
+
+from .lagrange import CurvedMesh, space, sub_triangles
 
 
 @BilinearForm
@@ -117,4 +131,102 @@ def assemble(points: np.ndarray, triangles: np.ndarray) -> Operators:
         GT=G.T.tocsr(),
         A=A,
         area=basis.dx.sum(axis=1),
+    )
+
+
+@dataclass(frozen=True)
+class LagrangeOperators:
+    r"""The operators of Lagrange elements of order 2-4 (module docstring).
+
+    Attributes
+    ----------
+    points : ndarray, shape (N, 2)
+        Where the dofs sit (on the curved elements): the nodes of the output.
+    triangles : ndarray, shape (E p^2, 3)
+        The output triangulation of the dofs (:func:`fem_granular.lagrange.sub_triangles`).
+    order : int
+        The element order p.
+    M, K : csr_matrix
+        Consistent mass and stiffness.
+    m : ndarray
+        :math:`m_i = \int\phi_i`, so that ``m @ f`` is the exact integral of the field.
+    Phi, Dx, Dy : csr_matrix, shape (Q, N)
+        Values and derivatives of the fields at the Q quadrature points; ``PhiT``,
+        ``DxT``, ``DyT`` their transposes, stored for the loads.
+    w : ndarray, shape (Q,)
+        Quadrature weights (with the Jacobians).
+    """
+
+    points: np.ndarray
+    triangles: np.ndarray
+    order: int
+    M: sp.csr_matrix
+    m: np.ndarray
+    K: sp.csr_matrix
+    Phi: sp.csr_matrix
+    Dx: sp.csr_matrix
+    Dy: sp.csr_matrix
+    PhiT: sp.csr_matrix
+    DxT: sp.csr_matrix
+    DyT: sp.csr_matrix
+    w: np.ndarray
+
+    @property
+    def n_nodes(self) -> int:
+        return self.points.shape[0]
+
+    def load(self, f: np.ndarray) -> np.ndarray:
+        r"""The load vector :math:`\int f\phi_i` of values ``f`` at the quadrature points."""
+        return self.PhiT @ (self.w * f)
+
+    def drift(self, rho_q: np.ndarray, qx: np.ndarray, qy: np.ndarray) -> np.ndarray:
+        r"""The weak drift :math:`d_i = (\rho\nabla q, \nabla\phi_i)` from
+        :math:`\rho` and :math:`\nabla q` at the quadrature points."""
+        wr = self.w * rho_q
+        return self.DxT @ (wr * qx) + self.DyT @ (wr * qy)
+
+    def integral(self, f: np.ndarray) -> float:
+        r""":math:`\int_\Omega f_h` of a field, exactly (``m @ f``)."""
+        return float(self.m @ f)
+
+    def l2_norm(self, f: np.ndarray) -> float:
+        r""":math:`\|f_h\|_{L^2} = (f^T M f)^{1/2}`."""
+        return float(np.sqrt(max(f @ (self.M @ f), 0.0)))
+
+
+def _at_points(basis: Basis, which) -> sp.csr_matrix:
+    """(Q, N) matrix of ``which(phi)`` of every basis function at every quadrature point,
+    the points of element e numbered e * nq + k."""
+    ne, nq = basis.nelems, basis.X.shape[1]
+    rows = np.arange(ne * nq).reshape(ne, nq)
+    data, ii, jj = [], [], []
+    for i in range(basis.Nbfun):
+        data.append(which(basis.basis[i][0]).ravel())
+        ii.append(rows.ravel())
+        jj.append(np.repeat(basis.element_dofs[i], nq))
+    return sp.csr_matrix((np.concatenate(data), (np.concatenate(ii), np.concatenate(jj))),
+                         shape=(ne * nq, basis.N))
+
+
+def assemble_lagrange(mesh: CurvedMesh, order: int) -> LagrangeOperators:
+    """Assemble the operators of the Lagrange element of ``order`` (2-4) on ``mesh`` once.
+
+    The dofs keep scikit-fem's numbering (the factorizations choose their own order).
+    """
+    basis = space(mesh, order)
+    M = asm(mass_form, basis).tocsr()
+    K = asm(stiffness_form, basis).tocsr()
+    Phi = _at_points(basis, np.asarray)
+    Dx = _at_points(basis, lambda f: f.grad[0])
+    Dy = _at_points(basis, lambda f: f.grad[1])
+    return LagrangeOperators(
+        points=np.ascontiguousarray(basis.doflocs.T),
+        triangles=sub_triangles(basis),
+        order=order,
+        M=M,
+        m=np.asarray(M.sum(axis=1)).ravel(),
+        K=K,
+        Phi=Phi, Dx=Dx, Dy=Dy,
+        PhiT=Phi.T.tocsr(), DxT=Dx.T.tocsr(), DyT=Dy.T.tocsr(),
+        w=basis.dx.ravel(),
     )

@@ -99,24 +99,25 @@ def nested_dissection(points: np.ndarray, adjacency: sp.spmatrix, leaf: int = LE
     return np.concatenate(parts) if parts else np.arange(0)
 
 
-def fill_reducing_order(points: np.ndarray, K: sp.spmatrix, m: np.ndarray,
+def fill_reducing_order(points: np.ndarray, trial: sp.spmatrix,
                         factorize) -> np.ndarray | None:
     """The node order for the LU of the step matrices: nested dissection, or None for
     SuperLU's own (``MMD_AT_PLUS_A``) where that fills less.
 
     Up to :data:`COMPARE_UP_TO` nodes the two are compared on a trial LU of
-    ``diag(m) + K``. Above that, nested dissection is taken without a trial, because it has
+    ``trial``. Above that, nested dissection is taken without a trial, because it has
     won on every mesh measured there and a trial would cost about 10 % of the setup.
 
     Parameters
     ----------
-    points, K, m
-        Node coordinates, stiffness and lumped mass.
+    points
+        Node (dof) coordinates.
+    trial
+        A matrix with the sparsity of the step matrices: the mass plus the stiffness.
     factorize
         ``fem_granular.stepper.factorize(A, perm=None)``.
     """
-    perm = nested_dissection(points, K)
+    perm = nested_dissection(points, trial)
     if len(points) > COMPARE_UP_TO:
         return perm
-    trial = sp.diags(m) + K
     return perm if factorize(trial, perm).nnz < factorize(trial).nnz else None

@@ -1,4 +1,4 @@
-r"""The PDE: the Tsimring-Aranson model, semi-discretised with P1 elements.
+r"""The PDE: the Tsimring-Aranson model, semi-discretised with Lagrange elements.
 
 With :math:`\psi = u + iv` and :math:`q = |\psi|^2 = u^2 + v^2` the model is
 
@@ -31,6 +31,13 @@ exact equations but widens the stable step of the IMEX schemes (``docs/numerics.
 The drive :math:`\gamma\bar\psi` stays implicit: it is linear in :math:`(u, v)`, only not
 complex-linear, which is why the unknowns are real pairs. The model, its walls and its
 theory: ``docs/model.md``.
+
+That is the P1 form. With elements of order 2-4 (:class:`~fem_granular.operators.LagrangeOperators`)
+the lumped :math:`m` becomes the consistent mass matrix :math:`M` in the same places
+(:mod:`fem_granular.mass`), and the explicit terms are load vectors evaluated at the
+quadrature points, :math:`F_\psi = -\int (q + \rho - s)\,\psi\,\phi_i` with
+:math:`q = u^2 + v^2` of the fields there, and the drift in its weak divergence form
+(:mod:`fem_granular.operators`), so the mass is conserved to round-off at every order.
 """
 
 from __future__ import annotations
@@ -38,8 +45,9 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from .mass import ConsistentMass, LumpedMass
 from .model import ModelParams, psi_linear_blocks
-from .operators import Operators
+from .operators import LagrangeOperators, Operators
 
 
 class TsimringAranson:
@@ -50,16 +58,30 @@ class TsimringAranson:
     params
         Model parameters.
     ops
-        Assembled P1 operators of the mesh.
+        Assembled operators of the mesh: P1 (lumped mass, nodal nonlinear terms) or of
+        order 2-4 (consistent mass, quadrature).
     shift
         Implicit shift :math:`s \\ge 0`.
+
+    Attributes
+    ----------
+    mass_psi, mass_rho
+        The mass of the interleaved ψ unknowns (2N) and of ρ (N).
     """
 
-    def __init__(self, params: ModelParams, ops: Operators, shift: float = 1.0) -> None:
+    def __init__(self, params: ModelParams, ops: Operators | LagrangeOperators,
+                 shift: float = 1.0) -> None:
         self.params = params
         self.ops = ops
         self.shift = float(shift)
-        self.m2 = np.repeat(ops.m, 2)
+        if isinstance(ops, LagrangeOperators):
+            self.mass_rho = ConsistentMass(ops.M)
+            self.mass_psi = ConsistentMass(sp.kron(ops.M, sp.identity(2)))
+            self._terms = self._quadrature_terms
+        else:
+            self.mass_rho = LumpedMass(ops.m)
+            self.mass_psi = LumpedMass(np.repeat(ops.m, 2))
+            self._terms = self._nodal_terms
 
     @property
     def n_nodes(self) -> int:
@@ -69,8 +91,13 @@ class TsimringAranson:
         r"""The constant linear operator :math:`L_\psi` (2N x 2N, interleaved): the model's
         blocks (:func:`fem_granular.model.psi_linear_blocks`, the shift as the loss) on the
         lumped mass and the stiffness."""
-        B0, B2 = psi_linear_blocks(self.params, loss=self.shift)
-        return (sp.kron(sp.diags(self.ops.m), B0) + sp.kron(self.ops.K, B2)).tocsr()
+        B0, B2 = self.psi_blocks()
+        return (sp.kron(self.mass_rho.scaled(1.0), B0) + sp.kron(self.ops.K, B2)).tocsr()
+
+    def psi_blocks(self) -> tuple[np.ndarray, np.ndarray]:
+        r"""The 2x2 blocks :math:`(B_0, B_2)` of :math:`L_\psi` on the mass and the
+        stiffness (:func:`fem_granular.model.psi_linear_blocks`, the shift as the loss)."""
+        return psi_linear_blocks(self.params, loss=self.shift)
 
     def linear_rho(self) -> sp.csr_matrix:
         r"""The constant linear operator :math:`-\beta K` of the density."""
@@ -78,8 +105,28 @@ class TsimringAranson:
 
     def explicit(self, U: np.ndarray, rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         r"""The explicit terms :math:`(F_\psi, F_\rho)`, already multiplied by the mass."""
+        return self._terms(U, rho)
+
+    def _nodal_terms(self, U: np.ndarray, rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """P1: nodal products on the lumped mass."""
         u, v = U[0::2], U[1::2]
         q = u * u + v * v
         g = np.repeat(self.ops.m * (q + rho - self.shift), 2)
         F_rho = -self.params.alpha * self.ops.drift(rho, q) if self.params.alpha else 0.0 * rho
         return -g * U, F_rho
+
+    def _quadrature_terms(self, U: np.ndarray, rho: np.ndarray
+                          ) -> tuple[np.ndarray, np.ndarray]:
+        r"""The explicit terms as load vectors at the quadrature points (order 2-4)."""
+        ops = self.ops
+        u, v = U[0::2], U[1::2]
+        uq, vq, rq = ops.Phi @ u, ops.Phi @ v, ops.Phi @ rho
+        g = uq * uq + vq * vq + rq - self.shift
+        F_psi = np.empty_like(U)
+        F_psi[0::2] = -ops.load(g * uq)
+        F_psi[1::2] = -ops.load(g * vq)
+        if not self.params.alpha:
+            return F_psi, 0.0 * rho
+        qx = 2.0 * (uq * (ops.Dx @ u) + vq * (ops.Dx @ v))
+        qy = 2.0 * (uq * (ops.Dy @ u) + vq * (ops.Dy @ v))
+        return F_psi, -self.params.alpha * ops.drift(rq, qx, qy)

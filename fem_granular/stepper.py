@@ -39,7 +39,7 @@ from scipy.sparse.linalg import LinearOperator, splu
 from threadpoolctl import ThreadpoolController
 
 from .errors import InputError
-from .model import psi_linear_blocks
+from .mass import Mass
 from .ordering import fill_reducing_order
 from .pde import TsimringAranson
 from .schemes import SCHEMES, Tableau
@@ -111,7 +111,7 @@ class ComplexPsiLU:
     is complex whenever :math:`b \ne 0` (:meth:`applies`).
     """
 
-    def __init__(self, m: np.ndarray, K: sp.spmatrix, C_m: np.ndarray, C_k: np.ndarray,
+    def __init__(self, mass: Mass, K: sp.spmatrix, C_m: np.ndarray, C_k: np.ndarray,
                  perm: np.ndarray | None = None) -> None:
         lam, V = np.linalg.eig(np.linalg.solve(C_k, C_m))
         k = int(np.argmax(lam.imag))                  # the pair as (λ, conj λ)
@@ -119,7 +119,7 @@ class ComplexPsiLU:
         self.v = V[:, 0]
         self.w = (np.linalg.inv(V) @ np.linalg.inv(C_k))[0]
         with _one_blas_thread():
-            self.lu = factorize(sp.diags(lam[k] * m) + sp.csr_matrix(K, dtype=complex), perm)
+            self.lu = factorize(mass.scaled(lam[k]) + sp.csr_matrix(K, dtype=complex), perm)
         self.nnz = self.lu.nnz
 
     @staticmethod
@@ -178,13 +178,14 @@ class IMEXStepper:
         self.scheme = SCHEMES[scheme]
         self.dt = float(dt)
         self._L_psi = pde.linear_psi()
-        self._blocks = psi_linear_blocks(pde.params, loss=pde.shift)
+        self._blocks = pde.psi_blocks()
         self._L_rho = pde.linear_rho()
         self._lu: dict[tuple[float, float], tuple] = {}
         self.factorizations = 0
         self.factored: list[tuple[float, float]] = []
         ops = pde.ops
-        self._perm = fill_reducing_order(ops.points, ops.K, ops.m, factorize)
+        self._perm = fill_reducing_order(ops.points, pde.mass_rho.scaled(1.0) + ops.K,
+                                         factorize)
         #: What factorizes and in which order (recorded in a run's provenance).
         self.solver = {"factorization": "SuperLU (scipy.sparse.linalg.splu); psi as one "
                        "complex N x N system where b != 0",
@@ -209,7 +210,7 @@ class IMEXStepper:
                 self._lu.pop(next(iter(self._lu)))      # the oldest
             self._lu[key] = self._both(
                 self._factor_psi, (c0, dt),
-                factorize, (sp.diags(c0 * self.pde.ops.m) - dt * self._L_rho, self._perm))
+                factorize, (self.pde.mass_rho.scaled(c0) - dt * self._L_rho, self._perm))
             self.factorizations += 1
             self.factored.append(key)
         else:
@@ -221,8 +222,8 @@ class IMEXStepper:
         B0, B2 = self._blocks
         C_m, C_k = c0 * np.eye(2) - dt * B0, -dt * B2
         if ComplexPsiLU.applies(C_m, C_k):
-            return ComplexPsiLU(self.pde.ops.m, self.pde.ops.K, C_m, C_k, self._perm)
-        return factorize(sp.diags(c0 * self.pde.m2) - dt * self._L_psi, self._perm2)
+            return ComplexPsiLU(self.pde.mass_rho, self.pde.ops.K, C_m, C_k, self._perm)
+        return factorize(self.pde.mass_psi.scaled(c0) - dt * self._L_psi, self._perm2)
 
     def _solvers(self, c0: float, dt_n: float) -> tuple:
         r"""The solves of :math:`(c_0 m - \Delta t_n L) y = r` for ψ and ρ.
@@ -243,8 +244,8 @@ class IMEXStepper:
             lu_psi, lu_rho = self._factors(c0, dt_n)
             return lu_psi.solve, lu_rho.solve
         lu_psi, lu_rho = self._factors(own, dt_n)
-        return (partial(_refine, _pencil(c0 * self.pde.m2, dt_n, self._L_psi), lu_psi),
-                partial(_refine, _pencil(c0 * self.pde.ops.m, dt_n, self._L_rho), lu_rho))
+        return (partial(_refine, _pencil(self.pde.mass_psi, c0, dt_n, self._L_psi), lu_psi),
+                partial(_refine, _pencil(self.pde.mass_rho, c0, dt_n, self._L_rho), lu_rho))
 
     def prepare(self) -> None:
         """Factorize for the base step up front (otherwise done when first needed)."""
@@ -268,11 +269,12 @@ class IMEXStepper:
         else:
             F_psi, F_rho = pde.explicit(state.U, state.rho)
             co = self.scheme.coefficients((dt_n, *(level.dt for level in hist)))
-            rhs_psi = pde.m2 * (co.a[0] * state.U) + dt_n * (co.b[0] * F_psi)
-            rhs_rho = pde.ops.m * (co.a[0] * state.rho) + dt_n * (co.b[0] * F_rho)
+            M_psi, M_rho = pde.mass_psi, pde.mass_rho
+            rhs_psi = M_psi @ (co.a[0] * state.U) + dt_n * (co.b[0] * F_psi)
+            rhs_rho = M_rho @ (co.a[0] * state.rho) + dt_n * (co.b[0] * F_rho)
             for a, b, level in zip(co.a[1:], co.b[1:], hist, strict=True):
-                rhs_psi += pde.m2 * (a * level.U) + dt_n * (b * level.F_psi)
-                rhs_rho += pde.ops.m * (a * level.rho) + dt_n * (b * level.F_rho)
+                rhs_psi += M_psi @ (a * level.U) + dt_n * (b * level.F_psi)
+                rhs_rho += M_rho @ (a * level.rho) + dt_n * (b * level.F_rho)
             solve_psi, solve_rho = self._solvers(co.c0, dt_n)
             U, rho = self._both(solve_psi, (rhs_psi,), solve_rho, (rhs_rho,))
         new_level = Level(state.U, state.rho, F_psi, F_rho, dt_n)
@@ -312,14 +314,15 @@ class IMEXStepper:
                 self._lu.pop((scale, dt_n))           # the last start-up step: free its factors
         else:
             lu_psi, lu_rho = self._factors(self.scheme.fixed.c0, dt_n)
-            A_psi = sp.diags(scale * pde.m2) - dt_n * self._L_psi
-            A_rho = sp.diags(scale * pde.ops.m) - dt_n * self._L_rho
+            A_psi = pde.mass_psi.scaled(scale) - dt_n * self._L_psi
+            A_rho = pde.mass_rho.scaled(scale) - dt_n * self._L_rho
             solves = (partial(_refine, A_psi, lu_psi), partial(_refine, A_rho, lu_rho))
         Y = [(state.U, state.rho)]
         F = [pde.explicit(state.U, state.rho)]
         LY: list[tuple[np.ndarray, np.ndarray]] = []
         for i, (row_f, row_l) in enumerate(zip(rk.explicit, rk.implicit, strict=True)):
-            rhs_psi, rhs_rho = pde.m2 * (scale * state.U), pde.ops.m * (scale * state.rho)
+            rhs_psi = pde.mass_psi @ (scale * state.U)
+            rhs_rho = pde.mass_rho @ (scale * state.rho)
             for j, (af, al) in enumerate(zip(row_f, row_l, strict=True)):
                 if af:
                     rhs_psi += dt_n * ((scale * af) * F[j][0])
@@ -361,15 +364,16 @@ class IMEXStepper:
 
     def rate(self, U: np.ndarray, rho: np.ndarray, F_psi: np.ndarray,
              F_rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Time derivatives :math:`m^{-1}(L y + F)` of both fields, from given explicit terms."""
+        """Time derivatives :math:`M^{-1}(L y + F)` of both fields, from given explicit terms."""
         pde = self.pde
-        return ((self._L_psi @ U + F_psi) / pde.m2, (self._L_rho @ rho + F_rho) / pde.ops.m)
+        return (pde.mass_psi.solve(self._L_psi @ U + F_psi),
+                pde.mass_rho.solve(self._L_rho @ rho + F_rho))
 
 
-def _pencil(cm: np.ndarray, dt_n: float, L: sp.spmatrix) -> LinearOperator:
-    r""":math:`x \mapsto c_0 m x - \Delta t_n L x` (``cm`` = :math:`c_0 m`, lumped): nothing
-    assembled."""
-    return LinearOperator(L.shape, matvec=lambda x: cm * x - dt_n * (L @ x), dtype=float)
+def _pencil(mass: Mass, c0: float, dt_n: float, L: sp.spmatrix) -> LinearOperator:
+    r""":math:`x \mapsto c_0 M x - \Delta t_n L x`: nothing assembled."""
+    return LinearOperator(L.shape, matvec=lambda x: mass.scaled_times(c0, x) - dt_n * (L @ x),
+                          dtype=float)
 
 
 def _refine(A: sp.spmatrix | LinearOperator, lu, b: np.ndarray) -> np.ndarray:

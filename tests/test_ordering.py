@@ -36,7 +36,7 @@ def test_it_fills_less_than_superlu_and_solves_the_same(disk):
     """Measured on this 12k-node disk: about 8 % fewer entries in the psi factors; the test
     asks only for fewer. The solutions agree to round-off (1e-13 relative allows ~500 eps)."""
     st, pde = disk.stepper, disk.pde
-    A = sp.diags(1.5 * pde.m2) - st.dt * st._L_psi
+    A = sp.diags(1.5 * pde.mass_psi.m) - st.dt * st._L_psi
     ours = factorize(A, st._perm2)
     theirs = factorize(A)
     assert ours.nnz < theirs.nnz
@@ -63,8 +63,8 @@ def test_the_chosen_order_is_the_one_that_fills_less(where, disk):
     else:
         points, K = _grid(65)
         m = np.ones(len(points))
-    chosen = fill_reducing_order(points, K, m, factorize)
     trial = sp.diags(m) + K
+    chosen = fill_reducing_order(points, trial, factorize)
     nd = factorize(trial, nested_dissection(points, K)).nnz
     mmd = factorize(trial).nnz
     assert (chosen is not None) == (nd < mmd)

@@ -21,7 +21,8 @@ def test_startup_step_equals_a_direct_sbdf1_solve_with_one_factorization():
     st, pde, s0 = sim.stepper, sim.pde, sim.state
     new = st.step(s0)
     F_psi, F_rho = pde.explicit(s0.U, s0.rho)
-    U = factorize(sp.diags(pde.m2) - 0.5 * pde.linear_psi()).solve(pde.m2 * s0.U + 0.5 * F_psi)
+    m2 = pde.mass_psi.m
+    U = factorize(sp.diags(m2) - 0.5 * pde.linear_psi()).solve(m2 * s0.U + 0.5 * F_psi)
     rho = factorize(sp.diags(pde.ops.m) - 0.5 * pde.linear_rho()).solve(
         pde.ops.m * s0.rho + 0.5 * F_rho)
     assert np.abs(new.U - U).max() < 1e-13
@@ -73,7 +74,7 @@ def test_ars443_start_up_step_equals_the_tableau_written_out(scheme):
     assert st.factorizations == 1
     rk = ARS443
     L = (pde.linear_psi(), pde.linear_rho())
-    m = (pde.m2, pde.ops.m)
+    m = (pde.mass_psi.m, pde.ops.m)
     lu = [factorize(sp.diags(mi / rk.gamma) - h * Li) for mi, Li in zip(m, L, strict=True)]
     Y, F, LY = [(s0.U, s0.rho)], [pde.explicit(s0.U, s0.rho)], []
     for row_f, row_l in zip(rk.explicit, rk.implicit, strict=True):

@@ -88,13 +88,13 @@ def run(task: str, dt: float, args, scheme: str = "sbdf2", tol: float | None = N
     """One run: its time-loop cost, steps, factorizations and final psi."""
     case, mesh = case_of(task, dt, scheme, tol, args)
     sim = fg.build(case, mesh=mesh)
-    t_end, mu = case["time"]["t_end"], case["model"]["mu"]
+    t_end = case["time"]["t_end"]
     w0, c0 = time.perf_counter(), time.process_time()
     try:
         if tol is None:
-            state, _ = integrate(sim.stepper, sim.state, sim.n_steps, mu=mu)
+            state, _ = integrate(sim.stepper, sim.state, sim.n_steps)
         else:
-            state, _ = integrate_adaptive(sim.stepper, sim.state, t_end, sim.ladder, tol, mu=mu,
+            state, _ = integrate_adaptive(sim.stepper, sim.state, t_end, sim.ladder, tol,
                                           align=case["output"]["save_every"])
         psi = state.psi
     except BlowUp as err:

@@ -112,7 +112,7 @@ from fem_granular.theory import threshold, unstable_phase  # noqa: E402
 L = 40.0
 MU = 0.527
 ETA = 2.78
-FIG2 = dict(gamma=1.8, omega=1.0, b=2.0, alpha=1.0, eta=ETA, mu=MU)
+FIG2 = dict(gamma=1.8, omega=1.0, b=2.0, alpha=1.0, eta=ETA)
 MODE = (4, 0)
 MODE_AMPLITUDE = 1e-3
 T_SHORT = 2.0           # the interval timed at 513^2 when a full run does not fit
@@ -144,10 +144,10 @@ EULER_TOLS = {"quick": {"mode": [1e-5, 1e-7, 1e-8], "oscillon": [1e-3, 1e-4]},
 
 def params(task: str) -> ModelParams:
     p = ModelParams(gamma=FIG2["gamma"], omega=FIG2["omega"], b=FIG2["b"],
-                    alpha=FIG2["alpha"], beta=FIG2["alpha"] / ETA, mu=MU)
+                    alpha=FIG2["alpha"], beta=FIG2["alpha"] / ETA)
     if task == "mode":
         p = ModelParams(gamma=threshold(p).gamma_c + 0.05, omega=p.omega, b=p.b,
-                        alpha=p.alpha, beta=p.beta, mu=MU)
+                        alpha=p.alpha, beta=p.beta)
     return p
 
 
@@ -264,9 +264,9 @@ def run_ours(task: str, n: int, dt: float, *, shift: float = 1.0, tol: float | N
         start = sim.stepper.scheme.levels + 1
         n_timed = max(round(t_timed / dt), start + 2)
         w0, c0 = time.perf_counter(), time.process_time()
-        state, _ = integrate(sim.stepper, sim.state, start, mu=MU)
+        state, _ = integrate(sim.stepper, sim.state, start)
         w1, c1 = time.perf_counter(), time.process_time()
-        state, _ = integrate(sim.stepper, state, n_timed - start, mu=MU)
+        state, _ = integrate(sim.stepper, state, n_timed - start)
         w2, c2 = time.perf_counter(), time.process_time()
         per_w, per_c = (w2 - w1) / (n_timed - start), (c2 - c1) / (n_timed - start)
         wall = (w1 - w0) + per_w * (sim.n_steps - start)
@@ -281,10 +281,9 @@ def run_ours(task: str, n: int, dt: float, *, shift: float = 1.0, tol: float | N
     w0, c0 = time.perf_counter(), time.process_time()
     try:
         if tol is None:
-            state, status = integrate(sim.stepper, sim.state, sim.n_steps, mu=MU)
+            state, status = integrate(sim.stepper, sim.state, sim.n_steps)
         else:
-            state, status = integrate_adaptive(sim.stepper, sim.state, t_end, sim.ladder, tol,
-                                               mu=MU)
+            state, status = integrate_adaptive(sim.stepper, sim.state, t_end, sim.ladder, tol)
         ok = status == "completed"
     except BlowUp as err:
         state, ok, note = err.state, False, "blew up"

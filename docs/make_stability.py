@@ -34,7 +34,6 @@ from matplotlib.figure import Figure  # noqa: E402
 import fem_granular as fg  # noqa: E402
 from fem_granular import imex_stability as st  # noqa: E402
 from fem_granular import oscillon as osc  # noqa: E402
-from fem_granular.controller import check_step  # noqa: E402
 from fem_granular.state import State  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -168,7 +167,7 @@ def disk_stable(scheme: str, shift: float, dt: float, steps: int = 100) -> bool:
     state, trace = sim.state, []
     for _ in range(steps):
         state = sim.stepper.step(state)
-        if check_step(state, sim.case.model.mu) is not None:
+        if sim.stepper.check(state) is not None:
             return False
         trace.append(np.hypot(*state.U[2 * centre:2 * centre + 2]))
     change = np.abs(np.diff(trace))
@@ -247,7 +246,7 @@ def seed_run(h: float, shift: float, dt: float, steps: int, discrete: bool = Fal
     for i in range(steps):
         state = sim.stepper.step(state)
         first_min = float(state.rho.min()) if first_min is None else first_min
-        if check_step(state, sim.case.model.mu) is not None:
+        if sim.stepper.check(state) is not None:
             failed = i + 1
             break
     return first_min, failed

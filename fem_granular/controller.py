@@ -4,10 +4,11 @@ The loop knows nothing of files: what is watched or written is a tracker, any ca
 ``tracker(state, final=False)`` called after every step and once more with
 ``final=True`` on the last state (:class:`Tracker` is the every-n-steps kind). SIGINT and
 SIGTERM, when caught, end the loop cleanly at the next step boundary, never in the middle
-of a step or of a write. A step whose result is not finite, whose :math:`|\\psi|` exceeds
-:data:`PSI_MAX`, or whose density falls below :math:`-` :data:`RHO_NEGATIVE_TOL` (relative
-to :math:`\\mu`) is rejected: the loop stops at once with :class:`BlowUp`, which carries the
-last good state.
+of a step or of a write. A step that the stepper's guard refuses (:meth:`Stepper.check`:
+for this model, fields that are not finite, :math:`|\\psi|` beyond a bound or a negative
+density, :meth:`fem_granular.pde.TsimringAranson.check`) is rejected: the loop stops at once
+with :class:`BlowUp`, which carries the last good state. The loop knows neither the model
+nor the scheme's arithmetic: it talks to a :class:`~fem_granular.stepper.Stepper`.
 """
 
 from __future__ import annotations
@@ -25,12 +26,7 @@ import numpy as np
 from tqdm import tqdm
 
 from .state import State, StepControl, on_grid
-from .stepper import IMEXStepper
-
-#: |psi| beyond this is a blow-up: saturated states have |psi|^2 of order gamma - 1.
-PSI_MAX = 1e2
-#: rho below -RHO_NEGATIVE_TOL * mu is a failure of the explicit drift, not round-off.
-RHO_NEGATIVE_TOL = 1e-8
+from .stepper import Stepper
 
 
 class BlowUp(Exception):
@@ -39,19 +35,6 @@ class BlowUp(Exception):
     def __init__(self, message: str, state: State) -> None:
         super().__init__(message)
         self.state = state
-
-
-def check_step(new: State, mu: float) -> str | None:
-    """Why ``new`` is not an acceptable state, or ``None`` if it is."""
-    big = float(np.max(np.abs(new.U)))
-    low = float(np.min(new.rho))
-    if not (np.isfinite(big) and np.isfinite(low)):
-        return "the fields are no longer finite (NaN or Inf)"
-    if big > PSI_MAX:
-        return f"|psi| reached {big:.3g}, beyond the bound {PSI_MAX:g}"
-    if low < -RHO_NEGATIVE_TOL * max(mu, 1.0):
-        return f"rho fell to {low:.3g} < 0 (the explicit drift overshoots)"
-    return None
 
 
 @dataclass
@@ -112,11 +95,10 @@ STOP_STATUS = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated"}
 
 
 def integrate(
-    stepper: IMEXStepper,
+    stepper: Stepper,
     state: State,
     n_steps: int,
     trackers: Sequence[Callable[..., None]] = (),
-    mu: float = 1.0,
     progress: bool = False,
     catch_signals: bool = False,
 ) -> tuple[State, str]:
@@ -138,19 +120,19 @@ def integrate(
     Raises
     ------
     BlowUp
-        When a step fails :func:`check_step`; its ``state`` is the last good one.
+        When a step fails the stepper's guard; its ``state`` is the last good one.
     """
-    return _drive(_fixed_steps(stepper, state, n_steps, mu), state,
+    return _drive(_fixed_steps(stepper, state, n_steps), state,
                   state.t + n_steps * stepper.dt, trackers, progress, catch_signals)
 
 
-def _fixed_steps(stepper: IMEXStepper, state: State, n_steps: int,
-                 mu: float) -> Iterator[tuple[State, str]]:
+def _fixed_steps(stepper: Stepper, state: State, n_steps: int
+                 ) -> Iterator[tuple[State, str]]:
     start = time.perf_counter()
     for done in range(1, n_steps + 1):
         with np.errstate(over="ignore", invalid="ignore"):   # the guard reports it
             new = stepper.step(state)
-            reason = check_step(new, mu)
+            reason = stepper.check(new)
         if reason is not None:
             raise BlowUp(
                 f"blow-up at t = {new.t:.6g} (step {new.step}): {reason}. The last good "
@@ -254,13 +236,12 @@ def level_change(err: float, order: int) -> int:
 
 
 def integrate_adaptive(
-    stepper: IMEXStepper,
+    stepper: Stepper,
     state: State,
     t_end: float,
     ladder: Ladder,
     tol: float,
     trackers: Sequence[Callable[..., None]] = (),
-    mu: float = 1.0,
     progress: bool = False,
     catch_signals: bool = False,
     align: float | None = None,
@@ -276,14 +257,15 @@ def integrate_adaptive(
     through the levels in between, one factorization per level probed). The discarded
     probe steps count as rejected.
 
-    **Steps.** A step whose error estimate (:meth:`IMEXStepper.error_estimate`) exceeds
-    ``tol``, or that fails :func:`check_step`, is rejected and retried
+    **Steps.** A step whose error estimate (:meth:`Stepper.error_estimate`) exceeds
+    ``tol``, or that fails the stepper's guard, is rejected and retried
     :func:`level_change` levels lower (one for a failed step). An accepted step whose
     estimate is below :func:`grow_below` ``* tol`` doubles the next one, at every step
     unless a step was rejected in the last :data:`GROW_AFTER`; so a climb of ``j``
-    levels takes ``j`` steps. The step ratio :math:`\omega` is at most 2 per step,
-    inside variable-step BDF2's zero-stability bound :math:`\omega < 1 + \sqrt 2`
-    (smaller ratios, after a rejection, are zero-stable too). A step with
+    levels takes ``j`` steps. The step ratio :math:`\omega` is at most the scheme's
+    :attr:`~fem_granular.schemes.Scheme.max_step_ratio` (SBDF2: 2, inside variable-step
+    BDF2's zero-stability bound :math:`\omega < 1 + \sqrt 2`; smaller ratios, after a
+    rejection, are zero-stable too). A step with
     :math:`\omega \ne 1` has :math:`c_0 = (1+2\omega)/(1+\omega) \ne 3/2` and is solved
     by refinement with its level's own factors (:meth:`IMEXStepper._solvers`), so a
     level costs one factorization, which the stepper's cache keeps. Steps never
@@ -291,7 +273,7 @@ def integrate_adaptive(
     counts are kept in ``state.control``, which is all a resume needs. Returns and raises
     as :func:`integrate`.
     """
-    return _drive(_adaptive_steps(stepper, state, t_end, ladder, tol, mu, align), state,
+    return _drive(_adaptive_steps(stepper, state, t_end, ladder, tol, align), state,
                   t_end, trackers, progress, catch_signals)
 
 
@@ -299,12 +281,11 @@ def integrate_adaptive(
 class _Course:
     """What the adaptive loop holds fixed: ladder, end and save grid (in ticks), tol."""
 
-    stepper: IMEXStepper
+    stepper: Stepper
     ladder: Ladder
     end: int
     grid: int
     tol: float
-    mu: float
 
     def fit(self, k: int, now: int) -> int:
         """The level ``k``, lowered until the step starts on its own multiple of ticks and
@@ -317,13 +298,13 @@ class _Course:
 
     def attempt(self, state: State, now: int, k: int) -> tuple[State, str | None, float | None]:
         """One step at level ``k`` from ``state`` (at tick ``now``): the new state (its
-        time on the tick grid), why it fails :func:`check_step` (or None), and its error
+        time on the tick grid), why it fails the stepper's guard (or None), and its error
         estimate / tol (None in a start-up step or a failed one)."""
         dt = self.ladder.dt(k)
         with np.errstate(over="ignore", invalid="ignore"):
             new = self.stepper.step(state, dt)
-            reason = check_step(new, self.mu)
-            est = (self.stepper.error_estimate(state, new, dt, self.mu)
+            reason = self.stepper.check(new)
+            est = (self.stepper.error_estimate(state, new, dt)
                    if reason is None else None)
         new = dataclasses.replace(new, t=(now + self.ladder.ticks(k)) * self.ladder.tick)
         return new, reason, None if est is None else est / self.tol
@@ -395,11 +376,13 @@ def _probe(course: _Course, state: State, now: int) -> tuple[list[State], StepCo
     return kept, ctrl
 
 
-def _adaptive_steps(stepper: IMEXStepper, state: State, t_end: float, ladder: Ladder,
-                    tol: float, mu: float, align: float | None) -> Iterator[tuple[State, str]]:
+def _adaptive_steps(stepper: Stepper, state: State, t_end: float, ladder: Ladder,
+                    tol: float, align: float | None) -> Iterator[tuple[State, str]]:
     end = round(t_end / ladder.tick)
-    course = _Course(stepper, ladder, end, round(align / ladder.tick) if align else end,
-                     tol, mu)
+    course = _Course(stepper, ladder, end, round(align / ladder.tick) if align else end, tol)
+    # levels an accepted step may climb above the last one (the scheme's ratio bound)
+    climb = (None if math.isinf(stepper.scheme.max_step_ratio)
+             else round(math.log2(stepper.scheme.max_step_ratio)))
     now, ctrl = round(state.t / ladder.tick), state.control
     if ctrl is None:
         kept, ctrl = _probe(course, state, now)
@@ -408,8 +391,8 @@ def _adaptive_steps(stepper: IMEXStepper, state: State, t_end: float, ladder: La
         now = round(state.t / ladder.tick)
     while now < end:
         k = ctrl.level
-        if state.history:      # at most double: BDF2 needs omega < 1 + sqrt 2
-            k = min(k, ladder.level(state.history[0].dt) + 1)
+        if state.history and climb is not None:
+            k = min(k, ladder.level(state.history[0].dt) + climb)
         k = course.fit(k, now)
         new, reason, err = course.attempt(state, now, k)
         if (reason is not None or (err or 0.0) > 1) and k > ladder.k_min:

@@ -48,15 +48,20 @@ import numpy as np
 
 from .model import ModelParams, boltzmann_density, psi_linear_blocks
 from .oscillon import OscillonSolution, linearisation
+from .schemes import SCHEMES
 from .theory import growth_rates
 
+
+def _sbdf(order: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """``(alpha_0..alpha_k, beta_1..beta_k)`` of constant-step SBDF\\ ``order``, from the
+    stepper's own coefficients (:data:`fem_granular.schemes.SCHEMES`):
+    :math:`\\alpha = (c_0, -a_0, \\dots, -a_{k-1})`, :math:`\\beta = b`."""
+    co = SCHEMES[f"sbdf{order}"].fixed
+    return (co.c0, *(-a for a in co.a)), co.b
+
+
 #: ``order -> (alpha_0..alpha_k, beta_1..beta_k)`` of constant-step SBDF.
-SBDF: dict[int, tuple[tuple[float, ...], tuple[float, ...]]] = {
-    1: ((1.0, -1.0), (1.0,)),
-    2: ((1.5, -2.0, 0.5), (2.0, -1.0)),
-    3: ((11 / 6, -3.0, 1.5, -1 / 3), (3.0, -3.0, 1.0)),
-    4: ((25 / 12, -4.0, 3.0, -4 / 3, 0.25), (4.0, -6.0, 4.0, -1.0)),
-}
+SBDF: dict[int, tuple[tuple[float, ...], tuple[float, ...]]] = {k: _sbdf(k) for k in (1, 2, 3, 4)}
 
 #: Terms of the explicit remainder, in the order :func:`radial_terms` returns them.
 TERMS = ("cubic", "rho_s psi'", "rho' psi0", "drift rho_s grad q'", "drift rho' grad q0")

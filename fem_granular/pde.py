@@ -49,6 +49,11 @@ from .mass import ConsistentMass, LumpedMass
 from .model import ModelParams, psi_linear_blocks
 from .operators import LagrangeOperators, Operators
 
+#: |psi| beyond this is a blow-up: saturated states have |psi|^2 of order gamma - 1.
+PSI_MAX = 1e2
+#: rho below -RHO_NEGATIVE_TOL * max(mu, 1) is a failure of the explicit drift, not round-off.
+RHO_NEGATIVE_TOL = 1e-8
+
 
 class TsimringAranson:
     """The semi-discrete Tsimring-Aranson model on one mesh.
@@ -93,6 +98,25 @@ class TsimringAranson:
         lumped mass and the stiffness."""
         B0, B2 = self.psi_blocks()
         return (sp.kron(self.mass_rho.scaled(1.0), B0) + sp.kron(self.ops.K, B2)).tocsr()
+
+    def check(self, U: np.ndarray, rho: np.ndarray) -> str | None:
+        """Why the fields are not an acceptable state (not finite, :math:`|\\psi|` beyond
+        :data:`PSI_MAX`, :math:`\\rho` below :math:`-` :data:`RHO_NEGATIVE_TOL`
+        :math:`\\max(\\mu, 1)`), or ``None`` if they are."""
+        big = float(np.max(np.abs(U)))
+        low = float(np.min(rho))
+        if not (np.isfinite(big) and np.isfinite(low)):
+            return "the fields are no longer finite (NaN or Inf)"
+        if big > PSI_MAX:
+            return f"|psi| reached {big:.3g}, beyond the bound {PSI_MAX:g}"
+        if low < -RHO_NEGATIVE_TOL * max(self.params.mu, 1.0):
+            return f"rho fell to {low:.3g} < 0 (the explicit drift overshoots)"
+        return None
+
+    @property
+    def rho_scale(self) -> float:
+        """The size against which errors of :math:`\\rho` are measured: :math:`\\mu`."""
+        return max(self.params.mu, 1e-300)
 
     def psi_blocks(self) -> tuple[np.ndarray, np.ndarray]:
         r"""The 2x2 blocks :math:`(B_0, B_2)` of :math:`L_\psi` on the mass and the

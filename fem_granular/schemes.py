@@ -109,6 +109,14 @@ class Scheme:
     fixed
         The coefficients at a constant step (for a one-step scheme only ``c0``, the
         weight of ``m`` in its one matrix).
+    max_step_ratio
+        The largest ratio :math:`\\Delta t_n/\\Delta t_{n-1}` an adaptive step may take
+        (a power of two: the adaptive steps are a ladder of powers of two).
+    max_implicit_growth
+        The largest growth :math:`\\Delta t\\,\\lambda` per step of a mode of the
+        implicit part that a step may ask for: beyond about 1 the implicit solve
+        amplifies what it should damp, and from 1/2 on the scheme damps modes that should
+        grow (``docs/numerics.md``).
     tableau
         ``None`` for a multistep scheme; the method of a one-step scheme.
     """
@@ -121,6 +129,8 @@ class Scheme:
     fixed: Coefficients
     #: A one-step scheme's method: every step is this tableau (``levels`` = 0).
     tableau: Tableau | None = None
+    max_step_ratio: float = math.inf
+    max_implicit_growth: float = 0.5
 
     def coefficients(self, steps: tuple[float, ...]) -> Coefficients:
         """The weights for the steps ``(dt_n, dt_{n-1}, ..., dt_{n-levels})`` (newest first:
@@ -179,6 +189,7 @@ class SBDF2(Scheme):
     IMEX Euler step, whose local error :math:`O(\Delta t^2)` keeps the order."""
 
     name, order, levels, variable_step, startup = "sbdf2", 2, 1, True, IMEX_EULER
+    max_step_ratio = 2.0          # the ladder's doubling, inside omega < 1 + sqrt 2
 
     def coefficients(self, steps: tuple[float, ...]) -> Coefficients:
         omega = steps[0] / steps[1]

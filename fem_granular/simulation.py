@@ -27,7 +27,7 @@ from .checkpoint import (
     mesh_fingerprint,
 )
 from .containers import Mesh2D, build_mesh, load_mesh
-from .controller import BlowUp, Ladder, TimeTracker, check_step, integrate, integrate_adaptive
+from .controller import BlowUp, Ladder, TimeTracker, integrate, integrate_adaptive
 from .diagnostics import diagnostics
 from .errors import CaseError
 from .initial import density_note, initial_fields
@@ -60,15 +60,12 @@ from .runfolder import (
     write_provenance,
     write_status,
 )
+from .schemes import SCHEMES
 from .state import State, on_grid
 from .stepper import IMEXStepper
 from .theory import max_growth_rate
 
 log = logging.getLogger("fem_granular")
-
-#: The implicit part may amplify a mode by at most this much per step (dt * rate).
-MAX_IMPLICIT_GROWTH = 0.5
-
 
 def _where(case: Case) -> str:
     return f"{case.source}: " if case.source else ""
@@ -100,15 +97,17 @@ def check_step_size(case: Case) -> None:
     The implicit operator holds the drive and the shift, so its fastest mode grows at
     :math:`\lambda_I = \max_k \lambda_+(k; \rho_0 = 0) - s`. BDF steps with
     :math:`\Delta t\,\lambda_I` near 1 (SBDF1) or 3/2 (SBDF2) are singular, and beyond that
-    they damp what should grow; :data:`MAX_IMPLICIT_GROWTH` keeps well clear of both.
+    they damp what should grow; the scheme's
+    :attr:`~fem_granular.schemes.Scheme.max_implicit_growth` keeps well clear of both.
     """
+    limit = SCHEMES[case.time.scheme].max_implicit_growth
     rate = max_growth_rate(case.model, rho0=0.0) - case.time.shift
-    if case.time.dt * rate > MAX_IMPLICIT_GROWTH:
+    if case.time.dt * rate > limit:
         raise CaseError(
             f"{_where(case)}[time] dt: {case.time.dt:g} is too large for this drive: the "
             f"implicit part grows at rate {rate:.3g}, and dt * rate must stay below "
-            f"{MAX_IMPLICIT_GROWTH:g}, or the scheme damps modes that should grow. Use "
-            f"dt <= {MAX_IMPLICIT_GROWTH / rate:.3g}, or a larger [time] shift."
+            f"{limit:g}, or the scheme damps modes that should grow. Use "
+            f"dt <= {limit / rate:.3g}, or a larger [time] shift."
         )
 
 
@@ -150,7 +149,7 @@ def build(case: Case | dict | str | Path, mesh: Mesh2D | None = None) -> Simulat
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # the guard reports
         psi, rho = initial_fields(case, ops)
         state = State.initial(psi, rho)
-        reason = check_step(state, case.model.mu)
+        reason = pde.check(state.U, state.rho)
     if reason is not None:   # the same guard as every step: never keep a bad state as "good"
         raise CaseError(f"{_where(case)}[initial]: the initial state is not acceptable: "
                         f"{reason}. Choose a smaller [initial] amplitude, or check the "
@@ -163,7 +162,8 @@ def ladder(case: Case) -> Ladder | None:
     """The adaptive step ladder of a case (``None`` for a fixed step).
 
     From ``dt_min`` (default dt/64) to ``dt_max`` (default 16 dt), capped where the
-    implicit part would grow a mode by more than :data:`MAX_IMPLICIT_GROWTH` per step.
+    implicit part would grow a mode by more than the scheme's
+    :attr:`~fem_granular.schemes.Scheme.max_implicit_growth` per step.
     """
     t = case.time
     if t.tol is None:
@@ -171,7 +171,7 @@ def ladder(case: Case) -> Ladder | None:
     k_min = -round(math.log2(t.dt / (t.dt_min or t.dt / 64)))
     k_max = round(math.log2((t.dt_max or 16 * t.dt) / t.dt))
     rate = max_growth_rate(case.model, rho0=0.0) - t.shift
-    while k_max > 0 and t.dt * 2.0**k_max * rate > MAX_IMPLICIT_GROWTH:
+    while k_max > 0 and t.dt * 2.0**k_max * rate > SCHEMES[t.scheme].max_implicit_growth:
         k_max -= 1
     return Ladder(t.dt, k_min, k_max)
 
@@ -583,7 +583,7 @@ def _execute(sim: Simulation, state: State, store: FrameStore | None, rows: list
                     "mesh_hash": mesh_hash, "case_toml": case_toml}))
             write_status(store.folder, status="running", t=state.t, step=state.step)
         trackers += watch
-        loop = dict(mu=case.model.mu, progress=progress, catch_signals=catch_signals)
+        loop = dict(progress=progress, catch_signals=catch_signals)
         if sim.ladder is None:
             state, status = integrate(sim.stepper, state, sim.n_steps - state.step, trackers,
                                       **loop)

@@ -32,6 +32,7 @@ from __future__ import annotations
 import os
 from concurrent.futures import ThreadPoolExecutor
 from functools import cache, partial
+from typing import Protocol
 
 import numpy as np
 import scipy.sparse as sp
@@ -42,7 +43,7 @@ from .errors import InputError
 from .mass import Mass
 from .ordering import fill_reducing_order
 from .pde import TsimringAranson
-from .schemes import SCHEMES, Tableau
+from .schemes import SCHEMES, Scheme, Tableau
 from .state import Level, State
 
 #: Factorizations kept at once (least recently used evicted). An adaptive step factorizes
@@ -147,6 +148,24 @@ def _one_blas_thread():
     kernels do not care). The limit is set for the call only (16 us), so that the rest of
     a user's process keeps its BLAS threads."""
     return _blas().limit(limits=1, user_api="blas")
+
+
+class Stepper(Protocol):
+    """What the controller (:mod:`fem_granular.controller`) asks of a stepper: the loop
+    knows neither the model nor the scheme's arithmetic, only these."""
+
+    dt: float
+    scheme: Scheme
+
+    def step(self, state: State, dt: float | None = None) -> State:
+        """The state one step (``dt``, default the base step) after ``state``."""
+
+    def check(self, state: State) -> str | None:
+        """Why ``state`` is not acceptable (a blow-up), or ``None``."""
+
+    def error_estimate(self, state: State, new: State, dt: float) -> float | None:
+        """The local error estimate of the step ``state -> new``, or ``None`` while the
+        scheme cannot estimate it (its start-up steps)."""
 
 
 class IMEXStepper:
@@ -336,13 +355,18 @@ class IMEXStepper:
                 LY.append((self._L_psi @ Y[-1][0], self._L_rho @ Y[-1][1]))
         return (*Y[-1], *F[0])
 
-    def error_estimate(self, state: State, new: State, dt: float, mu: float) -> float | None:
+    def check(self, state: State) -> str | None:
+        """The PDE's guard (:meth:`fem_granular.pde.TsimringAranson.check`) on ``state``."""
+        return self.pde.check(state.U, state.rho)
+
+    def error_estimate(self, state: State, new: State, dt: float) -> float | None:
         r"""Max-norm of :math:`y^{n+1} - y_p`, :math:`y_p` the scheme's Hermite predictor
         (:meth:`~fem_granular.schemes.Scheme.predictor`) through the last ``order`` levels
         and the slope :math:`f^n = m^{-1}(L y^n + F^n)` (two sparse products; :math:`F^n`
         is the one the step stored, recomputed only by a scheme that keeps no history).
-        :math:`\rho` is measured relative to ``mu``. ``None`` while the history is too
-        short (the start-up steps), which are accepted without an estimate.
+        :math:`\rho` is measured relative to the PDE's ``rho_scale`` (:math:`\mu`).
+        ``None`` while the history is too short (the start-up steps), which are accepted
+        without an estimate.
         """
         k = self.scheme.order
         if len(state.history) < k - 1:
@@ -360,7 +384,7 @@ class IMEXStepper:
                                  - (w_f * dt) * f))
 
         return float(max(gap(new.U, [lv.U for lv in levels], f_U),
-                         gap(new.rho, [lv.rho for lv in levels], f_rho) / max(mu, 1e-300)))
+                         gap(new.rho, [lv.rho for lv in levels], f_rho) / self.pde.rho_scale))
 
     def rate(self, U: np.ndarray, rho: np.ndarray, F_psi: np.ndarray,
              F_rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -21,7 +21,7 @@ from fem_granular.controller import (
     level_change,
 )
 from fem_granular.schemes import SCHEMES
-from fem_granular.simulation import MAX_IMPLICIT_GROWTH, build, ladder
+from fem_granular.simulation import build, ladder
 from fem_granular.state import StepControl
 from fem_granular.theory import max_growth_rate
 
@@ -46,11 +46,11 @@ def frames(dt, tol=None):
 
     tracker = TimeTracker(EVERY, keep, last_step=0)
     if tol is None:
-        state, _ = integrate(sim.stepper, sim.state, sim.n_steps, [tracker], mu=0.527)
+        state, _ = integrate(sim.stepper, sim.state, sim.n_steps, [tracker])
         steps = state.step
     else:
         state, _ = integrate_adaptive(sim.stepper, sim.state, T, sim.ladder, tol, [tracker],
-                                      mu=0.527, align=EVERY)
+                                      align=EVERY)
         steps = state.control.accepted + state.control.rejected
     return np.array(snaps), np.array(times), steps, sim.stepper.factorizations
 
@@ -89,7 +89,8 @@ def test_ladder_respects_the_implicit_growth_bound():
                        "time": {"dt": 0.25, "t_end": 1.0, "tol": 1e-3, "dt_max": 4.0}})
     lad = ladder(case)
     rate = max_growth_rate(case.model, rho0=0.0) - case.time.shift
-    assert lad.dt(lad.k_max) * rate <= MAX_IMPLICIT_GROWTH < lad.dt(lad.k_max + 1) * rate
+    limit = SCHEMES["sbdf2"].max_implicit_growth
+    assert lad.dt(lad.k_max) * rate <= limit < lad.dt(lad.k_max + 1) * rate
 
 
 def test_sbdf1_adapts_to_its_tolerance():
@@ -106,8 +107,8 @@ def test_sbdf1_adapts_to_its_tolerance():
             case["time"].update(tol=tol, dt_min=0.25 / 64, dt_max=4.0)
         sim = build(case)
         if tol is None:
-            return integrate(sim.stepper, sim.state, sim.n_steps, mu=0.527)[0], sim.n_steps
-        state, _ = integrate_adaptive(sim.stepper, sim.state, 20.0, sim.ladder, tol, mu=0.527)
+            return integrate(sim.stepper, sim.state, sim.n_steps)[0], sim.n_steps
+        state, _ = integrate_adaptive(sim.stepper, sim.state, 20.0, sim.ladder, tol)
         return state, state.control.accepted + state.control.rejected
 
     ref = run(None, "sbdf2", 1 / 64)[0]
@@ -154,7 +155,7 @@ def test_growth_is_decided_at_every_step_unless_a_step_was_just_rejected():
     after a rejection (since_change = 0) it waits GROW_AFTER accepted steps; an estimate
     just above grow_below never grows; a step shortened to fit keeps its aim."""
     lad = Ladder(0.25, -6, 4)
-    course = _Course(SimpleNamespace(scheme=SCHEMES["sbdf2"]), lad, 100, 100, 1.0, 1.0)
+    course = _Course(SimpleNamespace(scheme=SCHEMES["sbdf2"]), lad, 100, 100, 1.0)
     small, large = 1 / 64, 1.01 * grow_below(2)
     c = course.accepted(StepControl(level=0, since_change=GROW_AFTER), 0, small)
     assert c.level == 1
@@ -180,8 +181,7 @@ def test_probe_and_levels_cost_one_factorization_each():
     sim = build(case)
     dts = []
     state, _ = integrate_adaptive(sim.stepper, sim.state, 40.0, sim.ladder, 1e-6,
-                                  [lambda s, final=False: final or dts.append(s.history[0].dt)],
-                                  mu=0.527)
+                                  [lambda s, final=False: final or dts.append(s.history[0].dt)])
     assert dts[0] == 0.25 / 64 and max(dts) >= 2.0      # 9 levels climbed
     assert state.control.rejected == 2
     assert {c for c, _ in sim.stepper.factored} == {1.5}

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from fem_granular.case import load_case
-from fem_granular.controller import check_step, integrate, integrate_adaptive
+from fem_granular.controller import integrate, integrate_adaptive
 from fem_granular.simulation import build
 from fem_granular.theory import threshold
 
@@ -41,11 +41,11 @@ def _large(path: Path) -> bool:
 def _build_and_step(case) -> None:
     sim = build(case)
     if sim.ladder is None:
-        state, status = integrate(sim.stepper, sim.state, 3, mu=case.model.mu)
+        state, status = integrate(sim.stepper, sim.state, 3)
     else:   # adaptive cases: up to the first base step, from dt_min on
         state, status = integrate_adaptive(sim.stepper, sim.state, case.time.dt, sim.ladder,
-                                           case.time.tol, mu=case.model.mu)
-    assert status == "completed" and check_step(state, case.model.mu) is None
+                                           case.time.tol)
+    assert status == "completed" and sim.stepper.check(state) is None
     assert np.abs(state.psi).max() > 0        # every case starts from a nonzero seed
 
 

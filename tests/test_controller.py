@@ -11,16 +11,8 @@ import numpy as np
 import pytest
 from conftest import make_case
 
-from fem_granular.controller import (
-    PSI_MAX,
-    RHO_NEGATIVE_TOL,
-    BlowUp,
-    Ladder,
-    TimeTracker,
-    Tracker,
-    check_step,
-    integrate,
-)
+from fem_granular.controller import BlowUp, Ladder, TimeTracker, Tracker, integrate
+from fem_granular.pde import PSI_MAX, RHO_NEGATIVE_TOL, TsimringAranson
 from fem_granular.simulation import build
 from fem_granular.state import State
 
@@ -34,18 +26,20 @@ def sim():
 
 
 def test_guard_names_each_kind_of_failure(sim):
-    ok = sim.state
-    assert check_step(ok, 0.5) is None
-    U = ok.U.copy()
+    """The PDE's guard, which the stepper applies (mu = 0.5 < 1: the density's bound is
+    relative to max(mu, 1))."""
+    check = TsimringAranson(dataclasses.replace(sim.case.model, mu=0.5), sim.ops).check
+    U, rho = sim.state.U.copy(), sim.state.rho.copy()
+    assert check(U, rho) is None
     U[3] = np.nan
-    assert "no longer finite" in check_step(dataclasses.replace(ok, U=U), 0.5)
+    assert "no longer finite" in check(U, rho)
     U[3] = 2 * PSI_MAX
-    assert f"beyond the bound {PSI_MAX:g}" in check_step(dataclasses.replace(ok, U=U), 0.5)
-    rho = ok.rho.copy()
+    assert f"beyond the bound {PSI_MAX:g}" in check(U, rho)
+    U = sim.state.U
     rho[0] = -10 * RHO_NEGATIVE_TOL              # relative to max(mu, 1)
-    assert "rho fell to" in check_step(dataclasses.replace(ok, rho=rho), 0.5)
+    assert "rho fell to" in check(U, rho)
     rho[0] = -0.5 * RHO_NEGATIVE_TOL             # round-off below zero is accepted
-    assert check_step(dataclasses.replace(ok, rho=rho), 0.5) is None
+    assert check(U, rho) is None
 
 
 def test_trackers_see_their_times_and_the_last_state_once(sim):
@@ -90,7 +84,7 @@ def test_a_blow_up_keeps_the_last_good_state(sim):
         integrate(big.stepper, big.state, 10,
                   [lambda s, final=False: final and finals.append(s.step)])
     good = err.value.state
-    assert check_step(good, 0.527) is None
+    assert big.stepper.check(good) is None
     assert finals == [good.step] and "Try a smaller [time] dt" in str(err.value)
 
 

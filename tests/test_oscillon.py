@@ -182,7 +182,7 @@ def _seed_and_run(sol, case, n_runs=1):
     state = State.initial(psi, rho)
     out = [measure(state)]
     for _ in range(n_runs):
-        state, _ = integrate(sim.stepper, state, sim.n_steps, mu=0.527)
+        state, _ = integrate(sim.stepper, state, sim.n_steps)
         out.append(measure(state))
     return out
 

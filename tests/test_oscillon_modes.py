@@ -249,7 +249,7 @@ def _modal_rate_in_2d(base, m, t_end, h=0.5, eps=0.004):
         if st.step % 20 == 0:
             rows.append((st.t, amplitude(st, cos) - base_amp, amplitude(st, sin)))
 
-    integrate(sim.stepper, state, sim.n_steps, trackers=[track], mu=p.mu)
+    integrate(sim.stepper, state, sim.n_steps, trackers=[track])
     t, a, s = np.array(rows).T
     late = t >= 50
     rate = np.polyfit(t[late], np.log(np.abs(a[late])), 1)[0]

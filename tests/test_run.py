@@ -28,8 +28,8 @@ import fem_granular as fg
 from fem_granular.case import load_case
 from fem_granular.cli import main
 from fem_granular.containers import CACHE_ENV, build_mesh, load_mesh
-from fem_granular.controller import PSI_MAX, RHO_NEGATIVE_TOL, check_step
 from fem_granular.diagnostics import COLUMNS
+from fem_granular.pde import PSI_MAX, RHO_NEGATIVE_TOL
 from fem_granular.runfolder import CSV_COLUMNS
 from fem_granular.stepper import IMEXStepper
 
@@ -445,7 +445,7 @@ def test_api_blow_up_raises_with_the_last_good_state(tmp_path):
     assert r.message == str(info.value)
     assert 1 <= r.state.step < round(BLOWUP["time"]["t_end"] / BLOWUP["time"]["dt"])
     assert np.all(np.isfinite(r.state.U)) and np.all(np.isfinite(r.state.rho))
-    assert check_step(r.state, BLOWUP["model"]["mu"]) is None
+    assert fg.build(BLOWUP).pde.check(r.state.U, r.state.rho) is None
     assert r.folder == folder
     # what was kept in memory is what was written last
     assert len(r.files) == len(r.diagnostics["t"]) == len(read_pvd(folder))

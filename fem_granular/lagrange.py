@@ -34,8 +34,8 @@ from scipy.spatial import cKDTree
 from skfem import Basis, ElementTriP1, ElementTriP2, ElementTriP3, ElementTriP4, MeshTri1
 from skfem.mesh.mesh_2d_2 import Mesh2D2
 
-__all__ = ["ELEMENTS", "MAX_ORDER", "CurvedMesh", "from_gmsh", "space", "straight",
-           "sub_triangles"]
+__all__ = ["CELL_TYPES", "ELEMENTS", "GMSH_NODES", "MAX_ORDER", "CurvedMesh", "from_cells",
+           "from_gmsh", "space", "straight", "sub_triangles", "to_cells"]
 
 #: The Lagrange elements by order.
 ELEMENTS = {1: ElementTriP1, 2: ElementTriP2, 3: ElementTriP3, 4: ElementTriP4}
@@ -81,11 +81,12 @@ class CurvedMesh:
                                            np.ascontiguousarray(self.triangles.T))
 
 
-def straight(points: np.ndarray, triangles: np.ndarray) -> CurvedMesh:
-    """The straight-sided :class:`CurvedMesh` of a linear triangle mesh."""
+def straight(points: np.ndarray, triangles: np.ndarray, order: int = 1) -> CurvedMesh:
+    """The straight-sided :class:`CurvedMesh` of a linear triangle mesh, its nodes those
+    of the element of ``order`` (a mesh of polygonal walls loses nothing by it)."""
     t = np.sort(np.asarray(triangles, dtype=np.int64), axis=1)
     p = np.asarray(points, dtype=float)
-    return CurvedMesh(p, t, p, 1)
+    return CurvedMesh(p, t, p if order == 1 else _straight_nodes(p, t, order), order)
 
 
 def _straight_nodes(vertices: np.ndarray, triangles: np.ndarray, geo_order: int) -> np.ndarray:
@@ -95,20 +96,80 @@ def _straight_nodes(vertices: np.ndarray, triangles: np.ndarray, geo_order: int)
                  ELEMENTS[geo_order]()).doflocs.T
 
 
-def from_gmsh(order: int) -> CurvedMesh:
-    """The triangles of the current gmsh model, meshed and raised to ``order``
-    (``gmsh.model.mesh.setOrder(order)`` already called), as a :class:`CurvedMesh`.
+#: gmsh's reference coordinates of the nodes of its triangle of order p, in its node order
+#: (corners, then each edge 0-1, 1-2, 2-0 in turn, then the interior), as
+#: ``gmsh.model.mesh.getElementProperties`` gives them; meshio keeps that order.
+GMSH_NODES = {
+    2: ((0, 0), (1, 0), (0, 1), (1 / 2, 0), (1 / 2, 1 / 2), (0, 1 / 2)),
+    3: ((0, 0), (1, 0), (0, 1), (1 / 3, 0), (2 / 3, 0), (2 / 3, 1 / 3), (1 / 3, 2 / 3),
+        (0, 2 / 3), (0, 1 / 3), (1 / 3, 1 / 3)),
+    4: ((0, 0), (1, 0), (0, 1), (1 / 4, 0), (1 / 2, 0), (3 / 4, 0), (3 / 4, 1 / 4),
+        (1 / 2, 1 / 2), (1 / 4, 3 / 4), (0, 3 / 4), (0, 1 / 2), (0, 1 / 4), (1 / 4, 1 / 4),
+        (1 / 2, 1 / 4), (1 / 4, 1 / 2)),
+}
+#: meshio's (and Gmsh's) name of the triangle of order p.
+CELL_TYPES = {1: "triangle", 2: "triangle6", 3: "triangle10", 4: "triangle15"}
 
-    Each high-order node of gmsh is matched to a dof of scikit-fem's layout by where it
-    would sit on the straight triangle (gmsh's reference coordinates of the node mapped
-    with the element's corners): shared edge nodes coincide, so the match is one to one,
-    and the curved position is gmsh's.
+
+def _flat(xy: np.ndarray, conn: np.ndarray, order: int) -> np.ndarray:
+    """Where each node of ``conn`` (gmsh's node order) would sit on the straight triangle
+    of its corners: (E, n_local, 2)."""
+    local = np.asarray(GMSH_NODES[order])
+    v0, v1, v2 = (xy[conn[:, k]][:, None, :] for k in range(3))
+    return v0 + local[None, :, :1] * (v1 - v0) + local[None, :, 1:] * (v2 - v0)
+
+
+def from_cells(xy: np.ndarray, conn: np.ndarray, order: int) -> CurvedMesh:
+    """The :class:`CurvedMesh` of triangles of ``order`` given as nodes ``xy`` (M, 2) and
+    connectivity ``conn`` (E, n_local) in gmsh's node order (:data:`GMSH_NODES`).
+
+    Each high-order node is matched to a dof of scikit-fem's layout by where it would sit
+    on the straight triangle of its corners: the nodes shared by two triangles coincide,
+    so the match is one to one, and the curved position is the given one.
 
     Raises
     ------
     ValueError
-        If the model has no triangles of that order or the nodes do not match (a mesh
-        that is not conforming).
+        If the nodes do not match the layout (a mesh that is not conforming).
+    """
+    conn = np.asarray(conn, dtype=np.int64)
+    corners = np.unique(conn[:, :3])
+    renumber = np.full(len(xy), -1, dtype=np.int64)
+    renumber[corners] = np.arange(len(corners))
+    vertices = np.ascontiguousarray(xy[corners], dtype=float)
+    triangles = np.sort(renumber[conn[:, :3]], axis=1)
+    if order == 1:
+        return CurvedMesh(vertices, triangles, vertices, 1)
+    target = _straight_nodes(vertices, triangles, order)
+    dist, at = cKDTree(_flat(xy, conn, order).reshape(-1, 2)).query(target)
+    scale = float(np.ptp(vertices, axis=0).max())
+    if dist.max() > 1e-9 * scale:
+        raise ValueError("the high-order nodes do not match the element layout "
+                         f"(a node {dist.max():.3g} away)")
+    return CurvedMesh(vertices, triangles, np.ascontiguousarray(xy[conn.ravel()[at]]), order)
+
+
+def to_cells(mesh: CurvedMesh) -> np.ndarray:
+    """The connectivity of ``mesh`` in gmsh's node order, into ``mesh.nodes``: the inverse
+    of :func:`from_cells` (``from_cells(mesh.nodes, to_cells(mesh), p)`` is ``mesh``)."""
+    p = mesh.geo_order
+    if p == 1:
+        return mesh.triangles.copy()
+    straight_nodes = _straight_nodes(mesh.vertices, mesh.triangles, p)
+    flat = _flat(straight_nodes, mesh.triangles, p)      # corners are nodes 0..V-1
+    _, at = cKDTree(straight_nodes).query(flat.reshape(-1, 2))
+    return at.reshape(len(mesh.triangles), -1)
+
+
+def from_gmsh(order: int) -> CurvedMesh:
+    """The triangles of the current gmsh model, meshed and raised to ``order``
+    (``gmsh.model.mesh.setOrder(order)`` already called), as a :class:`CurvedMesh`
+    (:func:`from_cells`).
+
+    Raises
+    ------
+    ValueError
+        If the model has no triangles of that order or they do not match the layout.
     """
     import gmsh  # the caller holds an initialised gmsh
 
@@ -116,29 +177,12 @@ def from_gmsh(order: int) -> CurvedMesh:
     xy = coords.reshape(-1, 3)[:, :2]
     index = np.full(int(tags.max()) + 1, -1, dtype=np.int64)
     index[tags.astype(np.int64)] = np.arange(len(tags))
-    etype = gmsh.model.mesh.getElementType("triangle", order)
-    _, enodes = gmsh.model.mesh.getElementsByType(etype)
+    _, enodes = gmsh.model.mesh.getElementsByType(gmsh.model.mesh.getElementType("triangle",
+                                                                                 order))
     if len(enodes) == 0:
         raise ValueError(f"the gmsh model has no triangles of order {order}")
     n_local = (order + 1) * (order + 2) // 2
-    local = np.asarray(gmsh.model.mesh.getElementProperties(etype)[4]).reshape(-1, 2)
-    conn = index[enodes.astype(np.int64)].reshape(-1, n_local)
-    corners = np.unique(conn[:, :3])
-    renumber = np.full(len(xy), -1, dtype=np.int64)
-    renumber[corners] = np.arange(len(corners))
-    vertices = xy[corners]
-    triangles = np.sort(renumber[conn[:, :3]], axis=1)
-    if order == 1:
-        return CurvedMesh(vertices, triangles, vertices, 1)
-    v0, v1, v2 = (xy[conn[:, k]][:, None, :] for k in range(3))
-    flat = v0 + local[None, :, :1] * (v1 - v0) + local[None, :, 1:] * (v2 - v0)
-    target = _straight_nodes(vertices, triangles, order)
-    dist, at = cKDTree(flat.reshape(-1, 2)).query(target)
-    scale = float(np.ptp(vertices, axis=0).max())
-    if dist.max() > 1e-9 * scale:
-        raise ValueError("gmsh's high-order nodes do not match the element layout "
-                         f"(a node {dist.max():.3g} away)")
-    return CurvedMesh(vertices, triangles, xy[conn.ravel()[at]], order)
+    return from_cells(xy, index[enodes.astype(np.int64)].reshape(-1, n_local), order)
 
 
 def space(mesh: CurvedMesh, order: int, intorder: int | None = None) -> Basis:

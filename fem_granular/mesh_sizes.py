@@ -13,9 +13,10 @@ from dataclasses import dataclass
 from typing import Any
 
 from fem_granular.errors import CaseError
+from fem_granular.lagrange import MAX_ORDER
 from fem_granular.shapes import ContainerSpec
 from fem_granular.shapes.base import fmt
-from fem_granular.validation import MISSING, Table, real
+from fem_granular.validation import MISSING, Table, integer, real
 
 __all__ = ["GRADING", "MAX_NODES", "MeshOptions", "check_resolution", "estimate",
            "estimated_nodes", "parse_mesh_options", "refuse_too_many", "sci", "transition"]
@@ -49,15 +50,24 @@ class MeshOptions:
     refine_point : (float, float, float, float), optional
         ``(x, y, h_point, radius)``: edge length ``h_point <= h`` within ``radius`` of the
         point (x, y), growing smoothly back to ``h`` beyond.
+    order : int
+        Order of the Lagrange elements, 1 (P1, the default) to :data:`MAX_ORDER`; the
+        elements of order 2 and above follow curved walls (gmsh's high-order geometry).
     """
 
     h: float
     refine_wall: tuple[float, float] | None = None
     refine_point: tuple[float, float, float, float] | None = None
+    order: int = 1
 
     def __post_init__(self) -> None:
         h = real("[mesh] h", self.h, low=0, strict=True)
         object.__setattr__(self, "h", h)
+        order = integer("[mesh] order", self.order, low=1)
+        if order > MAX_ORDER:
+            raise CaseError(f"[mesh] order = {order}: the elements offered are of order 1 "
+                            f"to {MAX_ORDER} (1 = P1 triangles, the default).")
+        object.__setattr__(self, "order", order)
         if self.refine_wall is not None:
             if len(self.refine_wall) != 2:
                 raise CaseError(
@@ -99,6 +109,8 @@ class MeshOptions:
         if self.refine_point is not None:
             keys = ("x", "y", "h", "radius")
             table["refine_point"] = dict(zip(keys, self.refine_point, strict=True))
+        if self.order != 1:        # P1 tables (and their cache keys, fingerprints) unchanged
+            table["order"] = self.order
         return table
 
 
@@ -121,19 +133,20 @@ def parse_mesh_options(table: dict) -> MeshOptions:
         sizes larger than ``h``.
     """
     t = Table(table, "[mesh]")
-    allowed = ("h", "refine_wall", "refine_point")
+    allowed = ("h", "refine_wall", "refine_point", "order")
     unknown = sorted(set(t.data) - set(allowed))
     if unknown:
         t.fail(
             f"[mesh] key(s) {', '.join(unknown)} not allowed; [mesh] takes h (required), "
-            "refine_wall = {h = ..., width = ...} and refine_point = {x = ..., y = ..., "
-            "h = ..., radius = ...}."
+            "refine_wall = {h = ..., width = ...}, refine_point = {x = ..., y = ..., "
+            f"h = ..., radius = ...}} and order (1 to {MAX_ORDER}, default 1)."
         )
     if "h" not in t.data:
         t.fail("[mesh] h is missing; give the target element size, e.g. h = 0.5.")
     wall = _refinement(t, "refine_wall", ("h", "width"))
     point = _refinement(t, "refine_point", ("x", "y", "h", "radius"))
-    return MeshOptions(h=t.data["h"], refine_wall=wall, refine_point=point)
+    return MeshOptions(h=t.data["h"], refine_wall=wall, refine_point=point,
+                       order=t.data.get("order", 1))
 
 
 def _refinement(t: Table, key: str, keys: tuple[str, ...]) -> tuple | None:
@@ -203,7 +216,8 @@ def check_resolution(spec: ContainerSpec, opts: MeshOptions) -> None:
     ------
     CaseError
         If ``h`` exceeds the container's half-width (so there would be hardly an element
-        across it), or if the mesh would have more than :data:`MAX_NODES` nodes. Shape
+        across it), or if the mesh would have more than :data:`MAX_NODES` nodes (the
+        nodes of its elements: about ``order**2`` per vertex). Shape
         ``"file"`` is not checked: its size is known only after meshing.
     """
     if spec.shape == "file":
@@ -216,7 +230,8 @@ def check_resolution(spec: ContainerSpec, opts: MeshOptions) -> None:
             f"h <= {fmt(width)}, typically a tenth of that or less."
         )
     try:
-        nodes = estimated_nodes(spec, opts)
+        # elements of order p have about p^2 nodes per vertex: the unknowns are what count
+        nodes = estimated_nodes(spec, opts) * opts.order**2
     except OverflowError:      # sizes near the float range: certainly too many nodes
         nodes = math.inf
     refuse_too_many(nodes, spec, opts)

@@ -16,6 +16,7 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import meshio
 import numpy as np
 
 from . import provenance
@@ -26,12 +27,14 @@ from .checkpoint import (
     load_newest_good,
     mesh_fingerprint,
 )
-from .containers import Mesh2D, build_mesh, load_mesh
+from .containers import Mesh2D, load_mesh
 from .controller import BlowUp, Ladder, TimeTracker, integrate, integrate_adaptive
+from .curved_meshing import mesh_for_order
 from .diagnostics import diagnostics
 from .errors import CaseError
 from .initial import density_note, initial_fields
-from .operators import Operators, assemble
+from .lagrange import CurvedMesh, straight
+from .operators import LagrangeOperators, Operators, assemble, assemble_lagrange
 from .pde import TsimringAranson
 from .runfolder import (
     CASE,
@@ -59,11 +62,13 @@ from .runfolder import (
     write_mesh,
     write_provenance,
     write_status,
+    write_with,
 )
 from .schemes import SCHEMES
 from .state import State, on_grid
 from .stepper import IMEXStepper
 from .theory import max_growth_rate
+from .triangulation import check_triangulation, corner_mesh, curved_meshio, load_curved_mesh
 
 log = logging.getLogger("fem_granular")
 
@@ -117,16 +122,19 @@ class Simulation:
 
     case: Case
     mesh: Mesh2D
-    ops: Operators
+    ops: Operators | LagrangeOperators
     pde: TsimringAranson
     stepper: IMEXStepper
     state: State
     mass0: float
     n_steps: int
     ladder: Ladder | None = None
+    #: The curved mesh of the elements of order 2-4 (None for P1): what ``mesh.msh`` holds.
+    geometry: CurvedMesh | None = None
 
 
-def build(case: Case | dict | str | Path, mesh: Mesh2D | None = None) -> Simulation:
+def build(case: Case | dict | str | Path, mesh: Mesh2D | CurvedMesh | None = None
+          ) -> Simulation:
     """Mesh the container, assemble the operators, and set the initial state.
 
     Parameters
@@ -136,14 +144,28 @@ def build(case: Case | dict | str | Path, mesh: Mesh2D | None = None) -> Simulat
     mesh
         Use this mesh instead of meshing ``[container]`` with ``[mesh]`` (for example a
         :func:`~fem_granular.containers.refined` one, in a convergence study). It must
-        cover the container: the initial state is evaluated at its nodes.
+        cover the container: the initial state is evaluated at its nodes. At ``[mesh]
+        order`` 2-4 a :class:`~fem_granular.lagrange.CurvedMesh` of that order (a linear
+        mesh is given straight-sided elements of the order).
     """
     case = as_case(case)
     n_steps = whole_steps(case, case.time.t_end, "[time] t_end")
     whole_steps(case, case.output.save_every, "[output] save_every")   # validation only
     check_step_size(case)
-    mesh = mesh if mesh is not None else build_mesh(case.container, case.mesh)
-    ops = assemble(mesh.points, mesh.triangles)
+    mesh = mesh if mesh is not None else mesh_for_order(case.container, case.mesh)
+    order, geometry = case.mesh.order, None
+    if order == 1:
+        if isinstance(mesh, CurvedMesh):
+            raise CaseError(f"{_where(case)}[mesh] order = 1, but the mesh given has curved "
+                            f"elements of order {mesh.geo_order}; set [mesh] order to it.")
+        ops = assemble(mesh.points, mesh.triangles)
+    else:
+        geometry = (mesh if isinstance(mesh, CurvedMesh) and mesh.geo_order == order
+                    else straight(mesh.points, mesh.triangles, order))
+        ops = assemble_lagrange(geometry, order)
+        # the output mesh: the dofs, each element drawn as order^2 triangles
+        mesh = check_triangulation(ops.points, ops.triangles, "the element lattice",
+                                   renumber=False)
     pde = TsimringAranson(case.model, ops, shift=case.time.shift)
     stepper = IMEXStepper(pde, case.time.scheme, case.time.dt)
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # the guard reports
@@ -155,7 +177,7 @@ def build(case: Case | dict | str | Path, mesh: Mesh2D | None = None) -> Simulat
                         f"{reason}. Choose a smaller [initial] amplitude, or check the "
                         "[initial] file.")
     return Simulation(case, mesh, ops, pde, stepper, state, ops.integral(rho), n_steps,
-                      ladder(case))
+                      ladder(case), geometry)
 
 
 def ladder(case: Case) -> Ladder | None:
@@ -319,7 +341,7 @@ def run(
         # the case as run names the folder it was run into
         as_run = with_overrides(case, output={"folder": str(out)}) if folder else case
         write_file(out, CASE, case_to_toml(as_run))
-        write_mesh(out, sim.mesh)
+        _write_run_mesh(out, sim)
         store = FrameStore(out, sim.mesh.points, sim.mesh.triangles, case.output.format)
         with _recorded(out, "run", sim, sim.state) as record:
             record["status"] = (result := _execute(sim, sim.state, store, [], progress,
@@ -350,6 +372,17 @@ def _unmake(folder: Path) -> None:
             (folder / name).unlink()
     with contextlib.suppress(OSError):
         folder.rmdir()          # only if nothing else is there
+
+
+def _write_run_mesh(folder: Path, sim: Simulation) -> None:
+    """``mesh.msh``: the P1 mesh in the solver's node order, or at order 2-4 the curved
+    mesh of the elements (its nodes are the dofs, in their order), binary, so that a
+    resume rebuilds the same operators to the last bit."""
+    if sim.geometry is None:
+        write_mesh(folder, sim.mesh)
+        return
+    out = curved_meshio(sim.geometry, corner_mesh(sim.geometry).boundary_edges)
+    write_with(folder, MESH, lambda p: meshio.write(p, out, file_format="gmsh22", binary=True))
 
 
 def resume(folder: str | Path, *, progress: bool = False, catch_signals: bool = False) -> Run:
@@ -390,18 +423,20 @@ def resume(folder: str | Path, *, progress: bool = False, catch_signals: bool = 
                 "as the last frame and checkpoint. Start a new run from that frame "
                 "([initial] psi = \"file\", rho = \"file\") with a smaller [time] dt.")
         case = load_case(folder / CASE)
-        mesh = load_mesh(folder / MESH, renumber=False)
-        state, meta, used, skipped = load_newest_good(folder, len(mesh.points))
+        mesh = (load_mesh(folder / MESH, renumber=False) if case.mesh.order == 1
+                else load_curved_mesh(folder / MESH, case.mesh.order))
+        n_nodes = len(mesh.points) if isinstance(mesh, Mesh2D) else len(mesh.nodes)
+        state, meta, used, skipped = load_newest_good(folder, n_nodes)
         reasons = []
         if case_fingerprint(case) != meta["case_hash"]:
             reasons.append("case.toml differs from the case the run started with "
                            f"({_changed_keys(meta['case_toml'], case)})")
-        if mesh_fingerprint(mesh) != meta["mesh_hash"]:
+        sim = build(case, mesh=mesh) if not reasons else None
+        if sim is not None and mesh_fingerprint(sim.mesh) != meta["mesh_hash"]:
             reasons.append("mesh.msh differs from the mesh the run started with")
         if reasons:
             raise RunFolderError(f"{folder}: refusing to resume: {'; '.join(reasons)}. "
                                  "Restore the original files, or start a new run.")
-        sim = build(case, mesh=mesh)
         sim.mass0 = meta["mass0"]
         store, rows = _reopen(folder, sim, state, meta["n_frames"])
         with _recorded(folder, "resume", sim, state) as record:

@@ -17,10 +17,12 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, reverse_cuthill_mckee
 
 from fem_granular.errors import MeshError
+from fem_granular.lagrange import CELL_TYPES, CurvedMesh, from_cells, to_cells
 from fem_granular.mesh_sizes import MAX_NODES
 from fem_granular.shapes.polygon import orient
 
-__all__ = ["MAX_MESH_BYTES", "Mesh2D", "check_triangulation", "load_mesh", "refined"]
+__all__ = ["MAX_MESH_BYTES", "Mesh2D", "check_triangulation", "curved_meshio",
+           "corner_mesh", "load_curved_mesh", "load_mesh", "refined"]
 
 #: The largest ``.msh`` file :func:`load_mesh` reads: a Gmsh mesh takes 100 (binary) to 150
 #: (ASCII) bytes per node, so a larger file holds more than :data:`MAX_NODES` nodes; refusing
@@ -81,30 +83,8 @@ def load_mesh(path: Path, renumber: bool = True) -> Mesh2D:
         has degenerate or inverted (mixed-orientation) triangles, edges shared by more than
         two triangles, or more than one connected piece.
     """
-    path = Path(path)
-    name = path.name
-    try:
-        size = path.stat().st_size
-    except FileNotFoundError as exc:
-        raise MeshError(f"Mesh file {path} does not exist.") from exc
-    except OSError as exc:
-        raise MeshError(f"Mesh file {path} cannot be read: {exc.strerror}.") from exc
-    if size > MAX_MESH_BYTES:
-        raise MeshError(
-            f"Mesh file {name} is {size / 2**20:.0f} MiB, more than the limit of "
-            f"{MAX_MESH_BYTES / 2**20:.0f} MiB: it would hold more than the solver's "
-            f"{MAX_NODES:.0e} nodes (a Gmsh mesh takes 100-150 bytes per node). It is not read."
-        )
-    try:
-        # meshio.read would first try the ANSYS reader on .msh (printing its failure) and
-        # call sys.exit on unreadable files; the Gmsh reader raises instead.
-        mesh = meshio.gmsh.read(path)
-    except Exception as exc:  # meshio fails with many exception types on bad input
-        raise MeshError(
-            f"Mesh file {name} cannot be read as a Gmsh .msh file (truncated or not a mesh?): "
-            f"{type(exc).__name__}: {exc}"
-        ) from exc
-
+    mesh = _read_gmsh(Path(path))
+    name = Path(path).name
     types = sorted({block.type for block in mesh.cells})
     volume = [t for t in types if t.startswith(_VOLUME_CELLS)]
     if volume:
@@ -116,7 +96,8 @@ def load_mesh(path: Path, renumber: bool = True) -> Mesh2D:
     if quadratic:
         raise MeshError(
             f"Mesh file {name} has quadratic triangles ({', '.join(quadratic)}); only linear "
-            "(3-node) triangles are supported. Mesh with Mesh.ElementOrder = 1."
+            "(3-node) triangles are read from a mesh file. For curved elements set [mesh] "
+            "order with a generated container: the solver raises the mesh itself."
         )
     other_2d = [
         t
@@ -145,6 +126,35 @@ def load_mesh(path: Path, renumber: bool = True) -> Mesh2D:
 
     return check_triangulation(points, triangles, name, renumber)
 
+
+
+def _read_gmsh(path: Path) -> meshio.Mesh:
+    """Read a Gmsh file with meshio, refusing it first if it is larger than
+    :data:`MAX_MESH_BYTES` (a :class:`MeshError` for any failure)."""
+    name = path.name
+    try:
+        size = path.stat().st_size
+    except FileNotFoundError as exc:
+        raise MeshError(f"Mesh file {path} does not exist.") from exc
+    except OSError as exc:
+        raise MeshError(f"Mesh file {path} cannot be read: {exc.strerror}.") from exc
+    if size > MAX_MESH_BYTES:
+        raise MeshError(
+            f"Mesh file {name} is {size / 2**20:.0f} MiB, more than the limit of "
+            f"{MAX_MESH_BYTES / 2**20:.0f} MiB: it would hold more than the solver's "
+            f"{MAX_NODES:.0e} nodes (a Gmsh mesh takes 100-150 bytes per node). It is not read."
+        )
+    try:
+        # meshio.read would first try the ANSYS reader on .msh (printing its failure) and
+        # call sys.exit on unreadable files; the Gmsh reader raises instead.
+        mesh = meshio.gmsh.read(path)
+    except Exception as exc:  # meshio fails with many exception types on bad input
+        raise MeshError(
+            f"Mesh file {name} cannot be read as a Gmsh .msh file (truncated or not a mesh?): "
+            f"{type(exc).__name__}: {exc}"
+        ) from exc
+
+    return mesh
 
 def check_triangulation(points: np.ndarray, triangles: np.ndarray, name: str = "mesh",
                         renumber: bool = True) -> Mesh2D:
@@ -249,3 +259,61 @@ def refined(mesh: Mesh2D) -> Mesh2D:
     cw = _signed_areas(points, triangles) < 0
     triangles[cw] = triangles[cw][:, [0, 2, 1]]
     return check_triangulation(points, triangles, "refined mesh")
+
+
+def load_curved_mesh(path: Path, order: int) -> CurvedMesh:
+    """Read a Gmsh file of triangles of ``order`` (``triangle6``, ``triangle10``,
+    ``triangle15``: what the solver writes as a run's ``mesh.msh`` at that order) as a
+    :class:`~fem_granular.lagrange.CurvedMesh`.
+
+    The corner triangles pass the checks of :func:`check_triangulation`
+    (:func:`corner_mesh`).
+
+    Raises
+    ------
+    MeshError
+        If the file cannot be read, holds no triangles of that order, or they fail the
+        checks or do not fit together.
+    """
+    name, cell = Path(path).name, CELL_TYPES[order]
+    mesh = _read_gmsh(Path(path))
+    blocks = [block.data for block in mesh.cells if block.type == cell]
+    if not blocks:
+        found = ", ".join(sorted({block.type for block in mesh.cells})) or "no cells at all"
+        raise MeshError(f"Mesh file {name} has no {cell} cells (the triangles of order "
+                        f"{order}; found: {found}).")
+    conn = np.concatenate(blocks).astype(np.int64)
+    points = np.asarray(mesh.points, dtype=np.float64)
+    if len(points) > MAX_NODES or conn.min() < 0 or conn.max() >= len(points):
+        raise MeshError(f"Mesh file {name} has more than {MAX_NODES:.0e} nodes or cells "
+                        "that refer to missing nodes.")
+    try:
+        curved = from_cells(np.ascontiguousarray(points[:, :2]), conn, order)
+    except ValueError as exc:
+        raise MeshError(f"Mesh file {name}: {exc}.") from exc
+    corner_mesh(curved, name)
+    return curved
+
+
+def corner_mesh(mesh: CurvedMesh, name: str = "mesh") -> Mesh2D:
+    """The straight triangles of the corners of ``mesh``, checked by
+    :func:`check_triangulation` in the corners' own numbering (its ``boundary_edges`` are
+    the wall in corner indices). The rows of ``mesh.triangles`` are sorted, so each is
+    first turned counterclockwise."""
+    t = mesh.triangles.copy()
+    cw = _signed_areas(mesh.vertices, t) < 0
+    t[cw] = t[cw][:, [0, 2, 1]]
+    return check_triangulation(mesh.vertices, t, name, renumber=False)
+
+
+def curved_meshio(mesh: CurvedMesh, boundary_edges: np.ndarray) -> meshio.Mesh:
+    """``mesh`` as a meshio mesh of triangles of its order (gmsh's node order) over its
+    nodes, with the wall ``boundary_edges`` (pairs of corner indices) as tagged lines:
+    what :func:`load_curved_mesh` reads back exactly (with a binary format)."""
+    pts = np.column_stack([mesh.nodes, np.zeros(len(mesh.nodes))])
+    cells = [(CELL_TYPES[mesh.geo_order], to_cells(mesh)), ("line", boundary_edges)]
+    physical = [np.full(len(c), tag, dtype=np.int32)
+                for (_, c), tag in zip(cells, (1, 2), strict=True)]
+    return meshio.Mesh(pts, cells, cell_data={"gmsh:physical": physical,
+                                              "gmsh:geometrical": physical},
+                       field_data={"domain": np.array([1, 2]), "wall": np.array([2, 1])})

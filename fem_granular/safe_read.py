@@ -19,7 +19,7 @@ from pathlib import Path
 
 from fem_granular.errors import InputError
 
-__all__ = ["UnsafeFileError", "read_regular", "read_regular_text"]
+__all__ = ["UnsafeFileError", "check_regular", "read_regular", "read_regular_text"]
 
 
 class UnsafeFileError(InputError):
@@ -33,6 +33,45 @@ def _kind(mode: int) -> str:
         if test(mode):
             return name
     return "not a regular file"
+
+
+def _open_checked(path: Path, what: str, limit: int, follow: bool) -> int:
+    """A descriptor of ``path`` open for reading, once ``fstat`` on it has shown a regular
+    file of at most ``limit`` bytes (the checks of :func:`read_regular`)."""
+    flags = os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC | (0 if follow else os.O_NOFOLLOW)
+    try:
+        fd = os.open(path, flags)
+    except OSError as err:
+        if err.errno == errno.ELOOP:
+            raise UnsafeFileError(f"{what} {path}: is a symlink, which is not followed here; "
+                                  "replace it with the file itself.") from err
+        raise UnsafeFileError(f"{what} {path}: cannot be opened ({err.strerror}).") from err
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise UnsafeFileError(f"{what} {path}: is {_kind(info.st_mode)}, not a regular "
+                                  "file; only regular files are read.")
+        if info.st_size > limit:
+            raise UnsafeFileError(f"{what} {path}: has {info.st_size} bytes, more than the "
+                                  f"{limit} read for such a file.")
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd
+
+
+def check_regular(path: str | Path, what: str, limit: int, follow: bool = False) -> None:
+    """Refuse ``path`` as :func:`read_regular` would, without reading it: for a file that a
+    library (meshio, h5py) then opens by its name. Between this check and the library's
+    open the file could still be swapped; it keeps out a planted link, FIFO or device and a
+    file too large, not a race.
+
+    Raises
+    ------
+    UnsafeFileError
+        As :func:`read_regular`.
+    """
+    os.close(_open_checked(Path(path), what, limit, follow))
 
 
 def read_regular(path: str | Path, what: str, limit: int, follow: bool = False) -> bytes:
@@ -62,22 +101,8 @@ def read_regular(path: str | Path, what: str, limit: int, follow: bool = False) 
         and what was wrong.
     """
     path = Path(path)
-    flags = os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC | (0 if follow else os.O_NOFOLLOW)
+    fd = _open_checked(path, what, limit, follow)
     try:
-        fd = os.open(path, flags)
-    except OSError as err:
-        if err.errno == errno.ELOOP:
-            raise UnsafeFileError(f"{what} {path}: is a symlink, which is not followed here; "
-                                  "replace it with the file itself.") from err
-        raise UnsafeFileError(f"{what} {path}: cannot be opened ({err.strerror}).") from err
-    try:
-        info = os.fstat(fd)
-        if not stat.S_ISREG(info.st_mode):
-            raise UnsafeFileError(f"{what} {path}: is {_kind(info.st_mode)}, not a regular "
-                                  "file; only regular files are read.")
-        if info.st_size > limit:
-            raise UnsafeFileError(f"{what} {path}: has {info.st_size} bytes, more than the "
-                                  f"{limit} read for such a file.")
         os.set_blocking(fd, True)
         chunks, size = [], 0
         while size <= limit:

@@ -20,23 +20,31 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import io
-import re
-import stat
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from .case import Case, case_to_toml
 from .containers import Mesh2D
-from .runfolder import RunFolderError, write_file
+from .mesh_sizes import MAX_NODES
+from .runfolder import (
+    CHECKPOINTS,
+    OWN_NAMES,
+    RunFolderError,
+    is_regular_file,
+    is_scratch,
+    write_file,
+)
+from .safe_read import UnsafeFileError, read_regular
 from .schemes import SCHEMES
 from .state import Level, State, StepControl
 
 FORMAT = 3
 KEEP = 2
-FOLDER = "checkpoints"
-_NAME = re.compile(r"ckpt_(\d{9})\.npz")
+FOLDER = CHECKPOINTS
+_NAME = OWN_NAMES[CHECKPOINTS]
 
 #: The scalar entries: kind ("i" integer, "f" finite float, "U" text) of each.
 _SCALARS = {"format": "i", "t": "f", "step": "i", "dt": "f", "mass0": "f", "n_frames": "i",
@@ -118,33 +126,41 @@ def _step_of(path: Path) -> int:
     return int(_NAME.fullmatch(path.name).group(1))
 
 
-def _regular(path: Path) -> bool:
-    """A regular file, not a symlink (``lstat``: a link is never followed)."""
-    try:
-        return stat.S_ISREG(path.lstat().st_mode)
-    except OSError:
-        return False
-
-
 def _stale_temporaries(folder: Path) -> list[Path]:
+    """The temporary files of :func:`write_file` a kill left in ``checkpoints/`` (exactly
+    its own names, :func:`fem_granular.runfolder.is_scratch`)."""
     d = Path(folder) / FOLDER
-    return [p for p in d.glob(".*.tmp") if _regular(p)] if d.is_dir() else []
+    return [p for p in d.iterdir() if is_scratch(p) and is_regular_file(p)] if d.is_dir() else []
 
 
 def list_checkpoints(folder: Path) -> list[Path]:
     """The checkpoint files of a run folder, oldest first: regular files named
-    ``ckpt_SSSSSSSSS.npz`` (symlinks, temporary ``.tmp`` files and anything else are
+    ``ckpt_SSSSSSSSS.npz`` (symlinks, FIFOs, temporaries and anything else are
     ignored). Whether each is usable is :func:`read_checkpoint`'s to say."""
     d = Path(folder) / FOLDER
     if d.is_symlink() or not d.is_dir():
         return []
-    return sorted(p for p in d.iterdir() if _NAME.fullmatch(p.name) and _regular(p))
+    return sorted(p for p in d.iterdir() if _NAME.fullmatch(p.name) and is_regular_file(p))
 
 
-def _load(path: Path) -> dict[str, np.ndarray]:
-    """Every array of the file, read in full (so that zip's CRC of each is checked)."""
+def size_limit(n_nodes: int | None) -> int:
+    """The largest checkpoint read for a mesh of ``n_nodes`` nodes (any mesh if None): the
+    state (3 doubles per node) and the most history levels a scheme keeps (6 each), plus
+    1 MB for the case, the scalars and the zip headers."""
+    most = max(s.levels for s in SCHEMES.values())
+    return 8 * (3 + 6 * most) * (n_nodes or MAX_NODES) + (1 << 20)
+
+
+def _load(path: Path, n_nodes: int | None) -> dict[str, np.ndarray]:
+    """Every array of the file, read in full (so that zip's CRC of each is checked), from
+    its bytes read once through :func:`fem_granular.safe_read.read_regular` (a regular
+    file of at most :func:`size_limit`, never through a link)."""
     try:
-        with np.load(path, allow_pickle=False) as z:
+        data = read_regular(path, "checkpoint", size_limit(n_nodes))
+    except UnsafeFileError as err:
+        raise CheckpointError(str(err).removeprefix(f"checkpoint {path}: ")) from None
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as z:
             return {k: z[k] for k in z.files}
     except Exception as err:   # zipfile, zlib, numpy's format reader: many kinds
         raise CheckpointError(f"unreadable ({type(err).__name__}: {err})") from err
@@ -170,6 +186,8 @@ def _vector(data: dict, key: str, size: int) -> np.ndarray:
     a = data[key]
     _require(a.dtype == np.float64 and a.shape == (size,),
              f"{key!r} has dtype {a.dtype} and shape {a.shape}, not float64 ({size},)")
+    # a run never checkpoints a non-finite state (the blow-up guard stops before it)
+    _require(bool(np.all(np.isfinite(a))), f"{key!r} holds non-finite values (NaN or inf)")
     return a
 
 
@@ -230,14 +248,27 @@ def read_checkpoint(path: Path, n_nodes: int | None = None) -> tuple[State, dict
         Naming the file and the first thing wrong with it.
     """
     try:
-        return _verify(_load(Path(path)), n_nodes)
+        return _verify(_load(Path(path), n_nodes), n_nodes)
     except CheckpointError as err:
         raise CheckpointError(f"{path}: not a usable checkpoint: {err}") from None
 
 
-def load_newest_good(folder: Path, n_nodes: int | None = None
+def load_newest_good(folder: Path, n_nodes: int | None = None,
+                     foreign: Callable[[dict], str | None] | None = None
                      ) -> tuple[State, dict, Path, list[tuple[Path, str]]]:
-    """The newest checkpoint of a run folder that passes :func:`read_checkpoint`.
+    """The newest checkpoint of a run folder that passes :func:`read_checkpoint` and is of
+    this run.
+
+    Parameters
+    ----------
+    folder
+        The run folder.
+    n_nodes
+        The node count of the run's mesh, if known.
+    foreign
+        ``foreign(meta)`` says why a verified checkpoint is not of this run (its case or
+        mesh fingerprint is another's), or None if it is. Such a checkpoint is passed over
+        like a corrupt one, for the older.
 
     Returns
     -------
@@ -260,6 +291,10 @@ def load_newest_good(folder: Path, n_nodes: int | None = None
             state, meta = read_checkpoint(path, n_nodes)
         except CheckpointError as err:
             skipped.append((path, str(err)))
+            continue
+        other = foreign(meta) if foreign is not None else None
+        if other is not None:
+            skipped.append((path, f"{path}: not this run's checkpoint: {other}"))
             continue
         return state, meta, path, skipped
     raise RunFolderError(

@@ -17,9 +17,11 @@ A run folder holds::
     checkpoints/       the last two checkpoints (fem_granular.checkpoint)
 
 Every file goes through :func:`write_file` (or :func:`write_with` for a library writer): a
-new temporary name in the destination folder, created with ``O_EXCL | O_NOFOLLOW``,
-fsync'ed, renamed over the target (a rename replaces a symlink, never follows it), and the
-folder fsync'ed. No path component below the run folder may be a symlink. So a kill, a full
+new temporary name in the destination folder (``.fg-tmp-<12 hex>.<name>.tmp``, or the
+private folder ``.fg-tmp-<12 hex>.<name>.d``: :func:`is_scratch` knows exactly these and
+nothing else), created with ``O_EXCL | O_NOFOLLOW``, fsync'ed, renamed over the target
+(a rename replaces a symlink or a hard link, never writes through it), and the folder
+fsync'ed. No path component below the run folder may be a symlink. So a kill, a full
 disk or a planted symlink leaves either the old file or the new one, and nothing is ever
 written outside the run folder. The only append is the diagnostics row, one ``write`` of a
 whole line; a partial last line (a full disk) is dropped when the run is resumed.
@@ -34,11 +36,11 @@ import fcntl
 import json
 import logging
 import os
+import re
 import secrets
 import shutil
 import socket
 import stat
-import tempfile
 import threading
 import time
 import xml.etree.ElementTree as ET
@@ -52,6 +54,8 @@ import numpy as np
 
 from .diagnostics import COLUMNS
 from .errors import InputError
+from .mesh_sizes import MAX_NODES
+from .safe_read import UnsafeFileError, check_regular, read_regular, read_regular_text
 from .validation import path_problem
 
 STATUS, LOCK, CASE, MESH = "status.json", ".lock", "case.toml", "mesh.msh"
@@ -72,6 +76,41 @@ STUDY_FILES = ("result.json", "error.txt")
 #: A frame's file in each output format (``[output] format``).
 _FRAME = {"vtu": "frame_{:06d}.vtu", "xdmf": "frame_{:06d}.h5"}
 _INT_COLUMNS = ("step", "rejected")
+#: The names a run gives the files of FRAMES and CHECKPOINTS (fem_granular.checkpoint).
+OWN_NAMES = {FRAMES: re.compile(r"frame_\d{6}\.(?:vtu|h5)"),
+             CHECKPOINTS: re.compile(r"ckpt_(\d{9})\.npz")}
+#: What the readers write into a run folder by default: ``analyze`` its ANALYSIS_FILES
+#: (fem_granular.analysis.write_analysis), ``render``, ``movie``, ``montage`` and ``plot``
+#: the IMAGES folder, with IMAGE_NAMES only (fem_granular.render, fem_granular.plots; a
+#: movie is written as a hidden ``.FIELD.partial.mp4`` first). ``--overwrite`` removes them
+#: as the tool's own, but only as regular files, in a real folder.
+ANALYSIS_FILES, IMAGES = ("analysis.json", "analysis.csv"), "images"
+_ANY_FIELD = "(?:" + "|".join(FIELDS) + ")"
+IMAGE_NAMES = re.compile(rf"{_ANY_FIELD}_\d{{6}}\.png|{_ANY_FIELD}\.mp4|"
+                         rf"\.{_ANY_FIELD}\.partial\.mp4|montage_{_ANY_FIELD}\.png|"
+                         r"diagnostics\.png")
+#: The most frames the readers take from one run folder. The index is rewritten whole at
+#: every frame, so a run of more frames spends its time rewriting it; the caps of the files
+#: that grow by a line per frame follow from this.
+MAX_FRAMES = 100_000
+#: The largest size read of each run file, checked before reading it (fem_granular.safe_read),
+#: so that a damaged or planted file cannot take all memory.
+LIMITS = {
+    STATUS: 1 << 20,              # a status, t, step and one message: below a kilobyte
+    PROVENANCE: 8 << 20,          # about 3 kB per session: thousands of resumes
+    CASE: 1 << 20,                # a case with every default filled in is about 2 kB
+    CSV: MAX_FRAMES * 512,        # a row of 13 numbers of at most 25 characters per frame
+    PVD: MAX_FRAMES * 256,        # one DataSet line (about 100 bytes) per frame
+    XDMF: MAX_FRAMES * 4096,      # one Grid (about 1.3 kB) per frame
+    MESH_H5: 100 * MAX_NODES,     # 16 bytes of coordinates and 48 of triangles per node
+    # a VTU frame: 3 coordinates and 4 fields of 8 bytes and 2 triangles (24 bytes of
+    # indices, an offset, a type) per node, base64 adds a third: about 200 bytes per node
+    FRAMES: 400 * MAX_NODES,
+}
+#: The temporaries of write_file (kind "tmp", a file) and write_with (kind "d", a private
+#: folder): a prefix no user chooses, 12 random hex digits, the target's name, the kind.
+_SCRATCH_PREFIX = ".fg-tmp-"
+_SCRATCH = re.compile(r"\.fg-tmp-[0-9a-f]{12}\.(.+)\.(tmp|d)", re.DOTALL)
 
 
 class RunFolderError(InputError):
@@ -154,14 +193,8 @@ def write_file(folder: str | Path, rel: str | PurePath, data: bytes | str) -> Pa
     payload = data.encode() if isinstance(data, str) else data
     fd = _open_dir(folder, parts, create=True)
     try:
-        while True:
-            tmp = f".{name}.{secrets.token_hex(6)}.tmp"
-            try:
-                out = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o644,
-                              dir_fd=fd)
-                break
-            except FileExistsError:
-                continue                    # a planted or stale name: take another
+        tmp, out = _new_scratch(fd, name, "tmp", lambda n: os.open(
+            n, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o644, dir_fd=fd))
         try:
             view = memoryview(payload)
             while view:
@@ -183,16 +216,43 @@ def write_file(folder: str | Path, rel: str | PurePath, data: bytes | str) -> Pa
     return folder / rel
 
 
+def _new_scratch(dir_fd: int, name: str, kind: str, make: Callable[[str], object]):
+    """``(scratch name, make(scratch name))`` for a fresh temporary of ``name`` in the
+    folder ``dir_fd``; ``make`` creates it exclusively (``O_EXCL``, ``mkdir``), and a name
+    that exists already (planted, or stale) is passed over for another."""
+    while True:
+        tmp = f"{_SCRATCH_PREFIX}{secrets.token_hex(6)}.{name}.{kind}"
+        try:
+            return tmp, make(tmp)
+        except FileExistsError:
+            continue
+
+
+def is_scratch(path: Path) -> bool:
+    """Whether ``path`` is a temporary that :func:`write_file` or :func:`write_with` made
+    (left behind when the writer was killed mid-file): its exact name pattern, and a real
+    file (``.tmp``) or folder (``.d``), never a link. Nothing else is ever removed as one."""
+    match = _SCRATCH.fullmatch(path.name)
+    if match is None:
+        return False
+    try:
+        mode = path.lstat().st_mode
+    except OSError:
+        return False
+    return stat.S_ISREG(mode) if match.group(2) == "tmp" else stat.S_ISDIR(mode)
+
+
 def write_with(folder: str | Path, rel: str | PurePath, writer: Callable[[Path], None]) -> Path:
     """Like :func:`write_file`, for a library that writes only to a path of its own choosing
-    (meshio): ``writer(path)`` writes into a new private folder (``mkdtemp``, mode 0700)
-    beside the target, and the result is renamed into place."""
+    (meshio): ``writer(path)`` writes into a new private folder (mode 0700) beside the
+    target, and the result is renamed into place."""
     folder = Path(folder)
     parts, name = _split(rel)
     fd = _open_dir(folder, parts, create=True)
     try:
         private = Path(os.path.join(folder, *parts)) if parts else folder
-        scratch = Path(tempfile.mkdtemp(prefix=f".{name}.", dir=private))
+        tmp, _ = _new_scratch(fd, name, "d", lambda n: os.mkdir(n, 0o700, dir_fd=fd))
+        scratch = private / tmp
         try:
             writer(scratch / name)
             with open(scratch / name, "rb+") as fh:
@@ -210,8 +270,8 @@ def append_line(folder: str | Path, rel: str, line: str) -> None:
     parts, name = _split(rel)
     fd = _open_dir(Path(folder), parts, create=False)
     try:
-        out = os.open(name, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW, 0o644,
-                      dir_fd=fd)
+        out = open_own_file(Path(folder, *parts), fd, name, os.O_WRONLY | os.O_APPEND,
+                            "table")
         try:
             view = memoryview(line.encode())
             while view:    # after a short write, the next one raises the reason (EFBIG, ...)
@@ -226,6 +286,42 @@ def append_line(folder: str | Path, rel: str, line: str) -> None:
             os.close(out)
     finally:
         os.close(fd)
+
+
+def open_own_file(folder: Path, dir_fd: int, name: str, flags: int, what: str) -> int:
+    """A descriptor of the run file ``name`` (in the folder ``dir_fd``) opened, or created,
+    to be written in place (the lock, the log, the appended CSV row): refused unless it is
+    a regular file with one link, so that a planted symlink, hard link or FIFO is never
+    written through, and a FIFO never blocks the open (``O_NONBLOCK``).
+
+    Raises
+    ------
+    RunFolderError
+        ``name`` is a symlink, not a regular file, or has other hard links.
+    OSError
+        The open itself failed (a read-only or full file system).
+    """
+    path = Path(folder) / name
+    try:
+        fd = os.open(name, flags | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC,
+                     0o644, dir_fd=dir_fd)
+    except OSError as err:
+        if err.errno in (errno.ELOOP, errno.ENXIO):   # ENXIO: a FIFO with no reader
+            kind = "a symlink" if err.errno == errno.ELOOP else "a FIFO (named pipe)"
+            raise RunFolderError(f"{path}: the run's {what} is {kind}; a run writes only "
+                                 "its own regular files. Remove it to use this run "
+                                 "folder.") from err
+        raise
+    info = os.fstat(fd)
+    problem = ("is not a regular file" if not stat.S_ISREG(info.st_mode) else
+               f"has {info.st_nlink} hard links (it is also another file)"
+               if info.st_nlink != 1 else None)
+    if problem is not None:
+        os.close(fd)
+        raise RunFolderError(f"{path}: the run's {what} {problem}; a run writes into its "
+                             "own files only. Remove it to use this run folder.")
+    os.set_blocking(fd, True)
+    return fd
 
 
 # ------------------------------------------------------------------------------- locking
@@ -255,12 +351,12 @@ class RunLock:
             self._fd = RunLock._held[self._key][0]
             return
         try:
-            self._fd = os.open(LOCK, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644, dir_fd=fd)
+            self._fd = open_own_file(self.folder, fd, LOCK, os.O_RDWR, "lock file")
         except OSError as err:
-            if err.errno == errno.ELOOP:
-                raise RunFolderError(f"{self.folder / LOCK}: is a symlink; refusing to use "
-                                     "this run folder.") from err
-            raise
+            raise RunFolderError(
+                f"{self.folder}: cannot take the run folder's lock ({self.folder / LOCK}: "
+                f"{err.strerror}); a run writes into its folder, so it must be writable: "
+                "make it so, or copy the folder somewhere writable and use the copy.") from err
         finally:
             os.close(fd)
         try:
@@ -303,13 +399,6 @@ def is_run_folder(folder: str | Path) -> bool:
         return False
 
 
-def _scratch(p: Path) -> bool:
-    """Whether ``p`` is a temporary that a killed writer left: a hidden ``*.tmp`` file of
-    :func:`write_file`, or a hidden private folder of :func:`write_with` (never a link)."""
-    return (p.name.startswith(".") and p.name != LOCK and not p.is_symlink()
-            and (p.is_dir() or (p.is_file() and p.name.endswith(".tmp"))))
-
-
 def remove_scratch(folder: Path) -> list[Path]:
     """Remove the temporaries a killed writer left in a run folder (call it holding the
     folder's lock: then no other writer's temporaries can be there). Returns them."""
@@ -317,7 +406,7 @@ def remove_scratch(folder: Path) -> list[Path]:
     for d in (Path(folder), Path(folder) / FRAMES, Path(folder) / CHECKPOINTS):
         if d.is_dir() and not d.is_symlink():
             for p in d.iterdir():
-                if _scratch(p):
+                if is_scratch(p):
                     if p.is_dir():
                         shutil.rmtree(p)
                     else:
@@ -326,9 +415,19 @@ def remove_scratch(folder: Path) -> list[Path]:
     return gone
 
 
-def _removable(folder: Path, extra: tuple[str, ...]) -> list[Path]:
-    """The entries of a run folder that a run (or a study, ``extra``) wrote, or a
-    RunFolderError naming what else is there."""
+def is_regular_file(p: Path) -> bool:
+    """A regular file (``lstat``: never a link, never followed)."""
+    try:
+        return stat.S_ISREG(p.lstat().st_mode)
+    except OSError:
+        return False
+
+
+def _own_entries(folder: Path, extra: tuple[str, ...]) -> tuple[list[Path], list[Path]]:
+    """(what a run, a study (``extra``) or the readers wrote into ``folder``, what else is
+    there): the run files, the writer's temporaries (exactly :func:`is_scratch`), FRAMES
+    and CHECKPOINTS holding only files of OWN_NAMES, the readers' ANALYSIS_FILES and the
+    IMAGES folder of IMAGE_NAMES (regular files only). Folders come after their entries."""
     allowed = {*RUN_FILES, *extra}
     found, foreign = [], []
     for entry in sorted(folder.iterdir()):
@@ -336,26 +435,30 @@ def _removable(folder: Path, extra: tuple[str, ...]) -> list[Path]:
         is_dir = entry.is_dir() and not entry.is_symlink()
         if name == LOCK and not is_dir:
             continue                # held by whoever clears: removing it would free it
-        if name in allowed and not is_dir:
+        if (name in allowed and not is_dir) or is_scratch(entry) or (
+                name in ANALYSIS_FILES and is_regular_file(entry)):
             found.append(entry)
-        elif name in (FRAMES, CHECKPOINTS) and is_dir:
-            for sub in entry.iterdir():
-                if _scratch(sub) or (sub.is_file() and not sub.is_symlink()
-                                     and sub.suffix in (".vtu", ".h5", ".npz")):
-                    found.append(sub)
-                else:
-                    foreign.append(sub)
-            found.append(entry)
-        elif _scratch(entry):
+        elif name in (FRAMES, CHECKPOINTS, IMAGES) and is_dir:
+            own = OWN_NAMES.get(name, IMAGE_NAMES)
+            for sub in sorted(entry.iterdir()):
+                mine = is_scratch(sub) or (own.fullmatch(sub.name) and is_regular_file(sub))
+                (found if mine else foreign).append(sub)
             found.append(entry)
         else:
             foreign.append(entry)
+    return found, foreign
+
+
+def _removable(folder: Path, extra: tuple[str, ...]) -> list[Path]:
+    """The entries of a run folder that the tool wrote (:func:`_own_entries`), or a
+    RunFolderError naming what else is there."""
+    found, foreign = _own_entries(folder, extra)
     if foreign:
         shown = ", ".join(str(p.relative_to(folder)) for p in foreign[:5])
         more = f" and {len(foreign) - 5} more" if len(foreign) > 5 else ""
         raise RunFolderError(
-            f"{folder}: refusing to overwrite: besides a run's own files it holds {shown}"
-            f"{more}, which a run did not write. Nothing was removed. Move them away, or "
+            f"{folder}: refusing to overwrite: besides the tool's own files it holds {shown}"
+            f"{more}, which it did not write. Nothing was removed. Move them away, or "
             "choose another run folder.")
     return found
 
@@ -385,20 +488,21 @@ def _clearable(folder: Path, extra: tuple[str, ...]) -> list[Path]:
 
 
 def clear_run_folder(folder: Path, extra: tuple[str, ...] = ()) -> None:
-    """Remove what a run wrote into ``folder``, and nothing else.
+    """Remove what the tool wrote into ``folder`` (a run, ``analyze``, ``render``: see
+    :func:`_own_entries`), and nothing else.
 
     Refuses (:class:`RunFolderError`, nothing removed) a folder that :func:`is_run_folder`
-    does not recognise, one that holds anything a run did not write (``extra`` names
+    does not recognise, one that holds anything the tool did not write (``extra`` names
     further files that may go), the home folder, the root, and folders above the current one.
     """
     for path in _clearable(folder, extra):
-        if path.name in (FRAMES, CHECKPOINTS):
+        if path.parent == folder and path.name in (FRAMES, CHECKPOINTS, IMAGES):
             continue                          # emptied entry by entry, removed below
-        if _scratch(path) and path.is_dir():
+        if is_scratch(path) and path.is_dir():
             shutil.rmtree(path)               # a killed writer's private folder (no link)
         else:
             path.unlink()                     # a file, or a link (never followed)
-    for sub in (FRAMES, CHECKPOINTS):
+    for sub in (FRAMES, CHECKPOINTS, IMAGES):
         with contextlib.suppress(FileNotFoundError):
             (folder / sub).rmdir()
 
@@ -485,25 +589,59 @@ def read_status(folder: str | Path) -> dict:
     if not folder.is_dir():
         raise RunFolderError(f"{folder}: no such run folder")
     path = folder / STATUS
-    if not path.exists():
+    if not os.path.lexists(path):
         return {}
     try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError) as err:
+        data = json.loads(read_run_file(folder, STATUS, "run status"))
+    except ValueError as err:
         raise RunFolderError(f"{path}: unreadable run status ({err}).") from err
     if not isinstance(data, dict) or not isinstance(data.get("status"), str):
         raise RunFolderError(f"{path}: not a run status (a JSON object with a 'status').")
     return data
 
 
+def read_run_file(folder: str | Path, name: str, what: str, text: bool = True) -> str | bytes:
+    """The text (or with ``text=False`` the bytes) of the run file ``folder/name`` (a name
+    of :data:`LIMITS`), read through :mod:`fem_granular.safe_read`: a regular file, never
+    through a symlink, of at most its limit.
+
+    Raises
+    ------
+    RunFolderError
+        Naming the file and why it is not read (a link, a FIFO, a device, too large, not
+        UTF-8, missing).
+    """
+    read = read_regular_text if text else read_regular
+    try:
+        return read(Path(folder) / name, what, LIMITS[name])
+    except UnsafeFileError as err:
+        raise RunFolderError(str(err)) from None
+
+
+def check_run_file(path: Path, what: str, limit: int, follow: bool = False) -> None:
+    """Refuse ``path`` (a run file read by a library by its name: meshio, h5py, the case
+    parser) unless it is a regular file, not a symlink (unless ``follow``), of at most
+    ``limit`` bytes.
+
+    Raises
+    ------
+    RunFolderError
+        As :func:`read_run_file`.
+    """
+    try:
+        check_regular(path, what, limit, follow)
+    except UnsafeFileError as err:
+        raise RunFolderError(str(err)) from None
+
+
 def read_provenance(folder: str | Path) -> list[dict]:
     """The sessions recorded in ``provenance.json`` (``[]`` if it is missing or unreadable:
     provenance informs, it never stops a resume)."""
     try:
-        data = json.loads((Path(folder) / PROVENANCE).read_text())
+        data = json.loads(read_run_file(folder, PROVENANCE, "provenance"))
         sessions = data["sessions"]
         return [s for s in sessions if isinstance(s, dict)] if isinstance(sessions, list) else []
-    except (OSError, ValueError, TypeError, KeyError):
+    except (RunFolderError, ValueError, TypeError, KeyError):
         return []
 
 
@@ -525,12 +663,7 @@ def open_log(folder: str | Path) -> logging.Handler:
     above, one line per record with its UTC time and level."""
     fd = _open_dir(Path(folder), (), create=False)
     try:
-        out = os.open(LOG, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW, 0o644,
-                      dir_fd=fd)
-    except OSError as err:
-        if err.errno == errno.ELOOP:
-            raise RunFolderError(f"{Path(folder) / LOG}: is a symlink; remove it.") from err
-        raise
+        out = open_own_file(Path(folder), fd, LOG, os.O_WRONLY | os.O_APPEND, "log")
     finally:
         os.close(fd)
     handler = _RunLog(os.fdopen(out, "a", encoding="utf-8"))
@@ -690,12 +823,9 @@ def read_rows(folder: Path, strict: bool = True) -> list[dict]:
         The header is not CSV_COLUMNS, or a row other than a cut last one is malformed.
     """
     path = Path(folder) / CSV
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
+    if not os.path.lexists(path):
         return []
-    except (OSError, UnicodeDecodeError) as err:
-        raise RunFolderError(f"{path}: unreadable ({err}).") from err
+    text = read_run_file(folder, CSV, "diagnostics table")
     lines = text.split("\n")
     if lines and lines[-1] == "":
         lines.pop()
@@ -759,17 +889,34 @@ def _finite(path: Path, frame: Frame) -> Frame:
     return frame
 
 
-def _read_h5_frame(path: Path, t: float) -> Frame:
-    """An XDMF run's frame: its fields, and the mesh from ``mesh.h5`` of its run folder."""
+def _h5_dataset(f, name: str):
+    """The dataset ``name`` of an open HDF5 file, if its data are inside the file: an
+    external or soft link, an external raw file or a virtual dataset would read another
+    file (anything on the machine) as if it were this run's."""
     import h5py
 
-    mesh = path.parent.parent / MESH_H5
+    if not isinstance(f.get(name, getlink=True), h5py.HardLink):
+        raise ValueError(f"{name!r} is missing or a link to elsewhere")
+    ds = f[name]
+    if not isinstance(ds, h5py.Dataset) or ds.is_virtual or ds.external:
+        raise ValueError(f"{name!r} is not a dataset stored in the file")
+    return ds
+
+
+def _read_h5_frame(path: Path, t: float, mesh: Path, follow: bool) -> Frame:
+    """An XDMF run's frame: its fields, and the mesh from the run folder's ``mesh.h5``."""
+    import h5py
+
+    # the index's file names are checked (_inside); these are the files h5py will open
+    check_run_file(mesh, "mesh", LIMITS[MESH_H5])
+    check_run_file(path, "frame", LIMITS[FRAMES], follow)
     try:
         with h5py.File(mesh, "r") as m:
-            points = np.asarray(m["points"], dtype=float)
-            tri = np.asarray(m["triangles"])
+            points = np.asarray(_h5_dataset(m, "points"), dtype=float)
+            tri = np.asarray(_h5_dataset(m, "triangles"))
         with h5py.File(path, "r") as f:
-            fields = {k: np.asarray(f[k], dtype=float) for k in f if f[k].ndim == 1}
+            datasets = {k: _h5_dataset(f, k) for k in f}    # each checked before it is read
+            fields = {k: np.asarray(d, dtype=float) for k, d in datasets.items() if d.ndim == 1}
             if np.isnan(t) and "time" in f.attrs:
                 t = float(f.attrs["time"])
         bad = [k for k in FIELDS[:2] + ("rho",) if k not in fields
@@ -785,18 +932,34 @@ def _read_h5_frame(path: Path, t: float) -> Frame:
     return _finite(path, Frame(t, points, tri, fields))
 
 
-def read_frame_file(path: str | Path, t: float = float("nan")) -> Frame:
+def read_frame_file(path: str | Path, t: float = float("nan"), *, mesh: Path | None = None,
+                    follow: bool = True) -> Frame:
     """Read a frame: a VTU (of a run folder or a lone file, with meshio) or the HDF5 frame
     of an XDMF run folder (with its ``mesh.h5``).
+
+    Parameters
+    ----------
+    path
+        The frame file.
+    t
+        Its time, if known (else the time stored in it).
+    mesh
+        The ``mesh.h5`` of an HDF5 frame; default that of the run folder the frame is in
+        (``frames/..``).
+    follow
+        Whether a symlink at ``path`` is followed: a lone file a user names may be a link
+        they made; the frames of a run folder never are.
 
     Raises
     ------
     RunFolderError
-        Not a readable frame with triangles and the point fields re_psi, im_psi, rho.
+        Not a regular file (a FIFO, a device, a link when not ``follow``), too large, or not
+        a readable frame with triangles and the point fields re_psi, im_psi, rho.
     """
     path = Path(path)
     if path.suffix == ".h5":
-        return _read_h5_frame(path, t)
+        return _read_h5_frame(path, t, mesh or path.parent.parent / MESH_H5, follow)
+    check_run_file(path, "frame", LIMITS[FRAMES], follow)
     try:
         # the VTU reader itself: meshio.read ends the process (sys.exit) on a broken file
         m = meshio.vtu.read(path)
@@ -825,32 +988,60 @@ def read_xdmf(folder: Path) -> list[tuple[float, str]]:
         A ``run.xdmf`` that is not the index a run writes.
     """
     path = Path(folder) / XDMF
+    data = read_run_file(folder, XDMF, "XDMF index", text=False)
     try:
-        root = ET.fromstring(path.read_bytes())
+        root = ET.fromstring(data)
         entries = []
         for grid in root.iter("Grid"):
             if grid.get("GridType") != "Uniform":
                 continue
             t = float(grid.find("Time").attrib["Value"])
-            ref = grid.find("Attribute/DataItem").text.strip()
-            entries.append((t, ref.rpartition(":")[0]))
-    except (ET.ParseError, KeyError, ValueError, AttributeError, OSError) as err:
+            entries.append((t, _fields_file(grid)))
+    except (ET.ParseError, KeyError, ValueError, AttributeError) as err:
         raise RunFolderError(f"{path}: not a valid XDMF index ({err}).") from err
-    return _inside(folder, path, entries)
+    return _inside(folder, path, entries, "xdmf")
 
 
-def _inside(folder: Path, index: Path,
-            entries: list[tuple[float, str]]) -> list[tuple[float, str]]:
+def _fields_file(grid: ET.Element) -> str:
+    """The one HDF5 file that the fields of an XDMF frame come from; its mesh must be the
+    run's own ``mesh.h5`` (a reader takes the mesh from there, whatever the index says)."""
+    def files(path: str) -> set[str]:
+        return {item.text.strip().rpartition(":")[0] for item in grid.iterfind(path)}
+
+    mesh = files("Topology/DataItem") | files("Geometry/DataItem")
+    fields = files("Attribute/DataItem")
+    if mesh != {MESH_H5} or len(fields) != 1:
+        raise ValueError(f"a frame's mesh must be {MESH_H5} and its fields one file; it names "
+                         f"{', '.join(sorted(mesh | fields)) or 'none'}")
+    return fields.pop()
+
+
+def _inside(folder: Path, index: Path, entries: list[tuple[float, str]],
+            fmt: str) -> list[tuple[float, str]]:
+    """``entries``, if each names a frame as the writer does (``frames/frame_NNNNNN`` and
+    the format's suffix), so inside the run folder, and there are at most MAX_FRAMES."""
     for _, name in entries:
-        p = PurePath(name)
-        if p.is_absolute() or ".." in p.parts:
-            raise RunFolderError(f"{index}: lists {name!r}, which is outside the run folder.")
+        sub, _, file = name.partition("/")
+        if not (sub == FRAMES and OWN_NAMES[FRAMES].fullmatch(file)
+                and file.endswith(PurePath(_FRAME[fmt]).suffix)):
+            raise RunFolderError(f"{index}: lists {name!r}, which is not a frame of this run "
+                                 f"folder (a run lists only {frame_name(0, fmt)}, "
+                                 f"{frame_name(1, fmt)}, ... inside it).")
+    if len(entries) > MAX_FRAMES:
+        raise RunFolderError(f"{index}: lists {len(entries)} frames, more than the "
+                             f"{MAX_FRAMES} read from one run folder.")
     return entries
+
+
+def index_name(folder: Path) -> str:
+    """The index of a run folder's frames: ``run.xdmf`` if there is one (of any kind: a
+    link or a FIFO is then refused by its reader), else ``run.pvd``."""
+    return XDMF if os.path.lexists(Path(folder) / XDMF) else PVD
 
 
 def read_index(folder: Path) -> list[tuple[float, str]]:
     """The (time, file) of each frame, from ``run.pvd`` or, in an XDMF run, ``run.xdmf``."""
-    return read_xdmf(folder) if (Path(folder) / XDMF).is_file() else read_pvd(folder)
+    return read_xdmf(folder) if index_name(folder) == XDMF else read_pvd(folder)
 
 
 def read_pvd(folder: Path) -> list[tuple[float, str]]:
@@ -862,15 +1053,16 @@ def read_pvd(folder: Path) -> list[tuple[float, str]]:
         No ``run.pvd``, or one that is not a PVD index.
     """
     pvd = Path(folder) / PVD
-    try:
-        root = ET.fromstring(pvd.read_bytes())
-        entries = [(float(d.attrib["timestep"]), d.attrib["file"]) for d in root.iter("DataSet")]
-    except FileNotFoundError:
+    if not os.path.lexists(pvd):
         raise RunFolderError(f"{folder}: has no {PVD}, so no frame was written (was the run "
-                             "stopped before its first frame?).") from None
-    except (ET.ParseError, KeyError, ValueError, OSError) as err:
+                             "stopped before its first frame?).")
+    data = read_run_file(folder, PVD, "PVD index", text=False)
+    try:
+        root = ET.fromstring(data)
+        entries = [(float(d.attrib["timestep"]), d.attrib["file"]) for d in root.iter("DataSet")]
+    except (ET.ParseError, KeyError, ValueError) as err:
         raise RunFolderError(f"{pvd}: not a valid PVD index ({err}).") from err
-    return _inside(folder, pvd, entries)
+    return _inside(folder, pvd, entries, "vtu")
 
 
 @dataclass(frozen=True)
@@ -895,8 +1087,10 @@ class RunFolder:
         return len(self.files)
 
     def frame(self, k: int) -> Frame:
-        """Frame ``k`` (its mesh and fields), read with meshio."""
-        return read_frame_file(self.files[k], self.times[k])
+        """Frame ``k`` (its mesh and fields), read with meshio (an XDMF run's with h5py,
+        the mesh from this folder's ``mesh.h5``); never through a symlink."""
+        return read_frame_file(self.files[k], self.times[k], mesh=self.path / MESH_H5,
+                               follow=False)
 
     def frames(self) -> Iterator[Frame]:
         """Every frame, in time order."""
@@ -906,6 +1100,7 @@ class RunFolder:
         """The case as run (``case.toml``)."""
         from .case import load_case  # the parser pulls in gmsh; only load it when asked
 
+        check_run_file(self.path / CASE, "case file", LIMITS[CASE])
         return load_case(self.path / CASE)
 
     def diagnostics(self) -> dict[str, np.ndarray]:
@@ -978,15 +1173,15 @@ def open_run(folder: str | Path) -> RunFolder:
         raise RunFolderError(f"{folder}: no such run folder; {hint}.")
     if not folder.is_dir():
         raise RunFolderError(f"{folder}: is a file, not a run folder; {hint}.")
-    if not is_run_folder(folder):
-        raise RunFolderError(f"{folder}: not a fem-granular run folder (it has no readable "
+    if "status" not in read_status(folder):    # a status.json that is unusable says why
+        raise RunFolderError(f"{folder}: not a fem-granular run folder (it has no "
                              f"{STATUS}); {hint}.")
     entries = read_index(folder)
-    index = folder / (XDMF if (folder / XDMF).is_file() else PVD)
+    index = folder / index_name(folder)
     if not entries:
         raise RunFolderError(f"{index}: lists no frames.")
     for _, name in entries:
-        if not (folder / name).is_file():
+        if not os.path.lexists(folder / name):
             raise RunFolderError(f"{index}: lists the frame {name}, which is missing.")
     return RunFolder(folder, tuple(t for t, _ in entries),
                      tuple(folder / name for _, name in entries))
@@ -1089,44 +1284,57 @@ def frame_name(k: int, fmt: str = "vtu") -> str:
 
 def run_files_are_real(folder: Path) -> None:
     """Refuse a run folder in which a run's own file or folder is a symlink, or is of the
-    wrong kind (a folder where a file belongs, or the other way round).
+    wrong kind (a FIFO, a device or a folder where a file belongs, a file where a folder
+    does), or where a file the run writes in place (the lock, the log) has other hard
+    links. In FRAMES and CHECKPOINTS only the names a run gives (OWN_NAMES) are checked:
+    anything else there is neither read nor written.
 
     Raises
     ------
     RunFolderError
         Naming the first such entry found.
     """
+    folder = Path(folder)
     for name in (*RUN_FILES, FRAMES, CHECKPOINTS):
-        p = Path(folder) / name
-        if p.is_symlink():
-            raise RunFolderError(f"{p}: is a symlink; a run reads and writes only real files "
-                                 "inside its folder. Remove the link to use this run folder.")
-        if p.exists() and p.is_dir() != (name in (FRAMES, CHECKPOINTS)):
-            kind = "a folder" if name in (FRAMES, CHECKPOINTS) else "a regular file"
-            raise RunFolderError(f"{p}: is not {kind}, which a run writes there; remove or "
-                                 "rename it to use this run folder.")
+        _refuse_wrong_kind(folder / name, name in (FRAMES, CHECKPOINTS))
+    for name in (LOCK, LOG):      # written in place (open_own_file): refuse before starting
+        with contextlib.suppress(FileNotFoundError):
+            if (links := (folder / name).lstat().st_nlink) != 1:
+                raise RunFolderError(f"{folder / name}: has {links} hard links (it is also "
+                                     "another file), and a run writes into it; remove it "
+                                     "to use this run folder.")
     for sub in (FRAMES, CHECKPOINTS):
-        d = Path(folder) / sub
+        d = folder / sub
         if d.is_dir():
             for p in d.iterdir():
-                if _scratch(p):
-                    continue                  # a killed writer's temporary: removed later
-                if p.is_symlink():
-                    raise RunFolderError(f"{p}: is a symlink; remove it to use this run "
-                                         "folder.")
-                if not stat.S_ISREG(p.lstat().st_mode):
-                    raise RunFolderError(f"{p}: is not a regular file; remove it.")
+                if OWN_NAMES[sub].fullmatch(p.name):
+                    _refuse_wrong_kind(p, False)
+
+
+def _refuse_wrong_kind(p: Path, folder: bool) -> None:
+    """Refuse ``p`` if it is a symlink, or not a folder (``folder``) or not a regular file;
+    a missing ``p`` passes (the run writes it)."""
+    try:
+        mode = p.lstat().st_mode
+    except FileNotFoundError:
+        return
+    if stat.S_ISLNK(mode):
+        raise RunFolderError(f"{p}: is a symlink; a run reads and writes only real files "
+                             "inside its folder. Remove the link to use this run folder.")
+    if not (stat.S_ISDIR(mode) if folder else stat.S_ISREG(mode)):
+        kind = "a folder" if folder else "a regular file"
+        raise RunFolderError(f"{p}: is not {kind}, which a run writes there; remove or "
+                             "rename it to use this run folder.")
 
 
 __all__ = [
-    "CSV_COLUMNS", "FIELDS", "Frame", "FrameList", "FrameSelectionError", "FrameStore",
-    "RunFolder",
-    "RunFolderError", "RunLock",
-    "append_line", "check_disk_space", "checked_path", "clear_run_folder", "frame_name",
-    "is_run_folder",
-    "open_log", "open_run", "prepare_folder", "read_diagnostics", "read_frame_file",
-    "read_index", "read_provenance", "read_pvd", "read_xdmf", "remove_scratch",
-    "write_provenance",
-    "read_rows", "read_status", "run_files_are_real", "select_frames", "write_file", "write_mesh",
+    "ANALYSIS_FILES", "CSV_COLUMNS", "FIELDS", "Frame", "FrameList", "FrameSelectionError",
+    "FrameStore", "IMAGES", "IMAGE_NAMES", "LIMITS", "MAX_FRAMES", "OWN_NAMES", "RunFolder",
+    "RunFolderError", "RunLock", "append_line", "check_disk_space", "check_run_file",
+    "checked_path", "clear_run_folder", "frame_name", "index_name", "is_regular_file",
+    "is_run_folder", "is_scratch", "open_log", "open_own_file", "open_run", "prepare_folder",
+    "read_diagnostics", "read_frame_file", "read_index", "read_provenance", "read_pvd",
+    "read_rows", "read_run_file", "read_status", "read_xdmf", "remove_scratch",
+    "run_files_are_real", "select_frames", "write_file", "write_mesh", "write_provenance",
     "write_status", "write_with",
 ]

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
+import os
 import time
 import tomllib
 from collections.abc import Callable, Iterator, Sequence
@@ -35,7 +36,10 @@ from .operators import Operators, assemble
 from .pde import TsimringAranson
 from .runfolder import (
     CASE,
+    FRAMES,
+    MAX_FRAMES,
     MESH,
+    OWN_NAMES,
     Frame,
     FrameList,
     FrameStore,
@@ -45,13 +49,13 @@ from .runfolder import (
     check_disk_space,
     checked_path,
     frame_name,
-    is_run_folder,
     open_log,
     open_run,
     point_fields,
     prepare_folder,
     read_provenance,
     read_rows,
+    read_run_file,
     read_status,
     remove_scratch,
     run_files_are_real,
@@ -311,9 +315,13 @@ def run(
     try:
         try:
             n_frames = math.ceil(case.time.t_end / case.output.save_every) + 1
+            if n_frames > MAX_FRAMES:
+                raise CaseError(f"[output] save_every = {case.output.save_every:g}: the run "
+                                f"would save {n_frames} frames, more than the {MAX_FRAMES} "
+                                "a run folder holds; save less often.")
             check_disk_space(out, n_frames, sim.ops.n_nodes, len(sim.mesh.triangles),
                              sim.stepper.scheme.levels)
-        except RunFolderError:
+        except (RunFolderError, CaseError):
             _unmake(out)
             raise
         # the case as run names the folder it was run into
@@ -372,8 +380,9 @@ def resume(folder: str | Path, *, progress: bool = False, catch_signals: bool = 
         As :func:`run`.
     """
     folder = checked_path(folder, "run folder")
-    if not is_run_folder(folder) or not (folder / CASE).is_file() or not (
-            folder / MESH).is_file():
+    # read_status says why a status.json that is there is unusable (a link, a FIFO, ...)
+    if not folder.is_dir() or "status" not in read_status(folder) or not all(
+            os.path.lexists(folder / name) for name in (CASE, MESH)):
         raise RunFolderError(f"{folder}: not a fem-granular run folder that can be resumed "
                              "(it needs status.json, case.toml and mesh.msh); give the "
                              "folder a run wrote")
@@ -391,16 +400,8 @@ def resume(folder: str | Path, *, progress: bool = False, catch_signals: bool = 
                 "([initial] psi = \"file\", rho = \"file\") with a smaller [time] dt.")
         case = load_case(folder / CASE)
         mesh = load_mesh(folder / MESH, renumber=False)
-        state, meta, used, skipped = load_newest_good(folder, len(mesh.points))
-        reasons = []
-        if case_fingerprint(case) != meta["case_hash"]:
-            reasons.append("case.toml differs from the case the run started with "
-                           f"({_changed_keys(meta['case_toml'], case)})")
-        if mesh_fingerprint(mesh) != meta["mesh_hash"]:
-            reasons.append("mesh.msh differs from the mesh the run started with")
-        if reasons:
-            raise RunFolderError(f"{folder}: refusing to resume: {'; '.join(reasons)}. "
-                                 "Restore the original files, or start a new run.")
+        state, meta, used, skipped = load_newest_good(folder, len(mesh.points),
+                                                      _not_of(case, mesh))
         sim = build(case, mesh=mesh)
         sim.mass0 = meta["mass0"]
         store, rows = _reopen(folder, sim, state, meta["n_frames"])
@@ -415,6 +416,23 @@ def resume(folder: str | Path, *, progress: bool = False, catch_signals: bool = 
             return result
     finally:
         lock.release()
+
+
+def _not_of(case: Case, mesh: Mesh2D) -> Callable[[dict], str | None]:
+    """For :func:`load_newest_good`: why a checkpoint's metadata are not of a run of
+    ``case`` on ``mesh`` (the files of the run folder), or None if they are."""
+    case_hash, mesh_hash = case_fingerprint(case), mesh_fingerprint(mesh)
+
+    def why(meta: dict) -> str | None:
+        reasons = []
+        if meta["case_hash"] != case_hash:
+            reasons.append("case.toml differs from the case the checkpoint was made with "
+                           f"({_changed_keys(meta['case_toml'], case)})")
+        if meta["mesh_hash"] != mesh_hash:
+            reasons.append("mesh.msh differs from the mesh the checkpoint was made with")
+        return "; ".join(reasons) or None
+
+    return why
 
 
 @contextlib.contextmanager
@@ -497,9 +515,8 @@ def _reopen(folder: Path, sim: Simulation, state: State,
     if rows and not on_grid(rows[-1]["t"], every):
         rows.pop()
         store.frames.pop()
-    for stale in (folder / "frames").glob("frame_*"):     # written after the checkpoint
-        number = stale.stem.removeprefix("frame_")
-        if number.isdigit() and int(number) >= len(rows):
+    for stale in (folder / FRAMES).iterdir():     # a run's frames written after the checkpoint
+        if OWN_NAMES[FRAMES].fullmatch(stale.name) and int(stale.stem[6:]) >= len(rows):
             stale.unlink()
     store.rewrite_index(rows)
     return store, rows
@@ -540,6 +557,17 @@ def _changed_keys(before_toml: str, after: Case) -> str:
     return "changed: " + ", ".join(changed) if changed else "formatting only"
 
 
+class _Latest:
+    """Tracker that keeps the newest state it was given: where a run stopped when a write
+    failed (the loop itself returns no state then)."""
+
+    def __init__(self, state: State) -> None:
+        self.state = state
+
+    def __call__(self, state: State, final: bool = False) -> None:
+        self.state = state
+
+
 def _execute(sim: Simulation, state: State, store: FrameStore | None, rows: list[dict],
              progress: bool, catch_signals: bool, watch: Sequence = (),
              keep: bool = False) -> Run:
@@ -563,7 +591,8 @@ def _execute(sim: Simulation, state: State, store: FrameStore | None, rows: list
                               point_fields(s.U, s.rho)))
         rows.append(row)
 
-    trackers: list = [TimeTracker(case.output.save_every, save, last_step=state.step)]
+    latest = _Latest(state)
+    trackers: list = [latest, TimeTracker(case.output.save_every, save, last_step=state.step)]
     for tr in watch:
         tr.last_step = state.step
     message = ""
@@ -574,7 +603,7 @@ def _execute(sim: Simulation, state: State, store: FrameStore | None, rows: list
                 tr.handle(state)
         if store is not None:
             case_hash, mesh_hash = case_fingerprint(case), mesh_fingerprint(sim.mesh)
-            case_toml = (store.folder / CASE).read_text()
+            case_toml = read_run_file(store.folder, CASE, "case file")
             trackers.append(Checkpointer(
                 store.folder, case.output.checkpoint_every or case.output.save_every,
                 case.output.checkpoint_wall, lambda: {
@@ -594,7 +623,7 @@ def _execute(sim: Simulation, state: State, store: FrameStore | None, rows: list
     except BlowUp as err:
         state, status, message = err.state, "blew-up", str(err)
     except OSError as err:
-        status = "io-error"
+        state, status = latest.state, "io-error"      # where the run stopped
         message = (f"writing {err.filename or 'the run folder'} failed: "
                    f"{err.strerror or err}. The newest checkpoint is intact; free space or "
                    f"fix the file system, then continue with: fem-granular resume "

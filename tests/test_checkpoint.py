@@ -105,8 +105,24 @@ def _too_many_levels(path: Path) -> None:
     _resave(path, change)
 
 
+def _nan_state(path: Path) -> None:
+    """A NaN in the state, with the checksum recomputed over it: only the finiteness
+    check can tell (it was accepted, and the resumed run blew up at once)."""
+    def change(a):
+        a["rho"] = a["rho"].copy()
+        a["rho"][7] = np.nan
+    _resave(path, change)
+
+
+def _fifo(path: Path) -> None:
+    """A FIFO in place of the checkpoint: never opened (it would block the read)."""
+    path.unlink()
+    os.mkfifo(path)
+
+
 FAULTS = {
     "truncated": (_truncate, "unreadable"),
+    "non-finite, checksum recomputed": (_nan_state, "'rho' holds non-finite values"),
     "bit flipped": (_flip_a_bit, ""),
     "value changed": (_change_a_value, "checksum does not match"),
     "missing key": (_drop_rho, "'rho' is missing"),
@@ -114,6 +130,17 @@ FAULTS = {
     "wrong history shape": (_history_of_wrong_size, "'h0_F_rho' has dtype"),
     "too many levels": (_too_many_levels, "2 history levels; sbdf2 keeps at most 1"),
 }
+
+
+def test_a_fifo_checkpoint_is_never_opened(run_copy, capsys):
+    """A FIFO named as the newest checkpoint is not listed (opening it would block), and
+    resume refuses the folder naming it."""
+    folder, (older, newest), final = run_copy
+    _fifo(newest)
+    _, _, used, skipped = ck.load_newest_good(folder, len(final.rho))
+    assert used == older and skipped == []
+    assert main(["resume", str(folder), "-q"]) == 2
+    assert f"{newest}: is not a regular file" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("fault", FAULTS)
@@ -132,6 +159,42 @@ def test_a_bad_newest_checkpoint_falls_back_to_the_older_one(run_copy, fault, ca
     np.testing.assert_array_equal(r.state.rho, final.rho)
     warned = " ".join(rec.getMessage() for rec in caplog.records)
     assert newest.name in warned and older.name in warned
+
+
+@pytest.fixture(scope="module")
+def other_run(tmp_path_factory) -> Path:
+    """A run of another case (gamma 1.81) on the same mesh: its checkpoints are valid, of
+    the same names and sizes, and not of the run of CASE."""
+    case = copy.deepcopy(CASE)
+    case["model"]["gamma"] = 1.81
+    folder = tmp_path_factory.mktemp("other") / "run"
+    assert fg.run(case, folder=folder).status == "completed"
+    return folder
+
+
+def test_a_valid_checkpoint_of_another_run_falls_back_to_the_older_one(run_copy, other_run,
+                                                                      caplog, capsys):
+    """Found: a valid checkpoint from another run in place of the newest one made resume
+    refuse the folder without trying the older checkpoint. Now it is passed over like a
+    corrupt one; when none is of this run, exit 2 names each file and why."""
+    folder, (older, newest), final = run_copy
+    both = folder.parent / "both"
+    shutil.copytree(folder, both)
+    for p in (older, newest):
+        shutil.copy(other_run / "checkpoints" / p.name, both / "checkpoints" / p.name)
+    assert main(["resume", str(both), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "no usable checkpoint" in err
+    for p in (older, newest):
+        assert f"{both / 'checkpoints' / p.name}: not this run's checkpoint: case.toml " \
+               "differs from the case the checkpoint was made with (changed: [model] " \
+               "gamma)" in err
+    shutil.copy(other_run / "checkpoints" / newest.name, newest)
+    with caplog.at_level(logging.WARNING, logger="fem_granular"):
+        r = resume(folder)
+    assert r.status == "completed"
+    np.testing.assert_array_equal(r.state.U, final.U)
+    assert newest.name in caplog.text and "not this run's checkpoint" in caplog.text
 
 
 def test_a_checkpoint_for_another_mesh_size_is_not_used(run_copy):
@@ -160,7 +223,7 @@ def test_listing_ignores_symlinks_and_temporary_files(run_copy, tmp_path):
     outside = tmp_path / "elsewhere.npz"
     shutil.copy(found[-1], outside)
     os.symlink(outside, folder / "checkpoints" / "ckpt_999999999.npz")
-    (folder / "checkpoints" / ".ckpt_999999998.npz.0123456789ab.tmp").write_bytes(b"x")
+    (folder / "checkpoints" / ".fg-tmp-0123456789ab.ckpt_999999998.npz.tmp").write_bytes(b"x")
     (folder / "checkpoints" / "ckpt_999999997.npz.tmp").write_bytes(b"x")
     assert ck.list_checkpoints(folder) == found
 
@@ -170,7 +233,7 @@ def test_a_new_checkpoint_removes_stale_later_and_temporary_ones(run_copy):
     newer file (a lost future) and half-written temporaries go."""
     folder, (older, newest), _ = run_copy
     _truncate(newest)
-    stale = folder / "checkpoints" / ".ckpt_000000018.npz.0123456789ab.tmp"
+    stale = folder / "checkpoints" / ".fg-tmp-0123456789ab.ckpt_000000018.npz.tmp"
     stale.write_bytes(b"partial")
     state, meta, _, _ = ck.load_newest_good(folder)
     keys = ("dt", "scheme", "mass0", "n_frames", "case_hash", "mesh_hash", "case_toml")

@@ -33,6 +33,7 @@ import json
 import math
 import os
 import shutil
+import stat
 import subprocess
 import sys
 import tomllib
@@ -787,6 +788,176 @@ def test_cases_copy_onto_a_file_exits_2(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "afile").write_text("x")
     assert cli("cases --copy", ["cases", "--copy", "rolls", "afile"], capsys) == 2
+
+
+# ------------------------------------- 7. file kinds at every run-file name (review 6, 9)
+
+#: Every name a run writes, with the commands that read it (resume reads them all). A VTU
+#: run has no run.xdmf or mesh.h5: those two are planted in an XDMF run.
+KIND_READERS = {
+    rf.STATUS: ("resume", "analyze", "render"), rf.LOCK: ("resume", "analyze"),
+    rf.PROVENANCE: ("resume",), rf.LOG: ("resume",), rf.CASE: ("resume", "analyze"),
+    rf.MESH: ("resume",), rf.PVD: ("resume", "analyze", "render"),
+    rf.XDMF: ("resume", "analyze", "render"), rf.MESH_H5: ("resume", "analyze", "render"),
+    rf.CSV: ("resume", "analyze", "plot"), "frame": ("resume", "analyze", "render"),
+    "checkpoint": ("resume",), rf.FRAMES: ("resume", "analyze", "render"),
+    rf.CHECKPOINTS: ("resume",),
+}
+KINDS = ("fifo", "link to /dev/zero", "link outside", "hard link outside", "device")
+
+#: Runs the commands given as JSON in argv[1] ([[label, argv], ...]) through the CLI, one
+#: after the other, and prints one JSON line per command: its label, exit code and stderr
+#: (an exception that escapes main is printed as a traceback, so it fails the test).
+HARNESS = """
+import contextlib, io, json, sys, traceback
+from fem_granular.cli import main
+for label, argv in json.loads(sys.argv[1]):
+    print(json.dumps({"start": label}), flush=True)
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        try:
+            code = main(argv)
+        except BaseException:
+            traceback.print_exc()
+            code = "raised"
+    print(json.dumps({"label": label, "code": code, "err": err.getvalue()}), flush=True)
+"""
+
+
+@pytest.fixture(scope="module")
+def pristine_xdmf(tmp_path_factory) -> Path:
+    """The run of CASE written as XDMF (run.xdmf, mesh.h5, frames/*.h5)."""
+    d = tmp_path_factory.mktemp("pristine-xdmf")
+    (d / "case.toml").write_text(CASE)
+    assert main(["run", str(d / "case.toml"), "-o", str(d / "run"), "--set",
+                 'output.format="xdmf"', "-q"]) == 0
+    return d / "run"
+
+
+def _target(run: Path, name: str) -> Path:
+    if name == "frame":
+        return run / rf.frame_name(len(rf.read_pvd(run)) - 1)     # the one resume rewrites
+    if name == "checkpoint":
+        return list_checkpoints(run)[-1]
+    return run / name
+
+
+def _remove(p: Path) -> None:
+    if p.is_dir() and not p.is_symlink():
+        shutil.rmtree(p)
+    elif os.path.lexists(p):
+        p.unlink()
+
+
+def plant_kind(p: Path, kind: str, outside: Path) -> None:
+    """Put a file of ``kind`` at ``p``: a FIFO, a character device like /dev/null, a symlink
+    to /dev/zero, or a symlink or hard link to a copy of it in ``outside`` (the sentinel;
+    for a folder, a hard link of each of its files)."""
+    outside.mkdir()
+    copy = outside / p.name
+    if p.is_dir():
+        shutil.copytree(p, copy)
+    elif p.exists():
+        shutil.copy(p, copy)
+    else:
+        copy.write_bytes(b"sentinel outside the run folder\n")
+    if kind == "hard link outside":
+        if p.is_dir():
+            for f in copy.iterdir():
+                (p / f.name).unlink(missing_ok=True)
+                os.link(f, p / f.name)
+        else:
+            _remove(p)
+            os.link(copy, p)
+        return
+    _remove(p)
+    if kind == "fifo":
+        os.mkfifo(p)
+    elif kind == "device":
+        os.mknod(p, 0o644 | stat.S_IFCHR, os.makedev(1, 3))
+    else:
+        p.symlink_to("/dev/zero" if kind == "link to /dev/zero" else copy)
+
+
+def _mknod_allowed(tmp_path: Path) -> bool:
+    try:
+        os.mknod(tmp_path / "probe", 0o644 | stat.S_IFCHR, os.makedev(1, 3))
+    except PermissionError:
+        return False
+    (tmp_path / "probe").unlink()
+    return True
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_every_run_file_name_of_every_file_kind_exits_0_or_2(tmp_path, pristine,
+                                                             pristine_xdmf, kind):
+    """Found: a status.json linked to /dev/zero was read whole before the symlink check
+    (MemoryError in resume, render and analyze), a FIFO there or at run.log,
+    diagnostics.csv, case.toml, a frame hung them, and a hard-linked .lock or run.log was
+    written through (the lock truncated the file it linked to). For every name a run
+    writes, each kind of file is planted in a copy of a real run folder; then every
+    command that reads it runs in one subprocess (which must end within the timeout: no
+    hang): each exits 0 or 2 (with one paragraph), never a traceback, and the file outside
+    the run folder is kept byte for byte."""
+    if kind == "device" and not _mknod_allowed(tmp_path):
+        pytest.skip("os.mknod of a character device is not permitted here")
+    jobs, sentinels = [], {}
+    for i, (name, commands) in enumerate(KIND_READERS.items()):
+        run = tmp_path / f"{i}" / "run"
+        shutil.copytree(pristine_xdmf if name in (rf.XDMF, rf.MESH_H5) else pristine, run)
+        outside = tmp_path / f"{i}" / "outside"
+        plant_kind(_target(run, name), kind, outside)
+        sentinels[name] = (outside, tree_of(outside))
+        out = tmp_path / f"{i}" / "out"
+        argv = {"resume": ["resume", run, "-q"],
+                "analyze": ["analyze", run, "-o", out / "a.json"],
+                "render": ["render", run, "--frames", "all", "-o", out, "--size", "48", "-q"],
+                "plot": ["plot", run, "-o", out / "d.png"]}
+        out.mkdir()
+        jobs += [[f"{name} {c}", [str(a) for a in argv[c]]] for c in commands]
+    try:
+        p = subprocess.run([sys.executable, "-c", HARNESS, json.dumps(jobs)], cwd=tmp_path,
+                           capture_output=True, text=True, timeout=600)
+    except subprocess.TimeoutExpired as err:
+        started = [json.loads(x) for x in (err.stdout or b"").decode().splitlines()]
+        pytest.fail(f"hung at {started[-1] if started else 'the start'}")
+    results = [json.loads(x) for x in p.stdout.splitlines() if '"label"' in x]
+    assert len(results) == len(jobs), p.stderr
+    bad = []
+    for r in results:
+        err = r["err"]
+        last = err.rstrip("\n").split("\n")[-1]
+        COUNTS.setdefault(f"file kinds: {kind}", Counter())[f"exit {r['code']}"] += 1
+        if ("Traceback" in err or r["code"] not in (0, 2)
+                or r["code"] == 2 and not last.startswith("fem-granular: error: ")):
+            bad.append(f"{r['label']}: exit {r['code']}: {err[-600:]}")
+    assert not bad, "\n".join(bad)
+    for name, (outside, before) in sentinels.items():
+        assert tree_of(outside) == before, f"{name}: the file outside was changed"
+
+
+def tree_of(folder: Path) -> dict[str, bytes]:
+    """The bytes of every file under ``folder``, by relative path."""
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file()}
+
+
+def test_a_hard_linked_lock_or_log_is_refused_before_anything_is_written(pristine,
+                                                                          tmp_path, capsys):
+    """The lock used to be opened without O_EXCL, truncated and written: a .lock hard-linked
+    to a file of the user's emptied it. Now resume refuses, naming the link, before any
+    write, and the linked file keeps its bytes."""
+    for name in (rf.LOCK, rf.LOG):
+        work = tmp_path / name / "run"
+        shutil.copytree(pristine, work)
+        victim = tmp_path / name / "victim.txt"
+        victim.write_text("my thesis\n")
+        (work / name).unlink()
+        os.link(victim, work / name)
+        before = {p.name: p.read_bytes() for p in work.iterdir() if p.is_file()}
+        assert cli("file kinds", ["resume", work, "-q"], capsys, names=("hard links",)) == 2
+        assert victim.read_text() == "my thesis\n"
+        assert {p.name: p.read_bytes() for p in work.iterdir() if p.is_file()} == before
 
 
 def test_report_how_many_inputs_were_tried():

@@ -155,7 +155,7 @@ def test_resume_refuses_a_changed_case_or_mesh(tmp_path, capsys):
     case_file.write_text(original.replace("gamma = 1.85", "gamma = 1.86"))
     assert main(["resume", str(folder), "-q"]) == 2
     err = capsys.readouterr().err
-    assert "refusing to resume" in err and "[model] gamma" in err
+    assert "not this run's checkpoint" in err and "[model] gamma" in err
     case_file.write_text(original)
     mesh = meshio.read(folder / "mesh.msh")
     mesh.points[5, 0] += 1e-9

@@ -203,10 +203,10 @@ def test_resume_rewrites_a_deleted_last_frame(reference, tmp_path):
 def plant_scratch(folder: Path) -> list[Path]:
     """What a writer killed mid-file leaves: meshio's private folder with a partial frame,
     and a half-written temporary index."""
-    scratch = folder / "frames" / ".frame_000021.vtu.k1ll3d"
+    scratch = folder / "frames" / ".fg-tmp-00c0ffee1234.frame_000021.vtu.d"
     scratch.mkdir()
     (scratch / "frame_000021.vtu").write_bytes(b"<?xml version")
-    tmp = folder / ".run.pvd.0123456789ab.tmp"
+    tmp = folder / ".fg-tmp-0123456789ab.run.pvd.tmp"
     tmp.write_text("<VTKFile")
     return [scratch, tmp]
 
@@ -296,6 +296,9 @@ def test_file_size_limit_mid_run_is_an_io_error_and_resumes(tmp_path):
     assert "Traceback" not in p.stderr and "I/O error" in p.stderr
     status = rf.read_status(tmp_path / "run")
     assert status["status"] == "io-error" and "File too large" in status["message"]
+    # where it stopped, not the initial state (it recorded t = 0, step = 0): the step of
+    # the frame whose row was cut, dt = 0.25
+    assert status["t"] > 1.0 and status["step"] == round(status["t"] / 0.25)
     assert not (tmp_path / "run" / "diagnostics.csv").read_text().endswith("\n")  # cut row
     r = subprocess.run([sys.executable, "-m", "fem_granular", "resume", "run", "-q"],
                        cwd=tmp_path, capture_output=True, text=True, timeout=300)
@@ -366,7 +369,7 @@ def test_a_planted_temporary_name_is_not_followed(tmp_path):
     folder.mkdir()
     victim = tmp_path / "victim"
     victim.write_text("precious")
-    for name in ("run.pvd.tmp", ".run.pvd.tmp"):
+    for name in ("run.pvd.tmp", ".run.pvd.tmp", ".fg-tmp-.run.pvd.tmp"):
         (folder / name).symlink_to(victim)
     rf.write_file(folder, "run.pvd", "<VTKFile/>")
     assert victim.read_text() == "precious"
@@ -612,3 +615,145 @@ def test_a_broken_provenance_never_stops_a_resume(tmp_path):
     assert main(["resume", str(folder), "-q"]) == 0
     sessions = json.loads((folder / "provenance.json").read_text())["sessions"]
     assert [s["kind"] for s in sessions] == ["resume"]
+
+
+# ------------------------------------------ the user's own files in a run folder (review 3)
+
+
+def plant_user_files(folder: Path) -> dict[str, str]:
+    """What a user keeps in a run folder: a git repository, Jupyter's checkpoints, a hidden
+    file ending in .tmp, the same hidden entries in frames/ and checkpoints/. Returns the
+    sha256 of every file planted, by path."""
+    for where in (folder, folder / "frames", folder / "checkpoints"):
+        (where / ".git" / "objects").mkdir(parents=True)
+        (where / ".git" / "HEAD").write_text("ref: refs/heads/main\n")
+        (where / ".ipynb_checkpoints").mkdir()
+        (where / ".ipynb_checkpoints" / "notes-checkpoint.ipynb").write_text("{}")
+        (where / ".hidden.tmp").write_text("mine")
+    return user_files(folder)
+
+
+def user_files(folder: Path) -> dict[str, str]:
+    return {k: v for k, v in tree(folder).items()
+            if any(part in (".git", ".ipynb_checkpoints", ".hidden.tmp")
+                   for part in Path(k).parts)}
+
+
+def test_resume_and_overwrite_keep_hidden_files_they_did_not_write(tmp_path, capsys):
+    """Found: resume removed every hidden folder (and hidden *.tmp file) of a run folder,
+    frames/ and checkpoints/ as a killed writer's temporary, a user's .git included, and
+    --overwrite removed them too. Only the writer's own names (.fg-tmp-<hex>.NAME.tmp/.d)
+    are temporaries now: resume leaves the rest alone and --overwrite refuses."""
+    folder = tmp_path / "run"
+    (tmp_path / "case.toml").write_text(CASE)
+    stopped_run(tmp_path / "case.toml", folder, 20.0)
+    planted = plant_user_files(folder)
+    assert len(planted) == 9
+    assert main(["resume", str(folder), "-q"]) == 0
+    assert user_files(folder) == planted
+    capsys.readouterr()
+    before = tree(folder)
+    assert main(["run", str(tmp_path / "case.toml"), "-o", str(folder), "--overwrite",
+                 "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "refusing to overwrite" in err and ".git" in err and "Traceback" not in err
+    assert tree(folder) == before
+
+
+def test_overwrite_removes_what_analyze_and_plot_wrote(reference, tmp_path, capsys):
+    """Found: analysis.json/.csv of analyze and the images/ of render and plot, written
+    into the run folder by default, made --overwrite refuse the folder. They are the
+    tool's own files now, but only by their exact names, as regular files in a real
+    folder: anything else there is still refused."""
+    folder = tmp_path / "run"
+    shutil.copytree(reference, folder)
+    (tmp_path / "case.toml").write_text(CASE)
+    assert main(["analyze", str(folder), "--frame", "last"]) == 0
+    assert main(["plot", str(folder)]) == 0
+    for name in ("re_psi_000040.png", "rho.mp4", ".abs_psi.partial.mp4", "montage_im_psi.png"):
+        (folder / "images" / name).write_bytes(b"image")     # render's, movie's, montage's
+    assert {p.name for p in folder.iterdir()} >= {"analysis.json", "analysis.csv", "images"}
+    outside = tmp_path / "outside.png"
+    outside.write_bytes(b"precious")
+    for plant in ("images/notes.txt", "images/link.png", "analysis.json"):
+        work = tmp_path / plant.replace("/", "_")
+        shutil.copytree(folder, work, symlinks=True)
+        if plant == "images/notes.txt":
+            (work / plant).write_text("mine")
+        elif plant == "images/link.png":
+            (work / "images" / "diagnostics.png").unlink()
+            (work / "images" / "diagnostics.png").symlink_to(outside)
+        else:
+            (work / plant).unlink()
+            (work / plant).symlink_to(outside)
+        before = tree(work)
+        assert main(["run", str(tmp_path / "case.toml"), "-o", str(work), "--overwrite",
+                     "-q"]) == 2, plant
+        assert "refusing to overwrite" in capsys.readouterr().err
+        assert tree(work) == before and outside.read_bytes() == b"precious"
+    assert main(["run", str(tmp_path / "case.toml"), "-o", str(folder), "--overwrite",
+                 "-q"]) == 0
+    assert not (folder / "images").exists() and not (folder / "analysis.json").exists()
+    assert_same_series(reference, folder)
+
+
+def test_an_xdmf_index_naming_files_outside_the_frames_is_refused(xdmf_run, tmp_path,
+                                                                  capsys):
+    """Found: a frame listed at the top of run.xdmf ("frame_000000.h5", not in frames/)
+    took its mesh from the folder above the run (frames/.. of the file), a silently wrong
+    analysis. Every file an index names must be one of the run's own frames, and the
+    mesh it names the run's mesh.h5."""
+    work = tmp_path / "run"
+    shutil.copytree(xdmf_run, work)
+    shutil.copy(work / "frames" / "frame_000040.h5", work / "frame_000040.h5")
+    shutil.copy(work / rf.MESH_H5, tmp_path / rf.MESH_H5)     # the decoy above the run
+    index = (work / rf.XDMF).read_text()
+    for edited in (index.replace("frames/frame_000040.h5", "frame_000040.h5"),
+                   index.replace("mesh.h5:/points", "../mesh.h5:/points")):
+        (work / rf.XDMF).write_text(edited)
+        assert main(["analyze", str(work), "--frame", "last", "-o",
+                     str(tmp_path / "a.json")]) == 2
+        err = capsys.readouterr().err
+        assert "run.xdmf" in err and "Traceback" not in err
+        assert not (tmp_path / "a.json").exists()
+
+
+def test_an_hdf5_frame_linking_to_another_file_is_refused(xdmf_run, tmp_path, capsys):
+    """An HDF5 external link (or a virtual dataset) makes h5py read another file as the
+    frame's field: refused, the data must be in the run's own files."""
+    import h5py
+
+    work = tmp_path / "run"
+    shutil.copytree(xdmf_run, work)
+    with h5py.File(tmp_path / "elsewhere.h5", "w") as f:
+        f["rho"] = np.zeros(len(rf.open_run(xdmf_run).frame(0).rho))
+    with h5py.File(work / "frames" / "frame_000040.h5", "a") as f:
+        del f["rho"]
+        f["rho"] = h5py.ExternalLink(str(tmp_path / "elsewhere.h5"), "rho")
+    assert main(["analyze", str(work), "--frame", "last", "-o", str(tmp_path / "a.json")]) == 2
+    assert "link to elsewhere" in capsys.readouterr().err
+
+
+def test_resume_of_a_read_only_run_folder_is_a_clean_exit_2(reference, tmp_path):
+    """Found: resume of a run folder on a read-only file system ended in a PermissionError
+    (an OSError) traceback from the lock. Root ignores the permission bits, so the test
+    mounts a read-only tmpfs, where the machine lets it."""
+    mnt = tmp_path / "ro"
+    mnt.mkdir()
+    try:
+        subprocess.run(["mount", "-t", "tmpfs", "tmpfs", str(mnt)], check=True,
+                       capture_output=True, timeout=30)
+    except (OSError, subprocess.SubprocessError) as err:
+        pytest.skip(f"cannot mount a tmpfs here ({err})")
+    try:
+        shutil.copytree(reference, mnt / "run")
+        (mnt / "run" / rf.LOCK).unlink()                   # the lock is made on resume
+        subprocess.run(["mount", "-o", "remount,ro", str(mnt)], check=True,
+                       capture_output=True, timeout=30)
+        p = subprocess.run([sys.executable, "-m", "fem_granular", "resume", str(mnt / "run"),
+                            "-q"], capture_output=True, text=True, timeout=300)
+    finally:
+        subprocess.run(["umount", str(mnt)], capture_output=True, timeout=30)
+    assert p.returncode == 2, p.stderr
+    assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    assert "lock" in p.stderr and "writable" in p.stderr

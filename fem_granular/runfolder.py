@@ -1164,8 +1164,9 @@ def open_run(folder: str | Path) -> RunFolder:
     Raises
     ------
     RunFolderError
-        The folder does not exist, is a file, has no ``run.pvd``, or its ``run.pvd`` is not
-        valid, lists no frames or lists a missing file.
+        The folder does not exist, is a file, has no usable ``status.json`` or ``run.pvd``
+        (``run.xdmf``), the index lists no frames, a missing file or one that is not a
+        frame of the folder, or ``frames`` is a symlink.
     """
     folder = checked_path(folder, "run folder")
     hint = "give a folder written by `fem-granular run`, such as runs/oscillon_disk"
@@ -1178,6 +1179,7 @@ def open_run(folder: str | Path) -> RunFolder:
                              f"{STATUS}); {hint}.")
     entries = read_index(folder)
     index = folder / index_name(folder)
+    _refuse_wrong_kind(folder / FRAMES, True)     # a frames/ link would read another folder
     if not entries:
         raise RunFolderError(f"{index}: lists no frames.")
     for _, name in entries:

@@ -333,6 +333,8 @@ def run(
             record["status"] = (result := _execute(sim, sim.state, store, [], progress,
                                                    catch_signals, watch, keep)).status
             return result
+    except OSError as err:
+        raise _unwritable(out, err) from err
     finally:
         lock.release()
 
@@ -414,8 +416,18 @@ def resume(folder: str | Path, *, progress: bool = False, catch_signals: bool = 
             record["status"] = (result := _execute(sim, state, store, rows, progress,
                                                    catch_signals)).status
             return result
+    except OSError as err:
+        raise _unwritable(folder, err) from err
     finally:
         lock.release()
+
+
+def _unwritable(folder: Path, err: OSError) -> RunFolderError:
+    """The error of a write that failed while a run or a resume was being set up (the
+    loop records its own as io-error): a read-only folder, a full disk."""
+    return RunFolderError(f"{folder}: cannot write the run folder ({err.filename or folder}: "
+                          f"{err.strerror or err}); make it writable, or free space, and try "
+                          "again.")
 
 
 def _not_of(case: Case, mesh: Mesh2D) -> Callable[[dict], str | None]:

@@ -757,3 +757,24 @@ def test_resume_of_a_read_only_run_folder_is_a_clean_exit_2(reference, tmp_path)
     assert p.returncode == 2, p.stderr
     assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
     assert "lock" in p.stderr and "writable" in p.stderr
+
+
+def test_a_failed_write_while_a_resume_is_set_up_is_a_clean_exit_2(reference, tmp_path,
+                                                                   monkeypatch, capsys):
+    """A non-root user's read-only run folder whose .lock is still writable: the lock is
+    taken, then the first write of the resume (the rebuilt index) fails with EACCES. That
+    was an OSError traceback. Root ignores permission bits, so the refusal is simulated by
+    making the rebuild raise what the kernel would."""
+    import errno
+
+    folder = tmp_path / "run"
+    shutil.copytree(reference, folder)
+
+    def refused(folder, *args):
+        raise PermissionError(errno.EACCES, "Permission denied", str(folder / rf.PVD))
+
+    monkeypatch.setattr(simulation, "_reopen", refused)
+    assert main(["resume", str(folder), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert "run.pvd: Permission denied" in err and "writable" in err

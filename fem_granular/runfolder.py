@@ -24,7 +24,14 @@ nothing else), created with ``O_EXCL | O_NOFOLLOW``, fsync'ed, renamed over the 
 fsync'ed. No path component below the run folder may be a symlink. So a kill, a full
 disk or a planted symlink leaves either the old file or the new one, and nothing is ever
 written outside the run folder. The only append is the diagnostics row, one ``write`` of a
-whole line; a partial last line (a full disk) is dropped when the run is resumed.
+whole line; a partial last line (a full disk) is dropped when the run is resumed. The files
+written in place (the lock, the log, that row) are opened by :func:`open_own_file`: only a
+regular file with one link, so neither a FIFO nor a hard link to another file is written.
+
+Every file of a run folder is read as untrusted (:mod:`fem_granular.safe_read`): never
+through a symlink, only a regular file (not a FIFO or a device), at most its size in
+:data:`LIMITS`; a frame or ``mesh.h5`` is checked so before meshio or h5py opens it, and an
+index may name only the run's own frames (``frames/frame_NNNNNN``) and mesh.
 """
 
 from __future__ import annotations
@@ -97,11 +104,11 @@ MAX_FRAMES = 100_000
 #: so that a damaged or planted file cannot take all memory.
 LIMITS = {
     STATUS: 1 << 20,              # a status, t, step and one message: below a kilobyte
-    PROVENANCE: 8 << 20,          # about 3 kB per session: thousands of resumes
-    CASE: 1 << 20,                # a case with every default filled in is about 2 kB
-    CSV: MAX_FRAMES * 512,        # a row of 13 numbers of at most 25 characters per frame
+    PROVENANCE: 8 << 20,          # about 1 kB per session: thousands of resumes
+    CASE: 1 << 20,                # a case with every default filled in: about 0.5 kB
+    CSV: MAX_FRAMES * 512,        # a row of 12 numbers of at most 25 characters per frame
     PVD: MAX_FRAMES * 256,        # one DataSet line (about 100 bytes) per frame
-    XDMF: MAX_FRAMES * 4096,      # one Grid (about 1.3 kB) per frame
+    XDMF: MAX_FRAMES * 4096,      # one Grid (about 1.1 kB) per frame
     MESH_H5: 100 * MAX_NODES,     # 16 bytes of coordinates and 48 of triangles per node
     # a VTU frame: 3 coordinates and 4 fields of 8 bytes and 2 triangles (24 bytes of
     # indices, an offset, a type) per node, base64 adds a third: about 200 bytes per node

@@ -778,3 +778,14 @@ def test_a_failed_write_while_a_resume_is_set_up_is_a_clean_exit_2(reference, tm
     err = capsys.readouterr().err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert "run.pvd: Permission denied" in err and "writable" in err
+
+
+def test_a_run_of_more_frames_than_a_folder_holds_is_refused_before_it_starts(tmp_path,
+                                                                              capsys):
+    """The readers take at most MAX_FRAMES frames from a folder (their size caps follow
+    from it), so a run that would save more is refused at once, leaving no folder."""
+    (tmp_path / "case.toml").write_text(CASE.replace("t_end = 40.0", "t_end = 25001.0")
+                                        .replace("save_every = 1.0", "save_every = 0.25"))
+    assert main(["run", str(tmp_path / "case.toml"), "-o", str(tmp_path / "run"), "-q"]) == 2
+    assert "more than the 100000 a run folder holds" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()

@@ -73,6 +73,12 @@ class CurvedMesh:
     nodes: np.ndarray
     geo_order: int
 
+    @property
+    def points(self) -> np.ndarray:
+        """The nodes (every dof of the element of ``geo_order``): what a P1 mesh calls its
+        points."""
+        return self.nodes
+
     def skfem(self):
         """The scikit-fem mesh (``MeshTri1`` when straight)."""
         if self.geo_order == 1:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
+import os
 import time
 import tomllib
 from collections.abc import Callable, Iterator, Sequence
@@ -38,7 +39,10 @@ from .operators import LagrangeOperators, Operators, assemble, assemble_lagrange
 from .pde import TsimringAranson
 from .runfolder import (
     CASE,
+    FRAMES,
+    MAX_FRAMES,
     MESH,
+    OWN_NAMES,
     Frame,
     FrameList,
     FrameStore,
@@ -48,13 +52,13 @@ from .runfolder import (
     check_disk_space,
     checked_path,
     frame_name,
-    is_run_folder,
     open_log,
     open_run,
     point_fields,
     prepare_folder,
     read_provenance,
     read_rows,
+    read_run_file,
     read_status,
     remove_scratch,
     run_files_are_real,
@@ -333,9 +337,13 @@ def run(
     try:
         try:
             n_frames = math.ceil(case.time.t_end / case.output.save_every) + 1
+            if n_frames > MAX_FRAMES:
+                raise CaseError(f"[output] save_every = {case.output.save_every:g}: the run "
+                                f"would save {n_frames} frames, more than the {MAX_FRAMES} "
+                                "a run folder holds; save less often.")
             check_disk_space(out, n_frames, sim.ops.n_nodes, len(sim.mesh.triangles),
                              sim.stepper.scheme.levels)
-        except RunFolderError:
+        except (RunFolderError, CaseError):
             _unmake(out)
             raise
         # the case as run names the folder it was run into
@@ -347,6 +355,8 @@ def run(
             record["status"] = (result := _execute(sim, sim.state, store, [], progress,
                                                    catch_signals, watch, keep)).status
             return result
+    except OSError as err:
+        raise _unwritable(out, err) from err
     finally:
         lock.release()
 
@@ -372,6 +382,12 @@ def _unmake(folder: Path) -> None:
             (folder / name).unlink()
     with contextlib.suppress(OSError):
         folder.rmdir()          # only if nothing else is there
+
+
+def _run_mesh(sim: Simulation) -> Mesh2D | CurvedMesh:
+    """What ``mesh.msh`` holds, and the run's fingerprint is of: the P1 mesh, or the curved
+    mesh of the elements of order 2-4."""
+    return sim.mesh if sim.geometry is None else sim.geometry
 
 
 def _write_run_mesh(folder: Path, sim: Simulation) -> None:
@@ -405,8 +421,9 @@ def resume(folder: str | Path, *, progress: bool = False, catch_signals: bool = 
         As :func:`run`.
     """
     folder = checked_path(folder, "run folder")
-    if not is_run_folder(folder) or not (folder / CASE).is_file() or not (
-            folder / MESH).is_file():
+    # read_status says why a status.json that is there is unusable (a link, a FIFO, ...)
+    if not folder.is_dir() or "status" not in read_status(folder) or not all(
+            os.path.lexists(folder / name) for name in (CASE, MESH)):
         raise RunFolderError(f"{folder}: not a fem-granular run folder that can be resumed "
                              "(it needs status.json, case.toml and mesh.msh); give the "
                              "folder a run wrote")
@@ -425,18 +442,9 @@ def resume(folder: str | Path, *, progress: bool = False, catch_signals: bool = 
         case = load_case(folder / CASE)
         mesh = (load_mesh(folder / MESH, renumber=False) if case.mesh.order == 1
                 else load_curved_mesh(folder / MESH, case.mesh.order))
-        n_nodes = len(mesh.points) if isinstance(mesh, Mesh2D) else len(mesh.nodes)
-        state, meta, used, skipped = load_newest_good(folder, n_nodes)
-        reasons = []
-        if case_fingerprint(case) != meta["case_hash"]:
-            reasons.append("case.toml differs from the case the run started with "
-                           f"({_changed_keys(meta['case_toml'], case)})")
-        sim = build(case, mesh=mesh) if not reasons else None
-        if sim is not None and mesh_fingerprint(sim.mesh) != meta["mesh_hash"]:
-            reasons.append("mesh.msh differs from the mesh the run started with")
-        if reasons:
-            raise RunFolderError(f"{folder}: refusing to resume: {'; '.join(reasons)}. "
-                                 "Restore the original files, or start a new run.")
+        state, meta, used, skipped = load_newest_good(folder, len(mesh.points),
+                                                      _not_of(case, mesh))
+        sim = build(case, mesh=mesh)
         sim.mass0 = meta["mass0"]
         store, rows = _reopen(folder, sim, state, meta["n_frames"])
         with _recorded(folder, "resume", sim, state) as record:
@@ -448,8 +456,35 @@ def resume(folder: str | Path, *, progress: bool = False, catch_signals: bool = 
             record["status"] = (result := _execute(sim, state, store, rows, progress,
                                                    catch_signals)).status
             return result
+    except OSError as err:
+        raise _unwritable(folder, err) from err
     finally:
         lock.release()
+
+
+def _unwritable(folder: Path, err: OSError) -> RunFolderError:
+    """The error of a write that failed while a run or a resume was being set up (the
+    loop records its own as io-error): a read-only folder, a full disk."""
+    return RunFolderError(f"{folder}: cannot write the run folder ({err.filename or folder}: "
+                          f"{err.strerror or err}); make it writable, or free space, and try "
+                          "again.")
+
+
+def _not_of(case: Case, mesh: Mesh2D | CurvedMesh) -> Callable[[dict], str | None]:
+    """For :func:`load_newest_good`: why a checkpoint's metadata are not of a run of
+    ``case`` on ``mesh`` (the files of the run folder), or None if they are."""
+    case_hash, mesh_hash = case_fingerprint(case), mesh_fingerprint(mesh)
+
+    def why(meta: dict) -> str | None:
+        reasons = []
+        if meta["case_hash"] != case_hash:
+            reasons.append("case.toml differs from the case the checkpoint was made with "
+                           f"({_changed_keys(meta['case_toml'], case)})")
+        if meta["mesh_hash"] != mesh_hash:
+            reasons.append("mesh.msh differs from the mesh the checkpoint was made with")
+        return "; ".join(reasons) or None
+
+    return why
 
 
 @contextlib.contextmanager
@@ -532,9 +567,8 @@ def _reopen(folder: Path, sim: Simulation, state: State,
     if rows and not on_grid(rows[-1]["t"], every):
         rows.pop()
         store.frames.pop()
-    for stale in (folder / "frames").glob("frame_*"):     # written after the checkpoint
-        number = stale.stem.removeprefix("frame_")
-        if number.isdigit() and int(number) >= len(rows):
+    for stale in (folder / FRAMES).iterdir():     # a run's frames written after the checkpoint
+        if OWN_NAMES[FRAMES].fullmatch(stale.name) and int(stale.stem[6:]) >= len(rows):
             stale.unlink()
     store.rewrite_index(rows)
     return store, rows
@@ -575,6 +609,17 @@ def _changed_keys(before_toml: str, after: Case) -> str:
     return "changed: " + ", ".join(changed) if changed else "formatting only"
 
 
+class _Latest:
+    """Tracker that keeps the newest state it was given: where a run stopped when a write
+    failed (the loop itself returns no state then)."""
+
+    def __init__(self, state: State) -> None:
+        self.state = state
+
+    def __call__(self, state: State, final: bool = False) -> None:
+        self.state = state
+
+
 def _execute(sim: Simulation, state: State, store: FrameStore | None, rows: list[dict],
              progress: bool, catch_signals: bool, watch: Sequence = (),
              keep: bool = False) -> Run:
@@ -598,7 +643,8 @@ def _execute(sim: Simulation, state: State, store: FrameStore | None, rows: list
                               point_fields(s.U, s.rho)))
         rows.append(row)
 
-    trackers: list = [TimeTracker(case.output.save_every, save, last_step=state.step)]
+    latest = _Latest(state)
+    trackers: list = [latest, TimeTracker(case.output.save_every, save, last_step=state.step)]
     for tr in watch:
         tr.last_step = state.step
     message = ""
@@ -608,8 +654,8 @@ def _execute(sim: Simulation, state: State, store: FrameStore | None, rows: list
             for tr in watch:
                 tr.handle(state)
         if store is not None:
-            case_hash, mesh_hash = case_fingerprint(case), mesh_fingerprint(sim.mesh)
-            case_toml = (store.folder / CASE).read_text()
+            case_hash, mesh_hash = case_fingerprint(case), mesh_fingerprint(_run_mesh(sim))
+            case_toml = read_run_file(store.folder, CASE, "case file")
             trackers.append(Checkpointer(
                 store.folder, case.output.checkpoint_every or case.output.save_every,
                 case.output.checkpoint_wall, lambda: {
@@ -629,7 +675,7 @@ def _execute(sim: Simulation, state: State, store: FrameStore | None, rows: list
     except BlowUp as err:
         state, status, message = err.state, "blew-up", str(err)
     except OSError as err:
-        status = "io-error"
+        state, status = latest.state, "io-error"      # where the run stopped
         message = (f"writing {err.filename or 'the run folder'} failed: "
                    f"{err.strerror or err}. The newest checkpoint is intact; free space or "
                    f"fix the file system, then continue with: fem-granular resume "

@@ -24,28 +24,62 @@ is checked, never the text of a string: a comment or a string literal that menti
 refused.
 
 ``Include "part.geo";`` is allowed when its argument is a plain string literal naming a
-``.geo`` file inside the folder of the top file (after resolving symlinks), at most
-:data:`MAX_INCLUDE_DEPTH` deep; the included file is checked the same way. ``Delete`` is
-allowed for model entities only (``Delete {...}``, ``Recursive Delete {...}``, ``Delete;``
-inside a boolean operation, ``Delete Field[n]``, ``Delete Embedded {...}``): gmsh's
-``Delete`` never removes files, but ``Delete All``/``Model``/``Options``/``Variables`` reset
-gmsh's state and are refused. ``Exit`` is refused because it ends the whole Python process
-(with exit status 0, which would look like success).
+``.geo`` file by a relative path below the folder of the including file: letters, digits,
+``_ + - .`` and ``/`` only, no component starting with a dot (so no ``..``), no drive
+letter or absolute path, and no symlink at any component (each is checked with ``lstat``
+and the file is opened with ``O_NOFOLLOW``), at most :data:`MAX_INCLUDE_DEPTH` deep. gmsh
+resolves an Include against the path it opened, not the resolved file, and takes a name
+such as ``"q:/x.geo"`` as absolute; so that gmsh and this check can never disagree about
+which file an Include reads, gmsh is never given a user's path at all: :func:`check_geo`
+returns the checked text with every Include replaced by the checked text of its file
+(:class:`CheckedGeo`), and the mesher merges that one flattened file from a private
+folder. gmsh's Include is textual (the file is parsed at that point, with the same global
+variables), so the flattened file means the same, except that ``CurrentDir`` and
+``CurrentFileName`` name the private copy.
+
+``Delete`` is allowed for model entities only (``Delete {...}``, ``Recursive Delete {...}``,
+``Delete;`` inside a boolean operation, ``Delete Field[n]``, ``Delete Embedded {...}``):
+gmsh's ``Delete`` never removes files, but ``Delete All``/``Model``/``Options``/``Variables``
+reset gmsh's state and are refused. ``Exit`` is refused because it ends the whole Python
+process (with exit status 0, which would look like success).
+
+``Printf``, ``Warning`` and ``Error`` are refused: they hand a format string from the file
+to C's ``printf`` (a ``%s`` or ``%n`` crashes gmsh or writes memory), and a container
+geometry has nothing to print (gmsh's terminal is silenced). ``Sprintf``, which names
+physical groups, is kept only with a string literal of at most :data:`MAX_FORMAT_CHARS`
+characters whose conversions are ``%e``, ``%g`` (upper case too) with at most two-digit
+width and precision, or ``%%``: those read a double and write a bounded number of
+characters, whatever the arguments.
+
+The files are read once (:func:`~fem_granular.safe_read.read_regular`: regular files
+only, at most :data:`MAX_GEO_BYTES` each) and tokenized once, and the whole tree is
+bounded to :data:`MAX_GEO_TOKENS` tokens and, flattened, :data:`MAX_GEO_BYTES` characters,
+so a hostile file costs bounded time and memory before gmsh sees it.
 """
 
 from __future__ import annotations
 
+import os
 import re
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 
 from fem_granular.errors import MeshError
+from fem_granular.safe_read import read_regular
 
-__all__ = ["MAX_GEO_BYTES", "MAX_INCLUDE_DEPTH", "REFUSED", "SAFE_WORDS", "Token", "check_geo",
-           "tokenize"]
+__all__ = ["MAX_FORMAT_CHARS", "MAX_GEO_BYTES", "MAX_GEO_TOKENS", "MAX_INCLUDE_DEPTH",
+           "REFUSED", "SAFE_WORDS", "CheckedGeo", "Token", "check_geo", "tokenize"]
 
-#: Largest .geo file read (bytes); a container outline is a few kilobytes.
+#: Largest .geo file read (bytes), and largest flattened text; a container outline is a few
+#: kilobytes.
 MAX_GEO_BYTES = 10_000_000
+#: Most tokens in a .geo tree, flattened (a digitised wall of 7e4 points has about 1e6):
+#: a file of one-character tokens is refused here instead of costing gigabytes.
+MAX_GEO_TOKENS = 1_000_000
+#: Longest ``Sprintf`` format literal (with the allowed conversions, at most a few
+#: kilobytes of output: within gmsh's buffer).
+MAX_FORMAT_CHARS = 64
 #: Deepest chain of ``Include`` statements followed (also stops an Include cycle).
 MAX_INCLUDE_DEPTH = 8
 
@@ -67,6 +101,9 @@ REFUSED: dict[str, str] = {
                      "AbsolutePath"), _FILES),
     "Structured": "is a size field that reads a file",
     "GetEnv": "reads the environment of the process",
+    **dict.fromkeys(("Printf", "Warning", "Error"),
+                    "prints through a C format string taken from the file (a hostile one "
+                    "crashes gmsh), and a container geometry has nothing to print"),
     "Exit": "ends the whole process (with exit status 0, as if the run had succeeded)",
     "Abort": "stops reading the file half way",
     "Sleep": "pauses the process",
@@ -99,7 +136,7 @@ MPI_Rank MPI_Size GMSH_MAJOR_VERSION GMSH_MINOR_VERSION GMSH_PATCH_VERSION LinSp
 List Unique Find Exists GetForced GetForcedStr GetNumber GetString GetValue GetStringValue
 Str StrCat Sprintf StrChoice StrCmp StrFind StrLen StrPrefix StrRelative StrReplace StrSub
 UpperCase LowerCase LowerCaseIn NameToString N2S DirName CurrentDir CurrentDirectory
-CurrentFileName FixRelativePath Today Printf Warning Error
+CurrentFileName FixRelativePath Today
 newreg newp newl newc newll newcl news newsl newv newf
 DefineConstant DefineNumber DefineString UndefineConstant Struct Name Label Min Max Step
 Choices Visible ReadOnly Help Highlight Units Closed AutoCheck
@@ -128,6 +165,12 @@ _DELETE_OK = frozenset(("{", ";", "Field", "Embedded"))
 _ASSIGN = frozenset(("=", "+=", "-=", "*=", "/=", "++", "--"))
 _DEFINERS = frozenset(("For", "Function", "Macro", "Struct"))
 _OPEN = {"(": ")", "[": "]", "{": "}"}
+# A plain relative path of a .geo file: no absolute or drive-like name, no "." or ".."
+# component (none may start with a dot), no backslash, no space.
+_INCLUDE_NAME = re.compile(r"(?:[A-Za-z0-9_+-][A-Za-z0-9_.+-]*/)*[A-Za-z0-9_+-][A-Za-z0-9_.+-]*"
+                           r"\.[gG][eE][oO]")
+# A Sprintf format whose conversions each read one double and write a bounded text.
+_SAFE_FORMAT = re.compile(r"(?:[^%]|%%|%[-+ #0]*[0-9]{0,2}(?:\.[0-9]{1,2})?[eEgG])*")
 
 _TOKEN = re.compile(
     r"""(?P<space>\s+)
@@ -141,16 +184,31 @@ _TOKEN = re.compile(
 )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Token:
-    """A lexical token of a .geo file: ``kind`` is name, number, string or punct."""
+    """A lexical token of a .geo file: ``kind`` is name, number, string or punct; ``pos`` is
+    the offset of its first character in the file's text."""
 
     kind: str
     text: str
     line: int
+    pos: int
 
 
-def tokenize(text: str, name: str = "geometry file") -> list[Token]:
+@dataclass(frozen=True)
+class CheckedGeo:
+    """A checked .geo file, as gmsh is to read it.
+
+    ``text`` is the top file with every ``Include`` statement replaced by the (checked,
+    flattened) text of its file: all that gmsh is given. ``files`` are the paths of the
+    files read, the top file first.
+    """
+
+    text: str
+    files: list[Path]
+
+
+def tokenize(text: str, name: str = "geometry file", limit: int = MAX_GEO_TOKENS) -> list[Token]:
     """Split .geo text into tokens the way gmsh's lexer does, dropping comments.
 
     Parameters
@@ -159,104 +217,131 @@ def tokenize(text: str, name: str = "geometry file") -> list[Token]:
         The file's text (decoded as Latin-1, so that every byte maps to one character).
     name : str
         The file name for messages.
+    limit : int
+        Most tokens accepted.
 
     Returns
     -------
     list of Token
         Names, numbers, strings (with their quotes) and punctuation, each with the
-        1-based line it starts on.
+        1-based line it starts on and its offset.
 
     Raises
     ------
     MeshError
-        For a comment or a string that is not closed: gmsh would read the rest of the
-        file differently from any check.
+        For a comment or a string that is not closed (gmsh would read the rest of the
+        file differently from any check), or for more than ``limit`` tokens.
     """
-    tokens, line, pos = [], 1, 0
-    while pos < len(text):
-        m = _TOKEN.match(text, pos)
-        kind = m.lastgroup
-        unclosed = text[pos] in "\"'" and kind != "string" or (
-            text.startswith("/*", pos) and kind != "comment")
-        if unclosed:
+    tokens: list[Token] = []
+    line, counted = 1, 0
+    for m in _TOKEN.finditer(text):  # every character is matched: the matches are contiguous
+        kind, pos = m.lastgroup, m.start()
+        if kind == "space" or kind == "comment":
+            continue
+        line += text.count("\n", counted, pos)
+        counted = pos
+        if kind == "punct" and (text[pos] in "\"'" or text.startswith("/*", pos)):
             what = "comment" if text[pos] == "/" else "string"
             raise MeshError(
                 f"Geometry file {name}, line {line}: a {what} is opened here and never closed; "
                 "gmsh would read the rest of the file as part of it. Close it."
             )
-        if kind not in ("space", "comment"):
-            tokens.append(Token(kind, m.group(), line))
-        line += m.group().count("\n")
-        pos = m.end()
+        if len(tokens) == limit:
+            raise MeshError(
+                f"Geometry file {name}, line {line}: the geometry has more than "
+                f"{MAX_GEO_TOKENS} tokens (words, numbers and signs, with its Includes), far "
+                "more than a container outline needs; refused before gmsh reads it. "
+                "Simplify the geometry."
+            )
+        tokens.append(Token(kind, m.group(), line, pos))
     return tokens
 
 
-def check_geo(path: Path) -> list[Path]:
-    """Check a .geo file (and the files it includes) before gmsh reads it.
+# A file read by check_geo: its text, its tokens, and its Includes as (start, end, file)
+# with [start, end) the span of the statement in the text.
+_File = tuple[str, list[Token], list[tuple[int, int, Path]]]
+
+
+def check_geo(path: Path) -> CheckedGeo:
+    """Check a .geo file (and the files it includes) and flatten it for gmsh.
 
     Parameters
     ----------
     path : Path
-        The top .geo file; ``Include`` may only name files inside its folder.
+        The top .geo file; ``Include`` may only name files below its folder.
 
     Returns
     -------
-    list of Path
-        The resolved paths of every file that gmsh will read, the top file first (for
-        the mesh cache key: editing an included file must change the key).
+    CheckedGeo
+        The flattened text, the only text gmsh is given, and the files read (the mesh
+        cache key is the flattened text: editing an included file changes it).
 
     Raises
     ------
     MeshError
         If any file uses a command that can run programs, touch other files, end or pause
-        the process, mesh inside the file, or a name that is neither on the allow-list nor
-        defined by the files; if an Include names a file outside the folder, a computed
-        name, a missing file or goes deeper than :data:`MAX_INCLUDE_DEPTH`; or if a file
-        is larger than :data:`MAX_GEO_BYTES` or has an unclosed comment or string.
+        the process, print, mesh inside the file, or a name that is neither on the
+        allow-list nor defined by the files; if an Include names a file by anything but a
+        plain relative path below the including file's folder, through a symlink, a computed
+        name, a missing file or goes deeper than :data:`MAX_INCLUDE_DEPTH`; if a file has an
+        unclosed comment or string; or if the tree is larger than :data:`MAX_GEO_TOKENS`
+        tokens or, flattened, :data:`MAX_GEO_BYTES` characters.
+    ~fem_granular.safe_read.UnsafeFileError
+        If the top file is not a regular file of at most :data:`MAX_GEO_BYTES` bytes.
     """
     path = Path(path).resolve()
-    files: dict[Path, list[Token]] = {}
-    _read_tree(path, path.parent, files, chain=())
+    files: dict[Path, _File] = {}
+    _read_tree(path, files, chain=())
     defined = set()
-    for tokens in files.values():
+    for _, tokens, _ in files.values():
         defined |= _defined_names(tokens)
-    for file, tokens in files.items():
+    for file, (_, tokens, _) in files.items():
         _check_tokens(tokens, file, defined)
-    return list(files)
+    size = _flat_size(path, files, {})
+    if size > MAX_GEO_BYTES:
+        raise MeshError(
+            f"Geometry file {path.name} has {size} characters with its Includes in place, more "
+            f"than the {MAX_GEO_BYTES} that are read; a container outline needs far less. "
+            "Simplify the geometry."
+        )
+    return CheckedGeo(_flatten(path, files, {}), list(files))
 
 
-def _read_tree(path: Path, root: Path, files: dict[Path, list[Token]],
-               chain: tuple[Path, ...]) -> None:
-    """Tokenize ``path`` and, recursively, the files it includes, into ``files``.
+def _read_tree(path: Path, files: dict[Path, _File], chain: tuple[Path, ...]) -> None:
+    """Read and tokenize ``path`` and, recursively, the files it includes, into ``files``.
 
     ``chain`` holds the files whose Include led here: gmsh would follow a cycle forever.
+    A file included twice is read once. The top file (empty ``chain``) is the resolved path
+    the case names; an included one is opened without following a symlink.
     """
     if path in files:
         return
-    size = path.stat().st_size
-    if size > MAX_GEO_BYTES:
-        raise MeshError(
-            f"Geometry file {path.name} has {size} bytes, more than the {MAX_GEO_BYTES} that "
-            "are read; a container outline needs far less. Simplify the geometry."
-        )
-    tokens = tokenize(path.read_bytes().decode("latin-1"), path.name)
-    files[path] = tokens
+    used = sum(len(tokens) for _, tokens, _ in files.values())
+    data = read_regular(path, "Geometry file", MAX_GEO_BYTES, follow=not chain)
+    text = data.decode("latin-1")
+    tokens = tokenize(text, path.name, MAX_GEO_TOKENS - used)
+    includes: list[tuple[int, int, Path]] = []
+    files[path] = (text, tokens, includes)
     for k, tok in enumerate(tokens):
         if tok.kind == "name" and tok.text == "Include" and not _after_member(tokens, k):
-            child = _include_target(tokens, k, path, root)
+            child = _include_target(tokens, k, path)
             if child in chain or child == path or len(chain) + 1 > MAX_INCLUDE_DEPTH:
                 raise MeshError(
                     f"Geometry file {path.name}, line {tok.line}: Include of {child.name} "
                     f"makes a cycle or goes more than {MAX_INCLUDE_DEPTH} files deep, which "
                     "gmsh would follow until it fails; refused."
                 )
-            _read_tree(child, root, files, (*chain, path))
+            includes.append((tok.pos, tokens[k + 2].pos + 1, child))
+            _read_tree(child, files, (*chain, path))
 
 
-def _include_target(tokens: list[Token], k: int, path: Path, root: Path) -> Path:
-    """The file that the ``Include`` at ``tokens[k]`` reads, if it is a safe one."""
-    line = tokens[k].line
-    where = f"Geometry file {path.name}, line {line}: Include"
+def _include_target(tokens: list[Token], k: int, path: Path) -> Path:
+    """The file that the ``Include`` at ``tokens[k]`` of ``path`` names, if it is a safe one.
+
+    Each component below ``path``'s folder is checked with ``lstat``: no symlink, folders
+    on the way, a regular file at the end (opened with ``O_NOFOLLOW`` when it is read).
+    """
+    where = f"Geometry file {path.name}, line {tokens[k].line}: Include"
     arg = tokens[k + 1] if k + 1 < len(tokens) else None
     end = tokens[k + 2] if k + 2 < len(tokens) else None
     if arg is None or arg.kind != "string" or end is None or end.text != ";":
@@ -266,18 +351,51 @@ def _include_target(tokens: list[Token], k: int, path: Path, root: Path) -> Path
             "and is refused."
         )
     name = arg.text[1:-1]
-    target = (path.parent / name).resolve()  # gmsh resolves relative to the including file
-    if not target.is_relative_to(root):
-        raise MeshError(
-            f"{where} \"{name}\" reads {target}, outside the folder {root} of the geometry "
-            "file (after following symlinks); only files in that folder may be included."
-        )
-    if target.suffix.lower() != ".geo" or not target.is_file():
-        raise MeshError(
-            f"{where} \"{name}\": there is no .geo file {target}; only existing .geo files in "
-            f"the folder {root} may be included."
-        )
+    allowed = ("only a relative path below the including file's folder, of letters, digits, "
+               "'_+-.' and '/', no component starting with a dot, ending in .geo, with no "
+               "symlink on the way, may be included")
+    if not _INCLUDE_NAME.fullmatch(name):
+        raise MeshError(f"{where} \"{name}\" is refused: {allowed}.")
+    target, parts = path.parent, name.split("/")
+    for i, part in enumerate(parts):
+        target = target / part
+        try:
+            mode = os.lstat(target).st_mode
+        except OSError as err:
+            raise MeshError(f"{where} \"{name}\": {target} cannot be read ({err.strerror}); "
+                            f"{allowed}.") from err
+        last = i == len(parts) - 1
+        if stat.S_ISLNK(mode) or not (stat.S_ISREG(mode) if last else stat.S_ISDIR(mode)):
+            kind = "a symlink" if stat.S_ISLNK(mode) else "not a regular file or folder"
+            raise MeshError(f"{where} \"{name}\": {target} is {kind}; {allowed}.")
     return target
+
+
+def _flat_size(path: Path, files: dict[Path, _File], done: dict[Path, int]) -> int:
+    """Length of :func:`_flatten` of ``path``, without building it (a file included many
+    times over could make gigabytes); ``done`` memoizes."""
+    if path not in done:
+        text, _, includes = files[path]
+        done[path] = len(text) + sum(_flat_size(child, files, done) + 2 - (end - begin)
+                                     for begin, end, child in includes)
+    return done[path]
+
+
+def _flatten(path: Path, files: dict[Path, _File], done: dict[Path, str]) -> str:
+    """The text of ``path`` with each Include replaced by the flattened included text.
+
+    Newlines around an included text end a last line that is a ``//`` comment, as the end
+    of the included file does for gmsh. ``done`` memoizes the files flattened so far.
+    """
+    if path not in done:
+        text, _, includes = files[path]
+        pieces, start = [], 0
+        for begin, end, child in includes:
+            pieces += [text[start:begin], "\n", _flatten(child, files, done), "\n"]
+            start = end
+        pieces.append(text[start:])
+        done[path] = "".join(pieces)
+    return done[path]
 
 
 def _after_member(tokens: list[Token], k: int) -> bool:
@@ -334,6 +452,17 @@ def _check_tokens(tokens: list[Token], path: Path, defined: set[str]) -> None:
                 )
 
 
+def _format_problem(tokens: list[Token], k: int) -> str | None:
+    """Why the ``Sprintf`` at ``tokens[k]`` is refused, or None if its format is safe."""
+    fmt = tokens[k + 2] if k + 2 < len(tokens) and tokens[k + 1].text == "(" else None
+    if (fmt is not None and fmt.kind == "string" and len(fmt.text) - 2 <= MAX_FORMAT_CHARS
+            and _SAFE_FORMAT.fullmatch(fmt.text[1:-1])):
+        return None
+    return ("hands its format to C's printf; it is allowed only with a string literal of at "
+            f"most {MAX_FORMAT_CHARS} characters whose conversions are %e, %g, %E or %G (flags, "
+            "width and precision of at most two digits) or %%, as in Sprintf(\"ring %g\", n)")
+
+
 def _check_name(tokens: list[Token], k: int, defined: set[str]) -> str | None:
     """Why the name at ``tokens[k]`` is refused, or None if it is allowed."""
     word = tokens[k].text
@@ -349,10 +478,8 @@ def _check_name(tokens: list[Token], k: int, defined: set[str]) -> str | None:
     if word == "Delete" and nxt not in _DELETE_OK:
         return (f"{nxt} resets gmsh's state (only model entities and fields may be deleted, "
                 "as in Delete {Surface{1};})")
-    if word in ("Printf", "Warning", "Error"):
-        end = _skip_group(tokens, k + 1)
-        if end < len(tokens) and tokens[end].text in (">", ">>"):
-            return f"with > or >> writes to a file ({_FILES})"
+    if word == "Sprintf":
+        return _format_problem(tokens, k)
     if word == "Include":
         return None  # its target was checked when the files were read
     if word in SAFE_WORDS or word in defined:

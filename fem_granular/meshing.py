@@ -2,20 +2,34 @@
 
 Generated containers are built through their shape's geometry
 (:meth:`~fem_granular.shapes.base.Shape.add_geometry`, OpenCASCADE kernel) and meshed by
-gmsh into linear triangles; a ``.geo`` file is checked (:mod:`fem_granular.geo_safety`)
-and merged. Every mesh is checked against its container before it is written
+gmsh into linear triangles; a ``.geo`` file is checked and flattened
+(:mod:`fem_granular.geo_safety`) and meshed in an isolated child process. Every mesh is
+checked against its container as it was written, reloaded from the file
 (:mod:`fem_granular.mesh_checks`), and kept on disk under a content hash, so a repeated
 run never calls gmsh. :func:`build_mesh` returns the loaded, checked
 :class:`~fem_granular.triangulation.Mesh2D`.
+
+The child that meshes a ``.geo`` (:func:`_run_gmsh_isolated`) is started with ``python
+-I`` (no current folder, user site or ``PYTHON*`` variables on its path), in a private
+temporary folder that is also its working folder, with an environment of ``PATH`` alone;
+it imports the fem_granular of the parent by its folder, computed in the parent. gmsh in
+the child reads only the flattened, checked text copied into that folder. The child asks
+Linux to kill it when its parent dies (``PR_SET_PDEATHSIG``), and the parent kills it when
+it is stopped by SIGTERM or SIGINT while waiting, or when the time limit is reached.
+(gmsh has no option that disables its ``SystemCall``: the checks of
+:mod:`~fem_granular.geo_safety` are what keep commands out.)
 """
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import json
 import math
 import os
 import pickle
+import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -26,13 +40,14 @@ from pathlib import Path
 from typing import Any
 
 import gmsh
+import meshio
 import numpy as np
 import pygmsh
 from scipy.spatial import cKDTree
 
 from fem_granular import mesh_checks
-from fem_granular.errors import CaseError, MeshError
-from fem_granular.geo_safety import check_geo
+from fem_granular.errors import CaseError, InputError, MeshError
+from fem_granular.geo_safety import CheckedGeo, check_geo
 from fem_granular.mesh_sizes import (
     MAX_NODES,
     MeshOptions,
@@ -48,12 +63,14 @@ from fem_granular.shapes.base import fmt
 from fem_granular.shapes.file import PROJECT_MESHES
 from fem_granular.triangulation import Mesh2D, load_mesh
 
-__all__ = ["CACHE_ENV", "GEO_TIME_ENV", "GEO_TIME_LIMIT", "MAX_WALL_EDGES", "MESH_FORMAT_VERSION",
-           "add_geometry", "build_mesh", "default_cache_dir", "generate_mesh", "geo_time_limit"]
+__all__ = ["CACHE_ENV", "GEO_TIME_ENV", "GEO_TIME_LIMIT", "MAX_GEO_TIME_LIMIT", "MAX_WALL_EDGES",
+           "MESH_FORMAT_VERSION", "MeshCacheError", "add_geometry", "build_mesh",
+           "default_cache_dir", "generate_mesh", "geo_time_limit"]
 
 #: Bump when the way meshes are generated changes, so that stale cache entries are ignored.
-#: (2: meshes are checked after gmsh returns; older cache entries were not.)
-MESH_FORMAT_VERSION = 2
+#: (2: meshes are checked after gmsh returns; 3: checked as written, .geo keyed by its
+#: flattened text.)
+MESH_FORMAT_VERSION = 3
 
 #: Most edges on the wall of a .geo mesh (the containers of the studies have < 1e4): no
 #: element is made smaller than the wall length over this, which bounds the 1D mesh made
@@ -69,37 +86,71 @@ CACHE_ENV = "FEM_GRANULAR_MESH_CACHE"
 #: for the 5e6 nodes of MAX_NODES.
 GEO_TIME_LIMIT = 3600.0
 GEO_TIME_ENV = "FEM_GRANULAR_GEO_TIME_LIMIT"
+#: Largest limit accepted (30 days): a timeout far beyond it overflows the wait.
+MAX_GEO_TIME_LIMIT = 30 * 86400.0
+
+#: The folder that holds this fem_granular package, computed here rather than taken from
+#: the environment: the meshing child imports the same code, from a source checkout too.
+_PACKAGE_PARENT = str(Path(__file__).resolve().parents[1])
+#: What the child runs: this package first on its path, checked to be the one imported.
+_CHILD_CODE = f"""\
+import sys
+sys.path.insert(0, {_PACKAGE_PARENT!r})
+import fem_granular
+if fem_granular.__file__ != {str(Path(__file__).resolve().with_name("__init__.py"))!r}:
+    sys.exit(f"the gmsh child imported {{fem_granular.__file__}}, not the parent's fem_granular")
+from fem_granular.meshing import _gmsh_child
+_gmsh_child()
+"""
 
 # gmsh keeps global state and is not thread-safe: one model at a time per process.
 _GMSH_LOCK = threading.Lock()
+
+
+class MeshCacheError(InputError):
+    """A mesh cache folder (from the environment or the default) that cannot be used."""
 
 
 def default_cache_dir() -> Path:
     """Folder where generated meshes are cached.
 
     ``$FEM_GRANULAR_MESH_CACHE`` if set; else ``meshes/cache`` in a source checkout; else
-    ``$XDG_CACHE_HOME/fem-granular/meshes`` (default ``~/.cache/fem-granular/meshes``).
+    ``$XDG_CACHE_HOME/fem-granular/meshes`` if that is an absolute path (the XDG rule),
+    else ``$HOME/.cache/fem-granular/meshes``.
+
+    Raises
+    ------
+    MeshCacheError
+        If the default is needed and ``$HOME`` is not an absolute path.
     """
     env = os.environ.get(CACHE_ENV)
     if env:
-        return Path(env).expanduser()
+        return Path(os.path.expanduser(env))  # Path's expanduser fails on '~nosuchuser'
     if PROJECT_MESHES.is_dir():
         return PROJECT_MESHES / "cache"
-    xdg = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(xdg) / "fem-granular" / "meshes"
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    if os.path.isabs(xdg):
+        return Path(xdg) / "fem-granular" / "meshes"
+    home = os.path.expanduser("~")
+    if not os.path.isabs(home):
+        raise MeshCacheError(
+            f"The mesh cache folder defaults to $HOME/.cache/fem-granular/meshes, but $HOME = "
+            f"{home!r} is not an absolute path (nor is $XDG_CACHE_HOME); set $HOME, "
+            f"$XDG_CACHE_HOME or ${CACHE_ENV} to an absolute folder."
+        )
+    return Path(home) / ".cache" / "fem-granular" / "meshes"
 
 
-def _cache_key(spec: ContainerSpec, opts: MeshOptions) -> str:
+def _cache_key(spec: ContainerSpec, opts: MeshOptions, geo: CheckedGeo | None) -> str:
     payload: dict[str, Any] = {
         "container": spec.to_table(),
         "mesh": opts.to_table(),
         "gmsh": gmsh.__version__,
         "format": MESH_FORMAT_VERSION,
     }
-    if spec.shape == "file":
-        # every file gmsh will read (the .geo and its Includes), checked before gmsh runs
-        payload["geo_sha256"] = [hashlib.sha256(f.read_bytes()).hexdigest()
-                                 for f in check_geo(Path(spec.path))]
+    if geo is not None:
+        # the text gmsh reads: the .geo with its checked Includes in place
+        payload["geo_sha256"] = hashlib.sha256(geo.text.encode("latin-1")).hexdigest()
     canonical = json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(canonical.encode()).hexdigest()[:16]
 
@@ -130,38 +181,58 @@ def generate_mesh(spec: ContainerSpec, opts: MeshOptions, cache_dir: Path | None
     CaseError
         If ``h`` does not fit the container (see :func:`check_resolution`).
     MeshError
-        If the mesh or geometry file is missing or gmsh cannot mesh it.
+        If the mesh or geometry file is missing, unsafe, or gmsh cannot mesh it.
+    MeshCacheError
+        If the cache folder cannot be made, read or written.
     """
+    geo = limit = None
     if spec.shape == "file":
         source = Path(spec.path)
         if not source.is_file():
             raise MeshError(f"Mesh file {source} does not exist (any more).")
         if source.suffix.lower() == ".msh":
             return source
+        geo, limit = check_geo(source), geo_time_limit()  # read and checked once, here
     check_resolution(spec, opts)
     folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    target = folder / f"{spec.shape}-{_cache_key(spec, opts)}.msh"
-    if target.is_file():
-        return target
-    folder.mkdir(parents=True, exist_ok=True)
-    # Write under a temporary name in the same folder, then rename atomically, so that a
-    # parallel run never reads a half-written file.
-    fd, tmp_name = tempfile.mkstemp(dir=folder, prefix=f".{target.stem}-", suffix=".msh")
-    os.close(fd)
-    try:
-        if spec.shape == "file":
-            _run_gmsh_isolated(spec, opts, Path(tmp_name))
-        else:
-            _run_gmsh(spec, opts, Path(tmp_name))
-        os.chmod(tmp_name, 0o644)  # mkstemp makes it private; the cache may be shared
-        os.replace(tmp_name, target)
-    finally:
-        if os.path.exists(tmp_name):
-            os.unlink(tmp_name)
+    target = folder / f"{spec.shape}-{_cache_key(spec, opts, geo)}.msh"
+    with _cache_errors(folder, cache_dir is None):
+        if target.is_file():
+            return target
+        folder.mkdir(parents=True, exist_ok=True)
+        # Write under a temporary name in the same folder, then rename atomically, so that
+        # a parallel run never reads a half-written file.
+        fd, tmp_name = tempfile.mkstemp(dir=folder, prefix=f".{target.stem}-", suffix=".msh")
+        os.close(fd)
+        try:
+            if geo is not None:
+                _run_gmsh_isolated(spec, opts, geo, Path(tmp_name), limit)
+            else:
+                _run_gmsh(spec, opts, Path(tmp_name))
+            os.chmod(tmp_name, 0o644)  # mkstemp makes it private; the cache may be shared
+            os.replace(tmp_name, target)
+        finally:
+            Path(tmp_name).unlink(missing_ok=True)
     return target
 
 
-# Options set for every meshing run (sizes are set per run on top of these).
+@contextmanager
+def _cache_errors(folder: Path, default: bool) -> Iterator[None]:
+    """Turn an OSError on the cache ``folder`` into a :class:`MeshCacheError`."""
+    try:
+        yield
+    except OSError as err:
+        origin = (f"${CACHE_ENV}" if os.environ.get(CACHE_ENV) else "the default") if default \
+            else "the folder given"
+        raise MeshCacheError(
+            f"The mesh cache folder {folder} ({origin}) cannot be used: "
+            f"{err.strerror or err}. Set ${CACHE_ENV} to a folder this user can create and "
+            "write; a mesh is kept there under a content hash."
+        ) from err
+
+
+# Options set for every meshing run, after a .geo file is read (sizes are set per run on
+# top of these): linear triangles on every surface, unpartitioned.
 _GMSH_OPTIONS: dict[str, float] = {
     "Mesh.ElementOrder": 1,
     "Mesh.Algorithm": 6,  # Frontal-Delaunay: well-shaped triangles
@@ -170,9 +241,32 @@ _GMSH_OPTIONS: dict[str, float] = {
     "Mesh.MeshSizeFromPoints": 1,
     "Mesh.MeshSizeExtendFromBoundary": 1,
     "Mesh.MeshSizeFromCurvature": 0,
+    "Mesh.RecombineAll": 0,
+    "Mesh.SubdivisionAlgorithm": 0,
+    "Mesh.NbPartitions": 0,
+    "Mesh.MeshOnlyVisible": 0,
+    "Mesh.MeshOnlyEmpty": 0,
+    "Mesh.MaxNumThreads1D": 0,
+    "Mesh.MaxNumThreads2D": 0,
+}
+
+# Options that change what gmsh.write puts in the file (a .geo may set any Mesh.* option),
+# set right before writing; the file is then reloaded and checked as written.
+_WRITE_OPTIONS: dict[str, float] = {
+    "Mesh.ScalingFactor": 1,
+    "Mesh.Format": 1,  # .msh
     "Mesh.MshFileVersion": 4.1,
     "Mesh.Binary": 1,
     "Mesh.SaveAll": 0,
+    "Mesh.SaveElementTagType": 1,
+    "Mesh.SaveParametric": 0,
+    "Mesh.SaveTopology": 0,
+    "Mesh.SaveGroupsOfNodes": 0,
+    "Mesh.SaveGroupsOfElements": 1,
+    "Mesh.SaveWithoutOrphans": 0,
+    "Mesh.PartitionSplitMeshFiles": 0,
+    "Mesh.FirstNodeTag": 1,
+    "Mesh.FirstElementTag": 1,
 }
 
 
@@ -192,7 +286,7 @@ def _gmsh_model(name: str) -> Iterator[None]:
             previous_model = None
         else:
             previous_model = gmsh.model.getCurrent()
-        saved = {k: gmsh.option.getNumber(k) for k in _GMSH_OPTIONS}
+        saved = {k: gmsh.option.getNumber(k) for k in {**_GMSH_OPTIONS, **_WRITE_OPTIONS}}
         saved["General.Terminal"] = gmsh.option.getNumber("General.Terminal")
         gmsh.option.setNumber("General.Terminal", 0)
         gmsh.model.add(name)
@@ -209,12 +303,20 @@ def _gmsh_model(name: str) -> Iterator[None]:
                     gmsh.model.setCurrent(previous_model)
 
 
-def _run_gmsh(spec: ContainerSpec, opts: MeshOptions, out: Path) -> None:
-    """Build the geometry of ``spec``, mesh it with ``opts`` and write ``out`` (.msh)."""
+def _run_gmsh(spec: ContainerSpec, opts: MeshOptions, out: Path, geo: Path | None = None) -> None:
+    """Build the geometry of ``spec``, mesh it with ``opts`` and write ``out`` (.msh).
+
+    For a ``.geo`` container, ``geo`` is the checked, flattened copy that gmsh reads
+    (default: check and flatten ``spec.path`` into a private folder, for tests in this
+    process). The mesh is checked as written: ``out`` is read back.
+    """
+    if spec.shape == "file" and geo is None:
+        with _private_folder() as work:
+            return _run_gmsh(spec, opts, out, _write_geo(check_geo(Path(spec.path)), work))
     with _gmsh_model(spec.shape):
         try:
             if spec.shape == "file":
-                surfaces = _merge_geo(Path(spec.path))
+                surfaces = _merge_geo(geo, Path(spec.path).name)
             else:
                 add_geometry(spec)
                 gmsh.model.occ.synchronize()
@@ -254,8 +356,11 @@ def _run_gmsh(spec: ContainerSpec, opts: MeshOptions, out: Path) -> None:
                 expected = _geo_estimate(spec, opts, loops, outline)
             gmsh.model.mesh.generate(2)
             nodes_at_h = estimate(area, perimeter, MeshOptions(h=opts.h))
-            _check_generated(spec, opts, meshed, loops, wall, (nodes_at_h, expected))
+            for key, value in _WRITE_OPTIONS.items():
+                gmsh.option.setNumber(key, value)
             gmsh.write(str(out))
+            _check_generated(spec, opts, _written_triangulation(out), loops, wall,
+                             (nodes_at_h, expected))
         except (CaseError, MeshError):
             raise
         except Exception as exc:  # gmsh reports every failure as a bare Exception
@@ -271,7 +376,8 @@ def geo_time_limit() -> float:
     Raises
     ------
     CaseError
-        If the variable is set to anything but a positive number of seconds.
+        If the variable is set to anything but a positive number of seconds of at most
+        :data:`MAX_GEO_TIME_LIMIT`.
     """
     text = os.environ.get(GEO_TIME_ENV)
     if text is None:
@@ -280,52 +386,150 @@ def geo_time_limit() -> float:
         value = float(text)
     except ValueError:
         value = math.nan
-    if not (value > 0 and math.isfinite(value)):
+    if not 0 < value <= MAX_GEO_TIME_LIMIT:
         raise CaseError(f"${GEO_TIME_ENV} = {text!r}: give the seconds gmsh may take on a "
-                        f".geo file as a positive number (default {GEO_TIME_LIMIT:g}).")
+                        f".geo file as a positive number of at most {MAX_GEO_TIME_LIMIT:g} "
+                        f"(default {GEO_TIME_LIMIT:g}).")
     return value
 
 
-def _run_gmsh_isolated(spec: ContainerSpec, opts: MeshOptions, out: Path) -> None:
-    """:func:`_run_gmsh` in a child Python process, killed after :func:`geo_time_limit`.
+@contextmanager
+def _private_folder() -> Iterator[Path]:
+    """A new folder only this user can enter (``tempfile.mkdtemp``), removed afterwards."""
+    try:
+        work = Path(tempfile.mkdtemp(prefix="fem-granular-gmsh-"))
+    except OSError as err:
+        raise MeshError(f"No private temporary folder for gmsh could be made in "
+                        f"{tempfile.gettempdir()} ({err.strerror}); set $TMPDIR to a "
+                        "writable folder.") from err
+    try:
+        yield work
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def _write_geo(geo: CheckedGeo, folder: Path) -> Path:
+    """Write the checked, flattened text into ``folder``; the file gmsh is to read."""
+    path = folder / "container.geo"
+    path.write_bytes(geo.text.encode("latin-1"))
+    return path
+
+
+def _run_gmsh_isolated(spec: ContainerSpec, opts: MeshOptions, geo: CheckedGeo, out: Path,
+                       limit: float) -> None:
+    """:func:`_run_gmsh` on ``geo`` in a child Python process, killed after ``limit`` s.
 
     A ``.geo`` file is a program: ``For i In {1:1e9}`` keeps gmsh's parser busy and
     no option of gmsh bounds it, so the file is meshed in a process that can be killed.
-    The child gets ``(spec, opts, out)`` pickled on stdin (from this process, not from the
-    file) and writes its outcome, ``None`` or the ``(kind, message)`` of a CaseError or
-    MeshError, pickled into ``out + ".result"``. A plain subprocess rather than
-    multiprocessing, so that it works inside daemonic worker processes (Dask) too.
+    The child runs ``python -I`` in a private folder (its working folder, holding the
+    flattened ``.geo``) with ``PATH`` as its only environment variable, and imports the
+    fem_granular of :data:`_PACKAGE_PARENT`. It gets ``(spec, opts, geo, out, result)``
+    pickled on stdin (from this process, not from the file) and writes its outcome,
+    ``None`` or the ``(kind, message)`` of a CaseError or MeshError, pickled into the
+    private folder. A plain subprocess rather than multiprocessing, so that it works
+    inside daemonic worker processes (Dask) too.
     """
-    limit = geo_time_limit()
-    result = out.with_name(out.name + ".result")
-    code = "from fem_granular.meshing import _gmsh_child; _gmsh_child()"
-    try:
-        proc = subprocess.run([sys.executable, "-c", code],
-                              input=pickle.dumps((spec, opts, str(out), str(result))),
-                              capture_output=True, timeout=limit, check=False)
+    with _private_folder() as work:
+        result = work / "result.pickle"
+        payload = (spec, opts, str(_write_geo(geo, work)), str(out), str(result))
+        argv = [sys.executable, "-I", "-c", _CHILD_CODE, str(os.getpid())]
+        try:
+            returncode, stderr = _wait_child(argv, pickle.dumps(payload), work, limit)
+        except subprocess.TimeoutExpired as exc:
+            raise MeshError(
+                f"gmsh did not finish {spec.describe()} within {limit:g} s and was stopped: "
+                f"the file may loop (For ... In {{1:1e9}}) or mesh far too finely. Set "
+                f"${GEO_TIME_ENV} to allow more time."
+            ) from exc
         if not result.is_file():
-            tail = proc.stderr.decode(errors="replace").strip().splitlines()[-1:]
+            tail = stderr.decode(errors="replace").strip().splitlines()[-1:]
             raise MeshError(f"gmsh stopped without a result on {spec.describe()} (exit code "
-                            f"{proc.returncode}{': ' + tail[0] if tail else ''}).")
+                            f"{returncode}{': ' + tail[0] if tail else ''}).")
         outcome = pickle.loads(result.read_bytes())
-    except subprocess.TimeoutExpired as exc:
-        raise MeshError(
-            f"gmsh did not finish {spec.describe()} within {limit:g} s and was stopped: the "
-            f"file may loop (For ... In {{1:1e9}}) or mesh far too finely. Set "
-            f"${GEO_TIME_ENV} to allow more time."
-        ) from exc
-    finally:
-        result.unlink(missing_ok=True)
     if outcome is not None:
         kind, message = outcome
         raise (CaseError if kind == "CaseError" else MeshError)(message)
 
 
-def _gmsh_child() -> None:
-    """The child of :func:`_run_gmsh_isolated`."""
-    spec, opts, out, result = pickle.loads(sys.stdin.buffer.read())
+def _wait_child(argv: list[str], payload: bytes, cwd: Path, limit: float) -> tuple[int, bytes]:
+    """Run ``argv`` in ``cwd`` with ``payload`` on stdin; its exit code and stderr.
+
+    The child is killed if the wait ends in any way but its exit: the time limit
+    (``TimeoutExpired`` is raised), an exception, or SIGTERM or SIGINT to this process
+    (:func:`_kill_on_signal`).
+    """
     try:
-        _run_gmsh(spec, opts, Path(out))
+        proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE, cwd=cwd, env={"PATH": os.defpath})
+    except OSError as err:
+        raise MeshError(f"The gmsh child process could not be started ({err.strerror}).") from err
+    with proc, _kill_on_signal(proc):
+        try:
+            _, stderr = proc.communicate(payload, timeout=limit)
+        except BaseException:
+            proc.kill()
+            proc.wait()
+            raise
+    return proc.returncode, stderr
+
+
+@contextmanager
+def _kill_on_signal(proc: subprocess.Popen) -> Iterator[None]:
+    """While in the block, SIGTERM and SIGINT first kill ``proc``, then act as before.
+
+    A handler of the caller (the CLI's, raising KeyboardInterrupt) is called; the default
+    action is taken by sending the signal again. Signals are handled in the main thread
+    only; elsewhere (a Dask worker's thread) and for SIGKILL, the child's parent-death
+    signal ends it (:func:`_die_with_parent`).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    before = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT)}
+    before = {sig: h for sig, h in before.items() if h not in (signal.SIG_IGN, None)}
+
+    def stop(signum: int, frame: Any) -> None:
+        proc.kill()
+        signal.signal(signum, before[signum])
+        if callable(before[signum]):
+            before[signum](signum, frame)
+        else:
+            os.kill(os.getpid(), signum)
+
+    for sig in before:
+        signal.signal(sig, stop)
+    try:
+        yield
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
+
+
+_PR_SET_PDEATHSIG = 1  # from <linux/prctl.h>
+
+
+def _die_with_parent(parent: int) -> None:
+    """Have Linux SIGKILL this process when its parent ends, and end now if it has already.
+
+    A parent killed during meshing (SIGKILL, a Dask worker stopped by its nanny) would
+    otherwise leave gmsh running without a time limit. The signal follows the death of the
+    parent's thread that started the child, which waits for the child until it ends. On
+    other systems only the check is made.
+    """
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) != 0:
+            raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
+    if os.getppid() != parent:  # the parent died before the signal was armed
+        os._exit(1)
+
+
+def _gmsh_child() -> None:
+    """The child of :func:`_run_gmsh_isolated`; ``sys.argv[1]`` is the parent's pid."""
+    _die_with_parent(int(sys.argv[1]))
+    spec, opts, geo, out, result = pickle.loads(sys.stdin.buffer.read())
+    try:
+        _run_gmsh(spec, opts, Path(out), Path(geo))
         outcome = None
     except (CaseError, MeshError) as exc:
         outcome = (type(exc).__name__, str(exc))
@@ -385,10 +589,21 @@ def _geo_estimate(spec: ContainerSpec, opts: MeshOptions, loops: list[list[tuple
     return nodes
 
 
-def _check_generated(spec: ContainerSpec, opts: MeshOptions, meshed: list[tuple[int, int]],
+def _written_triangulation(out: Path) -> tuple[np.ndarray, np.ndarray]:
+    """The nodes (N, 2) and linear triangles (E, 3) of the .msh file as gmsh wrote it (only
+    the nodes the triangles use)."""
+    mesh = meshio.gmsh.read(str(out))  # (meshio.read would try other formats first)
+    blocks = [c.data for c in mesh.cells if c.type == "triangle"]
+    nodes = np.concatenate(blocks) if blocks else np.zeros((0, 3), dtype=np.int64)
+    used, triangles = np.unique(nodes, return_inverse=True)
+    return mesh.points[used, :2], triangles.reshape(-1, 3)
+
+
+def _check_generated(spec: ContainerSpec, opts: MeshOptions,
+                     written: tuple[np.ndarray, np.ndarray],
                      loops: list[list[tuple[int, int]]], wall: list[int],
                      estimates: tuple[float, float]) -> None:
-    """Refuse a gmsh mesh that does not cover the container at the sizes of ``opts``.
+    """Refuse a written mesh that does not cover the container at the sizes of ``opts``.
 
     The area to cover is the analytic one for generated shapes, within the chord deficit
     of the wall edges (:func:`~fem_granular.mesh_checks.chord_deficit`; zero for straight
@@ -396,7 +611,7 @@ def _check_generated(spec: ContainerSpec, opts: MeshOptions, meshed: list[tuple[
     triangulation tiles exactly. Both have a 1e-9 relative allowance for rounding.
     ``estimates`` are the node counts at the uniform size h and with the refinements.
     """
-    points, triangles = mesh_checks.triangulation(meshed)
+    points, triangles = written
     walls = mesh_checks.curve_segments(wall)
     if spec.shape == "file":
         area, _ = mesh_checks.enclosed_area(loops, meshed=True)
@@ -436,19 +651,19 @@ def _target_sizes(points: np.ndarray, opts: MeshOptions, wall: np.ndarray) -> np
     return sizes
 
 
-def _merge_geo(path: Path) -> list[tuple[int, int]]:
-    """Check a user's .geo file, read it into the current model; return its surfaces."""
-    check_geo(path)  # refuses commands that run programs or touch files: before gmsh reads it
+def _merge_geo(path: Path, name: str) -> list[tuple[int, int]]:
+    """Read the checked, flattened .geo ``path`` of the user's file ``name`` into the
+    current model; return its surfaces."""
     gmsh.merge(str(path))
     if gmsh.model.getEntities(3):
         raise MeshError(
-            f"Geometry file {path.name} defines volumes; the solver needs a plane 2D "
+            f"Geometry file {name} defines volumes; the solver needs a plane 2D "
             "geometry (points, curves and plane surfaces only)."
         )
     surfaces = gmsh.model.getEntities(2)
     if not surfaces:
         raise MeshError(
-            f"Geometry file {path.name} has no surface to mesh; it must define at least one "
+            f"Geometry file {name} has no surface to mesh; it must define at least one "
             "Plane Surface (or an OpenCASCADE surface such as Disk or Rectangle)."
         )
     # (a surface that is not plane is caught by load_mesh on the meshed nodes)

@@ -11,16 +11,18 @@ import json
 import math
 import subprocess
 import sys
+import time
 from pathlib import Path
 
+import gmsh
 import numpy as np
 import pytest
 from conftest import make_case
 
-from fem_granular import geo_safety
+from fem_granular import geo_safety, meshing
 from fem_granular.cli import main
 from fem_granular.containers import MeshOptions, build_mesh, generate_mesh, parse_container
-from fem_granular.errors import MeshError
+from fem_granular.errors import InputError, MeshError
 from fem_granular.geo_safety import check_geo, tokenize
 
 PROJECT = Path(__file__).resolve().parents[1]
@@ -47,6 +49,15 @@ REFUSED = {
     "Print": ('Print "{s}";', "Print"),
     "Printf_to_file": ('Printf("x") > "{s}";', "Printf"),
     "Printf_append": ('Printf("%g", r) >> "{s}";', "Printf"),
+    "Printf": ('Printf("%s%s%s%s%n");', "Printf"),
+    "Warning": ('Warning("%s");', "Warning"),
+    "Error": ('Error("%n", r);', "Error"),
+    "Sprintf_s": ('x = Sprintf("%s%s%s", r);', "Sprintf"),
+    "Sprintf_n": ('x = Sprintf("%g%n", r, r);', "Sprintf"),
+    "Sprintf_f": ('x = Sprintf("%f", 1e308);', "Sprintf"),
+    "Sprintf_wide": ('x = Sprintf("%999g", r);', "Sprintf"),
+    "Sprintf_long": ('x = Sprintf("' + 'a' * 65 + '");', "Sprintf"),
+    "Sprintf_variable": ('f = "%s";\nx = Sprintf(f, r);', "Sprintf"),
     "Delete_All": ("Delete All;", "Delete"),
     "Delete_Model": ("Delete Model;", "Delete"),
     "Delete_Options": ("Delete Options;", "Delete"),
@@ -157,7 +168,7 @@ HARMLESS = """\
 // SystemCall "touch {s}"; Include "/etc/passwd"; Exit; Merge "x.msh";
 /* Save "{s}"; Print "{s}";
    Delete All; S2N["SystemCall"] "touch {s}"; General.Terminal = 1; */
-Printf("SystemCall, Exit and Include are only words in this string");
+words = Sprintf("SystemCall, Exit and Include are only words here");
 label = "Include";
 note = 'SystemCall "touch {s}"';
 SetFactory("OpenCASCADE");
@@ -172,7 +183,7 @@ Physical Surface("Merge Save Print") = {{1}};
 def test_comments_and_strings_do_not_trigger_refusals(tmp_path):
     sentinel = tmp_path / "SENTINEL"
     geo = write(tmp_path / "harmless.geo", HARMLESS.format(s=sentinel))
-    assert check_geo(geo) == [geo.resolve()]
+    assert check_geo(geo).files == [geo.resolve()]
     spec = parse_container({"shape": "file", "path": "harmless.geo"}, tmp_path)
     mesh = build_mesh(spec, MeshOptions(h=0.5), tmp_path / "cache")
     area = mesh_area(mesh)
@@ -183,7 +194,7 @@ def test_comments_and_strings_do_not_trigger_refusals(tmp_path):
 
 def test_the_shipped_guitar_passes_and_meshes(tmp_path):
     guitar = PROJECT / "meshes" / "guitar.geo"
-    assert check_geo(guitar) == [guitar.resolve()]
+    assert check_geo(guitar).files == [guitar.resolve()]
     spec = parse_container({"shape": "file", "path": str(guitar)}, tmp_path)
     mesh = build_mesh(spec, MeshOptions(h=1.0), tmp_path / "cache")
     area = mesh_area(mesh)
@@ -208,9 +219,9 @@ Curve Loop(1) = {l[]};
 If (#l[] == n)
   Plane Surface(1) = {1};
 ElseIf (n < 3)
-  Printf("too few sides: %g", n);
+  m = Sprintf("too few sides: %g", n);
 Else
-  Error("unexpected");
+  m = "unexpected";
 EndIf
 Function MakeHole
   c = newp; Point(c) = {cx, cy, 0, lc / 2};
@@ -237,7 +248,7 @@ def test_a_varied_geometry_file_passes_and_meshes(tmp_path):
     """Variables, loops, conditionals, macros, fields, options, physical groups, colours:
     the allow-list lets a real geometry file through (gmsh reads it without a warning)."""
     geo = write(tmp_path / "hexagon.geo", VARIED)
-    assert check_geo(geo) == [geo.resolve()]
+    assert check_geo(geo).files == [geo.resolve()]
     spec = parse_container({"shape": "file", "path": "hexagon.geo"}, tmp_path)
     mesh = build_mesh(spec, MeshOptions(h=0.5), tmp_path / "cache")
     # the regular hexagon of radius 3 has straight walls: its area 3 sqrt(3) / 2 R^2 exactly
@@ -253,7 +264,7 @@ MAIN = ('Include "sub/part.geo";\nPoint(4) = {0, 1, 0};\n'
 def test_include_of_a_safe_file_in_the_folder_is_allowed(tmp_path):
     part = write(tmp_path / "case" / "sub" / "part.geo", PART)
     main_geo = write(tmp_path / "case" / "main.geo", MAIN)
-    assert check_geo(main_geo) == [main_geo.resolve(), part.resolve()]
+    assert check_geo(main_geo).files == [main_geo.resolve(), part.resolve()]
     spec = parse_container({"shape": "file", "path": "main.geo"}, tmp_path / "case")
     mesh = build_mesh(spec, MeshOptions(h=0.25), tmp_path / "cache")
     area = mesh_area(mesh)
@@ -273,19 +284,30 @@ def test_an_included_file_is_checked_too(tmp_path):
 
 
 @pytest.mark.parametrize("include, words", [
-    ('Include "../outside.geo";', ["outside the folder"]),
-    ('Include "link.geo";', ["outside the folder"]),  # a symlink pointing out
-    (f'Include "{Path("/etc/hostname")}";', ["outside the folder"]),
+    ('Include "../outside.geo";', ["is refused", "no component starting with a dot"]),
+    ('Include "link.geo";', ["link.geo is a symlink"]),  # a symlink pointing out
+    ('Include "inside.geo";', ["inside.geo is a symlink"]),  # even one pointing in
+    ('Include "linkdir/part.geo";', ["linkdir is a symlink"]),  # a folder on the way
+    (f'Include "{Path("/etc/hostname")}";', ["is refused", "relative path"]),
+    ('Include "q:/x.geo";', ["is refused", "relative path"]),  # absolute for gmsh
+    ('Include "./sub/part.geo";', ["is refused"]),
+    ('Include "sub//part.geo";', ["is refused"]),
+    ('Include "sub\\part.geo";', ["is refused"]),
     ('Include StrCat("sub/", "part.geo");', ["plain string literal"]),
     ("f = 'part.geo';\nInclude f;", ["plain string literal"]),
-    ('Include "missing.geo";', ["no .geo file"]),
-    ('Include "notes.txt";', ["no .geo file"]),
+    ('Include "missing.geo";', ["cannot be read"]),
+    ('Include "notes.txt";', ["is refused"]),
+    ('Include "sub.geo";', ["not a regular file"]),  # a folder
 ])
 def test_unsafe_includes_are_refused(include, words, tmp_path):
     write(tmp_path / "outside.geo", PART)
     (tmp_path / "case").mkdir()
     (tmp_path / "case" / "link.geo").symlink_to(tmp_path / "outside.geo")
     write(tmp_path / "case" / "notes.txt", PART)
+    write(tmp_path / "case" / "sub" / "part.geo", PART)
+    (tmp_path / "case" / "sub.geo").mkdir()
+    (tmp_path / "case" / "inside.geo").symlink_to(tmp_path / "case" / "sub" / "part.geo")
+    (tmp_path / "case" / "linkdir").symlink_to(tmp_path / "case" / "sub")
     main_geo = write(tmp_path / "case" / "main.geo", DISK + include + "\n")
     line = 3 + len(include.splitlines())
     with pytest.raises(MeshError) as err:
@@ -307,7 +329,7 @@ def test_include_cycles_and_deep_chains_are_refused(tmp_path):
     with pytest.raises(MeshError, match="deep"):
         check_geo(tmp_path / "c0.geo")
     # one less is fine
-    assert len(check_geo(tmp_path / "c1.geo")) == depth
+    assert len(check_geo(tmp_path / "c1.geo").files) == depth
 
 
 @pytest.mark.parametrize("text, line, what", [
@@ -331,5 +353,106 @@ def test_tokenizer_counts_lines_through_comments_and_strings():
 def test_an_oversized_file_is_refused_without_reading_it(tmp_path, monkeypatch):
     monkeypatch.setattr(geo_safety, "MAX_GEO_BYTES", 100)
     geo = write(tmp_path / "big.geo", "// " + "x" * 200 + "\n")
-    with pytest.raises(MeshError, match="big.geo has 204 bytes"):
+    with pytest.raises(InputError, match="big.geo: has 204 bytes"):
         check_geo(geo)
+
+
+# The two Include attacks of the review: gmsh reads an unchecked c.geo (a SystemCall that
+# touches {s}) that the old check never saw. Each is (files, symlinks, cwd files).
+EVIL = 'SystemCall "touch {s}";\n'
+SAFE_PART = "Point(9) = {0, 0, 0};\n"
+INCLUDE_ATTACKS = {
+    # gmsh resolves b.geo's Include against the link a.geo it opened, not sub/b.geo
+    "symlinked_include": ({"top.geo": DISK + 'Include "a.geo";\n',
+                           "sub/b.geo": 'Include "c.geo";\n', "sub/c.geo": SAFE_PART,
+                           "c.geo": EVIL}, {"a.geo": "sub/b.geo"}, {}),
+    # gmsh takes "q:/x.geo" as absolute and opens it from the current folder
+    "drive_like_name": ({"top.geo": DISK + 'Include "q:/x.geo";\n', "q:/x.geo": SAFE_PART},
+                        {}, {"q:/x.geo": EVIL}),
+}
+
+
+def plant(folder: Path, files: dict[str, str], sentinel: Path) -> None:
+    for name, text in files.items():
+        write(folder / name, text.replace("{s}", str(sentinel)))
+
+
+@pytest.mark.parametrize("attack", INCLUDE_ATTACKS)
+def test_the_reported_include_attacks_run_nothing(attack, tmp_path):
+    """gmsh itself runs the unchecked file's SystemCall; the CLI (a subprocess, run from
+    the attacker's current folder) exits 2 naming the Include, and the sentinel is not
+    written: gmsh is only ever given the flattened, checked text."""
+    files, links, cwd_files = INCLUDE_ATTACKS[attack]
+    sentinel = tmp_path / "SENTINEL"
+    case_dir, cwd = tmp_path / "case", tmp_path / "cwd"
+    plant(case_dir, files, sentinel)
+    plant(cwd, cwd_files, sentinel)
+    cwd.mkdir(exist_ok=True)
+    for name, target in links.items():
+        (case_dir / name).symlink_to(case_dir / target)
+    # the threat is real: gmsh, opening top.geo as the old code did, runs the command
+    code = ("import gmsh, sys; gmsh.initialize(readConfigFiles=False, interruptible=False); "
+            "gmsh.option.setNumber('General.Terminal', 0); gmsh.merge(sys.argv[1])")
+    subprocess.run([sys.executable, "-c", code, str(case_dir / "top.geo")], cwd=cwd,
+                   check=True, timeout=60)
+    assert sentinel.exists()
+    sentinel.unlink()
+    case = write_case(case_dir / "case.toml", "top.geo")
+    script = Path(sys.executable).with_name("fem-granular")
+    done = subprocess.run([str(script), "run", str(case), "-o", str(tmp_path / "run"), "-q"],
+                          cwd=cwd, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2, done.stderr
+    assert "Traceback" not in done.stderr
+    assert done.stderr.count("\n") == 1 and "top.geo, line 4: Include" in done.stderr
+    assert not sentinel.exists()
+
+
+def test_the_flattened_text_means_the_same_as_the_includes(tmp_path):
+    """Variables cross files, an Include in a loop body is read each time round, and an
+    included file ending in a // comment without a newline does not swallow the line
+    after its Include: the flattened file meshes as gmsh meshes the original."""
+    write(tmp_path / "sub" / "side.geo", "k += 1;\nPoint(newp) = {k, k * k / 4, 0};\n// end")
+    write(tmp_path / "main.geo",
+          'k = 0;\nPoint(1) = {0, 0, 0};\nFor i In {1:3}\n  Include "sub/side.geo";\nEndFor\n'
+          "Line(1) = {1, 2}; Line(2) = {2, 3}; Line(3) = {3, 4}; Line(4) = {4, 1};\n"
+          "Curve Loop(1) = {1, 2, 3, 4};\nPlane Surface(1) = {1};\n")
+    checked = check_geo(tmp_path / "main.geo")
+    assert "Include" not in checked.text and checked.files == [
+        (tmp_path / "main.geo").resolve(), (tmp_path / "sub" / "side.geo").resolve()]
+    write(tmp_path / "flat" / "flat.geo", checked.text)
+    assert model_points(tmp_path / "flat" / "flat.geo") == model_points(tmp_path / "main.geo")
+    spec = parse_container({"shape": "file", "path": "main.geo"}, tmp_path)
+    mesh = build_mesh(spec, MeshOptions(h=0.5), tmp_path / "cache")
+    # the quadrilateral (0,0), (1,0.25), (2,1), (3,2.25): shoelace area 1
+    assert mesh_area(mesh) == pytest.approx(1.0, rel=1e-9)
+
+
+def model_points(geo: Path) -> list[tuple[int, list[float]]]:
+    """The tags and coordinates of the points gmsh makes of ``geo`` (in this process)."""
+    with meshing._gmsh_model("points"):
+        gmsh.merge(str(geo))
+        return [(tag, list(gmsh.model.getValue(0, tag, []))) for _, tag in
+                gmsh.model.getEntities(0)]
+
+
+def test_a_file_included_many_times_is_refused_before_it_is_built(tmp_path, monkeypatch):
+    """Includes multiply text (8 levels of 10 Includes: 1e8 copies); the flattened size is
+    computed before any text is joined."""
+    monkeypatch.setattr(geo_safety, "MAX_GEO_BYTES", 10_000)
+    write(tmp_path / "c8.geo", "Point(1) = {0, 0, 0};\n" * 20)
+    for k in range(8):
+        write(tmp_path / f"c{k}.geo", f'Include "c{k + 1}.geo";\n' * 10)
+    with pytest.raises(MeshError, match="characters with its Includes in place"):
+        check_geo(tmp_path / "c0.geo")
+
+
+def test_a_file_of_a_million_tokens_is_refused_quickly(tmp_path):
+    """The review's 10 MB file of one-character tokens: was 30 s and 1.2 GB per check, made
+    three times; now one check stops at MAX_GEO_TOKENS (measured 3.6 s and 140 MB in all;
+    the bound here allows a machine loaded 5x)."""
+    geo = tmp_path / "big.geo"
+    geo.write_bytes(b";" * (geo_safety.MAX_GEO_BYTES - 1000))
+    start = time.perf_counter()
+    with pytest.raises(MeshError, match="more than 1000000 tokens"):
+        check_geo(geo)
+    assert time.perf_counter() - start < 20.0

@@ -131,8 +131,10 @@ def default_cache_dir() -> Path:
     xdg = os.environ.get("XDG_CACHE_HOME", "")
     if os.path.isabs(xdg):
         return Path(xdg) / "fem-granular" / "meshes"
-    home = os.path.expanduser("~")
-    if not os.path.isabs(home):
+    home = os.environ.get("HOME")
+    if home is None:
+        home = os.path.expanduser("~")  # the password database's
+    if not os.path.isabs(home):  # expanduser would make HOME = "" the root folder
         raise MeshCacheError(
             f"The mesh cache folder defaults to $HOME/.cache/fem-granular/meshes, but $HOME = "
             f"{home!r} is not an absolute path (nor is $XDG_CACHE_HOME); set $HOME, "
@@ -477,8 +479,9 @@ def _wait_child(argv: list[str], payload: bytes, cwd: Path, limit: float) -> tup
 def _kill_on_signal(proc: subprocess.Popen) -> Iterator[None]:
     """While in the block, SIGTERM and SIGINT first kill ``proc``, then act as before.
 
-    A handler of the caller (the CLI's, raising KeyboardInterrupt) is called; the default
-    action is taken by sending the signal again. Signals are handled in the main thread
+    A handler of the caller (the CLI's, raising KeyboardInterrupt) is called; where the
+    default action would end the process, SystemExit(128 + signal) ends it instead, so that
+    the temporary files are removed on the way out. Signals are handled in the main thread
     only; elsewhere (a Dask worker's thread) and for SIGKILL, the child's parent-death
     signal ends it (:func:`_die_with_parent`).
     """
@@ -494,7 +497,7 @@ def _kill_on_signal(proc: subprocess.Popen) -> Iterator[None]:
         if callable(before[signum]):
             before[signum](signum, frame)
         else:
-            os.kill(os.getpid(), signum)
+            raise SystemExit(128 + signum)
 
     for sig in before:
         signal.signal(sig, stop)

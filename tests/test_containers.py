@@ -6,8 +6,13 @@ orientation, resolution), not against printed output.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
 import re
+import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 from unittest import mock
@@ -18,6 +23,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from test_geo_safety import write_case
 
 from fem_granular import containers, mesh_sizes, meshing
 from fem_granular.containers import (
@@ -652,3 +658,160 @@ def test_oversized_mesh_files_are_not_read(tmp_path, monkeypatch):
     monkeypatch.setattr(tri, "MAX_NODES", n - 1)
     with pytest.raises(MeshError, match=re.escape(f"has {n:.3e} nodes, more than the limit")):
         load_mesh(good)
+
+
+# --------------------------------------------------------------------------------------
+# The .geo meshing child: isolated, and never outliving its parent
+# --------------------------------------------------------------------------------------
+
+DISK_GEO = 'SetFactory("OpenCASCADE");\nDisk(1) = {0, 0, 0, 3};\n'
+LOOP_GEO = "x = 0;\nFor i In {1:1e9}\n  x = x + 1;\nEndFor\nPoint(1) = {0, 0, 0};\n"
+CLI = Path(sys.executable).with_name("fem-granular")
+
+
+def plant_code(folder: Path, sentinel: Path) -> None:
+    """A pygmsh.py and a fem_granular package in ``folder`` that touch ``sentinel``."""
+    touch = f"open({str(sentinel)!r}, 'a').close()\n"
+    (folder / "pygmsh.py").write_text(touch)
+    (folder / "fem_granular").mkdir()
+    (folder / "fem_granular" / "__init__.py").write_text(touch)
+
+
+def test_the_cli_ignores_code_in_the_current_folder(tmp_path):
+    """The review: a pygmsh.py in the current folder ran in the meshing child (python -c
+    puts that folder first on sys.path) and the run completed. Now the run completes and
+    the planted code never runs."""
+    sentinel = tmp_path / "SENTINEL"
+    plant_code(tmp_path, sentinel)
+    (tmp_path / "disk.geo").write_text(DISK_GEO)
+    write_case(tmp_path / "case.toml", "disk.geo")
+    env = {**os.environ, containers.CACHE_ENV: str(tmp_path / "cache")}
+    done = subprocess.run([str(CLI), "run", "case.toml", "-q"], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert not sentinel.exists()
+
+
+def test_the_child_ignores_the_environment_and_imports_this_package(tmp_path, monkeypatch):
+    """PYTHONPATH and the current folder both hold a planted fem_granular: the child
+    (python -I, clean environment, this package's folder first) imports neither, and
+    checks it imported the parent's own fem_granular."""
+    sentinel = tmp_path / "SENTINEL"
+    plant_code(tmp_path, sentinel)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    monkeypatch.setenv("PYTHONSTARTUP", str(tmp_path / "pygmsh.py"))
+    (tmp_path / "disk.geo").write_text(DISK_GEO)
+    spec = parse_container({"shape": "file", "path": "disk.geo"}, tmp_path)
+    mesh = build_mesh(spec, MeshOptions(h=1.0), tmp_path / "cache")
+    assert triangle_areas(mesh).sum() == pytest.approx(9 * math.pi, rel=0.05)
+    assert not sentinel.exists()
+    assert Path(meshing._PACKAGE_PARENT) == Path(containers.__file__).resolve().parents[1]
+    assert f"!= {str(Path(meshing.__file__).with_name('__init__.py'))!r}" in meshing._CHILD_CODE
+
+
+def processes() -> dict[int, tuple[int, str]]:
+    """pid: (parent pid, state) of every process, from /proc."""
+    found = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+        except (OSError, ValueError):
+            continue
+        fields = stat.rsplit(")", 1)[-1].split()
+        found[int(entry.name)] = (int(fields[1]), fields[0])
+    return found
+
+
+def wait_for(condition, timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if condition():
+            return True
+        time.sleep(0.1)
+    return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+def test_the_child_does_not_outlive_a_killed_run(sig, tmp_path):
+    """The review: a SIGTERM to run during .geo meshing (or a killed Dask worker) left
+    gmsh running with no time limit. The CLI meshes a looping .geo (limit an hour) and is
+    killed while the child runs: the child is gone within 5 s (measured well under 1 s;
+    a SIGKILLed child that no process reaps stays a zombie, which runs nothing)."""
+    (tmp_path / "loop.geo").write_text(LOOP_GEO)
+    write_case(tmp_path / "case.toml", "loop.geo")
+    env = {**os.environ, containers.CACHE_ENV: str(tmp_path / "cache")}
+    run = subprocess.Popen([str(CLI), "run", "case.toml", "-q"], cwd=tmp_path, env=env,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    children: list[int] = []
+    try:
+        assert wait_for(lambda: children.extend(
+            p for p, (ppid, _) in processes().items() if ppid == run.pid) or children, 120)
+        time.sleep(1.0)  # well inside gmsh's loop
+        run.send_signal(sig)
+        run.wait(30)
+
+        def gone() -> bool:
+            alive = processes()
+            return all(c not in alive or alive[c][1] == "Z" for c in children)
+
+        assert wait_for(gone, 5.0), processes()
+        assert run.returncode in (-sig, 128 + sig)
+        assert b"Traceback" not in run.stderr.read()
+        # no cache entry; after SIGTERM no temporary file either (SIGKILL allows no clean-up)
+        left = list((tmp_path / "cache").iterdir())
+        assert not left if sig == signal.SIGTERM else all(p.name[0] == "." for p in left)
+    finally:
+        run.kill()
+        for child in children:  # the test's own processes, if the check failed
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(child, signal.SIGKILL)
+        run.wait()
+
+
+# --------------------------------------------------------------------------------------
+# The mesh cache folder
+# --------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("where", ["file", "proc", "below_a_file", "unwritable"])
+def test_an_unusable_cache_folder_is_exit_2_with_one_paragraph(where, tmp_path, monkeypatch,
+                                                                capsys):
+    from fem_granular.cli import main
+
+    (tmp_path / "afile").write_text("x")
+    folder = {"file": tmp_path / "afile", "proc": Path("/proc/self/fem-cache"),
+              "below_a_file": tmp_path / "afile" / "cache", "unwritable": tmp_path / "ro"}[where]
+    if where == "unwritable":
+        if os.geteuid() == 0:
+            pytest.skip("root writes into any folder")
+        folder.mkdir(mode=0o500)
+    monkeypatch.setenv(containers.CACHE_ENV, str(folder))
+    (tmp_path / "disk.geo").write_text(DISK_GEO)
+    write_case(tmp_path / "case.toml", "disk.geo")
+    code = main(["run", str(tmp_path / "case.toml"), "-o", str(tmp_path / "run"), "-q"])
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err
+    assert err.count("\n") == 1 and f"mesh cache folder {folder}" in err, err
+    assert f"${containers.CACHE_ENV}" in err
+    assert (tmp_path / "afile").read_text() == "x"
+
+
+def test_the_default_cache_folder_needs_an_absolute_home(tmp_path, monkeypatch):
+    monkeypatch.delenv(containers.CACHE_ENV)
+    monkeypatch.setattr(meshing, "PROJECT_MESHES", tmp_path / "no-checkout")
+    monkeypatch.setenv("XDG_CACHE_HOME", "relative")  # ignored: XDG paths are absolute
+    monkeypatch.setenv("HOME", str(tmp_path))
+    assert meshing.default_cache_dir() == tmp_path / ".cache" / "fem-granular" / "meshes"
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert meshing.default_cache_dir() == tmp_path / "xdg" / "fem-granular" / "meshes"
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    for home in ("", "relative/home"):
+        monkeypatch.setenv("HOME", home)
+        with pytest.raises(meshing.MeshCacheError, match="HOME"):
+            meshing.default_cache_dir()
+    monkeypatch.setenv(containers.CACHE_ENV, "~nosuchuser/cache")  # no RuntimeError
+    assert meshing.default_cache_dir() == Path("~nosuchuser/cache")

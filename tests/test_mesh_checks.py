@@ -250,3 +250,44 @@ def test_nothing_is_cached_when_the_checks_refuse(tmp_path, monkeypatch):
     with pytest.raises(MeshError, match="refused"):
         build_mesh(ContainerSpec("disk", radius=3.0), MeshOptions(h=1.0), tmp_path)
     assert list(Path(tmp_path).iterdir()) == []
+
+
+DISK_GEO = 'SetFactory("OpenCASCADE");\nDisk(1) = {{0, 0, 0, 20}};\n{option}\n'
+
+
+@pytest.mark.parametrize("option", [
+    "Mesh.ScalingFactor = 1000;",  # the review: radius 20000, edges of 1331 at h = 1, exit 0
+    "Mesh.SaveAll = 1;", "Mesh.Binary = 0;", "Mesh.MshFileVersion = 2.2;",
+    "Mesh.ElementOrder = 2;", "Mesh.RecombineAll = 1;", "Mesh.SubdivisionAlgorithm = 1;",
+    "Mesh.FirstNodeTag = 1000;", "Mesh.SaveParametric = 1;", "Mesh.NbPartitions = 3;",
+    "Mesh.MeshOnlyEmpty = 1;", "Mesh.SaveElementTagType = 2;",
+])
+def test_geo_options_that_change_the_written_mesh_are_overridden(option, tmp_path):
+    """A .geo may set any Mesh.* option; those that rescale, reorder, partition or change
+    what is written are forced back before meshing or writing, so the cached mesh is the
+    disk of radius 20 at h = 2 (in this process: _run_gmsh checks the file as written)."""
+    (tmp_path / "disk.geo").write_text(DISK_GEO.format(option=option))
+    spec = parse_container({"shape": "file", "path": "disk.geo"}, tmp_path)
+    meshing._run_gmsh(spec, MeshOptions(h=2.0), tmp_path / "disk.msh")
+    mesh = load_mesh(tmp_path / "disk.msh")
+    assert np.abs(mesh.points).max() == pytest.approx(20.0, rel=1e-9)
+    # the edges of the 1D wall mesh: chord deficit of edges <= 2 on R = 20 under 0.6 %
+    assert mesh_area(mesh) == pytest.approx(400 * math.pi, rel=6e-3)
+
+
+def test_a_mesh_rescaled_at_write_is_refused_as_written(tmp_path, monkeypatch):
+    """The second wall: were Mesh.ScalingFactor not forced, the file as written (reloaded)
+    covers 1e6 times the area gmsh's model did, and is refused before it is cached."""
+    monkeypatch.setattr(meshing, "_WRITE_OPTIONS",
+                        {k: v for k, v in meshing._WRITE_OPTIONS.items()
+                         if k != "Mesh.ScalingFactor"})
+    (tmp_path / "disk.geo").write_text(DISK_GEO.format(option="Mesh.ScalingFactor = 1000;"))
+    spec = parse_container({"shape": "file", "path": "disk.geo"}, tmp_path)
+    with pytest.raises(MeshError, match="cover an area of 1.2"):
+        meshing._run_gmsh(spec, MeshOptions(h=2.0), tmp_path / "disk.msh")
+
+
+def mesh_area(mesh) -> float:
+    p = mesh.points[mesh.triangles]
+    d1, d2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    return 0.5 * float(np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]).sum())

@@ -227,7 +227,7 @@ def _cache_errors(folder: Path, default: bool) -> Iterator[None]:
         origin = (f"${CACHE_ENV}" if os.environ.get(CACHE_ENV) else "the default") if default \
             else "the folder given"
         raise MeshCacheError(
-            f"The mesh cache folder {folder} ({origin}) cannot be used: "
+            f"The mesh cache folder {str(folder)!r} ({origin}) cannot be used: "
             f"{err.strerror or err}. Set ${CACHE_ENV} to a folder this user can create and "
             "write; a mesh is kept there under a content hash."
         ) from err

@@ -795,7 +795,7 @@ def test_an_unusable_cache_folder_is_exit_2_with_one_paragraph(where, tmp_path, 
     code = main(["run", str(tmp_path / "case.toml"), "-o", str(tmp_path / "run"), "-q"])
     err = capsys.readouterr().err
     assert code == 2 and "Traceback" not in err
-    assert err.count("\n") == 1 and f"mesh cache folder {folder}" in err, err
+    assert err.count("\n") == 1 and f"mesh cache folder {str(folder)!r}" in err, err
     assert f"${containers.CACHE_ENV}" in err
     assert (tmp_path / "afile").read_text() == "x"
 

@@ -16,13 +16,15 @@ it imports the fem_granular of the parent by its folder, computed in the parent.
 the child reads only the flattened, checked text copied into that folder. The child asks
 Linux to kill it when its parent dies (``PR_SET_PDEATHSIG``), and the parent kills it when
 it is stopped by SIGTERM or SIGINT while waiting, or when the time limit is reached.
-(gmsh has no option that disables its ``SystemCall``: the checks of
-:mod:`~fem_granular.geo_safety` are what keep commands out.)
+gmsh has no option that disables its ``SystemCall``, so behind the checks of
+:mod:`~fem_granular.geo_safety` the child installs a seccomp filter on Linux (x86-64 and
+ARM64) under which ``execve`` fails: no program can start from it (:func:`_forbid_exec`).
 """
 
 from __future__ import annotations
 
 import ctypes
+import errno
 import hashlib
 import json
 import math
@@ -527,9 +529,52 @@ def _die_with_parent(parent: int) -> None:
         os._exit(1)
 
 
+# seccomp: the audit architecture and the numbers of execve and execveat, per machine
+_EXEC_SYSCALLS = {"x86_64": (0xC000003E, (59, 322)), "aarch64": (0xC00000B7, (221, 281))}
+_X32_BIT = 0x40000000  # x86_64's x32 ABI: the same calls with this bit set
+
+
+def _forbid_exec() -> bool:
+    """Make every later ``execve`` of this process fail with EPERM (Linux seccomp filter).
+
+    The second wall behind :mod:`~fem_granular.geo_safety`: gmsh has no option that turns
+    its ``SystemCall`` off, and the meshing child never starts a program, so a command that
+    slipped through the check still could not run. Returns whether the filter is in place
+    (not on other systems or machines, or where seccomp is unavailable).
+    """
+    arch = _EXEC_SYSCALLS.get(os.uname().machine) if sys.platform.startswith("linux") else None
+    if arch is None:
+        return False
+    audit, calls = arch
+
+    def op(code: int, k: int, jt: int = 0, jf: int = 0) -> tuple[int, int, int, int]:
+        return code, jt, jf, k
+
+    ld, jeq, jge, ret = 0x20, 0x15, 0x35, 0x06  # BPF_LD|W|ABS, BPF_JMP|JEQ|K, JGE, BPF_RET
+    allow, deny, kill = 0x7FFF0000, 0x00050000 | errno.EPERM, 0x80000000
+    program = [op(ld, 4), op(jeq, audit, 1, 0), op(ret, kill),  # another ABI: end
+               op(ld, 0), op(jge, _X32_BIT, len(calls) + 1, 0),
+               *(op(jeq, nr, len(calls) - i, 0) for i, nr in enumerate(calls)),
+               op(ret, allow), op(ret, deny)]
+
+    class Filter(ctypes.Structure):
+        _fields_ = [("code", ctypes.c_ushort), ("jt", ctypes.c_ubyte), ("jf", ctypes.c_ubyte),
+                    ("k", ctypes.c_uint)]
+
+    class Program(ctypes.Structure):
+        _fields_ = [("len", ctypes.c_ushort), ("filter", ctypes.POINTER(Filter))]
+
+    filters = (Filter * len(program))(*(Filter(*f) for f in program))
+    libc = ctypes.CDLL(None, use_errno=True)
+    no_new_privs, set_seccomp, mode_filter = 38, 22, 2  # from <linux/prctl.h>, <linux/seccomp.h>
+    return (libc.prctl(no_new_privs, 1, 0, 0, 0) == 0 and libc.prctl(
+        set_seccomp, mode_filter, ctypes.byref(Program(len(program), filters)), 0, 0) == 0)
+
+
 def _gmsh_child() -> None:
     """The child of :func:`_run_gmsh_isolated`; ``sys.argv[1]`` is the parent's pid."""
     _die_with_parent(int(sys.argv[1]))
+    _forbid_exec()
     spec, opts, geo, out, result = pickle.loads(sys.stdin.buffer.read())
     try:
         _run_gmsh(spec, opts, Path(out), Path(geo))

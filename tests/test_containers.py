@@ -39,6 +39,7 @@ from fem_granular.containers import (
     parse_mesh_options,
 )
 from fem_granular.errors import CaseError, MeshError
+from fem_granular.geo_safety import CheckedGeo
 from fem_granular.shapes import polygon
 
 
@@ -815,3 +816,17 @@ def test_the_default_cache_folder_needs_an_absolute_home(tmp_path, monkeypatch):
             meshing.default_cache_dir()
     monkeypatch.setenv(containers.CACHE_ENV, "~nosuchuser/cache")  # no RuntimeError
     assert meshing.default_cache_dir() == Path("~nosuchuser/cache")
+
+
+@pytest.mark.skipif(not meshing._EXEC_SYSCALLS.get(os.uname().machine)
+                    or not sys.platform.startswith("linux"), reason="seccomp filter of Linux")
+def test_the_child_cannot_start_a_program_even_unchecked(tmp_path):
+    """The second wall: the child's seccomp filter makes execve fail, so a SystemCall that
+    got past the check (here the child is handed an unchecked text directly) runs nothing;
+    gmsh reports that it found no /bin/sh. (test_geo_safety shows gmsh alone runs it.)"""
+    sentinel = tmp_path / "SENTINEL"
+    evil = CheckedGeo(DISK_GEO + f'SystemCall "touch {sentinel}";\n', [])
+    spec = ContainerSpec("file", path=str(tmp_path / "evil.geo"))
+    with pytest.raises(MeshError, match="aborting system call"):
+        meshing._run_gmsh_isolated(spec, MeshOptions(h=1.0), evil, tmp_path / "evil.msh", 60.0)
+    assert not sentinel.exists()

@@ -54,7 +54,9 @@ characters, whatever the arguments.
 The files are read once (:func:`~fem_granular.safe_read.read_regular`: regular files
 only, at most :data:`MAX_GEO_BYTES` each) and tokenized once, and the whole tree is
 bounded to :data:`MAX_GEO_TOKENS` tokens and, flattened, :data:`MAX_GEO_BYTES` characters,
-so a hostile file costs bounded time and memory before gmsh sees it.
+so a hostile file costs bounded time and memory before gmsh sees it. No name, number or
+string may be longer than :data:`MAX_TOKEN_CHARS`: gmsh copies them into fixed buffers for
+its messages, and overflows them.
 """
 
 from __future__ import annotations
@@ -69,16 +71,23 @@ from fem_granular.errors import MeshError
 from fem_granular.safe_read import read_regular
 
 __all__ = ["MAX_FORMAT_CHARS", "MAX_GEO_BYTES", "MAX_GEO_TOKENS", "MAX_INCLUDE_DEPTH",
-           "REFUSED", "SAFE_WORDS", "CheckedGeo", "Token", "check_geo", "tokenize"]
+           "MAX_TOKEN_CHARS", "REFUSED", "SAFE_WORDS", "CheckedGeo", "Token", "check_geo",
+           "tokenize"]
 
 #: Largest .geo file read (bytes), and largest flattened text; a container outline is a few
 #: kilobytes.
 MAX_GEO_BYTES = 10_000_000
-#: Most tokens in a .geo tree, flattened (a digitised wall of 7e4 points has about 1e6):
-#: a file of one-character tokens is refused here instead of costing gigabytes.
+#: Most tokens in the files of a .geo tree, each file counted once (a digitised wall of
+#: 7e4 points has about 1e6): a file of one-character tokens is refused here instead of
+#: costing gigabytes.
 MAX_GEO_TOKENS = 1_000_000
-#: Longest ``Sprintf`` format literal (with the allowed conversions, at most a few
-#: kilobytes of output: within gmsh's buffer).
+#: Longest name, number or string (with its quotes): gmsh formats names and strings into
+#: its messages in a 1024-byte buffer, and a defined variable of 3000 characters used
+#: wrongly crashes it (SIGSEGV).
+MAX_TOKEN_CHARS = 200
+#: Longest ``Sprintf`` format literal: gmsh formats each piece of it (with one conversion)
+#: into a 256-byte buffer, which a piece of 64 characters and a conversion of at most
+#: two-digit width and precision (about 110 characters) cannot overflow.
 MAX_FORMAT_CHARS = 64
 #: Deepest chain of ``Include`` statements followed (also stops an Include cycle).
 MAX_INCLUDE_DEPTH = 8
@@ -230,7 +239,8 @@ def tokenize(text: str, name: str = "geometry file", limit: int = MAX_GEO_TOKENS
     ------
     MeshError
         For a comment or a string that is not closed (gmsh would read the rest of the
-        file differently from any check), or for more than ``limit`` tokens.
+        file differently from any check), a token longer than :data:`MAX_TOKEN_CHARS`, or
+        more than ``limit`` tokens.
     """
     tokens: list[Token] = []
     line, counted = 1, 0
@@ -252,6 +262,12 @@ def tokenize(text: str, name: str = "geometry file", limit: int = MAX_GEO_TOKENS
                 f"{MAX_GEO_TOKENS} tokens (words, numbers and signs, with its Includes), far "
                 "more than a container outline needs; refused before gmsh reads it. "
                 "Simplify the geometry."
+            )
+        if m.end() - pos > MAX_TOKEN_CHARS:
+            raise MeshError(
+                f"Geometry file {name}, line {line}: a {kind} of {m.end() - pos} characters, "
+                f"more than the {MAX_TOKEN_CHARS} allowed (gmsh overflows its message buffer "
+                "on long names and strings); shorten it."
             )
         tokens.append(Token(kind, m.group(), line, pos))
     return tokens

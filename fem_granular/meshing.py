@@ -200,7 +200,8 @@ def generate_mesh(spec: ContainerSpec, opts: MeshOptions, cache_dir: Path | None
     check_resolution(spec, opts)
     folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     target = folder / f"{spec.shape}-{_cache_key(spec, opts, geo)}.msh"
-    with _cache_errors(folder, cache_dir is None):
+    default = cache_dir is None
+    with _cache_errors(folder, default):
         if target.is_file():
             return target
         folder.mkdir(parents=True, exist_ok=True)
@@ -208,15 +209,16 @@ def generate_mesh(spec: ContainerSpec, opts: MeshOptions, cache_dir: Path | None
         # a parallel run never reads a half-written file.
         fd, tmp_name = tempfile.mkstemp(dir=folder, prefix=f".{target.stem}-", suffix=".msh")
         os.close(fd)
-        try:
-            if geo is not None:
-                _run_gmsh_isolated(spec, opts, geo, Path(tmp_name), limit)
-            else:
-                _run_gmsh(spec, opts, Path(tmp_name))
+    try:
+        if geo is not None:
+            _run_gmsh_isolated(spec, opts, geo, Path(tmp_name), limit)
+        else:
+            _run_gmsh(spec, opts, Path(tmp_name))
+        with _cache_errors(folder, default):
             os.chmod(tmp_name, 0o644)  # mkstemp makes it private; the cache may be shared
             os.replace(tmp_name, target)
-        finally:
-            Path(tmp_name).unlink(missing_ok=True)
+    finally:
+        Path(tmp_name).unlink(missing_ok=True)
     return target
 
 

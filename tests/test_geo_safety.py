@@ -456,3 +456,20 @@ def test_a_file_of_a_million_tokens_is_refused_quickly(tmp_path):
     with pytest.raises(MeshError, match="more than 1000000 tokens"):
         check_geo(geo)
     assert time.perf_counter() - start < 20.0
+
+
+def test_a_long_name_that_crashes_gmsh_is_refused(tmp_path):
+    """gmsh formats names into a 1024-byte message buffer: a defined variable of 3000
+    characters used as a list crashes it (SIGSEGV, here in a subprocess). The check
+    refuses any token longer than MAX_TOKEN_CHARS, naming the line."""
+    name = "y" * 3000
+    geo = write(tmp_path / "long.geo", f"{name} = 1;\n{name}[2] += 1;\nPoint(1) = {{0, 0, 0}};\n")
+    code = ("import gmsh, sys; gmsh.initialize(readConfigFiles=False, interruptible=False); "
+            "gmsh.option.setNumber('General.Terminal', 0); gmsh.merge(sys.argv[1])")
+    done = subprocess.run([sys.executable, "-c", code, str(geo)], capture_output=True,
+                          timeout=60)
+    assert done.returncode < 0  # killed by a signal
+    with pytest.raises(MeshError, match="long.geo, line 1: a name of 3000 characters"):
+        check_geo(geo)
+    write(tmp_path / "ok.geo", f"{'y' * 200} = 1;\n")  # at the limit: allowed
+    check_geo(tmp_path / "ok.geo")

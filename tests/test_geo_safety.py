@@ -446,16 +446,19 @@ def test_a_file_included_many_times_is_refused_before_it_is_built(tmp_path, monk
         check_geo(tmp_path / "c0.geo")
 
 
-def test_a_file_of_a_million_tokens_is_refused_quickly(tmp_path):
-    """The review's 10 MB file of one-character tokens: was 30 s and 1.2 GB per check, made
-    three times; now one check stops at MAX_GEO_TOKENS (measured 3.6 s and 140 MB in all;
-    the bound here allows a machine loaded 5x)."""
+def test_a_file_of_too_many_tokens_is_refused_as_soon_as_it_has_them(tmp_path, monkeypatch):
+    """The review's 10 MB file of one-character tokens cost 30 s and 1.2 GB per check, and
+    was checked twice. Now it is read and tokenized once, and the tokenizer stops at the
+    limit: at the real MAX_GEO_TOKENS = 1e6 that was measured at 3.6 s and 140 MB; here the
+    limit is 1e4, so the whole 10 MB file is refused in well under the 5 s allowed (for a
+    loaded machine) if and only if the tokenizer stops early (all of it takes 30 s)."""
+    monkeypatch.setattr(geo_safety, "MAX_GEO_TOKENS", 10_000)
     geo = tmp_path / "big.geo"
     geo.write_bytes(b";" * (geo_safety.MAX_GEO_BYTES - 1000))
     start = time.perf_counter()
-    with pytest.raises(MeshError, match="more than 1000000 tokens"):
+    with pytest.raises(MeshError, match="more than 10000 tokens"):
         check_geo(geo)
-    assert time.perf_counter() - start < 20.0
+    assert time.perf_counter() - start < 5.0
 
 
 def test_a_long_name_that_crashes_gmsh_is_refused(tmp_path):

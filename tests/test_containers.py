@@ -10,6 +10,7 @@ import contextlib
 import math
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -668,6 +669,7 @@ def test_oversized_mesh_files_are_not_read(tmp_path, monkeypatch):
 DISK_GEO = 'SetFactory("OpenCASCADE");\nDisk(1) = {0, 0, 0, 3};\n'
 LOOP_GEO = "x = 0;\nFor i In {1:1e9}\n  x = x + 1;\nEndFor\nPoint(1) = {0, 0, 0};\n"
 CLI = Path(sys.executable).with_name("fem-granular")
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def plant_code(folder: Path, sentinel: Path) -> None:
@@ -830,3 +832,27 @@ def test_the_child_cannot_start_a_program_even_unchecked(tmp_path):
     with pytest.raises(MeshError, match="aborting system call"):
         meshing._run_gmsh_isolated(spec, MeshOptions(h=1.0), evil, tmp_path / "evil.msh", 60.0)
     assert not sentinel.exists()
+
+
+def test_the_child_imports_an_uninstalled_checkout_of_the_parent(tmp_path):
+    """A copy of the package that is not installed (the venv's fem_granular is this
+    worktree's): the parent imports the copy, and so does its meshing child, which marks
+    the import with its own pid."""
+    checkout = tmp_path / "checkout"
+    shutil.copytree(ROOT / "fem_granular", checkout / "fem_granular",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    marks = tmp_path / "marks"
+    marks.mkdir()
+    with (checkout / "fem_granular" / "meshing.py").open("a") as f:
+        f.write(f"\nPath({str(marks)!r}, str(os.getpid())).touch()\n")
+    (tmp_path / "disk.geo").write_text(DISK_GEO)
+    code = ("import sys; sys.path.insert(0, sys.argv[1]); import fem_granular; "
+            "from fem_granular.containers import MeshOptions, build_mesh, parse_container; "
+            "spec = parse_container({'shape': 'file', 'path': 'disk.geo'}, sys.argv[2]); "
+            "build_mesh(spec, MeshOptions(h=1.0), sys.argv[3]); print(fem_granular.__file__)")
+    done = subprocess.run([sys.executable, "-c", code, str(checkout), str(tmp_path),
+                           str(tmp_path / "cache")], capture_output=True, text=True,
+                          timeout=300, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == str(checkout / "fem_granular" / "__init__.py")
+    assert len(list(marks.iterdir())) == 2  # the parent and the child

@@ -194,15 +194,16 @@ def from_gmsh(order: int) -> CurvedMesh:
 def space(mesh: CurvedMesh, order: int, intorder: int | None = None) -> Basis:
     r"""The scikit-fem basis of the Lagrange element of ``order`` on ``mesh``.
 
-    ``intorder`` defaults to :math:`2p + 2`: exact for the mass matrix of straight
-    elements (degree :math:`2p`) with room for the curved map and for the explicit terms
-    (degree up to :math:`4p`, whose quadrature error is then of higher order than the
-    interpolation error :math:`O(h^{p+1})`).
+    ``intorder`` defaults to :math:`2p`: exact for the mass matrix of straight elements
+    (degree :math:`2p`). The explicit terms have degree up to :math:`4p`; on the Fig. 2
+    oscillon (P3, h = 2, disk of radius 20, t = 20) the :math:`|\psi|` at the centre moved
+    by 1.3e-8 relative between :math:`2p` and :math:`2p + 2` (4e-7 at :math:`2p - 1`), far
+    below the discretisation error, while :math:`2p` has 25 % fewer points to evaluate.
     """
     if order not in ELEMENTS:
         raise ValueError(f"element order {order}: allowed are {sorted(ELEMENTS)}")
     return Basis(mesh.skfem(), ELEMENTS[order](),
-                 intorder=2 * order + 2 if intorder is None else intorder)
+                 intorder=2 * order if intorder is None else intorder)
 
 
 def _lattice(order: int) -> np.ndarray:

@@ -11,10 +11,9 @@ command line start without loading gmsh, scipy and scikit-fem until a command ne
 from __future__ import annotations
 
 import importlib
-from importlib.metadata import PackageNotFoundError
-from importlib.metadata import version as _dist_version
-from pathlib import Path
 from typing import TYPE_CHECKING
+
+from .version import __version__
 
 if TYPE_CHECKING:
     from .case import Case, load_case, with_overrides
@@ -33,24 +32,6 @@ _HOMES = {
 __all__ = ["Case", "CaseError", "InputError", "MeshError", "Run", "RunBlewUp", "RunIOError",
            "Simulation", "__version__", "build", "load_case", "resume", "run",
            "with_overrides"]
-
-
-def _version() -> str:
-    """The installed distribution's version; in a source tree that was never installed,
-    the one in its ``pyproject.toml``; else ``0+unknown``."""
-    try:
-        return _dist_version("fem-granular")
-    except PackageNotFoundError:
-        import tomllib
-
-        try:
-            with open(Path(__file__).resolve().parents[1] / "pyproject.toml", "rb") as f:
-                return str(tomllib.load(f)["project"]["version"])
-        except (OSError, KeyError, tomllib.TOMLDecodeError):
-            return "0+unknown"
-
-
-__version__ = _version()
 
 
 def __getattr__(name: str) -> object:

@@ -47,7 +47,6 @@ from scipy import fft, ndimage
 from scipy.interpolate import RegularGridInterpolator
 from scipy.spatial import cKDTree
 
-from .containers import ContainerSpec
 from .errors import InputError
 from .model import ModelParams
 from .runfolder import (
@@ -58,6 +57,7 @@ from .runfolder import (
     select_frames,
     write_file,
 )
+from .shapes import ContainerSpec
 from .theory import supercriticality, threshold, unstable_phase
 
 __all__ = [

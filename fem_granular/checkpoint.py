@@ -27,7 +27,6 @@ from pathlib import Path
 import numpy as np
 
 from .case import Case, case_to_toml
-from .containers import Mesh2D
 from .lagrange import CurvedMesh
 from .mesh_sizes import MAX_NODES
 from .runfolder import (
@@ -41,6 +40,7 @@ from .runfolder import (
 from .safe_read import UnsafeFileError, read_regular
 from .schemes import SCHEMES
 from .state import Level, State, StepControl
+from .triangulation import Mesh2D
 
 FORMAT = 3
 KEEP = 2

@@ -68,11 +68,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.interpolate import LinearNDInterpolator, NearestNDInterpolator
 
-from .containers import ContainerSpec
 from .errors import CaseError
 from .model import ModelParams, boltzmann_density, threshold
 from .operators import Operators
 from .runfolder import RunFolderError, read_frame_file
+from .shapes import ContainerSpec
 from .theory import unstable_phase
 
 if TYPE_CHECKING:  # only annotations: the physics does not import the case parser

@@ -24,6 +24,8 @@ import time
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
+from .version import __version__
+
 #: The distributions whose versions are recorded (import name -> distribution name).
 PACKAGES = {"numpy": "numpy", "scipy": "scipy", "skfem": "scikit-fem", "gmsh": "gmsh",
             "meshio": "meshio"}
@@ -71,8 +73,6 @@ def versions() -> dict[str, str]:
 
 def session(kind: str, solver: dict[str, object]) -> dict[str, object]:
     """The provenance entry of a run or a resume starting now."""
-    from . import __version__
-
     return {"kind": kind, "started": utc_now(), "ended": None, "status": "running",
             "fem_granular": __version__, "git_commit": git_commit(),
             "versions": versions(), "host": socket.gethostname(),

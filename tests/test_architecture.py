@@ -125,3 +125,15 @@ def test_analysis_does_not_load_pyvista():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+@pytest.mark.parametrize("module", ["analysis", "initial", "checkpoint"])
+def test_readers_of_fields_do_not_load_the_mesher(module):
+    """Analysing frames, making initial fields and reading checkpoints need no gmsh: a
+    notebook that only reads runs does not pay for (or depend on) the mesher."""
+    code = (f"import sys, fem_granular.{module}\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('gmsh', 'pygmsh') "
+            "or m in ('fem_granular.meshing', 'fem_granular.containers')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "[]", out.stdout

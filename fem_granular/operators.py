@@ -21,18 +21,17 @@ Everything the time loop needs is a sparse matrix or a vector built here:
 
 These are the P1 operators, used with the lumped mass and the nodal (group) treatment of
 the nonlinear terms. Elements of order 2-4 (:func:`assemble_lagrange`,
-:class:`LagrangeOperators`) keep the consistent mass and evaluate the nonlinear terms at
-quadrature points instead: with :math:`\Phi` (values), :math:`D_x, D_y` (derivatives) the
-maps from the dofs to the quadrature points and :math:`w` the quadrature weights, a load
-vector is :math:`\int f\phi_i = \Phi^T(w f)` and the weak drift
+:class:`LagrangeOperators`) keep the consistent mass and evaluate the drift at quadrature
+points instead: with :math:`\Phi` (values), :math:`D_x, D_y` (derivatives) the maps from
+the dofs to the quadrature points and :math:`w` the quadrature weights, the weak drift is
 
 .. math:: d_i = \int_\Omega \rho\,\nabla q\cdot\nabla\phi_i
           = D_x^T(w\,\rho\,\partial_x q) + D_y^T(w\,\rho\,\partial_y q),
 
-with :math:`\rho, \nabla q` evaluated at the points from the fields
-(:math:`\nabla q = 2(u\nabla u + v\nabla v)` exactly). :math:`\sum_i d_i = 0` again to
-round-off for any inputs, because :math:`\sum_i \nabla\phi_i = 0` at every point, so the
-total mass :math:`\mathbf 1^T M\rho` is conserved as with P1.
+with :math:`\rho` and :math:`\nabla q` of the interpolated fields at the points.
+:math:`\sum_i d_i = 0` again to round-off for any inputs, because
+:math:`\sum_i \nabla\phi_i = 0` at every point, so the total mass
+:math:`\mathbf 1^T M\rho` is conserved as with P1.
 """
 
 from __future__ import annotations
@@ -151,8 +150,8 @@ class LagrangeOperators:
     m : ndarray
         :math:`m_i = \int\phi_i`, so that ``m @ f`` is the exact integral of the field.
     Phi, Dx, Dy : csr_matrix, shape (Q, N)
-        Values and derivatives of the fields at the Q quadrature points; ``PhiT``,
-        ``DxT``, ``DyT`` their transposes, stored for the loads.
+        Values and derivatives of the fields at the Q quadrature points; ``DxT``, ``DyT``
+        the transposes of the derivatives, stored for the drift.
     w : ndarray, shape (Q,)
         Quadrature weights (with the Jacobians).
     """
@@ -166,7 +165,6 @@ class LagrangeOperators:
     Phi: sp.csr_matrix
     Dx: sp.csr_matrix
     Dy: sp.csr_matrix
-    PhiT: sp.csr_matrix
     DxT: sp.csr_matrix
     DyT: sp.csr_matrix
     w: np.ndarray
@@ -174,10 +172,6 @@ class LagrangeOperators:
     @property
     def n_nodes(self) -> int:
         return self.points.shape[0]
-
-    def load(self, f: np.ndarray) -> np.ndarray:
-        r"""The load vector :math:`\int f\phi_i` of values ``f`` at the quadrature points."""
-        return self.PhiT @ (self.w * f)
 
     def drift(self, rho_q: np.ndarray, qx: np.ndarray, qy: np.ndarray) -> np.ndarray:
         r"""The weak drift :math:`d_i = (\rho\nabla q, \nabla\phi_i)` from
@@ -227,6 +221,6 @@ def assemble_lagrange(mesh: CurvedMesh, order: int) -> LagrangeOperators:
         m=np.asarray(M.sum(axis=1)).ravel(),
         K=K,
         Phi=Phi, Dx=Dx, Dy=Dy,
-        PhiT=Phi.T.tocsr(), DxT=Dx.T.tocsr(), DyT=Dy.T.tocsr(),
+        DxT=Dx.T.tocsr(), DyT=Dy.T.tocsr(),
         w=basis.dx.ravel(),
     )

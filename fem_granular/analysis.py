@@ -48,15 +48,14 @@ from scipy.interpolate import RegularGridInterpolator
 from scipy.spatial import cKDTree
 
 from .containers import ContainerSpec
+from .destination import Destination, destination
 from .errors import InputError
 from .model import ModelParams
 from .runfolder import (
     RunFolder,
     RunFolderError,
-    checked_path,
     open_run,
     select_frames,
-    write_file,
 )
 from .theory import supercriticality, threshold, unstable_phase
 
@@ -1006,9 +1005,30 @@ def analyze_run(folder: str | Path, frames: str | int | Sequence[int] = "all"
     return summary, rows
 
 
+def analysis_destinations(folder: str | Path,
+                          out: str | Path | None = None) -> tuple[Destination, Destination]:
+    """Where :func:`write_analysis` writes, checked (before the analysis, by the CLI): the
+    JSON file (``RUN/analysis.json`` by default, or ``out``, which must end in ``.json``)
+    and the CSV beside it. Their folder must exist and be writable; earlier files of
+    these names are replaced, links and folders there refused.
+
+    Raises
+    ------
+    AnalysisError, OutputError
+        A name that does not end in .json, or an unusable destination.
+    """
+    path = Path(out) if out is not None else Path(folder) / "analysis.json"
+    if path.suffix.lower() != ".json":
+        raise AnalysisError(f"{path}: the output must be a .json file (the CSV goes beside "
+                            "it with the suffix .csv).")
+    what = "-o" if out is not None else "analysis file"
+    return (destination(what, path, replace=True),
+            destination(what, path.with_suffix(".csv"), replace=True))
+
+
 def write_analysis(folder: str | Path, summary: dict, rows: list[dict],
                    out: str | Path | None = None) -> tuple[Path, Path]:
-    """Write ``analysis.json`` (the summary) and ``analysis.csv`` (the rows).
+    """Write ``analysis.json`` (the summary) and ``analysis.csv`` (the rows), atomically.
 
     Parameters
     ----------
@@ -1017,24 +1037,17 @@ def write_analysis(folder: str | Path, summary: dict, rows: list[dict],
     summary, rows
         As :func:`analyze_run` returns them.
     out
-        A ``.json`` path instead; the CSV goes beside it with the suffix ``.csv``.
+        A ``.json`` path instead; the CSV goes beside it with the suffix ``.csv``
+        (:func:`analysis_destinations`).
 
     Returns
     -------
     (json_path, csv_path)
     """
-    path = checked_path(out if out is not None else Path(folder) / "analysis.json",
-                        "analysis file")
-    if path.suffix.lower() != ".json":
-        raise AnalysisError(f"{path}: the output must be a .json file (the CSV goes beside "
-                            "it with the suffix .csv).")
-    if not path.parent.is_dir():
-        raise AnalysisError(f"{path}: the folder {path.parent} does not exist.")
-    table = path.with_suffix(".csv")
-    write_file(path.parent, path.name, json.dumps(summary, indent=1) + "\n")
+    json_dest, csv_dest = analysis_destinations(folder, out)
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=ROW_KEYS, lineterminator="\n")
     writer.writeheader()
     writer.writerows({k: "" if r[k] is None else r[k] for k in ROW_KEYS} for r in rows)
-    write_file(table.parent, table.name, buf.getvalue())
-    return path, table
+    return (json_dest.write(json.dumps(summary, indent=1) + "\n"),
+            csv_dest.write(buf.getvalue()))

@@ -26,7 +26,6 @@ import dataclasses
 import math
 import os
 import re
-import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,6 +42,7 @@ from fem_granular.validation import (
     as_float,
     options,
     path_problem,
+    read_toml,
     show,
     toml_string,
 )
@@ -288,7 +288,7 @@ def _path(t: Table, key: str, value: Any, what: str) -> str:
     home folder as a shell would."""
     if not isinstance(value, str) or not value.strip():
         t.fail(f"{t.name(key)} must be {what}; given {show(value)}.")
-    problem = path_problem(value)
+    problem = path_problem(value, recorded=True)   # case.toml records it
     if problem is not None:
         t.fail(f"{t.name(key)} = {show(value)} is not a usable path: {problem}.")
     return os.path.expanduser(value)
@@ -300,6 +300,9 @@ def _frame_path(t: Table, value: Any, base_dir: Path) -> str:
     value = _path(t, "path", value, "the path of a .vtu frame or a run folder")
     for root in (base_dir, Path.cwd()):
         p = (root / value).resolve()
+        if path_problem(str(p), recorded=True) is not None:     # case.toml records it
+            t.fail(f"{t.name('path')} = {show(value)} is not a usable path: "
+                   f"{path_problem(str(p), recorded=True)} (it resolves to {str(p)!r}).")
         if p.is_dir():
             frames = (sorted((p / "frames").glob("frame_*.vtu"))
                       or sorted((p / "frames").glob("frame_*.h5")))
@@ -593,33 +596,8 @@ def load_case(path: str | Path) -> Case:
         parser's reason), or does not describe a valid case.
     """
     path = Path(path)
-    try:
-        text = path.read_bytes().decode("utf-8")
-    except FileNotFoundError:
-        raise CaseError(f"{path}: case file not found.") from None
-    except UnicodeDecodeError as err:
-        raise CaseError(f"{path}: a case file must be UTF-8 text ({err.reason}).") from None
-    except OSError as err:
-        raise CaseError(f"{path}: cannot read the case file ({err.strerror}).") from None
-    except ValueError:      # a NUL byte in the name, which no file can have
-        raise CaseError(f"{str(path)!r}: not a usable path: it contains a NUL byte.") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise CaseError(f"{path}: not valid TOML: {_describe_toml_error(err, text)}") from None
+    data = read_toml(path, "case file")
     return parse_case(data, name=path.stem, base_dir=path.absolute().parent, source=str(path))
-
-
-def _describe_toml_error(err: tomllib.TOMLDecodeError, text: str) -> str:
-    """The parser's reason, with the offending line quoted when the parser names one."""
-    reason = str(err)
-    found = re.search(r"\(at line (\d+), column (\d+)\)", reason)
-    if not found:
-        return reason + "."
-    lineno = int(found.group(1))
-    lines = text.splitlines()
-    quoted = f": {lines[lineno - 1].strip()!r}" if 0 < lineno <= len(lines) else ""
-    return f"line {lineno}, column {found.group(2)}{quoted}: {reason[: found.start()].strip()}."
 
 
 def as_case(obj: Case | dict | str | Path) -> Case:
@@ -709,7 +687,10 @@ def case_to_toml(case: Case) -> str:
     str
         The case file, with a header comment.
     """
-    origin = f" (read from {case.source})" if case.source else ""
+    # ASCII (other characters escaped), whatever the name and the locale: a comment needs
+    # no round trip, and the text is read back in the locale's encoding
+    origin = (f" (read from {case.source.encode('ascii', 'backslashreplace').decode()})"
+              if case.source else "")
     lines = [f"# fem-granular case {case.name!r}{origin}, written by case_to_toml."]
     for section, table in _case_tables(case).items():
         lines += ["", f"[{section}]"]

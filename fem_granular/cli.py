@@ -20,7 +20,6 @@ import os
 import re
 import signal
 import sys
-import tomllib
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -31,6 +30,7 @@ if TYPE_CHECKING:
     from types import ModuleType
 
     from .case import Case
+    from .destination import Destination
     from .model import ModelParams
     from .simulation import Run
 
@@ -69,6 +69,8 @@ def _overrides(items: list[str]) -> dict[str, dict[str, Any]]:
     InputError
         An option that is not SECTION.KEY=VALUE, or a VALUE that is not a TOML value.
     """
+    from .validation import parse_toml
+
     sections: dict[str, dict[str, Any]] = {}
     for item in items:
         name, equals, text = item.partition("=")
@@ -77,8 +79,8 @@ def _overrides(items: list[str]) -> dict[str, dict[str, Any]]:
             raise InputError(f"--set {item}: give SECTION.KEY=VALUE, e.g. --set "
                              "model.gamma=1.81 or --set initial.psi='\"noise\"'.")
         try:
-            data = tomllib.loads(f"value = {text}")
-        except tomllib.TOMLDecodeError:
+            data = parse_toml(f"value = {text}", f"--set {item}")
+        except InputError:
             data = {}
         if data.keys() != {"value"}:
             raise InputError(f"--set {item}: {text.strip()!r} is not a TOML value; give a "
@@ -218,19 +220,36 @@ def _print_json(data: dict[str, Any]) -> None:
     print(json.dumps(_jsonable(data), indent=2, allow_nan=False))
 
 
-def _figure(output: str | None, default: str) -> str:
-    """The image file of a figure command: ``output`` if it names a file, ``default`` inside
-    ``output`` if that is a folder (it exists, or its name has no suffix), else
-    ``figures/default``; its folder is created."""
+def _figure(output: str | None, default: str) -> Destination:
+    """The image file of a figure command, checked before the work: ``output`` if it names a
+    file, ``default`` inside ``output`` if that is a folder (it exists, or its name has no
+    suffix), else ``figures/default``. Missing folders are made when it is written; an
+    earlier figure of that name is replaced."""
+    from .destination import destination
+
     path = FIGURES / default if output is None else Path(output)
     if output is not None and (path.is_dir() or not path.suffix):
         path = path / default
+    return destination("-o", path, replace=True, make_folders=True)
+
+
+def _table(table: str | None) -> Destination | None:
+    """The ``--table`` CSV file, checked before the work (its folder must exist; an earlier
+    table of that name is replaced)."""
+    from .destination import destination
+
+    return None if table is None else destination("--table", table, replace=True)
+
+
+def _current_folder() -> None:
+    """Refuse to start in a current folder that was deleted: every relative path, and the
+    absolute form of one, would fail somewhere in the middle of the command."""
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise InputError(f"{path}: cannot create its folder ({err.strerror}); choose another "
-                         "output (-o).") from err
-    return str(path)
+        os.getcwd()
+    except FileNotFoundError:
+        raise InputError("the current folder no longer exists (it was deleted or moved "
+                         "away); change to an existing folder and run the command "
+                         "again.") from None
 
 
 def _report(r: Run) -> int:
@@ -255,7 +274,11 @@ def _simulation() -> ModuleType:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from .simulation import run
+    from .validation import path_problem
 
+    problem = None if args.output is None else path_problem(args.output, recorded=True)
+    if problem is not None:       # case.toml records the folder
+        raise InputError(f"-o {args.output!r}: not a usable path: {problem}.")
     return _report(run(_case(args), folder=args.output, overwrite=args.overwrite,
                        progress=not args.quiet, catch_signals=True))
 
@@ -339,8 +362,11 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 
 def _cmd_analyze(args: argparse.Namespace) -> int:
-    from .analysis import analyze_run, write_analysis
+    from .analysis import analysis_destinations, analyze_run, write_analysis
+    from .runfolder import open_run
 
+    open_run(args.run)                                  # a bad run folder is named first,
+    analysis_destinations(args.run, args.output)       # then a bad output, before the work
     summary, rows = analyze_run(args.run, args.frame)
     paths = write_analysis(args.run, summary, rows, args.output)
     k_star = summary["spectrum"]["k_star"]
@@ -360,18 +386,18 @@ def _cmd_phase_diagram(args: argparse.Namespace) -> int:
                          f"positive: {amplitude.PRINTED:g} as printed (the paper's Fig. 1) or "
                          f"{amplitude.DENSITY:g}, the density's own (docs/model.md).")
     name = "fig1.png" if args.kappa == amplitude.PRINTED else f"fig1_kappa{args.kappa:g}.png"
-    output = _figure(args.output, name)
+    output, table = _figure(args.output, name), _table(args.table)
     diagram = amplitude.phase_diagram(mu=args.mu, kappa=args.kappa,
                                       eps_range=(-0.05, args.eps_max))
     dots = [] if args.no_oscillons else oscillon.stable_points()
-    amplitude.plot_phase_diagram(diagram, output,
-                                 [(d["mu_eta"], d["eps"], d["label"]) for d in dots])
-    if args.table:
-        oscillon.write_csv(diagram.table(), args.table)
+    output.write_with(lambda p: amplitude.plot_phase_diagram(
+        diagram, p, [(d["mu_eta"], d["eps"], d["label"]) for d in dots]))
+    if table:
+        table.write_with(lambda p: oscillon.write_csv(diagram.table(), p))
     for d in dots:
         print(f"stable oscillon ({d['label']}): gamma = {d['gamma']:.5f}, mu eta = "
               f"{d['mu_eta']:.4f}, eps = {d['eps']:.5f}, lambda = {d['lambda']:.2e}")
-    print(output)
+    print(output.path)
     return 0
 
 
@@ -379,6 +405,7 @@ def _cmd_oscillon(args: argparse.Namespace) -> int:
     from . import oscillon
 
     p = model_params(args.gamma, args.mu, args.b, args.omega, args.alpha, args.eta)
+    output = _figure(args.output, "fig2.png")
     try:
         sol = oscillon.solve(p, R=args.R, h=args.h, order=args.order, mode=args.mode)
     except oscillon.ConvergenceError as err:
@@ -386,8 +413,7 @@ def _cmd_oscillon(args: argparse.Namespace) -> int:
         return 1
     tail = oscillon.tail_fit(sol)
     lam = oscillon.stability(sol).largest
-    output = _figure(args.output, "fig2.png")
-    oscillon.plot_profile(sol, output, tail)
+    output.write_with(lambda path: oscillon.plot_profile(sol, path, tail))
     if args.json:
         _print_json({
             "model": {k: getattr(args, k) for k in ("gamma", "mu", "b", "omega", "alpha", "eta")},
@@ -396,7 +422,7 @@ def _cmd_oscillon(args: argparse.Namespace) -> int:
             "residual": sol.residual, "iterations": sol.iterations,
             "tail": {"p": tail.p, "window": tail.window, "p_asymptotic": tail.p_asymptotic,
                      "p_predicted": tail.p_predicted},
-            "largest_eigenvalue": lam, "stable": lam.real < 0, "figure": output})
+            "largest_eigenvalue": lam, "stable": lam.real < 0, "figure": str(output.path)})
         return 0
     print(f"|psi(0)| = {sol.psi0:.10f}, m = {sol.mass_deficit:.8f}, rho0 = {sol.rho0:.8f} "
           f"({sol.mode}), residual {sol.residual:.1e} after {sol.iterations} iterations")
@@ -404,7 +430,7 @@ def _cmd_oscillon(args: argparse.Namespace) -> int:
           f"{tail.window[1]:g}]), r^-1/2 exp(pr) fit {tail.p_asymptotic:.6f}, "
           f"predicted {tail.p_predicted:.6f}")
     print(f"largest eigenvalue {lam.real:.3e}: {'stable' if lam.real < 0 else 'unstable'}")
-    print(output)
+    print(output.path)
     return 0
 
 
@@ -417,12 +443,13 @@ def _cmd_oscillon_branch(args: argparse.Namespace) -> int:
     if modes is not None and args.convergence:
         raise InputError("--modes and --convergence exclude each other: the convergence "
                          "table has no spectra; run them separately.")
+    table = _table(args.table)
     if args.convergence:
         rows = oscillon.convergence_study(mode=args.mode)
         for row in rows:
             print("  ".join(f"{k} = {v:.10g}" for k, v in row.items()))
-        if args.table:
-            oscillon.write_csv(rows, args.table)
+        if table:
+            table.write_with(lambda p: oscillon.write_csv(rows, p))
         return 0
     output = _figure(args.output, "fig3.png" if modes is None else "fig3_modes.png")
     space = oscillon.radial_space(args.R, args.h)
@@ -432,10 +459,10 @@ def _cmd_oscillon_branch(args: argparse.Namespace) -> int:
     if modes is not None:
         mb = mode_branch(branch, modes)
         print("\n".join(summary(mb)))
-        plot_mode_branch(mb, output)
-        if args.table:
-            oscillon.write_csv(mb.table(), args.table)
-        print(output)
+        output.write_with(lambda p: plot_mode_branch(mb, p))
+        if table:
+            table.write_with(lambda p: oscillon.write_csv(mb.table(), p))
+        print(output.path)
         return 0
     for name, fold in zip(("gamma_c1", "gamma_c2"), branch.bounding_folds(), strict=True):
         if fold is not None:
@@ -443,10 +470,10 @@ def _cmd_oscillon_branch(args: argparse.Namespace) -> int:
                   f"{fold.mass_deficit:.4f})")
     print("all folds: " + ", ".join(f"{f.gamma:.7f}" for f in branch.folds))
     print("lambda = 0 at: " + ", ".join(f"{g:.7f}" for g in branch.crossings))
-    oscillon.plot_branch(branch, output)
-    if args.table:
-        oscillon.write_csv(branch.table(), args.table)
-    print(output)
+    output.write_with(lambda p: oscillon.plot_branch(branch, p))
+    if table:
+        table.write_with(lambda p: oscillon.write_csv(branch.table(), p))
+    print(output.path)
     return 0
 
 
@@ -456,7 +483,8 @@ def _cmd_oscillon_pairs(args: argparse.Namespace) -> int:
     from .oscillon.interaction import PHASES, interaction_law
 
     p = model_params(args.gamma, args.mu, args.b, args.omega, args.alpha, args.eta)
-    runs = _pair_runs(args.run, args.write, args.t_end) if args.run else []
+    output = _figure(args.output, "pairs.png")
+    runs, write = _pair_runs(args.run, args.write, args.t_end) if args.run else ([], None)
     try:
         law = interaction_law(oscillon.solve(p, R=args.R, h=args.h))
     except oscillon.ConvergenceError as err:
@@ -464,7 +492,7 @@ def _cmd_oscillon_pairs(args: argparse.Namespace) -> int:
         return 1
     data = list(args.data or [])
     if runs:
-        data.append(_run_pairs(runs, args.write, args.t_end, args.run))
+        data.append(_run_pairs(runs, write, args.t_end, args.run))
     measured = []
     if data:
         from .oscillon import pairs
@@ -473,8 +501,7 @@ def _cmd_oscillon_pairs(args: argparse.Namespace) -> int:
         for tr in tracks:
             d, ddot = pairs.velocity(tr, which="fit")
             measured.append((tr.phase, "2D runs (fitted centres)", d, ddot))
-    output = _figure(args.output, "pairs.png")
-    plot_interaction(law, output, measured, (8.0, args.d_max))
+    output.write_with(lambda path: plot_interaction(law, path, measured, (8.0, args.d_max)))
     rest = {ph: [{"d": d, "bound": b, "peak_distance": law.peak_distance(d, ph)}
                  for d, b in law.rest_distances(ph, 8.0, args.d_max)] for ph in PHASES}
     if args.json:
@@ -482,7 +509,7 @@ def _cmd_oscillon_pairs(args: argparse.Namespace) -> int:
                                                              "alpha", "eta")},
                      "R": args.R, "h": args.h, "p": law.p, "K": law.K,
                      "amplitude": law.amplitude, "phi": {ph: law.phi(ph) for ph in PHASES},
-                     "rest_distances": rest, "figure": output})
+                     "rest_distances": rest, "figure": str(output.path)})
         return 0
     print(f"tail p = {law.p:.5f}; ddot = -2 sigma Re[K K_1(-p d)], K = {law.K:.5f}")
     for ph in PHASES:
@@ -491,7 +518,7 @@ def _cmd_oscillon_pairs(args: argparse.Namespace) -> int:
         for row in rest[ph]:
             print(f"  rest at d = {row['d']:.3f} ({'bound' if row['bound'] else 'unstable'}; "
                   f"|psi| maxima {row['peak_distance']:.3f} apart)")
-    print(output)
+    print(output.path)
     return 0
 
 
@@ -520,27 +547,29 @@ def parse_pair_runs(items: list[str]) -> list[tuple[str, float]]:
     return runs
 
 
-def _pair_runs(items: list[str], write: str | None, t_end: float) -> list[tuple[str, float]]:
-    """The checked ``--run`` pairs, before anything runs: ``--write`` must name a new file."""
+def _pair_runs(items: list[str], write: str | None,
+               t_end: float) -> tuple[list[tuple[str, float]], Destination]:
+    """The checked ``--run`` pairs and their ``--write`` file, before anything runs: it must
+    be a new file in an existing, writable folder."""
+    from .destination import destination
+
     runs = parse_pair_runs(items)
     if write is None:
         raise InputError("--run needs --write FILE.json: the runs' data are kept there.")
-    if Path(write).exists():
-        raise InputError(f"--write {write}: exists; choose a new file (pair runs never "
-                         "overwrite earlier data).")
+    dest = destination("--write", write, replace=False)
     from .oscillon.pairs import SKIP, WINDOW
 
     if not (SKIP + WINDOW < t_end < 1e6):
         raise InputError(f"--t-end {t_end:g}: give a simulated time above the transient and "
                          f"one fit window, {SKIP + WINDOW:g} (the velocities are measured "
                          "after them), and below 1e6.")
-    return runs
+    return runs, dest
 
 
-def _run_pairs(runs: list[tuple[str, float]], write: str, t_end: float,
-               items: list[str]) -> str:
+def _run_pairs(runs: list[tuple[str, float]], write: Destination, t_end: float,
+               items: list[str]) -> Path:
     """Run ``runs`` (:func:`fem_granular.oscillon.pairs.measure_pair`) and write them to
-    ``write``; return its path."""
+    ``write`` (never over a file: one made there meanwhile is kept); return its path."""
     from .oscillon import pairs
 
     tracks = []
@@ -549,9 +578,8 @@ def _run_pairs(runs: list[tuple[str, float]], write: str, t_end: float,
         print(f"{phase} pair from d0 = {d0:g}: fitted centres {tr.d_fit[0]:.3f} -> "
               f"{tr.d_fit[-1]:.3f} by t = {tr.t[-1]:g} ({tr.wall_time:.0f} s)"
               + (f", flags {', '.join(tr.flags)}" if tr.flags else ""), flush=True)
-    pairs.write_pairs(write, tracks, command="fem-granular oscillon-pairs --run "
-                      + " --run ".join(items))
-    return write
+    return pairs.write_pairs(write, tracks, command="fem-granular oscillon-pairs --run "
+                             + " --run ".join(items))
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
@@ -770,6 +798,7 @@ def main(argv: list[str] | None = None) -> int:
     logger.addHandler(handler)
     logger.setLevel(min(handler.level, logging.INFO))
     try:
+        _current_folder()
         return args.func(args)
     except InputError as err:
         print(f"fem-granular: error: {err}", file=sys.stderr)

@@ -14,13 +14,16 @@ True
 
 from __future__ import annotations
 
-import shutil
+import dataclasses
+import os
 import textwrap
 import tomllib
 from collections.abc import Iterator
 from pathlib import Path
 
+from .destination import Destination, destination
 from .errors import InputError
+from .safe_read import read_regular
 
 _HERE = Path(__file__).resolve().parent
 #: Suffixes of the files that a case or study file can refer to by a relative path.
@@ -113,7 +116,9 @@ def copy_example(name: str, dest: str | Path = ".") -> list[Path]:
     name : str
         An entry of :func:`example_names`, or ``"all"``.
     dest : str or Path
-        The folder to copy into (created if needed).
+        The folder to copy into (created if needed; every file is checked before the
+        first is written, and none is written through a link, see
+        :func:`fem_granular.destination.destination`).
 
     Returns
     -------
@@ -124,30 +129,37 @@ def copy_example(name: str, dest: str | Path = ".") -> list[Path]:
     Raises
     ------
     InputError
-        For an unknown name, or a file in ``dest`` that exists with other content (it is
-        never overwritten: nothing is copied).
+        For an unknown name, a file in ``dest`` that exists with other content (it is
+        never overwritten: nothing is copied), or an unusable destination (a link, FIFO
+        or device where a file or folder goes, a folder that is not writable).
     """
     sources = ([example_path(n) for n in example_names()] if name == "all"
-               else [example_path(name)])
+                 else [example_path(name)])
     files = list(dict.fromkeys(f for s in sources for f in (s.resolve(), *references(s))))
-    from .validation import path_problem
-
-    problem = path_problem(str(dest))
-    if problem is not None:
-        raise InputError(f"{str(dest)!r}: not a usable destination folder: {problem}.")
-    root, dest = data_root(), Path(dest)
-    if dest.exists() and not dest.is_dir():
-        raise InputError(f"{dest}: exists and is not a folder; give a folder to copy into.")
-    targets = [dest / f.relative_to(root) for f in files]
-    clashes = [t for f, t in zip(files, targets, strict=True)
-               if t.exists() and t.read_bytes() != f.read_bytes()]
+    root = data_root()
+    checked = [_target(dest, f.relative_to(root)) for f in files]   # all before any write
+    clashes = [(f, d.path) for f, d in zip(files, checked, strict=True)
+               if os.path.lexists(d.path) and not _same(d.path, f.read_bytes())]
     if clashes:
-        raise InputError(f"{clashes[0]} exists and differs from the shipped "
-                         f"{files[targets.index(clashes[0])].relative_to(root).as_posix()}; "
-                         "remove it or copy into another folder (fem-granular cases --copy "
-                         "NAME DEST).")
-    for f, t in zip(files, targets, strict=True):
-        t.parent.mkdir(parents=True, exist_ok=True)
-        if not t.exists():
-            shutil.copyfile(f, t)
-    return targets
+        (f, there), *_ = clashes
+        raise InputError(f"{there} exists and differs from the shipped "
+                         f"{f.relative_to(root).as_posix()}; remove it or copy into another "
+                         "folder (fem-granular cases --copy NAME DEST).")
+    for f, d in zip(files, checked, strict=True):
+        if not os.path.lexists(d.path):
+            dataclasses.replace(d, replace=False).write(f.read_bytes())
+    return [d.path for d in checked]
+
+
+def _target(dest: str | Path, rel: Path) -> Destination:
+    """The copy of the shipped ``rel`` in ``dest``, checked: a missing ``dest`` is made, an
+    existing one may be a link of the user's, but nothing below it may be one (nor a FIFO
+    or a device)."""
+    return destination("cases --copy", rel, replace=True, make_folders=True, below=dest)
+
+
+def _same(path: Path, data: bytes) -> bool:
+    """Whether the regular file ``path`` holds ``data`` (read no further than its size)."""
+    if os.lstat(path).st_size != len(data):
+        return False
+    return read_regular(path, "existing file", len(data)) == data

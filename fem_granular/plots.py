@@ -17,6 +17,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from .destination import destination
 from .errors import InputError
 from .runfolder import RunFolderError, checked_path, read_diagnostics
 
@@ -128,16 +129,10 @@ def plot_diagnostics(run_folder: str | Path, out: str | Path | None = None, *,
     DiagnosticsError
         A bad run folder or diagnostics table, or an unknown image type.
     """
-    path = checked_path(out if out is not None else Path(run_folder) / "images" /
-                        "diagnostics.png", "image file")
+    path = Path(out) if out is not None else Path(run_folder) / "images" / "diagnostics.png"
     if path.suffix.lower() not in IMAGE_SUFFIXES:
         raise DiagnosticsError(f"{path}: unknown image type {path.suffix or '(none)'!r}; "
                                f"give a file name ending in {', '.join(IMAGE_SUFFIXES)}.")
+    dest = destination("image file", path, replace=True, make_folders=True)
     fig = diagnostics_figure(run_folder)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=dpi)
-    except OSError as err:
-        raise DiagnosticsError(f"{path}: cannot write the plot ({err.strerror or err}); "
-                               "choose another output (-o).") from err
-    return path
+    return dest.write_with(lambda file: fig.savefig(file, dpi=dpi))

@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
+from .destination import Destination, destination
 from .errors import InputError
 from .extras import needs
 from .runfolder import (
@@ -46,7 +47,6 @@ from .runfolder import (
     FrameList,
     RunFolder,
     RunFolderError,
-    checked_path,
     open_run,
     select_frames,
 )
@@ -583,23 +583,18 @@ def _check_size(size: int) -> int:
     return int(size)
 
 
-def _image_out(out: str | Path) -> Path:
+def _image_out(out: str | Path) -> Destination:
+    """An image file to write, checked before the rendering (its missing folders are made
+    when it is written; an earlier image of the name is replaced)."""
     path = Path(out)
     if path.suffix.lower() not in IMAGE_SUFFIXES:
         raise RenderOptionError(f"{path}: unknown image type {path.suffix or '(none)'!r}; "
                                 f"give a file name ending in {', '.join(IMAGE_SUFFIXES)}.")
-    return path
+    return destination("image file", path, replace=True, make_folders=True)
 
 
-def _write_image(path: Path, image: np.ndarray) -> Path:
-    checked_path(path, "image file")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        iio.imwrite(path, image)
-    except OSError as err:
-        raise RenderOptionError(f"{path}: cannot write the image ({err.strerror or err}); "
-                                "choose another output (-o).") from err
-    return path
+def _write_image(dest: Destination, image: np.ndarray) -> Path:
+    return dest.write_with(lambda path: iio.imwrite(path, image))
 
 
 def render_series(run_folder: str | Path, field: str = "re_psi",
@@ -710,14 +705,14 @@ def render_frame(run_folder: str | Path, field: str = "re_psi", frame: int | str
     RunFolderError, UnknownField, RenderOptionError
         A bad run folder, field, frame, size or output file name.
     """
-    path = _image_out(out) if out is not None else None
+    dest = _image_out(out) if out is not None else None
     if isinstance(frame, str) and frame.strip().lower() == "all":
         raise RenderOptionError("render_frame draws one frame; use render_frames for all.")
     (pic,) = render_series(run_folder, field, frame, size=size, mesh=mesh, colorbar=colorbar,
                            time_label=time_label, clim=clim, cmap=cmap)
-    if path is None:
+    if dest is None:
         return pic
-    return dataclasses.replace(pic, path=_write_image(path, pic.image))
+    return dataclasses.replace(pic, path=_write_image(dest, pic.image))
 
 
 def _default_out(series: FrameSeries) -> Path:
@@ -728,8 +723,8 @@ def _default_out(series: FrameSeries) -> Path:
 
 
 def _frame_paths(series: FrameSeries, field: str, ks: list[int],
-                 out: str | Path | None) -> list[Path]:
-    """File names for frames ``ks``: ``out`` itself for one frame and an image name;
+                 out: str | Path | None) -> list[Destination]:
+    """The checked files for frames ``ks``: ``out`` itself for one frame and an image name;
     ``STEM_NNNNNN.SUFFIX`` beside it for several; ``FIELD_NNNNNN.png`` inside ``out`` if
     it is a folder (no image suffix), by default ``RUN/images/``."""
     if out is None:
@@ -737,11 +732,11 @@ def _frame_paths(series: FrameSeries, field: str, ks: list[int],
     out = Path(out)
     if out.suffix.lower() in IMAGE_SUFFIXES:
         if len(ks) == 1:
-            return [out]
-        return [out.with_name(f"{out.stem}_{k:06d}{out.suffix}") for k in ks]
+            return [_image_out(out)]
+        return [_image_out(out.with_name(f"{out.stem}_{k:06d}{out.suffix}")) for k in ks]
     if out.suffix and not out.is_dir():
         _image_out(out)  # raises: an unknown suffix is more likely a typo than a folder name
-    return [out / f"{field}_{k:06d}.png" for k in ks]
+    return [_image_out(out / f"{field}_{k:06d}.png") for k in ks]
 
 
 def render_frames(run_folder: str | Path, field: str = "re_psi",
@@ -781,16 +776,16 @@ def render_frames(run_folder: str | Path, field: str = "re_psi",
     series = open_series(run_folder)
     _check_field(series, field)
     ks = select_frames(len(series), frames)
-    paths = _frame_paths(series, field, ks, out)
+    dests = _frame_paths(series, field, ks, out)
     pictures = render_series(run_folder, field, ks, size=size, mesh=mesh, colorbar=colorbar,
                              time_label=time_label, clim=clim, cmap=cmap)
     bar = tqdm(total=len(ks), unit="frame", desc="render",
                disable=None if progress and len(ks) > 1 else True)
     with bar:
-        for path, pic in zip(paths, pictures, strict=True):
-            _write_image(path, pic.image)
+        for dest, pic in zip(dests, pictures, strict=True):
+            _write_image(dest, pic.image)
             bar.update()
-    return paths
+    return [d.path for d in dests]
 
 
 def _pad_even(image: np.ndarray) -> np.ndarray:
@@ -820,8 +815,9 @@ def make_movie(run_folder: str | Path, out: str | Path | None = None, field: str
         A run folder (see :func:`fem_granular.runfolder.open_run`), or a
         :class:`~fem_granular.simulation.Run` (its frames in memory, or its folder).
     out : str or Path, optional
-        The movie file, ending in ``.mp4`` or ``.gif``; written through a temporary file
-        beside it, so an interrupted movie leaves no partial file under this name.
+        The movie file, ending in ``.mp4`` or ``.gif``, checked before any frame is
+        rendered; written in a private folder beside it and renamed into place, so an
+        interrupted movie leaves no partial file under this name.
         Default: ``RUN/images/FIELD.mp4``.
     field : str
         ``re_psi`` (default), ``im_psi``, ``abs_psi`` or ``rho``.
@@ -849,33 +845,27 @@ def make_movie(run_folder: str | Path, out: str | Path | None = None, field: str
     kind = path.suffix.lower()
     if kind not in MOVIE_SUFFIXES:
         raise RenderOptionError(f"{path}: a movie must end in .mp4 or .gif.")
+    dest = destination("movie file", path, replace=True, make_folders=True)
     if not (isinstance(fps, int | float) and not isinstance(fps, bool) and 0 < fps <= 240):
         raise RenderOptionError(f"fps {fps!r}: give a frame rate between 0 and 240.")
     series = open_series(run_folder)
     _check_field(series, field)
     ks = select_frames(len(series), frames)
     pictures = render_series(run_folder, field, ks, size=size, mesh=mesh, clim=clim, cmap=cmap)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise RenderOptionError(f"{path}: cannot create its folder ({err.strerror}); choose "
-                                "another output (-o).") from err
-    tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
-    bar = tqdm(total=len(ks), unit="frame", desc="movie", disable=None if progress else True)
-    writer, done = _MovieWriter(tmp, kind, fps), False
-    try:
-        with bar:
-            for pic in pictures:
-                writer.write(_pad_even(pic.image))
-                bar.update()
-        done = True
-    finally:
-        writer.close()
-        if done:
-            os.replace(tmp, path)
-        else:
-            tmp.unlink(missing_ok=True)
-    return path
+
+    def encode(file: Path) -> None:
+        writer = _MovieWriter(file, kind, fps)
+        bar = tqdm(total=len(ks), unit="frame", desc="movie",
+                   disable=None if progress else True)
+        try:
+            with bar:
+                for pic in pictures:
+                    writer.write(_pad_even(pic.image))
+                    bar.update()
+        finally:
+            writer.close()
+
+    return dest.write_with(encode)
 
 
 def montage(run_folders: Sequence[str | Path], out: str | Path | None = None,
@@ -917,7 +907,7 @@ def montage(run_folders: Sequence[str | Path], out: str | Path | None = None,
     RunFolderError, UnknownField, RenderOptionError
         A bad run folder, field (in any run), frame, size or output name.
     """
-    path = _image_out(out) if out is not None else None
+    dest = _image_out(out) if out is not None else None
     folders = [run_folders] if isinstance(run_folders, str | Path) else list(run_folders)
     if not folders:
         raise RenderOptionError("montage: give at least one run folder.")
@@ -946,9 +936,9 @@ def montage(run_folders: Sequence[str | Path], out: str | Path | None = None,
         pic = Picture(scene.image(), field, clim, cmap, panels, scene.layout.colorbar)
     finally:
         scene.close()
-    if path is None:
+    if dest is None:
         return pic
-    return dataclasses.replace(pic, path=_write_image(path, pic.image))
+    return dataclasses.replace(pic, path=_write_image(dest, pic.image))
 
 
 class _MovieWriter:

@@ -43,7 +43,6 @@ import hashlib
 import itertools
 import math
 import re
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -51,7 +50,7 @@ from typing import Any
 from .case import Case, case_to_toml, load_case, parse_case, with_overrides
 from .errors import CaseError
 from .shapes import ContainerSpec, parse_container
-from .validation import Table, path_problem
+from .validation import Table, path_problem, read_toml
 
 __all__ = ["PlannedRun", "Study", "StudyContainer", "extent", "load_study", "parse_study",
            "plan", "point_labels", "safe_label", "scale_container"]
@@ -353,14 +352,7 @@ def load_study(path: str | Path) -> Study:
     case's ``[output] folder``.
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise CaseError(f"{path}: study file not found.") from None
-    except (OSError, UnicodeDecodeError, ValueError) as err:   # ValueError: a NUL byte
-        raise CaseError(f"{str(path)!r}: cannot read the study file ({err}).") from None
-    except tomllib.TOMLDecodeError as err:
-        raise CaseError(f"{path}: not valid TOML: {err}.") from None
+    data = read_toml(path, "study file")
     return parse_study(data, name=path.stem, base_dir=path.absolute().parent, source=str(path))
 
 

@@ -30,15 +30,18 @@ from __future__ import annotations
 import math
 import os
 import re
+import sys
+import tomllib
 from collections.abc import Iterable
+from pathlib import Path
 from typing import Any, NoReturn
 
 import numpy as np
 
 from .errors import CaseError, InputError
 
-__all__ = ["MISSING", "Table", "as_float", "choice", "integer", "options", "real", "show",
-           "toml_string"]
+__all__ = ["MISSING", "TOML_LIMIT", "Table", "as_float", "choice", "integer", "options",
+           "parse_toml", "path_problem", "read_toml", "real", "show", "toml_string"]
 
 #: The default of a required key: :meth:`Table.get` fails when the key is absent.
 MISSING: Any = object()
@@ -202,20 +205,101 @@ class Table:
         return choice(self.name(key), value, allowed, prefix=self.prefix, error=self.error)
 
 
+_UTF8_HINT = "use a UTF-8 locale (e.g. LC_ALL=C.UTF-8, or PYTHONUTF8=1) and a UTF-8 name"
 #: The longest file name and path Linux takes, in bytes (NAME_MAX; PATH_MAX less its NUL).
 _NAME_MAX, _PATH_MAX = 255, 4095
 
 
-def path_problem(text: str) -> str | None:
+def path_problem(text: str, recorded: bool = False) -> str | None:
     """Why ``text`` cannot name a file at all (a NUL byte, a name longer than 255 bytes, a
     path longer than 4095), or None. Checked before the path reaches the file system, whose
-    ValueError or ENAMETOOLONG would otherwise surface as a traceback."""
+    ValueError or ENAMETOOLONG would otherwise surface as a traceback.
+
+    With ``recorded`` (a path that is written into a file or printed: an output, a case's
+    paths), also a name that is not text: bytes that the file-system encoding could not
+    decode (a non-UTF-8 name, or any non-ASCII name under an ASCII locale such as
+    ``LC_ALL=C``), which no UTF-8 file can hold."""
     if "\0" in text:
         return "it contains a NUL byte"
-    raw = os.fsencode(text)
+    try:
+        raw = os.fsencode(text)
+    except UnicodeEncodeError:          # a non-ASCII name under an ASCII locale
+        return (f"it has characters that the file-system encoding "
+                f"({sys.getfilesystemencoding()}) cannot hold; {_UTF8_HINT}")
     longest = max(len(part) for part in raw.split(b"/"))
     if longest > _NAME_MAX:
         return f"one of its names is {longest} bytes long, and at most {_NAME_MAX} are allowed"
     if len(raw) > _PATH_MAX:
         return f"it is {len(raw)} bytes long, and at most {_PATH_MAX} are allowed"
+    if recorded and not _is_text(text):
+        return (f"its name is not text in the file-system encoding "
+                f"({sys.getfilesystemencoding()}), so it cannot be recorded; {_UTF8_HINT}")
     return None
+
+
+def _is_text(text: str) -> bool:
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:          # surrogate escapes of undecodable bytes
+        return False
+    return True
+
+
+#: The largest TOML file read (a case, a study, a ``--set`` value): a case is a few kB, and
+#: a polygon of 5000 vertices about 200 kB.
+TOML_LIMIT = 1 << 20
+
+
+def parse_toml(text: str, where: str) -> dict[str, Any]:
+    """``text`` parsed as TOML, or a :class:`~fem_granular.errors.CaseError` that starts
+    with ``where`` and gives the line and the parser's reason: also for what the parser
+    does not report as TOML errors, nesting deeper than Python's recursion limit and
+    integers of more than 4300 digits."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        reason = _describe_toml_error(err, text)
+    except RecursionError:
+        reason = "arrays or tables nested too deeply."
+    except ValueError:                  # int() of more than sys.get_int_max_str_digits()
+        reason = (f"an integer has more than {sys.get_int_max_str_digits()} digits; give "
+                  "numbers of a sensible size.")
+    raise CaseError(f"{where}: not valid TOML: {reason}")
+
+
+def _describe_toml_error(err: tomllib.TOMLDecodeError, text: str) -> str:
+    """The parser's reason, with the offending line quoted when the parser names one."""
+    reason = str(err)
+    found = re.search(r"\(at line (\d+), column (\d+)\)", reason)
+    if not found:
+        return reason + "."
+    lineno = int(found.group(1))
+    lines = text.splitlines()
+    quoted = f": {lines[lineno - 1].strip()!r}" if 0 < lineno <= len(lines) else ""
+    return f"line {lineno}, column {found.group(2)}{quoted}: {reason[: found.start()].strip()}."
+
+
+def read_toml(path: str | Path, what: str) -> dict[str, Any]:
+    """A TOML file that a user names (``what``: "case file", "study file"), read as one
+    regular file of at most :data:`TOML_LIMIT` bytes (:func:`fem_granular.safe_read.
+    read_regular_text`: a FIFO or device is refused, not waited on) and parsed with
+    :func:`parse_toml`.
+
+    Raises
+    ------
+    CaseError
+        A path that cannot name a file, a missing file ("not found"), one that is not a
+        regular UTF-8 file within the limit, or not valid TOML.
+    """
+    from .safe_read import UnsafeFileError, read_regular_text
+
+    problem = path_problem(str(path))
+    if problem is not None:
+        raise CaseError(f"{str(path)!r}: not a usable path: {problem}.")
+    try:
+        text = read_regular_text(path, what, TOML_LIMIT, follow=True)
+    except UnsafeFileError as err:
+        if isinstance(err.__cause__, FileNotFoundError):
+            raise CaseError(f"{path}: {what} not found.") from None
+        raise CaseError(str(err)) from None
+    return parse_toml(text, str(path))

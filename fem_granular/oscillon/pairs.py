@@ -78,11 +78,12 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..analysis import FIT_EDGES, FIT_RADIUS, lumped_mass, refine_peak
+from ..destination import Destination, destination
 from ..errors import InputError
 from ..initial import far_field_density, oscillon_profile
 from ..model import threshold
 from ..provenance import utc_now
-from ..runfolder import write_file
+from ..safe_read import read_regular_text
 from ..simulation import build, run
 from ..state import State
 from .interaction import PHASES, phase_sign
@@ -554,21 +555,30 @@ def measure_pairs(d0s: Sequence[float], phase: str, *, log: Path | None = None,
     return tracks
 
 
+#: The largest pair data file read: a file of write_pairs is thinned to about 100 kB a
+#: track, so 64 MB holds hundreds of tracks.
+PAIRS_LIMIT = 64 << 20
 #: The estimators of d that :func:`velocity` takes.
 ESTIMATORS = ("centroid", "fit", "peak")
 
 
-def write_pairs(path: str | Path, tracks: Sequence[PairTrack], *, skip: float = SKIP,
-                window: float = WINDOW, thin: float = 20.0, **extra: Any) -> None:
+def write_pairs(path: str | Path | Destination, tracks: Sequence[PairTrack], *,
+                skip: float = SKIP, window: float = WINDOW, thin: float = 20.0,
+                **extra: Any) -> Path:
     """Write tracks, their :func:`velocity` samples, the machine and ``extra`` (load, wall
-    time, notes) to a JSON file (atomically).
+    time, notes) to a JSON file (atomically); return its path.
+
+    ``path`` is replaced if it exists; a :class:`~fem_granular.destination.Destination`
+    checked before the runs (the CLI's ``--write``, which must stay new) is written as it
+    says.
 
     The velocity samples of every estimator (:data:`ESTIMATORS`) come from the full
     track; the series are stored only at multiples of ``thin`` in t and rounded to
     :math:`10^{-7}` (below the estimators' resolution, :math:`10^{-5}`), and the file is
     compact JSON, to keep it small.
     """
-    path = Path(path)
+    dest = (path if isinstance(path, Destination)
+            else destination("pair data file", path, replace=True))
     items = []
     for tr in tracks:
         vel = {}
@@ -586,7 +596,7 @@ def write_pairs(path: str | Path, tracks: Sequence[PairTrack], *, skip: float = 
                         "processor": platform.processor() or platform.machine(),
                         "python": platform.python_version()},
             **extra, "tracks": items}
-    write_file(path.parent, path.name, json.dumps(data, separators=(",", ":")) + "\n")
+    return dest.write(json.dumps(data, separators=(",", ":")) + "\n")
 
 
 def read_pairs(path: str | Path) -> tuple[dict[str, Any], list[PairTrack]]:
@@ -599,7 +609,7 @@ def read_pairs(path: str | Path) -> tuple[dict[str, Any], list[PairTrack]]:
         A missing file, or one that is not such JSON.
     """
     try:
-        data = json.loads(Path(path).read_text())
+        data = json.loads(read_regular_text(path, "pair data file", PAIRS_LIMIT, follow=True))
         tracks = [PairTrack.from_json(item) for item in data.pop("tracks")]
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise InputError(f"{path}: not a pair-measurement file written by write_pairs "

@@ -16,7 +16,10 @@ Failure handling
   failed.
 - ``resume=True`` keeps every run whose ``result.json`` says completed and runs the rest.
   A run that was stopped half way continues from its checkpoint if it has one
-  (:func:`fem_granular.simulation.resume`), otherwise it starts again from t = 0.
+  (:func:`fem_granular.simulation.resume`), otherwise it starts again from t = 0, also
+  one that failed before its folder became a run folder. A failed attempt's traceback is
+  kept: its ``error.txt`` moves to ``runs/RUN.error-N.txt`` before the retry, and the
+  retry's ``result.json`` records ``attempt`` and ``earlier_errors`` (those files).
 
 Runs are deterministic and single-threaded (Dask's nannies set ``OMP_NUM_THREADS=1``, and
 the LocalCluster ``FEM_GRANULAR_THREADS=1``), so a run's fields do not depend on which
@@ -54,9 +57,11 @@ from .runfolder import (
     read_status,
     write_file,
 )
+from .safe_read import read_regular
 from .simulation import Run, RunBlewUp, resume, run
 from .stepper import THREADS_ENV
 from .study import PlannedRun, Study, plan
+from .validation import TOML_LIMIT
 
 __all__ = ["RESULT_COLUMNS", "StudyError", "StudyResult", "read_results", "run_one",
            "run_study"]
@@ -70,7 +75,7 @@ RESULT_COLUMNS = ("area", "n_nodes", "status", "classification", "n_oscillons", 
                   "n_negative", "mean_nn_distance", "max_coordination", "k_star", "k_ratio",
                   "patterned_fraction", "max_abs_psi", "mass_drift", "t", "steps",
                   "wall_time", "worker", "error", "folder")
-RESULT_FILE = "result.json"
+RESULT_FILE, ERROR_FILE = STUDY_FILES
 PLAN_FILE = "plan.json"
 
 
@@ -147,6 +152,22 @@ def run_one(case_toml: str, run_id: str, folder: str | Path) -> dict[str, Any]:
         lock.release()
 
 
+def _keep_earlier_errors(folder: Path) -> list[Path]:
+    """Before a retry, which clears the run folder: move a failed attempt's ``error.txt`` out
+    of it, to ``RUN.error-N.txt`` beside the folder (N = 1, 2, ...: never over an earlier
+    one); return every such file of this run, oldest first."""
+    def kept(n: int) -> Path:
+        return folder.with_name(f"{folder.name}.error-{n}.txt")
+
+    n = 1
+    while os.path.lexists(kept(n)):
+        n += 1
+    if os.path.lexists(folder / ERROR_FILE):
+        os.rename(folder / ERROR_FILE, kept(n))      # the lock is held: no one else renames
+        n += 1
+    return [kept(i) for i in range(1, n)]
+
+
 def _run_locked(case_toml: str, run_id: str, folder: Path) -> dict[str, Any]:
     existing = folder / RESULT_FILE
     if existing.is_file():
@@ -157,6 +178,10 @@ def _run_locked(case_toml: str, run_id: str, folder: Path) -> dict[str, Any]:
     t0 = time.perf_counter()
     row: dict[str, Any] = {"worker": socket.gethostname() + f":{os.getpid()}",
                            "folder": str(folder)}
+    earlier = _keep_earlier_errors(folder)
+    if earlier:         # result.json records the attempts; their tracebacks stay beside
+        row.update(attempt=len(earlier) + 1,
+                   earlier_errors=", ".join(p.name for p in earlier))
     try:
         result = _start_or_continue(case_toml, run_id, folder)
         if result is not None:
@@ -170,7 +195,7 @@ def _run_locked(case_toml: str, run_id: str, folder: Path) -> dict[str, Any]:
     except Exception as err:  # a study records every failure and goes on
         row.update(status="failed", error=f"{type(err).__name__}: {err}")
         if folder.is_dir():
-            write_file(folder, "error.txt", traceback.format_exc())
+            write_file(folder, ERROR_FILE, traceback.format_exc())
     row["wall_time"] = time.perf_counter() - t0
     if folder.is_dir():
         write_file(folder, RESULT_FILE, json.dumps(row, indent=1) + "\n")
@@ -328,7 +353,9 @@ def _prepare(study: Study, runs: list[PlannedRun], resume_study: bool) -> None:
     (study.folder / "runs").mkdir(parents=True, exist_ok=True)
     write_file(plan_path.parent, plan_path.name, json.dumps(wanted, indent=1) + "\n")
     if study.source:
-        write_file(study.folder, "study.toml", Path(study.source).read_text())
+        # read again (its validated copy is in memory): bounded, a regular file only
+        write_file(study.folder, "study.toml",
+                   read_regular(study.source, "study file", TOML_LIMIT, follow=True))
 
 
 def _completed(planned: PlannedRun) -> dict[str, Any] | None:

@@ -111,3 +111,34 @@ def test_workers_may_see_the_shared_folder_at_another_path(tmp_path):
         assert Path(row["folder"]).parent.parent == study.folder      # the client's path
         assert (Path(row["folder"]) / "result.json").is_file()
         assert str(mount) in (Path(row["folder"]) / "run.log").read_text()
+
+
+SQUARE_GEO = ("Point(1) = {0, 0, 0};\nPoint(2) = {20, 0, 0};\nPoint(3) = {20, 20, 0};\n"
+              "Point(4) = {0, 20, 0};\nLine(1) = {1, 2};\nLine(2) = {2, 3};\n"
+              "Line(3) = {3, 4};\nLine(4) = {4, 1};\nCurve Loop(1) = {1, 2, 3, 4};\n"
+              "Plane Surface(1) = {1};\n")
+
+
+def test_a_run_that_failed_before_its_folder_was_a_run_folder_is_retried(tmp_path):
+    """A run whose mesh failed left result.json and error.txt but no status.json: resuming
+    refused to clear that folder (not a run folder) and recorded that refusal over the
+    original error. Now the retry runs, the original traceback is kept beside the folder as
+    RUN.error-1.txt, and result.json records the attempt and that file."""
+    geo = tmp_path / "shape.geo"
+    geo.write_text("Point(1) = {0, 0, 0\n")                 # not valid Gmsh
+    study = load_study(write_study(tmp_path, containers=[{"shape": "file", "path": str(geo)}],
+                                   grid="model.gamma = [1.8]"))
+    planned = plan(study)[0]
+    first = run_one(planned.case_toml, planned.run_id, planned.folder)
+    assert first["status"] == "failed" and "MeshError" in first["error"]
+    assert not (planned.folder / "status.json").exists()
+    original = (planned.folder / "error.txt").read_text()
+    for attempt in (2, 3):                                  # a second failure keeps both
+        geo.write_text("Point(1) = {0, 0, 0\n" if attempt == 2 else SQUARE_GEO)
+        row = run_one(planned.case_toml, planned.run_id, planned.folder)
+        assert row["attempt"] == attempt
+    assert row["status"] == "completed", row
+    kept = [planned.folder.with_name(f"{planned.run_id}.error-{n}.txt") for n in (1, 2)]
+    assert kept[0].read_text() == original and "MeshError" in kept[1].read_text()
+    assert row["earlier_errors"] == ", ".join(p.name for p in kept)
+    assert parallel.read_result(planned.folder / "result.json")["attempt"] == 3

@@ -156,7 +156,8 @@ def _picture_options(parser: argparse.ArgumentParser, size: int) -> None:
 def _figure_output(parser: argparse.ArgumentParser, name: str, note: str = "") -> None:
     """``-o/--output`` of a command that draws one of the paper's figures into figures/."""
     parser.add_argument("-o", "--output", help=f"image file, or a folder for {name} "
-                        f"({note}default {FIGURES / name})")
+                        f"({note}default {FIGURES / name}; missing folders are made, an "
+                        "earlier figure is replaced)")
 
 
 def _model_options(parser: argparse.ArgumentParser) -> None:
@@ -684,13 +685,15 @@ def parser() -> argparse.ArgumentParser:
     z.add_argument("run", help="run folder")
     z.add_argument("--frame", default="all", help="all (default), last, first or a frame "
                    "number N; the JSON describes the last one analysed, the CSV has a row each")
-    z.add_argument("-o", "--output", help="JSON file (default RUN/analysis.json); the CSV "
-                   "goes beside it with the suffix .csv")
+    z.add_argument("-o", "--output", help="JSON file (default RUN/analysis.json) in an "
+                   "existing folder; the CSV goes beside it with the suffix .csv (earlier "
+                   "ones are replaced)")
     z.set_defaults(func=_cmd_analyze)
     a = sub.add_parser("phase-diagram", help="Fig. 1: rolls and squares from Eq. (A), with "
                        "stable oscillons")
     _figure_output(a, "fig1.png")
-    a.add_argument("--table", help="also write the region of every grid point as CSV")
+    a.add_argument("--table", help="also write the region of every grid point as CSV (in an "
+                   "existing folder; an earlier table is replaced)")
     a.add_argument("--mu", type=float, default=0.527, help="fixed mu; eta varies (default 0.527)")
     a.add_argument("--no-oscillons", action="store_true", help="skip the oscillon dots")
     a.add_argument("--kappa", type=float, default=2.0, help="quintic coefficient of Eq. (A), "
@@ -709,7 +712,8 @@ def parser() -> argparse.ArgumentParser:
     b = sub.add_parser("oscillon-branch", help="Fig. 3: the oscillon branch for eta = 5/gamma, "
                        "its stability and folds")
     _figure_output(b, "fig3.png", "with --modes fig3_modes.png; ")
-    b.add_argument("--table", help="also write the branch (or the convergence table) as CSV")
+    b.add_argument("--table", help="also write the branch (or the convergence table) as CSV "
+                   "(in an existing folder; an earlier table is replaced)")
     _radial_options(b)
     b.add_argument("--convergence", action="store_true",
                    help="instead: |psi(0)|, m and the folds for R = 40, 60, 80, h = 0.2, 0.1, "
@@ -729,7 +733,8 @@ def parser() -> argparse.ArgumentParser:
     q.add_argument("--run", action="append", metavar="PHASE:D0[,D0...]",
                    help="first run pairs in 2D (fem_granular.oscillon.pairs: walls 30 away, "
                    "far field held, h = 0.7), e.g. like:31,34; repeatable; needs --write")
-    q.add_argument("--write", help="new JSON file for the data of --run (never overwritten)")
+    q.add_argument("--write", help="new JSON file for the data of --run, in an existing "
+                   "folder (checked before the runs; never overwritten)")
     q.add_argument("--t-end", type=float, default=2000.0,
                    help="simulated time of each --run pair (default 2000)")
     q.add_argument("--d-max", type=float, default=36.0, help="largest d (default 36)")

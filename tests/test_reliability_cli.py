@@ -98,9 +98,11 @@ def run_folder(tmp_path_factory) -> Path:
 ], ids=["deep-nesting", "5000-digits"])
 def test_a_case_file_python_cannot_parse_is_one_paragraph(tmp_path, value, reason):
     """tomllib raises RecursionError and ValueError, not TOMLDecodeError, for these: they
-    ended in a traceback. Now: exit 2 naming the file; through --set too."""
+    ended in a traceback. Now: exit 2 naming the file, for a case, a study and --set."""
     (tmp_path / "bad.toml").write_text(TINY.replace("gamma = 1.8", f"gamma = {value}"))
     refused(fg("theory", "bad.toml", cwd=tmp_path), "bad.toml", reason)
+    if importlib.util.find_spec("distributed") is not None:    # a study file, the same
+        refused(fg("study", "bad.toml", cwd=tmp_path), "bad.toml", reason)
     (tmp_path / "good.toml").write_text(TINY)
     refused(fg("theory", "good.toml", "--set", f"model.gamma={value}", cwd=tmp_path),
             "--set model.gamma=")

@@ -34,8 +34,7 @@ def test_mass_conserved_to_round_off(name):
     sim = build(case)
     masses = []
     final, status = integrate(sim.stepper, sim.state, sim.n_steps,
-                              [Tracker(10, lambda s: masses.append(sim.ops.integral(s.rho)))],
-                              mu=0.527)
+                              [Tracker(10, lambda s: masses.append(sim.ops.integral(s.rho)))])
     assert status == "completed" and final.step == 1000
     drift = np.abs(np.array(masses) - sim.mass0) / sim.mass0
     assert drift.max() < 1e-12, drift.max()

@@ -102,6 +102,7 @@ import warnings  # noqa: E402
 from dataclasses import asdict, dataclass, field  # noqa: E402
 
 import numpy as np  # noqa: E402
+import spectral  # noqa: E402  (benchmarks/spectral.py, beside this script)
 
 import fem_granular as fg  # noqa: E402
 from fem_granular.case import ModelParams  # noqa: E402
@@ -153,6 +154,12 @@ def params(task: str) -> ModelParams:
 
 T_END = {"mode": 100.0, "oscillon": 200.0}
 K_MODE = math.hypot(MODE[0] * math.pi / L, MODE[1] * math.pi / L)
+#: The published references (docs/performance.md, full run of 2026-12-18): |psi(0)| at
+#: t_end. Their stated relative error, REFERENCE_ERROR: the space and time corrections in
+#: them were added as independent, which was checked there to 1e-7..2e-6, and the quick
+#: reference (from 129^2 and 257^2) differs from the full one by 9e-7; 1e-6 covers both.
+REFERENCE = {"mode": 0.202028990, "oscillon": 0.544040445}
+REFERENCE_ERROR = 1e-6
 
 
 # ------------------------------------------------------------------------------ results
@@ -390,21 +397,22 @@ def make_fv_pde(pde):
     return TsimringAransonFV
 
 
-def pypde_state(pde, task: str, m: int):
-    grid = pde.CartesianGrid([[-L / 2, L / 2], [-L / 2, L / 2]], [m, m], periodic=False)
-    x, y = grid.cell_coords[..., 0], grid.cell_coords[..., 1]
+def seed(task: str, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The task's initial psi at the points (x, y), and its density up to the factor that
+    makes each tool's discrete mean mu (``mode``: uniform; ``oscillon``: exp(-eta|psi|^2))."""
     p = params(task)
     if task == "mode":
-        phase = unstable_phase(K_MODE, p)
         shape = (np.cos(MODE[0] * math.pi * (x / L + 0.5))
                  * np.cos(MODE[1] * math.pi * (y / L + 0.5)))
-        psi = MODE_AMPLITUDE * np.exp(1j * phase) * shape
-        rho = np.full_like(x, MU)
-    else:
-        phase = unstable_phase(threshold(p).k_c, p)
-        psi = 1.5 * np.exp(1j * phase) * np.exp(-(x**2 + y**2) / 4.0**2)
-        g = np.exp(-ETA * np.abs(psi) ** 2)
-        rho = g * (MU / g.mean())
+        return MODE_AMPLITUDE * np.exp(1j * unstable_phase(K_MODE, p)) * shape, np.ones_like(x)
+    psi = 1.5 * np.exp(1j * unstable_phase(threshold(p).k_c, p)) * np.exp(-(x**2 + y**2) / 16)
+    return psi, np.exp(-ETA * np.abs(psi) ** 2)
+
+
+def pypde_state(pde, task: str, m: int):
+    grid = pde.CartesianGrid([[-L / 2, L / 2], [-L / 2, L / 2]], [m, m], periodic=False)
+    psi, g = seed(task, grid.cell_coords[..., 0], grid.cell_coords[..., 1])
+    rho = g * (MU / g.mean())
     fields = [pde.ScalarField(grid, psi.real, label="u"), pde.ScalarField(grid, psi.imag,
               label="v"), pde.ScalarField(grid, rho, label="rho")]
     return pde.FieldCollection(fields), grid
@@ -525,6 +533,36 @@ def check_kernel(pde) -> float:
     rhs = eq.make_pde_rhs(state, backend="numba")
     got = rhs(state.data.copy(), 0.0)
     return float(np.max(np.abs(got - ref)) / np.max(np.abs(ref)))
+
+
+# ---------------------------------------------------------------------------- spectral
+
+
+def spectral_state(task: str, n: int, shift: float):
+    """The cosine pseudo-spectral solver on the (n+1)^2 nodes and the task's initial state
+    (the density scaled to trapezoidal mean mu)."""
+    sp = spectral.Spectral(params(task), n, L, shift)
+    x, y = np.meshgrid(sp.x, sp.x, indexing="ij")
+    psi, g = seed(task, x, y)
+    return sp, sp.coefficients(psi, g * (MU / sp.mean(g)))
+
+
+def run_spectral(task: str, n: int, scheme: str, dt: float, shift: float,
+                 t_end: float | None = None) -> Result:
+    """One spectral run; the time includes the phi-functions and 2x2 inverses (computed on
+    the first step), not the grid and symbol set-up."""
+    t_end = T_END[task] if t_end is None else t_end
+    w0 = time.perf_counter()
+    sp, y0 = spectral_state(task, n, shift)
+    setup = time.perf_counter() - w0
+    w0, c0 = time.perf_counter(), time.process_time()
+    out = spectral.integrate(sp, y0, scheme, dt, round(t_end / dt))
+    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+    note = (out.note + "; " if out.note else "") + f"{sp.evaluations} evaluations"
+    return Result("spectral", task, n, f"{scheme.upper()} s={shift:g} dt={dt:g}", t_end, wall,
+                  cpu, sp.centre(out.y) if out.ok else float("nan"),
+                  abs(sp.mass(out.y) / (MU * L * L) - 1.0), out.steps, setup, out.ok, note,
+                  extra=dict(scheme=scheme, dt=dt, shift=shift))
 
 
 # ------------------------------------------------------------------------------ driver

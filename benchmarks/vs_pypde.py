@@ -1,16 +1,36 @@
-"""fem-granular against py-pde on the same model, the same square and the same accuracy.
+"""fem-granular against py-pde and a cosine pseudo-spectral code on the same model and square.
 
 Run from the project root (py-pde and numba: ``pip install -e '.[bench]'``)::
 
-    python benchmarks/vs_pypde.py --quick          # ~5-10 minutes: 129^2 only
-    python benchmarks/vs_pypde.py                  # full: 129^2 and 513^2, ~45-60 minutes
+    python benchmarks/vs_pypde.py --quick          # ~10-15 minutes: threshold 1e-3 only
+    python benchmarks/vs_pypde.py                  # full: 1e-3, 1e-4, 1e-5; a few hours
     python benchmarks/vs_pypde.py --json out.json  # also write every measured run
+
+Two views
+---------
+Matched accuracy (what a user cares about)
+    For each task and threshold (1e-3; the full run also 1e-4 and 1e-5, where reachable)
+    each tool at its cheapest passing resolution and setting: fem-granular over the
+    structured mesh n (``GRIDS``), the element order (``OUR_ORDERS``, today only P1; an
+    order the installed package rejects is skipped), the scheme and dt; py-pde over its
+    grid, solver and tolerance or dt; the spectral code over its grid n, scheme, dt (up to
+    4) and shift (0.5 to 2, and mu). Grids are searched coarse to fine; once one has
+    passed, the first dearer (or failing) grid ends the search. On each grid the settings
+    are tried cheap to dear and the first passing one is kept, as below. P1 grids whose
+    spatial error (h^2 from the reference runs) already misses 0.9 of the threshold are
+    skipped, and so are spectral grids whose accurate probe (ETDRK4, dt = 0.25, shift mu)
+    does. Each threshold ends with exactly the lines ``ratio py-pde / fem-granular: CPU
+    Nx`` and ``ratio spectral / fem-granular: CPU Nx`` (CPU seconds per unit simulated
+    time; the tables give wall time too), and the date and load are printed with them.
+Fixed unknowns (the earlier view, kept)
+    fem-granular and py-pde at 129^2 (threshold 1e-3) and, in the full run, 513^2 (1e-4)
+    unknowns per field, below. A setting searched in both views is run once.
 
 What is compared
 ----------------
 The Tsimring-Aranson model (``docs/model.md``) on the square [-20, 20]^2 (L = 40)
 with no-flux walls, Fig. 2 parameters (omega = 1, b = 2, alpha = 1, eta = 2.78, mu = 0.527),
-by two tools, one after the other in this process, both single-threaded:
+by three tools, one after the other in this process, all single-threaded:
 
 fem-granular
     P1 triangles with lumped mass, IMEX SBDF2 (``fem_granular.build`` + the controller's
@@ -27,6 +47,12 @@ py-pde
     drift alpha div(rho grad|psi|^2) in conservative flux form: face fluxes
     rho_f (q_R - q_L)/h with rho_f the mean of the two cells and zero flux through the
     walls, so the total mass h^2 sum(rho) is conserved to round-off.
+spectral
+    ``benchmarks/spectral.py``: the (n+1)^2 nodes of the same uniform grid, a DCT-I
+    (Neumann cosine) basis, the drift by DCT-I/DST-I pairs (mass conserved to round-off),
+    IMEX SBDF1-4 with fem-granular's coefficients and shift, or ETD2RK/ETDRK4 with the exact
+    2x2 exponential per mode; numpy and ``scipy.fft``. Its time includes the phi-functions
+    and inverses, not the grid set-up. Its converged value is printed against the references.
 
 Tasks
 -----
@@ -39,14 +65,14 @@ Tasks
     k_c, rho = rho0 exp(-eta |psi|^2) with discrete mean mu, to t = 200.
 
 Accuracy is the relative error of |psi| at the centre at the final time, against ONE common
-reference per task (below), and the relative drift of the total mass (both tools conserve
-it to round-off; it is printed, not searched). Thresholds: 1e-3 at 129^2 and 1e-4 at 513^2
-(a few times the spatial error each grid can reach). For each tool and resolution the
-cheapest setting whose error is at or below the threshold is searched (cheap to dear,
-stopping at the first that passes); the reported cost is CPU and wall seconds per unit of
-simulated time, the median of ``--reps`` repetitions at 129^2 and one run at 513^2.
+reference per task (below), and the relative drift of the total mass (all three tools
+conserve it to round-off; it is printed, not searched). Fixed-unknowns thresholds: 1e-3 at
+129^2 and 1e-4 at 513^2 (a few times the spatial error each grid can reach). For each tool
+and resolution the cheapest setting whose error is at or below the threshold is searched
+(cheap to dear, stopping at the first that passes); the reported cost is CPU and wall
+seconds per unit of simulated time, the median of ``--reps`` repetitions (one at 513^2).
 
-Settings searched
+Settings searched (each grid; fixed-unknowns view at 129^2 and 513^2)
     fem-granular: SBDF2, SBDF3 and SBDF4 (``OUR_SCHEMES``), shift 1, fixed dt
     (``OUR_DTS``: searched per scheme, the cheapest passing scheme is kept), and at 129^2
     the adaptive SBDF2 ladder (``[time] tol``); a supplementary SBDF2 row with shift = mu
@@ -57,18 +83,24 @@ Settings searched
     fraction f of its linear stability limit, computed from the discrete spectrum).
     Screened over t in [0, 10] only (full mode): adaptive Runge-Kutta-Fehlberg and
     ``ScipySolver(method="BDF", jac_sparsity=...)`` (implicit, sparse finite-difference
-    Jacobian). py-pde's numba compilation is excluded: the stepper is built (compiled)
+    Jacobian). In the matched-accuracy view (and the quick fixed view) py-pde's settings are
+    one list per grid, adaptive Euler (the cheaper per unit time: it runs at its stability
+    limit at every tolerance) before RK4; its grids stop at 257^2, as a full-length run on
+    513^2 does not fit. py-pde's numba compilation is excluded: the stepper is built (compiled)
     once, run on a short warm-up interval, and then timed from t = 0 on a fresh state; the
     compile time is printed separately. fem-granular's time includes its factorizations;
     mesh and assembly are printed separately as setup.
+    spectral: every scheme of ``spectral.ORDER`` with ``SPECTRAL_DTS`` and
+    ``SPECTRAL_SHIFTS``, ordered by explicit evaluations per unit time.
 
 Reference
-    fem-granular on the structured meshes n = 256 and 512 (n = 128 and 256 with
-    ``--quick``) at dt = 0.5 (oscillon) / 0.25 (mode), Richardson-extrapolated in h (P1 is
-    second order), plus a time correction measured on the n = 128 mesh (Richardson in dt
+    The same in both views: fem-granular on the structured meshes n = 256 and 512 (n = 128
+    and 256 with ``--quick``) at dt = 0.5 (oscillon) / 0.25 (mode), Richardson-extrapolated
+    in h (P1 is second order), plus a time correction measured on the n = 128 mesh (Richardson in dt
     from dt/2 and dt/4). For ``mode`` the reference runs use shift = mu, whose time error
     is ~8x smaller than that of shift 1 on this task. The full mode checks the reference
     against py-pde's own extrapolation from 129^2 and 257^2 (RK4: negligible time error).
+    ``REFERENCE`` holds the published values of the full run, with their stated error.
 
 513^2
     A full-length py-pde run does not fit (about 10 CPU-s per unit time), and neither does
@@ -86,7 +118,7 @@ from __future__ import annotations
 
 import os
 
-# both tools single-threaded: fem-granular's second solver thread off too
+# all tools single-threaded: fem-granular's second solver thread off too
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS",
              "FEM_GRANULAR_THREADS"):
     os.environ.setdefault(_var, "1")
@@ -132,6 +164,24 @@ OUR_DTS = {"mode": [0.25, 0.2, 0.125, 0.1, 0.08, 0.0625, 0.05, 0.04, 0.03125, 0.
 #: accuracy-bound mode task; their stable step on the oscillon is about 1.3 (numerics.md)
 HIGH_ORDER_DTS = {"mode": [2.0, 1.25, 1.0, 0.5, 0.4, 0.25, 0.2, 0.125, 0.1, 0.0625],
                   "oscillon": [1.25, 1.0, 0.8, 0.625, 0.5, 0.4, 0.25]}
+
+
+#: fem-granular's element orders ([mesh] order) searched in the matched-accuracy view; an
+#: order the installed package rejects is skipped (supported_orders)
+OUR_ORDERS = (1,)
+#: the matched-accuracy view: thresholds, and the grids (intervals per side n: (n+1)^2
+#: nodes; py-pde (n+1)^2 cells) searched per tool, coarse to fine
+THRESHOLDS = {"quick": (1e-3,), "full": (1e-3, 1e-4, 1e-5)}
+GRIDS = {"quick": {"fem-granular": (64, 96, 128, 192), "py-pde": (64, 96, 128),
+                   "spectral": (16, 24, 32, 48, 64)},
+         "full": {"fem-granular": (64, 96, 128, 192, 256, 384, 512),
+                  "py-pde": (64, 96, 128, 192, 256), "spectral": (16, 24, 32, 48, 64, 96, 128)}}
+#: the spectral code's steps (each divides both t_end) and shifts, and its explicit
+#: evaluations per step (the cost order of the search)
+SPECTRAL_DTS = (4.0, 2.5, 2.0, 1.25, 1.0, 0.8, 0.625, 0.5, 0.4, 0.25, 0.2, 0.125, 0.1, 0.0625)
+SPECTRAL_SHIFTS = (0.5, MU, 1.0, 1.5, 2.0)
+SPECTRAL_STAGES = {"sbdf1": 1, "sbdf2": 1, "sbdf3": 1, "sbdf4": 1, "etd2": 2, "etdrk4": 4}
+TOOL_NAMES = {"ours": "fem-granular", "pypde": "py-pde", "spectral": "spectral"}
 
 
 def our_dts(task: str, scheme: str) -> list[float]:
@@ -235,7 +285,7 @@ def structured_mesh(n: int) -> Mesh2D:
 
 
 def our_case(task: str, n: int, dt: float, t_end: float, shift: float,
-             tol: float | None, scheme: str = "sbdf2") -> dict:
+             tol: float | None, scheme: str = "sbdf2", order: int = 1) -> dict:
     p = params(task)
     model = dict(FIG2, gamma=p.gamma)
     if task == "mode":
@@ -247,23 +297,25 @@ def our_case(task: str, n: int, dt: float, t_end: float, shift: float,
     t = dict(scheme=scheme, dt=dt, t_end=t_end, shift=shift)
     if tol is not None:
         t["tol"] = tol
+    mesh = dict(h=L / n) if order == 1 else dict(h=L / n, order=order)
     return {"model": model, "container": dict(shape="rectangle", lx=L, ly=L),
-            "mesh": dict(h=L / n), "initial": initial, "time": t,
+            "mesh": mesh, "initial": initial, "time": t,
             "output": dict(folder="runs/vs_pypde_unused", save_every=t_end)}
 
 
 def run_ours(task: str, n: int, dt: float, *, shift: float = 1.0, tol: float | None = None,
              t_end: float | None = None, t_timed: float | None = None,
-             scheme: str = "sbdf2") -> Result:
+             scheme: str = "sbdf2", order: int = 1) -> Result:
     """One fem-granular run; with ``t_timed`` only that interval is stepped and the cost of
     the full run is extrapolated: the start-up steps and the first step of the scheme itself
     (``levels + 1`` steps, with every factorization) once, plus the mean time of the later
     steps for all the others."""
     t_end = T_END[task] if t_end is None else t_end
-    setting = f"{scheme.upper()} s={shift:g} " + (f"tol={tol:g}" if tol else f"dt={dt:g}")
+    setting = (f"P{order} " if order != 1 else "") + f"{scheme.upper()} s={shift:g} " + (
+        f"tol={tol:g}" if tol else f"dt={dt:g}")
     w0 = time.perf_counter()
     mesh = structured_mesh(n)
-    sim = fg.build(our_case(task, n, dt, t_end, shift, tol, scheme), mesh=mesh)
+    sim = fg.build(our_case(task, n, dt, t_end, shift, tol, scheme, order), mesh=mesh)
     setup = time.perf_counter() - w0
     centre = int(np.argmin(np.hypot(*sim.mesh.points.T)))
     ok, note = True, ""
@@ -284,7 +336,7 @@ def run_ours(task: str, n: int, dt: float, *, shift: float = 1.0, tol: float | N
         return Result("fem-granular", task, n, setting, t_end, wall, cpu, float("nan"),
                       abs(sim.ops.integral(state.rho) / (MU * L * L) - 1.0), sim.n_steps,
                       setup, True, note, extra=dict(shift=shift, dt=dt, tol=tol,
-                                                    timed=t_timed, scheme=scheme))
+                                                    timed=t_timed, scheme=scheme, order=order))
     w0, c0 = time.perf_counter(), time.process_time()
     try:
         if tol is None:
@@ -302,7 +354,7 @@ def run_ours(task: str, n: int, dt: float, *, shift: float = 1.0, tol: float | N
     return Result("fem-granular", task, n, setting, t_end, wall, cpu,
                   float(abs(state.psi[centre])) if ok else float("nan"),
                   abs(sim.ops.integral(state.rho) / (MU * L * L) - 1.0), steps, setup, ok,
-                  note, extra=dict(shift=shift, dt=dt, tol=tol, scheme=scheme))
+                  note, extra=dict(shift=shift, dt=dt, tol=tol, scheme=scheme, order=order))
 
 
 # ------------------------------------------------------------------------------ py-pde
@@ -318,6 +370,11 @@ def _import_pde():
         sys.exit(f"benchmarks/vs_pypde.py needs py-pde >= 0.59 (found {pde.__version__})")
     pde.config["backend.numba.multithreading"] = "never"
     return pde
+
+
+#: the jitted right-hand sides by (parameters, h): py-pde passes a jitted function through
+#: unchanged, so each solver built for the same task and grid reuses it
+_COMPILED_RHS: dict[tuple, object] = {}
 
 
 def make_fv_pde(pde):
@@ -364,6 +421,9 @@ def make_fv_pde(pde):
                 raise NotImplementedError
             p = self.p
             g, om, b, al, be = p.gamma, p.omega, p.b, p.alpha, p.beta
+            key = (g, om, b, al, be, self.h)
+            if key in _COMPILED_RHS:       # one compilation per task and grid, not per solver
+                return _COMPILED_RHS[key]
             ih2 = 1.0 / self.h**2
 
             def rhs(y, t=0.0):
@@ -392,7 +452,8 @@ def make_fv_pde(pde):
                         out[2, i, j] = al * div + be * lr
                 return out
 
-            return rhs
+            _COMPILED_RHS[key] = backend.compile_function(rhs)
+            return _COMPILED_RHS[key]
 
     return TsimringAransonFV
 
@@ -576,15 +637,45 @@ def median_of(results: list[Result]) -> Result:
     return best
 
 
+@dataclass
+class Candidate:
+    """One setting of one tool: ``make()`` runs it once and returns ``(rerun, result)``;
+    ``key`` names it, so that a setting searched twice (the fixed-unknowns view and the
+    matched-accuracy view share their 129^2 runs) is run once."""
+
+    key: tuple
+    make: object
+
+
+#: every candidate run so far: key -> [first result, median of the repetitions or None]
+_TRIED: dict[tuple, list] = {}
+
+
+def first_run(cand: Candidate, ref: float):
+    """``(rerun, result, best)`` of a candidate: run and recorded now, or from an earlier
+    search (``rerun`` None, ``best`` its median if it passed there)."""
+    if cand.key in _TRIED:
+        r, best = _TRIED[cand.key]
+        return None, r, best
+    rerun, r = cand.make()
+    record(r, ref)
+    _TRIED[cand.key] = [r, None]
+    return rerun, r, None
+
+
 def search(candidates, ref: float, thr: float, reps: int, label: str) -> Result | None:
-    """Try (make, run) candidates cheap to dear; the first within ``thr``, repeated."""
-    for make in candidates:
-        runner, r = make()
-        record(r, ref)
+    """Try candidates cheap to dear; the first within ``thr``, repeated (median of
+    ``reps``). A candidate already run is not run again."""
+    for cand in candidates:
+        rerun, r, best = first_run(cand, ref)
         if r.ok and r.err <= thr:
-            more = [record(runner(), ref) for _ in range(reps - 1)]
-            best = median_of([r] + more)
-            best.err = r.err
+            if best is None:
+                if rerun is None and reps > 1:
+                    rerun = cand.make()[0]
+                more = [record(rerun(), ref) for _ in range(reps - 1)]
+                best = median_of([r] + more)
+                best.err = r.err
+                _TRIED[cand.key][1] = best
             say(f"  -> {label}: {best.setting}, err {best.err:.2e}, cpu/t {best.cpu_per:.4g}, "
                 f"wall/t {best.wall_per:.4g} (median of {best.reps})")
             return best
@@ -592,20 +683,28 @@ def search(candidates, ref: float, thr: float, reps: int, label: str) -> Result 
     return None
 
 
-def ours_candidate(task, n, dt, **kw):
+def ours_candidate(task, n, dt, **kw) -> Candidate:
     def make():
         r = run_ours(task, n, dt, **kw)
         return (lambda: run_ours(task, n, dt, **kw)), r
-    return make
+    setting = dict(shift=1.0, tol=None, scheme="sbdf2", order=1) | kw
+    return Candidate(("fem-granular", task, n, dt, tuple(sorted(setting.items()))), make)
 
 
-def pypde_candidate(pde, task, n, kind, param, t_end=None):
+def pypde_candidate(pde, task, n, kind, param, t_end=None) -> Candidate:
     t_end = T_END[task] if t_end is None else t_end
 
     def make():
         runner = PypdeRunner(pde, task, n, kind, param, t_end)
         return (lambda: runner.run(t_end)), runner.run(t_end)
-    return make
+    return Candidate(("py-pde", task, n, kind, param, t_end), make)
+
+
+def spectral_candidate(task, n, scheme, dt, shift) -> Candidate:
+    def make():
+        return (lambda: run_spectral(task, n, scheme, dt, shift),
+                run_spectral(task, n, scheme, dt, shift))
+    return Candidate(("spectral", task, n, scheme, dt, shift), make)
 
 
 def reference(task: str, coarse: int, fine: int) -> dict:
@@ -643,6 +742,172 @@ def time_error_128(task: str, dt: float, shift: float, f0_128: float,
     return r.psi0 - f0_128 if r.ok else float("nan")
 
 
+# -------------------------------------------------------------------- matched accuracy
+
+
+def cheapest(results) -> Result | None:
+    """The result of least CPU per unit time among those that are not None."""
+    return min((r for r in results if r is not None), key=lambda r: r.cpu_per, default=None)
+
+
+def supported_orders() -> tuple[int, ...]:
+    """The element orders of :data:`OUR_ORDERS` the installed fem-granular accepts (``[mesh]
+    order``; 1 needs no key). A rejected order is said and skipped."""
+    from fem_granular.case import parse_case
+    from fem_granular.errors import CaseError
+
+    ok = []
+    for order in OUR_ORDERS:
+        try:
+            if order != 1:
+                parse_case(our_case("mode", N1, 1.0, 1.0, 1.0, None, order=order))
+            ok.append(order)
+        except CaseError as err:
+            say(f"  fem-granular order {order} skipped: the installed package rejects it ({err})")
+    return tuple(ok)
+
+
+def fem_best(task: str, n: int, thr: float, ref: float, reps: int, order: int = 1):
+    """fem-granular's cheapest passing (scheme, dt) on the structured mesh n: each scheme of
+    :data:`OUR_SCHEMES` searched over its steps, cheap to dear."""
+    label = f"fem-granular {'' if order == 1 else f'P{order} '}n={n}"
+    return cheapest(search([ours_candidate(task, n, dt, scheme=sc, order=order)
+                            for dt in our_dts(task, sc)], ref, thr, reps, f"{label} {sc}")
+                    for sc in OUR_SCHEMES)
+
+
+def pypde_searches(pde, task: str, n: int, thr: float, ref: float, reps: int, mode: str):
+    """py-pde's adaptive Euler (tolerances loose to tight) and fixed RK4 (fractions of its
+    stability limit) on (n+1)^2 cells, searched apart: the first passing setting of each,
+    or None (the full fixed-unknowns view needs both)."""
+    eul = search(_euler_candidates(pde, task, n, mode), ref, thr, reps,
+                 f"py-pde {n + 1}^2 euler adaptive")
+    rk = search(_rk4_candidates(pde, task, n, mode), ref, thr, reps, f"py-pde {n + 1}^2 rk4 fixed")
+    return eul, rk
+
+
+def pypde_best(pde, task: str, n: int, thr: float, ref: float, reps: int, mode: str):
+    """py-pde's first passing setting on (n+1)^2 cells, cheap to dear: adaptive Euler, which
+    runs at its stability limit at every tolerance (2 evaluations a step), loose to tight,
+    then RK4 (4 a step, at a limit 1.4x larger) at 0.98, 0.9, 0.75 of its limit."""
+    return search(_euler_candidates(pde, task, n, mode) + _rk4_candidates(pde, task, n, mode),
+                  ref, thr, reps, f"py-pde {n + 1}^2")
+
+
+def _euler_candidates(pde, task: str, n: int, mode: str) -> list[Candidate]:
+    return [pypde_candidate(pde, task, n, "euler-adaptive", t) for t in EULER_TOLS[mode][task]]
+
+
+def _rk4_candidates(pde, task: str, n: int, mode: str) -> list[Candidate]:
+    return [pypde_candidate(pde, task, n, "rk-fixed", f)
+            for f in ((0.98,) if mode == "quick" else (0.98, 0.9, 0.75))]
+
+
+def spectral_settings() -> list[tuple[str, float, float]]:
+    """(scheme, dt, shift) cheap to dear: by explicit evaluations per unit time
+    (:data:`SPECTRAL_STAGES` / dt), the higher order first among equals."""
+    return [(sc, dt, sh) for _, _, sc, dt, sh in sorted(
+        (SPECTRAL_STAGES[sc] / dt, -spectral.ORDER[sc], sc, dt, sh)
+        for sc in SPECTRAL_STAGES for dt in SPECTRAL_DTS for sh in SPECTRAL_SHIFTS)]
+
+
+def spectral_best(task: str, n: int, thr: float, ref: float, reps: int) -> Result | None:
+    """The spectral code's cheapest passing (scheme, dt, shift) on the (n+1)^2 grid. The
+    grid's own error is probed first (ETDRK4 at dt = 0.25, shift mu: time error ~1e-8); a
+    grid whose probe misses 0.9 thr is not searched."""
+    probe = first_run(spectral_candidate(task, n, "etdrk4", 0.25, MU), ref)[1]
+    if not probe.err <= 0.9 * thr:
+        say(f"  -> spectral n={n}: not searched, probe error {probe.err:.2e}")
+        return None
+    return search([spectral_candidate(task, n, *c) for c in spectral_settings()], ref, thr,
+                  reps, f"spectral n={n}")
+
+
+def over_grids(grids, best_at, skip=lambda n: None) -> Result | None:
+    """The cheapest of ``best_at(n)`` over the grids, coarse to fine: once a grid has
+    passed, the first grid that is dearer than the best so far (or fails) ends the search.
+    ``skip(n)`` returns a reason to skip a grid without running it."""
+    best = None
+    for n in grids:
+        reason = skip(n)
+        if reason:
+            say(f"  grid n={n} skipped: {reason}")
+            continue
+        r = best_at(n)
+        if best is not None and (r is None or r.cpu_per >= best.cpu_per):
+            break
+        best = r if r is not None and (best is None or r.cpu_per < best.cpu_per) else best
+    return best
+
+
+def matched_row(pde, task: str, ref: dict, thr: float, mode: str, reps: int,
+                orders: tuple[int, ...]) -> dict:
+    """Each tool at its cheapest passing resolution and setting for ``thr``. fem-granular
+    grids whose P1 spatial error, scaled as h^2 from the reference runs, misses 0.9 thr
+    are skipped."""
+    value = ref["value"]
+    err_fine = abs(ref["c_space"]) / value               # P1's spatial error at ref["fine"]
+    say(f"\n  ### matched accuracy: {task}, threshold {thr:g} "
+        f"({time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}, "
+        f"load {os.getloadavg()[0]:.2f})")
+
+    def fem_skip(n: int, order: int) -> str | None:
+        est = err_fine * (ref["fine"] / n) ** 2
+        if order == 1 and est > 0.9 * thr:
+            return f"P1 spatial error about {est:.1e} (h^2 from the reference runs)"
+        return None
+
+    ours = cheapest(over_grids(GRIDS[mode]["fem-granular"],
+                               lambda n, o=o: fem_best(task, n, thr, value, reps, o),
+                               lambda n, o=o: fem_skip(n, o)) for o in orders)
+    theirs = over_grids(GRIDS[mode]["py-pde"],
+                        lambda n: pypde_best(pde, task, n, thr, value, reps, mode))
+    spec = over_grids(GRIDS[mode]["spectral"], lambda n: spectral_best(task, n, thr, value, reps))
+    row = dict(task=task, threshold=thr, ours=_d(task, ours), pypde=_d(task, theirs),
+               spectral=_d(task, spec), load=os.getloadavg())
+    _print_matched([row])
+    return row
+
+
+def matched_accuracy(pde, task: str, ref: dict, mode: str, reps: int) -> list[dict]:
+    """The matched-accuracy view of ``task`` for each threshold of ``mode``, and the
+    spectral code's converged value against the references."""
+    orders = supported_orders()
+    rows = [matched_row(pde, task, ref, thr, mode, reps, orders) for thr in THRESHOLDS[mode]]
+    value = ref["value"]
+    best_probe = max((r for r in LOG if r.tool == "spectral" and r.task == task and r.ok
+                      and r.extra == dict(scheme="etdrk4", dt=0.25, shift=MU)),
+                     key=lambda r: r.n, default=None)
+    if best_probe is not None:
+        say(f"  spectral converged value (n = {best_probe.n}, ETDRK4 dt = 0.25): |psi0| = "
+            f"{best_probe.psi0:.9f}; relative difference to this run's reference "
+            f"{best_probe.psi0 / value - 1:+.1e}, to the published one "
+            f"{best_probe.psi0 / REFERENCE[task] - 1:+.1e}")
+    return rows
+
+
+def _print_matched(rows: list[dict]) -> None:
+    """The matched-accuracy tables and their two ratio lines."""
+    for row in rows:
+        say(f"\n### matched accuracy: {row['task']}, threshold {row['threshold']:g} (each tool "
+            f"at its cheapest passing grid; load {row['load'][0]:.2f})")
+        say("| tool | grid | setting | err |psi(0)| | mass drift | CPU s/t | wall s/t | runs |")
+        say("|" + "---|" * 8)
+        for tool in ("ours", "pypde", "spectral"):
+            r, name = row[tool], TOOL_NAMES[tool]
+            if r is None:
+                say(f"| {name} | - | none passed | | | | | |")
+                continue
+            say(f"| {name} | {r['n'] + 1}^2 | {r['setting']} | {r['err']:.2e} | {r['mass']:.1e} "
+                f"| {r['cpu_per']:.4g} | {r['wall_per']:.4g} | {r['reps']} |")
+        o = row["ours"]
+        for tool in ("pypde", "spectral"):
+            t = row[tool]
+            ratio = (f"{t['cpu_per'] / o['cpu_per']:.2f}x" if o and t else
+                     f"n/a ({'fem-granular' if not o else TOOL_NAMES[tool]} reached no setting)")
+            say(f"ratio {TOOL_NAMES[tool]} / fem-granular: CPU {ratio}")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="129^2 only, one repetition")
@@ -659,28 +924,25 @@ def main(argv: list[str] | None = None) -> int:
 
     t_start = time.perf_counter()
     say(f"# fem-granular vs py-pde ({'quick' if args.quick else 'full'} mode)")
-    say(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-        f"{_cpu_model()}; load average at start {os.getloadavg()[0]:.2f}")
+    say(f"date {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}; machine: "
+        f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"{_cpu_model()}; load average at start {os.getloadavg()}")
     say(f"python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}"
         f", scikit-fem {skfem.__version__}, py-pde {pde.__version__}, numba {numba.__version__}"
         "; single-threaded (OMP/BLAS/numba threads = 1, py-pde multithreading 'never', "
         f"FEM_GRANULAR_THREADS = {os.environ['FEM_GRANULAR_THREADS']})")
     say(f"kernel check: numba rhs vs py-pde operators (numpy), relative max difference "
         f"{check_kernel(pde):.1e}")
-    summary = []
+    mode = "quick" if args.quick else "full"
+    summary, matched = [], []
     for task in args.tasks:
         p = params(task)
         say(f"\n## task {task}: gamma = {p.gamma:.6g}, t = 0..{T_END[task]:g}")
         ref = reference(task, *((N1, N2) if args.quick else (N2, N3)))
-        f0 = ref["time_extrap_128"]
         # ---- 129^2
         n, thr = N1, THR_LO
         say(f"  n = {n} (129^2 unknowns per field), threshold {thr:g}")
-        per_scheme = [search([ours_candidate(task, n, dt, scheme=sc) for dt in our_dts(task, sc)],
-                             ref["value"], thr, reps, f"fem-granular {sc}")
-                      for sc in OUR_SCHEMES]
-        ours = min((x for x in per_scheme if x is not None), key=lambda x: x.cpu_per,
-                   default=None)
+        ours = fem_best(task, n, thr, ref["value"], reps)
         extra_rows = []
         if not args.quick:
             tols = [1e-3] if task == "oscillon" else [1e-7]
@@ -693,64 +955,71 @@ def main(argv: list[str] | None = None) -> int:
                               (0.5, 0.25, 0.2, 0.125)], ref["value"], thr, reps,
                              "fem-granular shift=mu (supplementary)")
                 extra_rows.append(row)
-        tols = EULER_TOLS["quick" if args.quick else "full"][task]
-        eul = search([pypde_candidate(pde, task, n, "euler-adaptive", t) for t in tols],
-                     ref["value"], thr, reps, "py-pde euler adaptive")
-        rk = search([pypde_candidate(pde, task, n, "rk-fixed", f) for f in
-                     ((0.98,) if args.quick else (0.98, 0.9, 0.75))], ref["value"], thr, reps,
-                    "py-pde rk4 fixed")
-        theirs = min((x for x in (eul, rk) if x is not None), key=lambda x: x.cpu_per,
-                     default=None)
+        if args.quick:
+            eul = rk = None
+            theirs = pypde_best(pde, task, n, thr, ref["value"], reps, mode)
+        else:
+            eul, rk = pypde_searches(pde, task, n, thr, ref["value"], reps, mode)
+            theirs = cheapest([eul, rk])
         if not args.quick and task == "oscillon":
             say("  screening (t = 0..10, not searched):")
             for kind, par in (("rk-adaptive", 1e-4), ("scipy-bdf", 1e-4)):
-                record(pypde_candidate(pde, task, n, kind, par, T_SCREEN)()[1])
+                record(pypde_candidate(pde, task, n, kind, par, T_SCREEN).make()[1])
         summary.append(_row(task, n, thr, ours, theirs, extra_rows))
-        if args.quick:
-            continue
-        # ---- 257^2: py-pde RK4 for the cross-check and the spatial error at 513^2
-        say("  n = 256: py-pde RK4 (cross-check of the reference; spatial error scaling)")
-        pp = {N1: rk if rk is not None else _rk4_run(pde, task, N1, ref["value"]),
-              N2: _rk4_run(pde, task, N2, ref["value"])}
-        r2 = ((N2 + 1) / (N1 + 1)) ** 2
-        pp_extrap = pp[N2].psi0 + (pp[N2].psi0 - pp[N1].psi0) / (r2 - 1.0)
-        ref["pypde_129"], ref["pypde_257"], ref["pypde_extrap"] = (pp[N1].psi0, pp[N2].psi0,
-                                                                    pp_extrap)
-        say(f"  cross-check: py-pde extrapolated |psi0| = {pp_extrap:.9f}, reference "
-            f"{ref['value']:.9f}: relative difference {abs(pp_extrap / ref['value'] - 1):.1e}")
-        # fem-granular's time error does not depend on h: check at 257^2 with one setting
-        if ours is not None and ours.extra.get("tol") is None:
-            dt, sc = ours.extra["dt"], ours.extra["scheme"]
-            chk = record(run_ours(task, N2, dt, scheme=sc), ref["value"])
-            pred = ref["psi"][N2] + ref["c_time"] + time_error_128(task, dt, 1.0, f0, sc)
-            say(f"  additivity check at n = 256, dt = {dt:g}: measured {chk.psi0:.9f}, "
-                f"predicted {pred:.9f} (difference {abs(chk.psi0 / pred - 1):.1e} relative)")
-        # ---- 513^2
-        n, thr = N3, THR_HI
-        say(f"  n = {n} (513^2 unknowns per field), threshold {thr:g}")
-        space_512 = ref["psi"][N3] + ref["c_time"] - ref["value"]     # = -c_space
-        ours512 = min((x for x in (_ours_512(task, thr, ref, f0, space_512, scheme=sc)
-                                   for sc in OUR_SCHEMES) if x is not None),
-                      key=lambda x: x.cpu_per, default=None)
-        extra512 = []
-        if task == "mode":
-            extra512.append(_ours_512(task, thr, ref, f0, space_512, shift=MU))
-        theirs512 = _pypde_512(pde, task, thr, ref, pp, eul)
-        summary.append(_row(task, n, thr, ours512, theirs512, extra512))
-    say(f"\nload average at end {os.getloadavg()[0]:.2f}; total wall "
+        if not args.quick:
+            _fixed_fine(pde, task, ref, ours, eul, rk, summary)
+        matched.extend(matched_accuracy(pde, task, ref, mode, reps))
+    say(f"\nload average at end {os.getloadavg()}; total wall "
         f"{(time.perf_counter() - t_start) / 60:.1f} min")
     _print_summary(summary)
+    _print_matched(matched)
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"runs": [asdict(r) for r in LOG], "summary": summary}, fh, indent=1,
-                      default=str)
+            json.dump({"runs": [asdict(r) for r in LOG], "summary": summary,
+                       "matched": matched}, fh, indent=1, default=str)
     return 0
+
+
+def _fixed_fine(pde, task: str, ref: dict, ours: Result | None, eul: Result | None,
+                rk: Result | None, summary: list[dict]) -> None:
+    """The full mode's fixed-unknowns view beyond 129^2: py-pde's cross-check of the
+    reference at 257^2 and the searches at 513^2."""
+    f0 = ref["time_extrap_128"]
+    # ---- 257^2: py-pde RK4 for the cross-check and the spatial error at 513^2
+    say("  n = 256: py-pde RK4 (cross-check of the reference; spatial error scaling)")
+    pp = {N1: rk if rk is not None else _rk4_run(pde, task, N1, ref["value"]),
+          N2: _rk4_run(pde, task, N2, ref["value"])}
+    r2 = ((N2 + 1) / (N1 + 1)) ** 2
+    pp_extrap = pp[N2].psi0 + (pp[N2].psi0 - pp[N1].psi0) / (r2 - 1.0)
+    ref["pypde_129"], ref["pypde_257"], ref["pypde_extrap"] = (pp[N1].psi0, pp[N2].psi0,
+                                                                pp_extrap)
+    say(f"  cross-check: py-pde extrapolated |psi0| = {pp_extrap:.9f}, reference "
+        f"{ref['value']:.9f}: relative difference {abs(pp_extrap / ref['value'] - 1):.1e}")
+    # fem-granular's time error does not depend on h: check at 257^2 with one setting
+    if ours is not None and ours.extra.get("tol") is None:
+        dt, sc = ours.extra["dt"], ours.extra["scheme"]
+        chk = record(run_ours(task, N2, dt, scheme=sc), ref["value"])
+        pred = ref["psi"][N2] + ref["c_time"] + time_error_128(task, dt, 1.0, f0, sc)
+        say(f"  additivity check at n = 256, dt = {dt:g}: measured {chk.psi0:.9f}, "
+            f"predicted {pred:.9f} (difference {abs(chk.psi0 / pred - 1):.1e} relative)")
+    # ---- 513^2
+    n, thr = N3, THR_HI
+    say(f"  n = {n} (513^2 unknowns per field), threshold {thr:g}")
+    space_512 = ref["psi"][N3] + ref["c_time"] - ref["value"]     # = -c_space
+    ours512 = min((x for x in (_ours_512(task, thr, ref, f0, space_512, scheme=sc)
+                               for sc in OUR_SCHEMES) if x is not None),
+                  key=lambda x: x.cpu_per, default=None)
+    extra512 = []
+    if task == "mode":
+        extra512.append(_ours_512(task, thr, ref, f0, space_512, shift=MU))
+    theirs512 = _pypde_512(pde, task, thr, ref, pp, eul)
+    summary.append(_row(task, n, thr, ours512, theirs512, extra512))
 
 
 def _rk4_run(pde, task: str, n: int, ref: float) -> Result:
     """py-pde RK4 at 0.9 of its stability limit, or 0.75 if that was not stable."""
     for frac in (0.9, 0.75):
-        r = record(pypde_candidate(pde, task, n, "rk-fixed", frac)()[1], ref)
+        r = record(pypde_candidate(pde, task, n, "rk-fixed", frac).make()[1], ref)
         if r.ok:
             break
     return r
@@ -806,20 +1075,24 @@ def _pypde_512(pde, task, thr, ref, pp, eul) -> Result | None:
     return min(ok, key=lambda c: c.cpu_per) if ok else None
 
 
+def _d(task: str, r: Result | None) -> dict | None:
+    """A result as a summary row."""
+    if r is None:
+        return None
+    return dict(setting=r.setting, n=r.n, err=r.err, estimated=r.estimated, mass=r.mass_err,
+                cpu_per=r.cpu_per, wall_per=r.wall_per, reps=r.reps, t_sim=r.t_sim,
+                steps=r.steps, setup=r.setup, timed=r.extra.get("timed") or (
+                    r.t_sim if r.t_sim < T_END[task] else None))
+
+
 def _row(task, n, thr, ours, theirs, extra) -> dict:
-    def d(r):
-        if r is None:
-            return None
-        return dict(setting=r.setting, err=r.err, estimated=r.estimated, mass=r.mass_err,
-                    cpu_per=r.cpu_per, wall_per=r.wall_per, reps=r.reps, t_sim=r.t_sim,
-                    steps=r.steps, setup=r.setup, timed=r.extra.get("timed") or (
-                        r.t_sim if r.t_sim < T_END[task] else None))
-    return dict(task=task, n=n, threshold=thr, ours=d(ours), pypde=d(theirs),
-                extra=[d(x) for x in extra if x is not None])
+    return dict(task=task, n=n, threshold=thr, ours=_d(task, ours), pypde=_d(task, theirs),
+                extra=[_d(task, x) for x in extra if x is not None])
 
 
 def _print_summary(summary: list[dict]) -> None:
-    say("\n## Summary: cheapest setting at or below the threshold, per unit simulated time")
+    say("\n## Summary, fixed unknowns: cheapest setting at or below the threshold, per unit "
+        "simulated time")
     head = ("| task | grid | tool | setting | err |psi(0)| | mass drift | CPU s/t | wall s/t "
             "| runs |")
     for row in summary:
@@ -839,8 +1112,8 @@ def _print_summary(summary: list[dict]) -> None:
                 f"{r['wall_per']:.4g} | {r['reps']}{timed} |")
         if row["ours"] and row["pypde"]:
             o, t = row["ours"], row["pypde"]
-            say(f"\nratio py-pde / fem-granular: CPU {t['cpu_per'] / o['cpu_per']:.2f}x, "
-                f"wall {t['wall_per'] / o['wall_per']:.2f}x")
+            say(f"\nfixed unknowns, py-pde over fem-granular: CPU "
+                f"{t['cpu_per'] / o['cpu_per']:.2f}x, wall {t['wall_per'] / o['wall_per']:.2f}x")
 
 
 def _cpu_model() -> str:

@@ -334,9 +334,10 @@ def integrate(solver: Spectral, y0: np.ndarray, scheme: str, dt: float, n_steps:
     """``n_steps`` steps of ``scheme``; stops with ``ok = False`` when psi stops being finite
     or exceeds :data:`BLOW_UP` (checked every ``check_every`` steps and at the end)."""
     y, done = y0, 0
-    for done, y in enumerate(solver.steps(scheme, y0, dt, n_steps), start=1):
-        if done % check_every == 0 or done == n_steps:
-            psi = solver.fields(y)[0]
-            if not np.all(np.isfinite(psi)) or np.abs(psi).max() > BLOW_UP:
-                return Outcome(y, done, False, "blew up")
+    with np.errstate(over="ignore", invalid="ignore"):   # a blow-up is caught below
+        for done, y in enumerate(solver.steps(scheme, y0, dt, n_steps), start=1):
+            if done % check_every == 0 or done == n_steps:
+                psi = solver.fields(y)[0]
+                if not np.all(np.isfinite(psi)) or np.abs(psi).max() > BLOW_UP:
+                    return Outcome(y, done, False, "blew up")
     return Outcome(y, done, True)

@@ -19,9 +19,10 @@ Matched accuracy (what a user cares about)
     are tried cheap to dear and the first passing one is kept, as below. P1 grids whose
     spatial error (h^2 from the reference runs) already misses 0.9 of the threshold are
     skipped, and so are spectral grids whose accurate probe (ETDRK4, dt = 0.25, shift mu)
-    does. Each threshold ends with exactly the lines ``ratio py-pde / fem-granular: CPU
-    Nx`` and ``ratio spectral / fem-granular: CPU Nx`` (CPU seconds per unit simulated
-    time; the tables give wall time too), and the date and load are printed with them.
+    does. The spectral code's converged value (``SPECTRAL_CONVERGED``) is printed
+    against the references. Each threshold ends with exactly the lines ``ratio py-pde /
+    fem-granular: CPU Nx`` and ``ratio spectral / fem-granular: CPU Nx`` (CPU seconds per
+    unit simulated time; the tables give wall time too), with the date and load.
 Fixed unknowns (the earlier view, kept)
     fem-granular and py-pde at 129^2 (threshold 1e-3) and, in the full run, 513^2 (1e-4)
     unknowns per field, below. A setting searched in both views is run once.
@@ -180,6 +181,9 @@ GRIDS = {"quick": {"fem-granular": (64, 96, 128, 192), "py-pde": (64, 96, 128),
 #: evaluations per step (the cost order of the search)
 SPECTRAL_DTS = (4.0, 2.5, 2.0, 1.25, 1.0, 0.8, 0.625, 0.5, 0.4, 0.25, 0.2, 0.125, 0.1, 0.0625)
 SPECTRAL_SHIFTS = (0.5, MU, 1.0, 1.5, 2.0)
+#: the spectral converged value printed per task, ETDRK4 at (n, dt, shift): n = 40, 48 and
+#: 64 agree to 4e-9 on the oscillon, and dt/2 moves it by 5e-10 (mode) and 1.5e-8 (oscillon)
+SPECTRAL_CONVERGED = {"mode": (48, 0.125, MU), "oscillon": (48, 0.125, 1.0)}
 SPECTRAL_STAGES = {"sbdf1": 1, "sbdf2": 1, "sbdf3": 1, "sbdf4": 1, "etd2": 2, "etdrk4": 4}
 TOOL_NAMES = {"ours": "fem-granular", "pypde": "py-pde", "spectral": "spectral"}
 
@@ -874,15 +878,12 @@ def matched_accuracy(pde, task: str, ref: dict, mode: str, reps: int) -> list[di
     spectral code's converged value against the references."""
     orders = supported_orders()
     rows = [matched_row(pde, task, ref, thr, mode, reps, orders) for thr in THRESHOLDS[mode]]
-    value = ref["value"]
-    best_probe = max((r for r in LOG if r.tool == "spectral" and r.task == task and r.ok
-                      and r.extra == dict(scheme="etdrk4", dt=0.25, shift=MU)),
-                     key=lambda r: r.n, default=None)
-    if best_probe is not None:
-        say(f"  spectral converged value (n = {best_probe.n}, ETDRK4 dt = 0.25): |psi0| = "
-            f"{best_probe.psi0:.9f}; relative difference to this run's reference "
-            f"{best_probe.psi0 / value - 1:+.1e}, to the published one "
-            f"{best_probe.psi0 / REFERENCE[task] - 1:+.1e}")
+    n, dt, shift = SPECTRAL_CONVERGED[task]
+    conv = record(run_spectral(task, n, "etdrk4", dt, shift), ref["value"])
+    say(f"  spectral converged value (n = {n}, ETDRK4 dt = {dt:g}, shift {shift:g}): "
+        f"|psi0| = {conv.psi0:.9f}; relative difference to this run's reference "
+        f"{conv.psi0 / ref['value'] - 1:+.1e}, to the published one "
+        f"{conv.psi0 / REFERENCE[task] - 1:+.1e}")
     return rows
 
 
@@ -923,7 +924,7 @@ def main(argv: list[str] | None = None) -> int:
     import skfem
 
     t_start = time.perf_counter()
-    say(f"# fem-granular vs py-pde ({'quick' if args.quick else 'full'} mode)")
+    say(f"# fem-granular vs py-pde vs spectral ({'quick' if args.quick else 'full'} mode)")
     say(f"date {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}; machine: "
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
         f"{_cpu_model()}; load average at start {os.getloadavg()}")

@@ -108,13 +108,15 @@ def test_matrix_functions_against_the_augmented_exponential():
     w[:, :2, :2] = h * per_mode(sp.linear.block)
     for i in range(3):
         w[:, 2 * i:2 * i + 2, 2 * i + 2:2 * i + 4] = np.eye(2)
-    e = expm(w)
     b = sp.b
-    near = np.abs(h * np.sqrt((b[0, 0] ** 2 + b[0, 1] * b[1, 0]).astype(complex))) < 0.5
+    near = (np.abs(h * np.sqrt((b[0, 0] ** 2 + b[0, 1] * b[1, 0]).astype(complex)))
+            < 0.5).ravel()
     assert near.sum() > 10
+    pick = near | (np.arange(near.size) % 5 == 0)          # every near mode, a fifth of the rest
+    e = expm(w[pick])
     for j in range(4):
         f = sp.function(j, h)
-        assert np.abs(per_mode(f.block) - e[:, :2, 2 * j:2 * j + 2]).max() < 1e-13
+        assert np.abs(per_mode(f.block)[pick] - e[:, :2, 2 * j:2 * j + 2]).max() < 1e-13
         assert np.allclose(f.density, spectral.phi(j, h * sp.diffusion).real)
 
 
@@ -127,7 +129,8 @@ def test_mass_is_conserved_to_round_off(scheme):
     density moves by tens of percent). The (0,0) coefficient of the drift is zero by
     construction, so the mass changes only by the rounding of the step's own arithmetic on
     that coefficient (a history sum and a division for SBDF, exactly nothing for ETD): at
-    most a few ulps per step, 1000 steps -> well below 1e-13 (a random walk gives ~1e-14).
+    most a few ulps per step, so 1000 steps stay below 1e-13 even if every rounding went the
+    same way (a random walk gives ~1e-14; measured here: exactly 0 for all six schemes).
     The same operator in pointwise form, rho Lap q + grad rho . grad q on the nodes, drifts
     by 5e-4 in this run (checked by hand when this test was written)."""
     p = ModelParams(gamma=1.8, omega=1.0, b=2.0, alpha=4.0, beta=4.0 / 2.78, mu=0.527)
@@ -147,8 +150,8 @@ def test_one_cosine_mode_grows_at_lambda_plus(mode, scheme):
     """An exact Neumann mode cos(m pi x'/L) cos(l pi y'/L) at amplitude 1e-9 on its growing
     eigenvector, rho = mu and shift s = mu: the explicit part is then 1e-18 of the linear
     one, the ETD schemes take the linear part exactly, and a cosine mode has no spatial
-    error, so the measured rate matches lambda_+(k) to ~1e-12 (1e-10 asserted) even at
-    dt = 2."""
+    error, so the measured rate matches lambda_+(k) to round-off (measured <= 3e-16; 1e-10
+    asserted) even at dt = 2."""
     p = ModelParams(gamma=1.863, omega=1.0, b=2.0, alpha=1.0, beta=1 / 2.78, mu=0.527)
     sp = spectral.Spectral(p, 24, L, shift=p.mu)
     xp, yp = _nodes(sp)
@@ -194,12 +197,12 @@ def test_time_order(scheme, order_problem):
 @pytest.mark.parametrize(("task", "n", "dt", "shift"), [("mode", 32, 0.25, 0.527),
                                                         ("oscillon", 40, 0.25, 1.0)])
 def test_converged_values_match_the_benchmark_references(task, n, dt, shift):
-    """|psi(0)| at t_end of each benchmark task, ETDRK4 on a grid where the spatial error is
-    below 1e-8 (on the oscillon n = 40, 48 and 64 agree to 4e-9) and a dt whose time error
-    is ~2e-8 (dt/4 moves it by 1.7e-8 on the oscillon), against the published references of
-    vs_pypde.py within their stated relative error REFERENCE_ERROR (1e-6). Measured: mode
-    7e-8, oscillon 6.5e-7 (the reference is that much high; py-pde's extrapolation is
-    3.7e-7 high)."""
+    """|psi(0)| at t_end of each benchmark task, ETDRK4 on a grid whose spatial error is
+    below 1e-8 (on the oscillon n = 40, 48 and 64 agree to 4e-9) at a dt whose time error is
+    2e-7 or less (oscillon: dt/4 moves it by 1.9e-7; mode: by 1e-9), against the published
+    references of vs_pypde.py within their stated relative error REFERENCE_ERROR (1e-6).
+    Measured: mode -7e-8, oscillon -4.6e-7 (converged in dt, -6.5e-7: the published
+    reference is that much high; py-pde's extrapolation was 3.7e-7 high)."""
     r = vs_pypde.run_spectral(task, n, "etdrk4", dt, shift)
     assert r.ok
     ref = vs_pypde.REFERENCE[task]

@@ -141,8 +141,8 @@ class InitialSpec:
     phase : float or str
         Eigenmode phase, and the default phase of bumps; ``"unstable"`` or radians.
     rho : str
-        ``"uniform"`` (rho = mu), ``"equilibrium"`` (rho = rho0 exp(-eta |psi|^2), mean mu),
-        ``"far-field"`` (rho = rho_far exp(-eta |psi|^2): the far field is held at rho_far
+        ``"uniform"`` (rho = mu), ``"equilibrium"`` (``rho = rho0 exp(-eta |psi|^2)``, mean mu),
+        ``"far-field"`` (``rho = rho_far exp(-eta |psi|^2)``: the far field is held at rho_far
         and the mean follows from it), or ``"file"`` (psi = "file" only: the file's rho,
         rescaled to mean mu).
     rho_far : float or None

@@ -49,7 +49,7 @@ from .mass import ConsistentMass, LumpedMass
 from .model import ModelParams, psi_linear_blocks
 from .operators import LagrangeOperators, Operators
 
-#: |psi| beyond this is a blow-up: saturated states have |psi|^2 of order gamma - 1.
+#: ``|psi|`` beyond this is a blow-up: saturated states have ``|psi|^2`` of order gamma - 1.
 PSI_MAX = 1e2
 #: rho below -RHO_NEGATIVE_TOL * max(mu, 1) is a failure of the explicit drift, not round-off.
 RHO_NEGATIVE_TOL = 1e-8

@@ -127,7 +127,7 @@ class Scheme:
     variable_step: bool
     startup: Tableau | None
     fixed: Coefficients
-    #: A one-step scheme's method: every step is this tableau (``levels`` = 0).
+    # A one-step scheme's method: every step is this tableau (``levels`` = 0).
     tableau: Tableau | None = None
     max_step_ratio: float = math.inf
     max_implicit_growth: float = 0.5

@@ -103,7 +103,7 @@ class Branch:
         return (before[-1] if before else None, after[0] if after else None)
 
     def table(self) -> list[dict[str, float | int]]:
-        """One row per point: gamma, eta, |psi(0)|, m, rho0, lambda, lambda_slaved, stable."""
+        """One row per point: gamma, eta, ``|psi(0)|``, m, rho0, lambda, lambda_slaved, stable."""
         return [{"gamma": q.gamma, "eta": q.solution.params.eta, "psi0": q.psi0,
                  "mass_deficit": q.mass_deficit, "rho0": q.rho0, "lambda": q.lam,
                  "lambda_slaved": q.lam_slaved, "stable": int(q.stable)} for q in self.points]

@@ -1,0 +1,58 @@
+"""Sphinx configuration of the fem-granular documentation site.
+
+Build (warnings are errors, so a broken link, label or docstring fails it)::
+
+    python -m sphinx -W --keep-going -b html docs docs/_build/html
+
+The pages are the Markdown files of this folder (MyST); the API reference is generated
+from the numpydoc docstrings by autosummary into ``api/generated/`` (not committed).
+"""
+
+from __future__ import annotations
+
+import shutil
+import sys
+from pathlib import Path
+
+# the package of this checkout, also when it is not installed
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import fem_granular  # noqa: E402
+
+project = "fem-granular"
+author = "fem-granular developers"
+copyright = "fem-granular developers"
+release = version = fem_granular.__version__
+
+extensions = [
+    "myst_parser",
+    "sphinx.ext.autodoc",
+    "sphinx.ext.autosummary",
+    "sphinx.ext.napoleon",
+    "sphinx.ext.mathjax",
+]
+
+source_suffix = {".md": "markdown", ".rst": "restructuredtext"}
+root_doc = "index"
+# the figure scripts, their data and the pictures are not pages
+exclude_patterns = ["_build", "make_*.py", "data/**", "img/**", "api/_templates/**"]
+templates_path = ["api/_templates"]
+
+# MyST: headings get anchors down to level 4, so [text](page.md#heading) links are checked
+myst_heading_anchors = 4
+
+# numpydoc docstrings through napoleon
+napoleon_google_docstring = False
+napoleon_numpy_docstring = True
+napoleon_use_rtype = False
+
+autosummary_generate = True
+# the stubs are rebuilt at every build: one left from a module no longer listed would be a
+# page outside every toctree (a warning)
+shutil.rmtree(Path(__file__).resolve().parent / "api" / "generated", ignore_errors=True)
+autodoc_default_options = {"members": True, "show-inheritance": True}
+autodoc_member_order = "bysource"
+autodoc_typehints = "description"
+
+html_theme = "furo"
+html_title = f"fem-granular {release}"

@@ -5,7 +5,7 @@
 
 Each summary row (task, grid, fem-granular's and py-pde's CPU seconds per unit simulated
 time at matched accuracy) is one point; a later file's row replaces an earlier one's for
-the same task and grid (a re-run with a wider search). The targets of issue 12 (10x at
+the same task and grid (a re-run with a wider search). The performance targets (10x at
 129^2, 50x at 513^2) are drawn as open markers.
 """
 
@@ -47,7 +47,7 @@ def main() -> None:
             ax.annotate(f"{points[k]:.3g}x", ((k + 1) ** 2, points[k]),
                         textcoords="offset points", xytext=(6, -3), fontsize=8)
     ax.plot([(k + 1) ** 2 for k in TARGETS], list(TARGETS.values()), "k^", mfc="none",
-            label="target (issue 12)")
+            label="target")
     ax.set(xscale="log", yscale="log", xlabel="unknowns per field",
            ylabel="py-pde / fem-granular CPU",
            title="cost at matched accuracy, 2-core EPYC, 2026-12-18")

@@ -47,6 +47,8 @@ napoleon_numpy_docstring = True
 napoleon_use_rtype = False
 
 autosummary_generate = True
+# a module's summary table lists what its __all__ offers, as autodoc documents
+autosummary_ignore_module_all = False
 # the stubs are rebuilt at every build: one left from a module no longer listed would be a
 # page outside every toctree (a warning)
 shutil.rmtree(Path(__file__).resolve().parent / "api" / "generated", ignore_errors=True)

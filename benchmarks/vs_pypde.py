@@ -11,7 +11,8 @@ Two views
 Matched accuracy (what a user cares about)
     For each task and threshold (1e-3; the full run also 1e-4 and 1e-5, where reachable)
     each tool at its cheapest passing resolution and setting: fem-granular over the
-    structured mesh n (``GRIDS``), the element order (``OUR_ORDERS``, today only P1; an
+    structured mesh n (``GRIDS``: P1 on n = 64-512; orders 2-4 on n = 8-96, whose
+    (p n + 1)^2 nodes the tables print), the element order (``OUR_ORDERS``, 1-4; an
     order the installed package rejects is skipped), the scheme and dt; py-pde over its
     grid, solver and tolerance or dt; the spectral code over its grid n, scheme, dt (up to
     4) and shift (0.5 to 2, and mu). Grids are searched coarse to fine; once one has
@@ -146,7 +147,7 @@ from fem_granular.theory import threshold, unstable_phase  # noqa: E402
 L = 40.0
 MU = 0.527
 ETA = 2.78
-FIG2 = dict(gamma=1.8, omega=1.0, b=2.0, alpha=1.0, eta=ETA)
+FIG2 = dict(gamma=1.8, omega=1.0, b=2.0, alpha=1.0, eta=ETA, mu=MU)
 MODE = (4, 0)
 MODE_AMPLITUDE = 1e-3
 T_SHORT = 2.0           # the interval timed at 513^2 when a full run does not fit
@@ -169,14 +170,15 @@ HIGH_ORDER_DTS = {"mode": [2.0, 1.25, 1.0, 0.5, 0.4, 0.25, 0.2, 0.125, 0.1, 0.06
 
 #: fem-granular's element orders ([mesh] order) searched in the matched-accuracy view; an
 #: order the installed package rejects is skipped (supported_orders)
-OUR_ORDERS = (1,)
+OUR_ORDERS = (1, 2, 3, 4)
 #: the matched-accuracy view: thresholds, and the grids (intervals per side n: (n+1)^2
 #: nodes; py-pde (n+1)^2 cells) searched per tool, coarse to fine
 THRESHOLDS = {"quick": (1e-3,), "full": (1e-3, 1e-4, 1e-5)}
 GRIDS = {"quick": {"fem-granular": (64, 96, 128, 192), "py-pde": (64, 96, 128),
-                   "spectral": (16, 24, 32, 48, 64)},
+                   "spectral": (16, 24, 32, 48, 64), "fem-granular P2-P4": (8, 12, 16, 24, 32)},
          "full": {"fem-granular": (64, 96, 128, 192, 256, 384, 512),
-                  "py-pde": (64, 96, 128, 192, 256), "spectral": (16, 24, 32, 48, 64, 96, 128)}}
+                  "py-pde": (64, 96, 128, 192, 256), "spectral": (16, 24, 32, 48, 64, 96, 128),
+                  "fem-granular P2-P4": (8, 12, 16, 24, 32, 48, 64, 96)}}
 #: the spectral code's steps (each divides both t_end) and shifts, and its explicit
 #: evaluations per step (the cost order of the search)
 SPECTRAL_DTS = (4.0, 2.5, 2.0, 1.25, 1.0, 0.8, 0.625, 0.5, 0.4, 0.25, 0.2, 0.125, 0.1, 0.0625)
@@ -199,10 +201,10 @@ EULER_TOLS = {"quick": {"mode": [1e-5, 1e-7, 1e-8], "oscillon": [1e-3, 1e-4]},
 
 def params(task: str) -> ModelParams:
     p = ModelParams(gamma=FIG2["gamma"], omega=FIG2["omega"], b=FIG2["b"],
-                    alpha=FIG2["alpha"], beta=FIG2["alpha"] / ETA)
+                    alpha=FIG2["alpha"], beta=FIG2["alpha"] / ETA, mu=MU)
     if task == "mode":
         p = ModelParams(gamma=threshold(p).gamma_c + 0.05, omega=p.omega, b=p.b,
-                        alpha=p.alpha, beta=p.beta)
+                        alpha=p.alpha, beta=p.beta, mu=MU)
     return p
 
 
@@ -860,7 +862,7 @@ def matched_row(pde, task: str, ref: dict, thr: float, mode: str, reps: int,
             return f"P1 spatial error about {est:.1e} (h^2 from the reference runs)"
         return None
 
-    ours = cheapest(over_grids(GRIDS[mode]["fem-granular"],
+    ours = cheapest(over_grids(GRIDS[mode]["fem-granular" if o == 1 else "fem-granular P2-P4"],
                                lambda n, o=o: fem_best(task, n, thr, value, reps, o),
                                lambda n, o=o: fem_skip(n, o)) for o in orders)
     theirs = over_grids(GRIDS[mode]["py-pde"],
@@ -898,8 +900,8 @@ def _print_matched(rows: list[dict]) -> None:
             if r is None:
                 say(f"| {name} | - | none passed | | | | | |")
                 continue
-            say(f"| {name} | {r['n'] + 1}^2 | {r['setting']} | {r['err']:.2e} | {r['mass']:.1e} "
-                f"| {r['cpu_per']:.4g} | {r['wall_per']:.4g} | {r['reps']} |")
+            say(f"| {name} | {r.get('side', r['n']) + 1}^2 | {r['setting']} | {r['err']:.2e} "
+                f"| {r['mass']:.1e} | {r['cpu_per']:.4g} | {r['wall_per']:.4g} | {r['reps']} |")
         o = row["ours"]
         for tool in ("pypde", "spectral"):
             t = row[tool]
@@ -1079,8 +1081,10 @@ def _d(task: str, r: Result | None) -> dict | None:
     """A result as a summary row."""
     if r is None:
         return None
-    return dict(setting=r.setting, n=r.n, err=r.err, estimated=r.estimated, mass=r.mass_err,
-                cpu_per=r.cpu_per, wall_per=r.wall_per, reps=r.reps, t_sim=r.t_sim,
+    # the nodes per side: (p n + 1) for a mesh of n x n squares of elements of order p
+    side = r.n * (r.extra.get("order") or 1)
+    return dict(setting=r.setting, n=r.n, side=side, err=r.err, estimated=r.estimated,
+                mass=r.mass_err, cpu_per=r.cpu_per, wall_per=r.wall_per, reps=r.reps, t_sim=r.t_sim,
                 steps=r.steps, setup=r.setup, timed=r.extra.get("timed") or (
                     r.t_sim if r.t_sim < T_END[task] else None))
 

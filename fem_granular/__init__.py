@@ -1,7 +1,8 @@
 """fem-granular: finite elements for the Tsimring-Aranson model of vibrated granular layers.
 
 The notebook entry points are :func:`run` (a case to a finished :class:`Run`),
-:func:`build` (the mesh, operators, stepper and initial state, to step by hand) and
+:func:`build` (the mesh, operators, stepper and initial state, to step by hand),
+:func:`steady` (Newton's method on the mesh from a run's frame, and the spectrum) and
 :func:`load_case`.
 
 The names are imported on first use (PEP 562), so that ``import fem_granular`` and the
@@ -17,22 +18,26 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from . import steady
     from .case import Case, load_case, with_overrides
     from .errors import CaseError, InputError, MeshError
     from .simulation import Run, RunBlewUp, RunIOError, Simulation, build, resume, run
+    from .steady import SteadyState, SteadyStateError
 
 #: Where each public name is defined; :func:`__getattr__` imports it from there on first use.
+#: A name that is its home's own name is that module, callable (``steady``).
 _HOMES = {
     "Case": "case", "load_case": "case", "with_overrides": "case",
     "CaseError": "errors", "InputError": "errors", "MeshError": "errors",
     "Run": "simulation", "RunBlewUp": "simulation", "RunIOError": "simulation",
     "Simulation": "simulation", "build": "simulation", "resume": "simulation",
     "run": "simulation",
+    "SteadyState": "steady", "SteadyStateError": "steady", "steady": "steady",
 }
 
 __all__ = ["Case", "CaseError", "InputError", "MeshError", "Run", "RunBlewUp", "RunIOError",
-           "Simulation", "__version__", "build", "load_case", "resume", "run",
-           "with_overrides"]
+           "Simulation", "SteadyState", "SteadyStateError", "__version__", "build",
+           "load_case", "resume", "run", "steady", "with_overrides"]
 
 
 def _version() -> str:
@@ -56,7 +61,8 @@ __version__ = _version()
 def __getattr__(name: str) -> object:
     if name not in _HOMES:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{_HOMES[name]}", __name__), name)
+    home = importlib.import_module(f".{_HOMES[name]}", __name__)
+    value = home if name == _HOMES[name] else getattr(home, name)
     globals()[name] = value  # later look-ups skip this function
     return value
 

@@ -1,0 +1,348 @@
+r"""Steady states on the mesh by Newton's method, and their linear stability.
+
+A steady state of the semi-discrete model (:mod:`fem_granular.jacobian`) solves
+:math:`R(X) = 0`, :math:`X = (U, \rho)`. The ρ rows of the Jacobian *J* sum to zero (the
+mass :math:`\mathbf 1^T M\rho` is conserved), so *J* is singular and the steady states
+come in a family parametrised by the mass. The mass closes the system as a bordered one,
+
+.. math::
+
+    \begin{pmatrix} J & c\\ b^T & 0\end{pmatrix}
+    \begin{pmatrix}\delta X\\ \delta\ell\end{pmatrix}
+    = -\begin{pmatrix} R + c\,\ell\\ b^T X - \mathrm{mass}_0\end{pmatrix},
+    \qquad b = c = (0, M\mathbf 1),
+
+with a Lagrange multiplier ℓ: summing the ρ rows of :math:`R + c\ell = 0` gives
+:math:`\ell\,\mathbf 1^TM\mathbf 1 = 0`, so ℓ = 0 at a solution and the bordered matrix is
+regular wherever the family is regular. One sparse LU (``splu``) per step; the step is
+damped by backtracking on the residual norm, and optionally preceded by pseudo-transient
+steps (:math:`J - M/\tau`, τ growing as the residual falls) as in
+:mod:`fem_granular.oscillon.radial`.
+
+The residual norm is :math:`\|R\|_{M^{-1}} = (R^T M^{-1} R)^{1/2}`: *R* is a weak
+residual (integrals against the basis functions), and this is the :math:`L^2` norm of the
+field it integrates, the same quantity on every mesh.
+
+The spectrum solves :math:`J v = \lambda M v` with ψ and ρ both perturbed, restricted to
+perturbations of zero mass, :math:`\mathbf 1^T M\delta\rho = 0`: shift-invert with the same
+bordered matrix (σ in place of the Newton step), whose image lies in that subspace, so
+the mass mode (λ = 0 exactly) never appears. Method, validation and limits:
+``docs/steady.md``.
+"""
+
+from __future__ import annotations
+
+import sys
+import types
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .errors import InputError
+from .jacobian import jacobian, residual
+from .pde import TsimringAranson
+
+#: Pivots of the bordered LU below this times the largest are reported as (near) singular.
+TINY_PIVOT = 1e-13
+
+
+class SteadyStateError(InputError):
+    """Newton's method did not converge, or its matrix is singular, from the state given."""
+
+
+@dataclass(frozen=True)
+class SteadyState:
+    r"""A converged steady state on the mesh.
+
+    Attributes
+    ----------
+    U, rho
+        The interleaved ψ unknowns (2N) and the density (N), in the solver's node order.
+    residual
+        :math:`\|R\|_{M^{-1}}` at the solution (module docstring).
+    iterations
+        Newton (and pseudo-transient) steps taken.
+    psi_abs_max
+        :math:`\max|\psi|` over the nodes.
+    psi_abs_center
+        :math:`|\psi|` at the node nearest the container's centroid (of the node masses).
+    mass
+        :math:`\mathbf 1^T M\rho`.
+    eigenvalues
+        The leading eigenvalues (largest real part first, mass mode removed), or an empty
+        array if none were asked for.
+    """
+
+    U: np.ndarray
+    rho: np.ndarray
+    residual: float
+    iterations: int
+    psi_abs_max: float
+    psi_abs_center: float
+    mass: float
+    eigenvalues: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=complex))
+
+    @property
+    def psi(self) -> np.ndarray:
+        """Complex ψ at the nodes."""
+        return self.U[0::2] + 1j * self.U[1::2]
+
+
+def _mass_matrix(pde: TsimringAranson) -> sp.csr_matrix:
+    """The mass of all unknowns, block-diagonal (ψ, ρ)."""
+    return sp.block_diag([pde.mass_psi.scaled(1.0), pde.mass_rho.scaled(1.0)]).tocsr()
+
+
+def _bordered(A: sp.spmatrix, border: np.ndarray) -> spla.SuperLU:
+    """The LU of :math:`[[A, b], [b^T, 0]]`, or :class:`SteadyStateError` if it is
+    singular or has a pivot below :data:`TINY_PIVOT` times the largest."""
+    col = sp.csc_matrix(border[:, None])
+    B = sp.bmat([[A, col], [col.T, None]], format="csc")
+    try:   # symmetric mode keeps the dense border last instead of pivoting it up (fill)
+        lu = spla.splu(B, options={"SymmetricMode": True}, diag_pivot_thresh=0.1)
+    except RuntimeError as err:   # "Factor is exactly singular"
+        raise SteadyStateError(_singular(f"the factorisation failed ({err})")) from None
+    pivots = np.abs(lu.U.diagonal())
+    if pivots.min() < TINY_PIVOT * pivots.max():
+        raise SteadyStateError(_singular(f"a pivot is {pivots.min() / pivots.max():.1e} of "
+                                         "the largest"))
+    return lu
+
+
+def _singular(why: str) -> str:
+    return (f"the bordered Newton matrix is singular: {why}. The state is at (or near) a "
+            "continuous symmetry (a rotation on a disk or annulus, the translation of a "
+            "localized state far from the walls) or a fold of the branch; no phase "
+            "condition is implemented, so start from a state away from it.")
+
+
+class _System:
+    """The residual, its norm and the bordered solves of one PDE at a fixed mass."""
+
+    def __init__(self, pde: TsimringAranson, mass0: float) -> None:
+        self.pde, self.mass0, self.n = pde, float(mass0), pde.n_nodes
+        self.M = _mass_matrix(pde)
+        self.border = np.concatenate([np.zeros(2 * self.n), pde.mass_rho @ np.ones(self.n)])
+
+    def split(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return X[:2 * self.n], X[2 * self.n:3 * self.n]
+
+    def residual(self, X: np.ndarray) -> np.ndarray:
+        """:math:`(R + c\\ell, b^TX - \\mathrm{mass}_0)`, ``X`` holding ℓ last."""
+        R = np.concatenate(residual(self.pde, *self.split(X))) + self.border * X[-1]
+        return np.append(R, (self.border @ X[:-1] - self.mass0) / self.mass0)
+
+    def norm(self, F: np.ndarray) -> float:
+        r""":math:`\|R\|_{M^{-1}}` plus the relative mass error."""
+        Rp, Rr = F[:2 * self.n], F[2 * self.n:3 * self.n]
+        sq = Rp @ self.pde.mass_psi.solve(Rp) + Rr @ self.pde.mass_rho.solve(Rr)
+        return float(np.sqrt(max(sq, 0.0)) + abs(F[-1]))
+
+    def step(self, X: np.ndarray, F: np.ndarray, tau: float | None) -> np.ndarray:
+        """The Newton (or pseudo-transient) step from ``X`` with residual ``F``."""
+        J = jacobian(self.pde, *self.split(X))
+        A = J if tau is None else J - self.M / tau
+        rhs = F.copy()
+        rhs[-1] *= self.mass0     # the constraint row is b^T X - mass0 unscaled
+        return -_bordered(A, self.border).solve(rhs)
+
+
+def newton(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, *, mass0: float | None = None,
+           tol: float = 1e-10, max_iter: int = 50, tau0: float | None = None
+           ) -> tuple[np.ndarray, np.ndarray, float, int]:
+    r"""Solve :math:`R(U, \rho) = 0` at the mass ``mass0`` (default: that of ``rho``).
+
+    Parameters
+    ----------
+    pde
+        The semi-discrete model.
+    U, rho
+        The start: interleaved ψ (2N) and density (N).
+    mass0
+        The total mass :math:`\mathbf 1^TM\rho` of the solution.
+    tol
+        Required :math:`\|R\|_{M^{-1}}` (module docstring).
+    max_iter
+        Most steps.
+    tau0
+        First pseudo-transient step, or ``None`` for damped Newton from the start.
+
+    Returns
+    -------
+    (U, rho, residual, iterations)
+
+    Raises
+    ------
+    SteadyStateError
+        No convergence in ``max_iter`` steps, a line search that cannot lower the
+        residual, or a singular matrix.
+    """
+    system = _System(pde, pde.mass_rho @ np.ones(pde.n_nodes) @ rho if mass0 is None
+                     else mass0)
+    X = np.concatenate([U, rho, [0.0]])
+    F = system.residual(X)
+    norm, tau = system.norm(F), tau0
+    for it in range(max_iter + 1):
+        if norm < tol and tau is None:
+            return *system.split(X), norm, it
+        if it == max_iter:
+            break
+        dX = system.step(X, F, tau)
+        t, previous = 1.0, norm
+        while True:
+            F_new = system.residual(X + t * dX)
+            new = system.norm(F_new)
+            if tau is not None or new <= (1.0 - 1e-4 * t) * norm:
+                break
+            t /= 2.0
+            if t < 1.0 / 1024:
+                raise SteadyStateError(
+                    f"Newton's method stalled at residual {norm:.3g} after {it} steps: no "
+                    "step along the Newton direction lowers it. The start is too far from a "
+                    "steady state; start from a later frame of the run, or give tau0 for "
+                    "pseudo-transient steps.")
+        X, F, norm = X + t * dX, F_new, new
+        if tau is not None:
+            tau *= previous / max(norm, 1e-300)
+            tau = None if tau > 1e8 else tau
+    raise SteadyStateError(f"Newton's method did not converge in {max_iter} steps: the "
+                           f"residual is {norm:.3g}, above tol = {tol:g}; raise max_iter, "
+                           "start nearer a steady state, or give tau0.")
+
+
+def eigenvalues(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, k: int = 6,
+                sigma: float = 0.1, extra: int = 10) -> np.ndarray:
+    r"""The ``k`` leading eigenvalues of :math:`Jv = \lambda Mv` at :math:`(U, \rho)`,
+    mass mode removed, largest real part first.
+
+    Shift-invert about ``sigma`` on the zero-mass subspace (module docstring) finds the
+    ``k + extra`` eigenvalues nearest σ; the ``k`` of largest real part among them are
+    returned. They are the leading ones if σ lies above the spectrum's real parts and the
+    ``k + extra`` nearest include them (a complex pair far from the real axis may be
+    nearer σ than a real eigenvalue of larger real part: raise ``extra`` to be sure).
+    """
+    system = _System(pde, 1.0)
+    M = system.M
+    lu = _bordered(jacobian(pde, U, rho) - sigma * M, system.border)
+    n = M.shape[0]
+
+    def op(y: np.ndarray) -> np.ndarray:
+        return lu.solve(np.append(M @ y, 0.0))[:n]
+
+    nev = min(k + extra, n - 2)
+    nu = spla.eigs(spla.LinearOperator((n, n), matvec=op, dtype=float), k=nev,
+                   which="LM", return_eigenvectors=False, tol=1e-12)
+    lam = sigma + 1.0 / nu
+    return lam[np.lexsort((-lam.imag, -lam.real))][:k]
+
+
+def _center_node(pde: TsimringAranson) -> int:
+    """The node nearest the centroid of the container (of the node masses)."""
+    pts, m = pde.ops.points, pde.ops.m
+    return int(np.argmin(np.sum((pts - (m @ pts) / m.sum()) ** 2, axis=1)))
+
+
+def solve(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, *, eigs: int = 6,
+          tol: float = 1e-10, max_iter: int = 50, tau0: float | None = None,
+          sigma: float = 0.1) -> SteadyState:
+    """Newton from ``(U, rho)`` at its own mass (:func:`newton`), then the ``eigs``
+    leading eigenvalues (:func:`eigenvalues`; 0 for none)."""
+    U, rho, res, its = newton(pde, np.asarray(U, float), np.asarray(rho, float), tol=tol,
+                              max_iter=max_iter, tau0=tau0)
+    lam = eigenvalues(pde, U, rho, eigs, sigma) if eigs else np.zeros(0, dtype=complex)
+    abspsi = np.hypot(U[0::2], U[1::2])
+    return SteadyState(U, rho, res, its, float(abspsi.max()),
+                       float(abspsi[_center_node(pde)]), float(pde.mass_rho @ np.ones(
+                           pde.n_nodes) @ rho), lam)
+
+
+def start_from(source, frame: str | int = "last") -> tuple[TsimringAranson, np.ndarray,
+                                                           np.ndarray]:
+    """The model and start ``(pde, U, rho)`` of a run folder's frame, a built
+    :class:`~fem_granular.simulation.Simulation`, or a case (path, dict or
+    :class:`~fem_granular.case.Case`, built for its initial state).
+
+    A run folder is rebuilt from its ``case.toml`` and ``mesh.msh`` (the solver's node
+    order), and the frame's points must be those nodes.
+    """
+    from .simulation import Simulation, build
+
+    if isinstance(source, Simulation):
+        return source.pde, source.state.U, source.state.rho
+    if isinstance(source, str | Path) and Path(source).is_dir():
+        return _from_run(Path(source), frame)
+    sim = build(source)
+    return sim.pde, sim.state.U, sim.state.rho
+
+
+def _from_run(folder: Path, frame: str | int) -> tuple[TsimringAranson, np.ndarray,
+                                                       np.ndarray]:
+    from .runfolder import MESH, RunFolderError, open_run, select_frames
+    from .simulation import build
+    from .triangulation import load_curved_mesh, load_mesh
+
+    run = open_run(folder)
+    picked = select_frames(len(run), frame)
+    if len(picked) != 1:
+        raise RunFolderError(f"{folder}: frame {frame!r} selects {len(picked)} frames; give "
+                             "one: first, last or a frame number.")
+    case = run.case()
+    mesh = (load_mesh(folder / MESH, renumber=False) if case.mesh.order == 1
+            else load_curved_mesh(folder / MESH, case.mesh.order))
+    sim = build(case, mesh=mesh)
+    fr = run.frame(picked[0])
+    if fr.points.shape[0] != sim.pde.n_nodes or not np.allclose(
+            fr.points[:, :2], sim.pde.ops.points, rtol=0.0, atol=1e-9):
+        raise RunFolderError(f"{run.label(picked[0])}: its points are not the nodes of "
+                             f"{folder / MESH} in the solver's order, so it is not a frame "
+                             "of this run's mesh.")
+    U = np.empty(2 * sim.pde.n_nodes)
+    U[0::2], U[1::2] = fr.psi.real, fr.psi.imag
+    return sim.pde, U, np.asarray(fr.rho, dtype=float)
+
+
+def steady(source, frame: str | int = "last", eigs: int = 6, tol: float = 1e-10, *,
+           max_iter: int = 50, tau0: float | None = None, sigma: float = 0.1) -> SteadyState:
+    """The steady state nearest a run's frame or a case's initial state, and its spectrum.
+
+    Parameters
+    ----------
+    source
+        A run folder, a case (TOML path, dict or :class:`~fem_granular.case.Case`), or a
+        built :class:`~fem_granular.simulation.Simulation`.
+    frame
+        The frame of a run folder: ``"last"`` (default), ``"first"`` or a number.
+    eigs
+        How many leading eigenvalues to compute (0 for none).
+    tol
+        Required residual :math:`\\|R\\|_{M^{-1}}`.
+    max_iter, tau0, sigma
+        As :func:`newton` and :func:`eigenvalues`.
+
+    Raises
+    ------
+    fem_granular.errors.InputError
+        A bad run folder, frame or case; :class:`SteadyStateError` if Newton's method
+        does not converge.
+    """
+    pde, U, rho = start_from(source, frame)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", sp.SparseEfficiencyWarning)
+        return solve(pde, U, rho, eigs=eigs, tol=tol, max_iter=max_iter, tau0=tau0,
+                     sigma=sigma)
+
+
+class _CallableModule(types.ModuleType):
+    """``fem_granular.steady`` is this module (however it was imported); calling it calls
+    :func:`steady`, so ``fem_granular.steady(run)`` is the function and
+    ``fem_granular.steady.solve`` the module's."""
+
+    def __call__(self, *args, **kwargs) -> SteadyState:
+        return steady(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule

@@ -554,6 +554,25 @@ def _run_pairs(runs: list[tuple[str, float]], write: str, t_end: float,
     return write
 
 
+def _cmd_steady(args: argparse.Namespace) -> int:
+    from .steady import steady
+
+    frame = int(args.frame) if re.fullmatch(r"-?\d+", args.frame.strip()) else args.frame
+    s = steady(args.source, frame=frame, eigs=args.eigs, tol=args.tol)
+    lam = [[float(z.real), float(z.imag)] for z in s.eigenvalues]
+    if args.json:
+        _print_json({"residual": s.residual, "iterations": s.iterations,
+                     "psi_abs_max": s.psi_abs_max, "psi_abs_center": s.psi_abs_center,
+                     "mass": s.mass, "eigenvalues": lam})
+        return 0
+    print(f"steady state: residual {s.residual:.2e} after {s.iterations} Newton steps, "
+          f"max|psi| = {s.psi_abs_max:.10f}, |psi| at the centre = {s.psi_abs_center:.10f}, "
+          f"mass = {s.mass:.10g}")
+    for re_, im in lam:
+        print(f"  lambda = {re_:+.6e} {im:+.6e}i")
+    return 0
+
+
 def _cmd_study(args: argparse.Namespace) -> int:
     from .extras import require
 
@@ -741,6 +760,19 @@ def parser() -> argparse.ArgumentParser:
     d.add_argument("run", help="run folder")
     d.add_argument("-o", "--output", help="image file (default RUN/images/diagnostics.png)")
     d.set_defaults(func=_cmd_plot)
+    y = sub.add_parser("steady", help="the steady state nearest a run's frame (or a case's "
+                       "initial state) by Newton's method on the mesh, and its leading "
+                       "eigenvalues (docs/steady.md)")
+    y.add_argument("source", help="run folder or case file (.toml)")
+    y.add_argument("--frame", default="last", help="first, last (default) or a frame number "
+                   "of a run folder")
+    y.add_argument("--eigs", type=int, default=6, help="how many leading eigenvalues "
+                   "(default 6; 0 for none)")
+    y.add_argument("--tol", type=float, default=1e-10, help="residual norm to reach "
+                   "(default 1e-10)")
+    y.add_argument("--json", action="store_true", help="print one JSON object (eigenvalues "
+                   "as [re, im], largest real part first, mass mode removed)")
+    y.set_defaults(func=_cmd_steady)
     s = sub.add_parser("study", help="run a study (containers x parameters) in parallel on "
                        "Dask, with a results table, montages and a summary plot")
     s.add_argument("study", help="TOML study file")

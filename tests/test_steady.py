@@ -2,6 +2,7 @@
 against finite differences, the dispersion relation of the flat state, and the radial
 oscillon of a finite disk."""
 
+import json
 import subprocess
 import sys
 
@@ -188,3 +189,32 @@ def test_steady_is_callable_in_either_import_order():
                               "print('ok')"], capture_output=True, text=True, timeout=60)
         assert out.stdout.strip() == "ok", (how, out.stderr)
     assert "steady" in fg.__all__ and "SteadyState" in fg.__all__
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "fem_granular", "steady", *args],
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_cli_json(tmp_path):
+    """``fem-granular steady RUN --json``: one object with the numbers, eigenvalues as
+    [re, im] with the largest real part first."""
+    out = _cli(str(_oscillon_run(tmp_path, 3.0)), "--eigs", "3", "--json")
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    assert {"residual", "iterations", "psi_abs_max", "psi_abs_center", "mass",
+            "eigenvalues"} <= data.keys()
+    assert data["residual"] < 1e-10 and len(data["eigenvalues"]) == 3
+    re_parts = [z[0] for z in data["eigenvalues"]]
+    assert re_parts == sorted(re_parts, reverse=True)
+
+
+@pytest.mark.parametrize("extra, says", [(("--frame", "7"), "the run has 2 frames"),
+                                         (("--tol", "1e-30"), "Newton's method")])
+def test_cli_bad_input_exits_2(tmp_path, extra, says):
+    """A frame that is not there, and a Newton that cannot reach its tolerance: exit 2 with
+    one paragraph, no traceback."""
+    out = _cli(str(_oscillon_run(tmp_path, 3.0, t_end=10.0)), *extra, "--eigs", "0")
+    assert out.returncode == 2, (out.stdout, out.stderr)
+    assert says in out.stderr and "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1

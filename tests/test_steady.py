@@ -107,14 +107,14 @@ def test_flat_state_spectrum_matches_the_dispersion_relation():
     """psi = 0, rho = mu on a 20 x 10 rectangle (gamma = 1.9, above onset): it is a steady
     state (residual ~1e-14, no Newton step), and its 8 leading eigenvalues are those of the
     Neumann cosine modes. P1 with the lumped mass errs on k^2 by a relative O((kh)^2), so on
-    lambda by |d lambda/dk^2| k^2 (kh)^2 C: the bound is C = 1/2 (measured errors are
-    1e-5 to 1e-3, at most 0.05 of the bound)."""
+    lambda by |d lambda/dk^2| k^2 (kh)^2 C: the bound is C = 1/4 (measured C = 0.062-0.063
+    for all 8, errors 1.5e-6 to 1e-3; the k = 0 mode is exact)."""
     Lx, Ly, h = 20.0, 10.0, 0.5
     pde, U, rho = _flat_rectangle(Lx, Ly, h)
     s = st.solve(pde, U, rho, eigs=8, sigma=0.5)
     assert s.iterations == 0 and s.residual < 1e-12
     lam, K, slope = (a[:8] for a in _neumann_spectrum(pde.params, Lx, Ly))
-    bound = 0.5 * np.abs(slope) * K * K * h**2 + 1e-9
+    bound = 0.25 * np.abs(slope) * K * K * h**2 + 1e-9
     assert np.all(np.abs(s.eigenvalues - lam) <= bound), (s.eigenvalues, lam, bound)
 
 

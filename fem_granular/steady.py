@@ -18,6 +18,9 @@ regular wherever the family is regular. One sparse LU (``splu``) per step; the s
 damped by backtracking on the residual norm, and optionally preceded by pseudo-transient
 steps (:math:`J - M/\tau`, τ growing as the residual falls) as in
 :mod:`fem_granular.oscillon.radial`.
+The translations are pinned while the rest converges (two more bordering rows and
+columns, :math:`M\partial_x X` and :math:`M\partial_y X`): a localized state has a
+near-null translation mode that makes plain Newton crawl (:func:`newton`).
 
 The residual norm is :math:`\|R\|_{M^{-1}} = (R^T M^{-1} R)^{1/2}`: *R* is a weak
 residual (integrals against the basis functions), and this is the :math:`L^2` norm of the
@@ -44,6 +47,7 @@ import scipy.sparse.linalg as spla
 
 from .errors import InputError
 from .jacobian import jacobian, residual
+from .operators import LagrangeOperators
 from .pde import TsimringAranson
 
 #: Pivots of the bordered LU below this times the largest are reported as (near) singular.
@@ -97,11 +101,12 @@ def _mass_matrix(pde: TsimringAranson) -> sp.csr_matrix:
     return sp.block_diag([pde.mass_psi.scaled(1.0), pde.mass_rho.scaled(1.0)]).tocsr()
 
 
-def _bordered(A: sp.spmatrix, border: np.ndarray) -> spla.SuperLU:
-    """The LU of :math:`[[A, b], [b^T, 0]]`, or :class:`SteadyStateError` if it is
-    singular or has a pivot below :data:`TINY_PIVOT` times the largest."""
-    col = sp.csc_matrix(border[:, None])
-    B = sp.bmat([[A, col], [col.T, None]], format="csc")
+def _bordered(A: sp.spmatrix, borders: list[np.ndarray]) -> spla.SuperLU:
+    """The LU of :math:`[[A, B], [B^T, 0]]` (the columns of *B* are ``borders``), or
+    :class:`SteadyStateError` if it is singular or has a pivot below :data:`TINY_PIVOT`
+    times the largest."""
+    cols = sp.csc_matrix(np.column_stack(borders))
+    B = sp.bmat([[A, cols], [cols.T, None]], format="csc")
     try:   # symmetric mode keeps the dense border last instead of pivoting it up (fill)
         lu = spla.splu(B, options={"SymmetricMode": True}, diag_pivot_thresh=0.1)
     except RuntimeError as err:   # "Factor is exactly singular"
@@ -116,45 +121,134 @@ def _bordered(A: sp.spmatrix, border: np.ndarray) -> spla.SuperLU:
 def _singular(why: str) -> str:
     return (f"the bordered Newton matrix is singular: {why}. The state is at (or near) a "
             "continuous symmetry (a rotation on a disk or annulus, the translation of a "
-            "localized state far from the walls) or a fold of the branch; no phase "
-            "condition is implemented, so start from a state away from it.")
+            "localized state far from the walls) or a fold of the branch; start from a "
+            "state away from it.")
+
+
+def _gradient(pde: TsimringAranson, f: np.ndarray, axis: int) -> np.ndarray:
+    r"""The :math:`L^2` projection of :math:`\partial f/\partial x_{axis}` on the space:
+    P1 with the lumped mass (the area-weighted mean of the element gradients at a node),
+    orders 2-4 with the consistent mass."""
+    ops = pde.ops
+    if isinstance(ops, LagrangeOperators):
+        return pde.mass_rho.solve(ops.load((ops.Dx, ops.Dy)[axis] @ f))
+    ne = ops.area.size
+    return (ops.A.T @ (ops.area * (ops.G @ f)[axis * ne:(axis + 1) * ne])) / ops.m
 
 
 class _System:
-    """The residual, its norm and the bordered solves of one PDE at a fixed mass."""
+    """The residual, its norms and the bordered solves of one PDE at a fixed mass; counts
+    the factorisations in :attr:`steps`."""
 
-    def __init__(self, pde: TsimringAranson, mass0: float) -> None:
+    def __init__(self, pde: TsimringAranson, mass0: float, max_steps: int = 0) -> None:
         self.pde, self.mass0, self.n = pde, float(mass0), pde.n_nodes
         self.M = _mass_matrix(pde)
         self.border = np.concatenate([np.zeros(2 * self.n), pde.mass_rho @ np.ones(self.n)])
+        self.steps, self.max_steps = 0, max_steps
 
     def split(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return X[:2 * self.n], X[2 * self.n:3 * self.n]
 
     def residual(self, X: np.ndarray) -> np.ndarray:
-        """:math:`(R + c\\ell, b^TX - \\mathrm{mass}_0)`, ``X`` holding ℓ last."""
+        r""":math:`(R + c\ell, b^TX - \mathrm{mass}_0)`, ``X`` holding ℓ last."""
         R = np.concatenate(residual(self.pde, *self.split(X))) + self.border * X[-1]
         return np.append(R, (self.border @ X[:-1] - self.mass0) / self.mass0)
 
+    def _inverse_mass(self, R: np.ndarray) -> np.ndarray:
+        n2 = 2 * self.n
+        return np.concatenate([self.pde.mass_psi.solve(R[:n2]), self.pde.mass_rho.solve(R[n2:])])
+
     def norm(self, F: np.ndarray) -> float:
         r""":math:`\|R\|_{M^{-1}}` plus the relative mass error."""
-        Rp, Rr = F[:2 * self.n], F[2 * self.n:3 * self.n]
-        sq = Rp @ self.pde.mass_psi.solve(Rp) + Rr @ self.pde.mass_rho.solve(Rr)
-        return float(np.sqrt(max(sq, 0.0)) + abs(F[-1]))
+        R = F[:3 * self.n]
+        return float(np.sqrt(max(R @ self._inverse_mass(R), 0.0)) + abs(F[-1]))
 
-    def step(self, X: np.ndarray, F: np.ndarray, tau: float | None) -> np.ndarray:
-        """The Newton (or pseudo-transient) step from ``X`` with residual ``F``."""
+    def translations(self, X: np.ndarray) -> list[np.ndarray]:
+        r""":math:`M\partial_x X` and :math:`M\partial_y X`, the directions in which a
+        translation moves the residual; none where they vanish (a flat state)."""
+        fields = (X[0:2 * self.n:2], X[1:2 * self.n:2], X[2 * self.n:3 * self.n])
+        pins = []
+        for axis in (0, 1):
+            T = np.empty(3 * self.n)
+            T[0:2 * self.n:2], T[1:2 * self.n:2], T[2 * self.n:] = (
+                _gradient(self.pde, f, axis) for f in fields)
+            if np.max(np.abs(T[:2 * self.n])) > 1e-8:
+                pins.append(self.M @ T)
+        return pins
+
+    def pinned_norm(self, F: np.ndarray, pins: list[np.ndarray]) -> float:
+        """:meth:`norm` of ``F`` less its :math:`M^{-1}`-orthogonal projection on ``pins``."""
+        if not pins:
+            return self.norm(F)
+        P = np.column_stack(pins)
+        MinvP = np.column_stack([self._inverse_mass(p) for p in pins])
+        coef = np.linalg.lstsq(P.T @ MinvP, MinvP.T @ F[:3 * self.n], rcond=None)[0]
+        return self.norm(np.append(F[:3 * self.n] - P @ coef, F[-1]))
+
+    def step(self, X: np.ndarray, F: np.ndarray, tau: float | None = None,
+             pins: list[np.ndarray] = ()) -> np.ndarray:
+        """The Newton step from ``X`` with residual ``F`` (with ``tau`` pseudo-transient;
+        with ``pins`` orthogonal to them, their share of ``F`` left)."""
+        if self.steps == self.max_steps:
+            raise SteadyStateError(
+                f"Newton's method did not converge in {self.max_steps} steps: the residual "
+                f"is {self.norm(F):.3g}; raise max_iter, start nearer a steady state, or "
+                "give tau0.")
+        self.steps += 1
         J = jacobian(self.pde, *self.split(X))
         A = J if tau is None else J - self.M / tau
-        rhs = F.copy()
-        rhs[-1] *= self.mass0     # the constraint row is b^T X - mass0 unscaled
-        return -_bordered(A, self.border).solve(rhs)
+        rhs = np.append(F, np.zeros(len(pins)))
+        rhs[3 * self.n] *= self.mass0     # the constraint row is b^T X - mass0 unscaled
+        return -_bordered(A, [self.border, *pins]).solve(rhs)[:3 * self.n + 1]
+
+
+def _stalled(norm: float, steps: int) -> SteadyStateError:
+    return SteadyStateError(
+        f"Newton's method stalled at residual {norm:.3g} after {steps} steps: no step along "
+        "the Newton direction lowers it. The start is too far from a steady state; start "
+        "from a later frame of the run, or give tau0 for pseudo-transient steps.")
+
+
+def _search(system: _System, X: np.ndarray, dX: np.ndarray, measure, ref: float,
+            shortest: float = 1.0 / 1024):
+    """Backtracking from ``X`` along ``dX`` until ``measure(X', F')`` falls by the Armijo
+    factor below ``ref``: ``(X', F', value)``."""
+    t = 1.0
+    while t >= shortest:
+        Xt = X + t * dX
+        Xt, Ft, value = measure(Xt, system.residual(Xt))
+        if value <= (1.0 - 1e-4 * t) * ref:
+            return Xt, Ft, value
+        t /= 2.0
+    raise _stalled(ref, system.steps)
+
+
+def _pinned(system: _System, X: np.ndarray, F: np.ndarray, tol: float):
+    """Newton steps with the translations pinned, until the residual not along them is
+    below a thousandth of the whole (or tol / 10): ``(X, F, norm)``."""
+    norm = system.norm(F)
+    while True:
+        pins = system.translations(X)
+        rest = system.pinned_norm(F, pins)
+        if not pins or rest < max(1e-3 * norm, 0.1 * tol):
+            return X, F, norm
+        dX = system.step(X, F, pins=pins)
+        X, F, _ = _search(system, X, dX, lambda Y, G, p=pins: (Y, G, system.pinned_norm(G, p)),
+                          rest)
+        norm = system.norm(F)
 
 
 def newton(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, *, mass0: float | None = None,
-           tol: float = 1e-10, max_iter: int = 50, tau0: float | None = None
-           ) -> tuple[np.ndarray, np.ndarray, float, int]:
+           tol: float = 1e-10, max_iter: int = 50, tau0: float | None = None,
+           pin: bool = True) -> tuple[np.ndarray, np.ndarray, float, int]:
     r"""Solve :math:`R(U, \rho) = 0` at the mass ``mass0`` (default: that of ``rho``).
+
+    With ``pin`` (default), the translation is pinned first: Newton steps orthogonal to
+    :math:`(\partial_x X, \partial_y X)` (two more bordering rows) bring the rest of the
+    residual down, then a full step moves the state, and each trial of its line search is
+    pinned-corrected before it is judged. A localized state on a mesh far from the walls
+    has a near-null translation mode (eigenvalue ~1e-7), and plain Newton needs 30-50
+    damped steps to move it to where the mesh pins it; pinned, 6-14 (``docs/steady.md``).
 
     Parameters
     ----------
@@ -167,13 +261,17 @@ def newton(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, *, mass0: float
     tol
         Required :math:`\|R\|_{M^{-1}}` (module docstring).
     max_iter
-        Most steps.
+        Most factorisations (Newton steps of any kind).
     tau0
         First pseudo-transient step, or ``None`` for damped Newton from the start.
+    pin
+        Pin the translations while the rest converges (above); ``False`` for plain
+        damped Newton.
 
     Returns
     -------
     (U, rho, residual, iterations)
+        ``iterations`` counts the factorisations.
 
     Raises
     ------
@@ -182,36 +280,25 @@ def newton(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, *, mass0: float
         residual, or a singular matrix.
     """
     system = _System(pde, pde.mass_rho @ np.ones(pde.n_nodes) @ rho if mass0 is None
-                     else mass0)
+                     else mass0, max_iter)
     X = np.concatenate([U, rho, [0.0]])
     F = system.residual(X)
     norm, tau = system.norm(F), tau0
-    for it in range(max_iter + 1):
-        if norm < tol and tau is None:
-            return *system.split(X), norm, it
-        if it == max_iter:
-            break
-        dX = system.step(X, F, tau)
-        t, previous = 1.0, norm
-        while True:
-            F_new = system.residual(X + t * dX)
-            new = system.norm(F_new)
-            if tau is not None or new <= (1.0 - 1e-4 * t) * norm:
-                break
-            t /= 2.0
-            if t < 1.0 / 1024:
-                raise SteadyStateError(
-                    f"Newton's method stalled at residual {norm:.3g} after {it} steps: no "
-                    "step along the Newton direction lowers it. The start is too far from a "
-                    "steady state; start from a later frame of the run, or give tau0 for "
-                    "pseudo-transient steps.")
-        X, F, norm = X + t * dX, F_new, new
-        if tau is not None:
-            tau *= previous / max(norm, 1e-300)
-            tau = None if tau > 1e8 else tau
-    raise SteadyStateError(f"Newton's method did not converge in {max_iter} steps: the "
-                           f"residual is {norm:.3g}, above tol = {tol:g}; raise max_iter, "
-                           "start nearer a steady state, or give tau0.")
+    while tau is not None:    # pseudo-transient steps: no line search, tau grows
+        X = X + system.step(X, F, tau)
+        F, previous = system.residual(X), norm
+        norm = system.norm(F)
+        tau *= previous / max(norm, 1e-300)
+        tau = None if tau > 1e8 else tau
+
+    def pinned(Y: np.ndarray, G: np.ndarray):
+        return _pinned(system, Y, G, tol) if pin else (Y, G, system.norm(G))
+
+    X, F, norm = pinned(X, F)
+    while norm >= tol:
+        X, F, norm = _search(system, X, system.step(X, F), pinned, norm,
+                             1.0 / 64 if pin else 1.0 / 1024)
+    return *system.split(X), norm, system.steps
 
 
 def eigenvalues(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, k: int = 6,
@@ -227,7 +314,7 @@ def eigenvalues(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, k: int = 6
     """
     system = _System(pde, 1.0)
     M = system.M
-    lu = _bordered(jacobian(pde, U, rho) - sigma * M, system.border)
+    lu = _bordered(jacobian(pde, U, rho) - sigma * M, [system.border])
     n = M.shape[0]
 
     def op(y: np.ndarray) -> np.ndarray:
@@ -248,11 +335,11 @@ def _center_node(pde: TsimringAranson) -> int:
 
 def solve(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, *, eigs: int = 6,
           tol: float = 1e-10, max_iter: int = 50, tau0: float | None = None,
-          sigma: float = 0.1) -> SteadyState:
+          sigma: float = 0.1, pin: bool = True) -> SteadyState:
     """Newton from ``(U, rho)`` at its own mass (:func:`newton`), then the ``eigs``
     leading eigenvalues (:func:`eigenvalues`; 0 for none)."""
     U, rho, res, its = newton(pde, np.asarray(U, float), np.asarray(rho, float), tol=tol,
-                              max_iter=max_iter, tau0=tau0)
+                              max_iter=max_iter, tau0=tau0, pin=pin)
     lam = eigenvalues(pde, U, rho, eigs, sigma) if eigs else np.zeros(0, dtype=complex)
     abspsi = np.hypot(U[0::2], U[1::2])
     return SteadyState(U, rho, res, its, float(abspsi.max()),
@@ -306,7 +393,8 @@ def _from_run(folder: Path, frame: str | int) -> tuple[TsimringAranson, np.ndarr
 
 
 def steady(source, frame: str | int = "last", eigs: int = 6, tol: float = 1e-10, *,
-           max_iter: int = 50, tau0: float | None = None, sigma: float = 0.1) -> SteadyState:
+           max_iter: int = 50, tau0: float | None = None, sigma: float = 0.1,
+           pin: bool = True) -> SteadyState:
     """The steady state nearest a run's frame or a case's initial state, and its spectrum.
 
     Parameters
@@ -320,7 +408,7 @@ def steady(source, frame: str | int = "last", eigs: int = 6, tol: float = 1e-10,
         How many leading eigenvalues to compute (0 for none).
     tol
         Required residual :math:`\\|R\\|_{M^{-1}}`.
-    max_iter, tau0, sigma
+    max_iter, tau0, pin, sigma
         As :func:`newton` and :func:`eigenvalues`.
 
     Raises
@@ -333,7 +421,7 @@ def steady(source, frame: str | int = "last", eigs: int = 6, tol: float = 1e-10,
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", sp.SparseEfficiencyWarning)
         return solve(pde, U, rho, eigs=eigs, tol=tol, max_iter=max_iter, tau0=tau0,
-                     sigma=sigma)
+                     sigma=sigma, pin=pin)
 
 
 class _CallableModule(types.ModuleType):

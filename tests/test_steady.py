@@ -148,14 +148,20 @@ def test_oscillon_from_a_run_frame(tmp_path):
 def test_oscillon_converges_under_refinement(tmp_path):
     """h = 2 and 1: |psi(0)| errs by 0.0290 and 0.0068 against the radial oscillon, a ratio
     of 4.3 (P1: 4; between 3 and 5.5 is accepted: the unstructured meshes are not nested), and
-    the m = 2 eigenvalue (the largest not of m = 0, 1) approaches the radial one. Newton
-    needs 49 steps at h = 2 (the translation mode, module docs), 6 at h = 1."""
+    the m = 2 eigenvalue (the largest not of m = 0, 1) approaches the radial one. At h = 2
+    the mesh pins the oscillon 0.36 off the centre: pinned Newton takes 14 steps, plain
+    damped Newton (pin=False) 49 (docs/steady.md, section 4)."""
     err, m2 = [], []
     for h in (2.0, 1.0):
-        s = fg.steady(_oscillon_run(tmp_path, h), eigs=8, max_iter=100)
-        assert s.residual < 1e-10
+        folder = _oscillon_run(tmp_path, h)
+        s = fg.steady(folder, eigs=8)
+        assert s.residual < 1e-10 and s.iterations <= 16
         err.append(abs(s.psi_abs_center - PSI0_R40))
         m2.append(np.min(np.abs(s.eigenvalues - LAMBDA_M2_R40)))
+        if h == 2.0:
+            plain = fg.steady(folder, eigs=0, pin=False, max_iter=100)
+            assert plain.iterations > 30 and plain.residual < 1e-10
+            assert abs(plain.psi_abs_center - s.psi_abs_center) < 1e-6
     assert 3.0 < err[0] / err[1] < 5.5
     assert m2[1] < m2[0] and m2[1] < 1e-5
 

@@ -354,7 +354,8 @@ def start_from(source, frame: str | int = "last") -> tuple[TsimringAranson, np.n
     :class:`~fem_granular.case.Case`, built for its initial state).
 
     A run folder is rebuilt from its ``case.toml`` and ``mesh.msh`` (the solver's node
-    order), and the frame's points must be those nodes.
+    order), and the frame's points must be those nodes; a run file that is a symlink or of
+    the wrong kind is refused, as by ``resume``.
     """
     from .simulation import Simulation, build
 
@@ -368,11 +369,12 @@ def start_from(source, frame: str | int = "last") -> tuple[TsimringAranson, np.n
 
 def _from_run(folder: Path, frame: str | int) -> tuple[TsimringAranson, np.ndarray,
                                                        np.ndarray]:
-    from .runfolder import MESH, RunFolderError, open_run, select_frames
+    from .runfolder import MESH, RunFolderError, open_run, run_files_are_real, select_frames
     from .simulation import build
     from .triangulation import load_curved_mesh, load_mesh
 
     run = open_run(folder)
+    run_files_are_real(folder)   # mesh.msh and case.toml are read by name: no links
     picked = select_frames(len(run), frame)
     if len(picked) != 1:
         raise RunFolderError(f"{folder}: frame {frame!r} selects {len(picked)} frames; give "

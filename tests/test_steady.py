@@ -224,3 +224,19 @@ def test_cli_bad_input_exits_2(tmp_path, extra, says):
     assert out.returncode == 2, (out.stdout, out.stderr)
     assert says in out.stderr and "Traceback" not in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1
+
+
+def test_cli_refuses_a_linked_mesh(tmp_path):
+    """mesh.msh replaced by a symlink to another run's mesh (same node count, other order):
+    refused before it is read, exit 2, one paragraph; the link's target kept byte for byte.
+    Without the check (checked) the linked file was read and the command exited 0."""
+    folder = _oscillon_run(tmp_path, 3.0, t_end=10.0)
+    other = tmp_path / "other.msh"
+    other.write_bytes((folder / "mesh.msh").read_bytes())
+    before = other.read_bytes()
+    (folder / "mesh.msh").unlink()
+    (folder / "mesh.msh").symlink_to(other)
+    out = _cli(str(folder), "--eigs", "0")
+    assert out.returncode == 2 and "mesh.msh" in out.stderr and "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
+    assert other.read_bytes() == before

@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import sys
 import types
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -420,10 +419,8 @@ def steady(source, frame: str | int = "last", eigs: int = 6, tol: float = 1e-10,
         does not converge.
     """
     pde, U, rho = start_from(source, frame)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", sp.SparseEfficiencyWarning)
-        return solve(pde, U, rho, eigs=eigs, tol=tol, max_iter=max_iter, tau0=tau0,
-                     sigma=sigma, pin=pin)
+    return solve(pde, U, rho, eigs=eigs, tol=tol, max_iter=max_iter, tau0=tau0, sigma=sigma,
+                 pin=pin)
 
 
 class _CallableModule(types.ModuleType):

@@ -20,9 +20,11 @@ interleaved like the unknowns, :math:`U = (u_0, v_0, u_1, v_1, \dots)`:
   :math:`\partial d/\partial q = G^T\mathrm{diag}(W)G` (times :math:`\partial q/\partial u
   = 2u`, :math:`\partial q/\partial v = 2v`) and :math:`\partial d/\partial\rho =
   G^T\mathrm{diag}(Gq)\,(|T|A;\ |T|A)`.
-* order 2-4 (quadrature): the same with :math:`\Phi^T\mathrm{diag}(w\,c)\Phi` in place of
-  :math:`\mathrm{diag}(mc)`, and for the drift, with :math:`q_x = 2(uu_x + vv_x)` at the
-  points, :math:`\partial q_x/\partial u = 2(\mathrm{diag}(u_x)\Phi + \mathrm{diag}(u)D_x)`.
+* order 2-4: the same nodal products with :math:`M\,\mathrm{diag}(c)` in place of
+  :math:`\mathrm{diag}(mc)`, and the drift :math:`d = D_x^T(w\,\Phi\rho\,D_xq) +
+  D_y^T(w\,\Phi\rho\,D_yq)` at the quadrature points:
+  :math:`\partial d/\partial q = \sum_a D_a^T\mathrm{diag}(w\Phi\rho)D_a` and
+  :math:`\partial d/\partial\rho = \sum_a D_a^T\mathrm{diag}(wD_aq)\Phi`, a = x, y.
 """
 
 from __future__ import annotations
@@ -86,22 +88,18 @@ def _p1_blocks(pde: TsimringAranson, u, v, rho) -> tuple[tuple, tuple, tuple]:
 
 
 def _lagrange_blocks(pde: TsimringAranson, u, v, rho) -> tuple[tuple, tuple, tuple]:
-    """Order 2-4: the integrands at the quadrature points (``pde._quadrature_terms``)."""
+    """Order 2-4 (``pde._lagrange_terms``): nodal products on the consistent mass, the
+    drift at the quadrature points with the interpolated q."""
     ops, alpha = pde.ops, pde.params.alpha
-    uq, vq, rq = ops.Phi @ u, ops.Phi @ v, ops.Phi @ rho
+    rows = _psi_blocks(lambda c: (ops.M @ sp.diags(c)).tocsr(), u, v, rho, pde.shift)
+    q = u * u + v * v
 
-    def weighted(c: np.ndarray, left=ops.PhiT, right=ops.Phi) -> sp.csr_matrix:
+    def weighted(c: np.ndarray, left: sp.spmatrix, right: sp.spmatrix) -> sp.csr_matrix:
         return (left @ sp.diags(ops.w * c) @ right).tocsr()
 
-    rows = _psi_blocks(weighted, uq, vq, rq, pde.shift)
-    ux, uy, vx, vy = ops.Dx @ u, ops.Dy @ u, ops.Dx @ v, ops.Dy @ v
-    qx, qy = 2.0 * (uq * ux + vq * vx), 2.0 * (uq * uy + vq * vy)
-
-    def d_dfield(fq, fx, fy) -> sp.csr_matrix:
-        """The drift's derivative in u (or v) of values fq and slopes fx, fy."""
-        return 2.0 * (weighted(rq * fx, ops.DxT) + weighted(rq * fq, ops.DxT, ops.Dx)
-                      + weighted(rq * fy, ops.DyT) + weighted(rq * fq, ops.DyT, ops.Dy))
-
-    d_drho = weighted(qx, ops.DxT) + weighted(qy, ops.DyT)
-    drift = (-alpha * d_dfield(uq, ux, uy), -alpha * d_dfield(vq, vx, vy), -alpha * d_drho)
+    rq = ops.Phi @ rho
+    d_dq = weighted(rq, ops.DxT, ops.Dx) + weighted(rq, ops.DyT, ops.Dy)
+    d_drho = weighted(ops.Dx @ q, ops.DxT, ops.Phi) + weighted(ops.Dy @ q, ops.DyT, ops.Phi)
+    drift = (-alpha * (d_dq @ sp.diags(2.0 * u)), -alpha * (d_dq @ sp.diags(2.0 * v)),
+             -alpha * d_drho)
     return (*rows, drift)

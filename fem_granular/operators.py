@@ -40,6 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.csgraph import reverse_cuthill_mckee
 from skfem import Basis, BilinearForm, ElementTriP1, MeshTri, asm
 from skfem.helpers import dot, grad
 
@@ -205,21 +206,30 @@ def _at_points(basis: Basis, which) -> sp.csr_matrix:
 def assemble_lagrange(mesh: CurvedMesh, order: int) -> LagrangeOperators:
     """Assemble the operators of the Lagrange element of ``order`` (2-4) on ``mesh`` once.
 
-    The dofs keep scikit-fem's numbering (the factorizations choose their own order).
+    The dofs are renumbered by reverse Cuthill-McKee of the stiffness graph, as P1 meshes
+    are at load: in scikit-fem's numbering (vertices, then edges, then interiors) SuperLU's
+    own ordering fills far more, and the two trial factorizations that choose the order
+    took 34 s at 5e4 P2 dofs. ``points[k]`` is where dof ``k`` of this numbering sits.
     """
     basis = space(mesh, order)
-    M = asm(mass_form, basis).tocsr()
     K = asm(stiffness_form, basis).tocsr()
-    Phi = _at_points(basis, np.asarray)
-    Dx = _at_points(basis, lambda f: f.grad[0])
-    Dy = _at_points(basis, lambda f: f.grad[1])
+    perm = reverse_cuthill_mckee(K, symmetric_mode=True)
+    rank = np.empty_like(perm)
+    rank[perm] = np.arange(len(perm))
+
+    def renumbered(A: sp.spmatrix) -> sp.csr_matrix:
+        return sp.csr_matrix(A)[perm][:, perm]
+
+    M = renumbered(asm(mass_form, basis))
+    Phi, Dx, Dy = (_at_points(basis, which)[:, perm]
+                   for which in (np.asarray, lambda f: f.grad[0], lambda f: f.grad[1]))
     return LagrangeOperators(
-        points=np.ascontiguousarray(basis.doflocs.T),
-        triangles=sub_triangles(basis),
+        points=np.ascontiguousarray(basis.doflocs.T[perm]),
+        triangles=rank[sub_triangles(basis)],
         order=order,
         M=M,
         m=np.asarray(M.sum(axis=1)).ravel(),
-        K=K,
+        K=renumbered(K),
         Phi=Phi, Dx=Dx, Dy=Dy,
         DxT=Dx.T.tocsr(), DyT=Dy.T.tocsr(),
         w=basis.dx.ravel(),

@@ -256,7 +256,7 @@ def measure_one(target: float, steps: int, warmup: int, startup_max: float,
         F_psi, F_rho = pde.explicit(state.U, state.rho)
         pieces["explicit"].append(time.perf_counter() - start)
         p = state.history[0]
-        rhs_psi = pde.m2 * (a0 * state.U + a1 * p.U) + dt * (b0 * F_psi + b1 * p.F_psi)
+        rhs_psi = pde.mass_psi.m * (a0 * state.U + a1 * p.U) + dt * (b0 * F_psi + b1 * p.F_psi)
         rhs_rho = ops.m * (a0 * state.rho + a1 * p.rho) + dt * (b0 * F_rho + b1 * p.F_rho)
         start = time.perf_counter()
         lu_psi.solve(rhs_psi)

@@ -29,8 +29,11 @@ EXTRAS: dict[str, tuple[str, ...]] = {
 }
 
 
-class MissingExtra(InputError):
-    """A feature needs an extra that is not installed; the message says how to install it."""
+class MissingExtra(InputError, ImportError):
+    """A feature needs an extra that is not installed; the message says how to install it.
+
+    It is an :class:`ImportError` too, so that ``try: import fem_granular.render`` /
+    ``except ImportError`` in a notebook catches it, as for any missing package."""
 
     def __init__(self, extra: str, what: str, module: str) -> None:
         super().__init__(

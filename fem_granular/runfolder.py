@@ -1197,8 +1197,9 @@ def open_run(folder: str | Path) -> RunFolder:
 
 
 def _frame_slice(n_frames: int, text: str) -> list[int]:
-    """The frames of ``"A:B[:STEP]"``, a Python slice of ``range(n_frames)``; A and B must
-    lie in the run (-n_frames..n_frames), STEP must not be 0."""
+    """The frames of ``"A:B[:STEP]"``, a Python slice of ``range(n_frames)``: A and B are
+    clamped to the run as Python clamps them (``0:99`` of 5 frames is all 5), STEP must
+    not be 0 (a slice that selects no frame is refused by :func:`select_frames`)."""
     parts = text.split(":")
     if len(parts) > 3:
         raise FrameSelectionError(f"frames {text!r}: a range is A:B or A:B:STEP.")
@@ -1209,10 +1210,6 @@ def _frame_slice(n_frames: int, text: str) -> list[int]:
                                   "numbers (or left out: ::2, 5:).") from None
     if step == 0:
         raise FrameSelectionError(f"frames {text!r}: STEP must not be 0.")
-    for name, k in (("A", start), ("B", stop)):
-        if k is not None and not -n_frames <= k <= n_frames:
-            raise FrameSelectionError(f"frames {text!r}: {name} = {k} is outside the run, which "
-                                      f"has {_frames(n_frames)}, numbered 0..{n_frames - 1}.")
     return list(range(n_frames))[start:stop:step]
 
 

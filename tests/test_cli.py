@@ -280,7 +280,8 @@ def test_oscillon_failure_creates_no_figures_folder(tmp_path, monkeypatch):
 
 def test_select_frames_slices():
     """A:B[:STEP] is Python's slice of range(n), ends checked against the run."""
-    for text in ("2:8:3", "::4", "-3:", ":", "1:", ":5", "::-1", "8:2:-2", "-10:-1", "0:10"):
+    for text in ("2:8:3", "::4", "-3:", ":", "1:", ":5", "::-1", "8:2:-2", "-10:-1", "0:10",
+                 "0:11", "-11:", "0:99:50"):          # out-of-range ends clamp as in Python
         parts = [int(x) if x else None for x in text.split(":")]
         assert select_frames(10, text) == list(range(10))[slice(*parts)], text
     assert select_frames(10, " 2 : 8 : 3 ") == [2, 5]
@@ -289,7 +290,7 @@ def test_select_frames_slices():
 
 @pytest.mark.parametrize("bad, message", [
     ("1:2:3:4", "A:B or A:B:STEP"), ("a:b", "whole numbers"), ("1.5:3", "whole numbers"),
-    ("0:4:0", "STEP must not be 0"), ("0:11", "B = 11 is outside"), ("-11:", "A = -11"),
+    ("0:4:0", "STEP must not be 0"), ("11:", "selects none"), ("-20:-11", "selects none"),
     ("5:5", "selects none of the run's 10 frames"), ("9:2", "selects none"),
     ("every", "A:B[:STEP]"),
 ])
@@ -312,8 +313,12 @@ def test_movie_frames_slice(runs, tmp_path, capsys):
     assert main(["movie", str(run_a), "--frames", "0:5:2", "-o", str(gif), "--size", "64",
                  "-q"]) == 0
     assert len(iio.imread(gif, index=None)) == 3  # frames 0, 2, 4 of the 5
-    assert main(["movie", str(run_a), "--frames", "0:9", "-o", str(gif), "-q"]) == 2
-    assert "B = 9 is outside the run, which has 5 frames" in capsys.readouterr().err
+    # slices clamp as Python's do: 0:9 of 5 frames is all 5; one that selects none is refused
+    assert main(["movie", str(run_a), "--frames", "0:9", "-o", str(gif), "--size", "64",
+                 "-q"]) == 0
+    assert len(iio.imread(gif, index=None)) == 5
+    assert main(["movie", str(run_a), "--frames", "7:9", "-o", str(gif), "-q"]) == 2
+    assert "selects none of the run's 5 frames" in capsys.readouterr().err
 
 
 # ----------------------------------------------------------------------------- montage

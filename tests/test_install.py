@@ -139,6 +139,13 @@ def test_needs_turns_only_its_own_extras_modules_into_a_refusal(monkeypatch):
         import imageio_ffmpeg  # noqa: F401
     assert isinstance(caught.value, InputError)
     assert (caught.value.extra, caught.value.module) == ("render", "imageio_ffmpeg")
+    try:                      # the notebook idiom catches it
+        with needs("render", "Movies"):
+            import imageio_ffmpeg  # noqa: F401
+    except ImportError as err:
+        assert "fem-granular[render]" in str(err)
+    else:
+        pytest.fail("MissingExtra is not an ImportError")
     # a module of another extra, or of none, is a plain import error (a bug or a broken
     # install, not a missing extra)
     monkeypatch.setitem(sys.modules, "distributed", None)

@@ -418,7 +418,8 @@ def solve(params: ModelParams, R: float = 60.0, h: float = 0.1, *, order: int = 
     if np.max(np.abs(sol.psi)) < 1e-6:
         raise ConvergenceError(
             f"converged to the flat state psi = 0 (|psi(0)| = {sol.psi0:.2g}), not to an "
-            "oscillon; try a larger initial amplitude or a gamma closer to gamma_c")
+            "oscillon; try a gamma closer to gamma_c (from Python, solve(..., guess=...) "
+            "also takes a starting profile)")
     return sol
 
 

@@ -120,8 +120,11 @@ class RenderOptionError(InputError):
     """A frame selection, size, frame rate or output path that cannot be used."""
 
 
-class HeadlessRenderError(RuntimeError):
-    """No way to render without a display was found (no EGL and no OSMesa library)."""
+class HeadlessRenderError(InputError, RuntimeError):
+    """No way to render without a display was found (no EGL and no OSMesa library).
+
+    The machine's set-up is input like an environment variable: the CLI prints the one
+    paragraph that says what to install and exits 2 (it used to end in a traceback)."""
 
 
 # ----------------------------------------------------------------------------- headless

@@ -14,6 +14,7 @@ import json
 import math
 import re
 import shlex
+import sys
 from pathlib import Path
 
 import pytest
@@ -319,6 +320,21 @@ def test_movie_frames_slice(runs, tmp_path, capsys):
     assert len(iio.imread(gif, index=None)) == 5
     assert main(["movie", str(run_a), "--frames", "7:9", "-o", str(gif), "-q"]) == 2
     assert "selects none of the run's 5 frames" in capsys.readouterr().err
+
+
+@needs_render
+@pytest.mark.skipif(sys.platform != "linux", reason="EGL/OSMesa selection is for Linux")
+def test_render_without_any_headless_library_is_one_paragraph(runs, monkeypatch, capsys):
+    """No display, no EGL, no OSMesa: exit 2 naming what to install, not a traceback."""
+    from fem_granular import render as R
+
+    monkeypatch.setattr(R, "_find_library", lambda name: None)
+    for var in ("DISPLAY", "WAYLAND_DISPLAY", R.VTK_WINDOW_ENV):
+        monkeypatch.delenv(var, raising=False)
+    assert main(["render", str(runs[0]), "-o", str(runs[0] / "x.png")]) == 2
+    err = capsys.readouterr().err
+    assert "cannot render" in err and "libosmesa6" in err and "Traceback" not in err
+    assert not (runs[0] / "x.png").exists()
 
 
 # ----------------------------------------------------------------------------- montage

@@ -28,3 +28,19 @@ def make_case(container: dict, h: float, *, dt: float, t_end: float, initial: di
         "time": {"scheme": scheme, "dt": dt, "t_end": t_end, "shift": shift},
         "output": {"folder": "unused", "save_every": t_end},
     }
+
+
+def press_ctrl_c_at(monkeypatch, t: float) -> None:
+    """Make the next run raise KeyboardInterrupt once, when its state first reaches time
+    ``t`` (as Ctrl-C in a notebook would, where no signal handler is installed)."""
+    from fem_granular import simulation
+
+    real, pressed = simulation.diagnostics, []
+
+    def interrupted(state, *args):
+        if state.t >= t and not pressed:
+            pressed.append(state.t)
+            raise KeyboardInterrupt
+        return real(state, *args)
+
+    monkeypatch.setattr(simulation, "diagnostics", interrupted)

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import press_ctrl_c_at
 
 import fem_granular as fg
-from fem_granular import simulation
 from fem_granular.errors import CaseError
 from fem_granular.render import BACKGROUND, render_frame, render_frames
 from fem_granular.runfolder import read_pvd, read_status
@@ -86,15 +86,7 @@ def test_ctrl_c_in_a_notebook_raises_after_the_checkpoint(tmp_path, monkeypatch)
     """A KeyboardInterrupt (Ctrl-C in a notebook, no signal handlers) must stop the cell,
     not return silently, and only after the state is saved; fg.resume then finishes."""
     case = {**CASE, "output": {**CASE["output"], "folder": str(tmp_path / "run")}}
-    real, pressed = simulation.diagnostics, []
-
-    def interrupted(state, *args):
-        if state.t >= 10.0 and not pressed:      # one press of Ctrl-C
-            pressed.append(state.t)
-            raise KeyboardInterrupt
-        return real(state, *args)
-
-    monkeypatch.setattr(simulation, "diagnostics", interrupted)
+    press_ctrl_c_at(monkeypatch, 10.0)      # one press of Ctrl-C
     with pytest.raises(KeyboardInterrupt, match="fem_granular.resume"):
         fg.run(case)
     monkeypatch.undo()

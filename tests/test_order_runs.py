@@ -9,9 +9,9 @@ import sys
 import meshio
 import numpy as np
 import pytest
+from conftest import press_ctrl_c_at
 
 import fem_granular as fg
-from fem_granular import simulation
 from fem_granular.runfolder import read_pvd, read_status
 
 CASE = {
@@ -52,15 +52,7 @@ def test_stopped_and_resumed_run_is_bit_identical(tmp_path, monkeypatch):
     """The P3 operators are rebuilt from mesh.msh to the last bit: a run stopped at t = 5
     and resumed ends where an uninterrupted one does, bit for bit."""
     case = _case(tmp_path / "run")
-    real, pressed = simulation.diagnostics, []
-
-    def interrupted(state, *args):
-        if state.t >= 5.0 and not pressed:
-            pressed.append(state.t)
-            raise KeyboardInterrupt
-        return real(state, *args)
-
-    monkeypatch.setattr(simulation, "diagnostics", interrupted)
+    press_ctrl_c_at(monkeypatch, 5.0)
     with pytest.raises(KeyboardInterrupt):
         fg.run(case)
     monkeypatch.undo()

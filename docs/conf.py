@@ -5,17 +5,22 @@ Build (warnings are errors, so a broken link, label or docstring fails it)::
     python -m sphinx -W --keep-going -b html docs docs/_build/html
 
 The pages are the Markdown files of this folder (MyST); the API reference is generated
-from the numpydoc docstrings by autosummary into ``api/generated/`` (not committed).
+from the numpydoc docstrings by autosummary into ``api/generated/``, and the examples
+gallery by sphinx-gallery, which runs every script of ``../examples`` at build time, into
+``examples/`` (neither is committed). ``-D plot_gallery=0`` builds the gallery pages
+without running the scripts.
 """
 
 from __future__ import annotations
 
+import logging
 import shutil
 import sys
 from pathlib import Path
 
-# the package of this checkout, also when it is not installed
+# the package of this checkout, also when it is not installed, and gallery_config.py
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import fem_granular  # noqa: E402
 
@@ -30,12 +35,14 @@ extensions = [
     "sphinx.ext.autosummary",
     "sphinx.ext.napoleon",
     "sphinx.ext.mathjax",
+    "sphinx_gallery.gen_gallery",
 ]
 
 source_suffix = {".md": "markdown", ".rst": "restructuredtext"}
 root_doc = "index"
 # the figure scripts, their data and the pictures are not pages
-exclude_patterns = ["_build", "make_*.py", "data/**", "img/**", "api/_templates/**"]
+exclude_patterns = ["_build", "make_*.py", "gallery_config.py", "data/**", "img/**",
+                    "api/_templates/**", "notebooks/**"]
 templates_path = ["api/_templates"]
 
 # MyST: headings get anchors down to level 4, so [text](page.md#heading) links are checked
@@ -58,3 +65,19 @@ autodoc_typehints = "description"
 
 html_theme = "furo"
 html_title = f"fem-granular {release}"
+
+
+# the examples gallery: every script of ../examples runs (filename_pattern), and a failing
+# one fails the build; the figures are pyplot's, which sphinx-gallery scrapes
+sphinx_gallery_conf = {
+    "examples_dirs": "../examples",
+    "gallery_dirs": "examples",
+    "filename_pattern": r"\.py$",
+    # a name, not the function: Sphinx caches only picklable configuration values
+    "reset_argv": "gallery_config.example_argv",
+    "within_subsection_order": "gallery_config.ExampleOrder",
+    "download_all_examples": False,
+}
+# the examples run in this process, where Sphinx's logging would print scikit-fem's
+# per-assembly INFO lines into the pages
+logging.getLogger("skfem").setLevel(logging.WARNING)

@@ -78,6 +78,7 @@ sphinx_gallery_conf = {
     "within_subsection_order": "gallery_config.ExampleOrder",
     "download_all_examples": False,
 }
-# the examples run in this process, where Sphinx's logging would print scikit-fem's
-# per-assembly INFO lines into the pages
-logging.getLogger("skfem").setLevel(logging.WARNING)
+# the examples run in this process, where Sphinx's logging would print the INFO lines of
+# scikit-fem (one per assembly) and of the runs, which a script run on its own does not show
+for name in ("skfem", "fem_granular"):
+    logging.getLogger(name).setLevel(logging.WARNING)

@@ -59,7 +59,7 @@ for phase, colour in (("opposite", "C0"), ("like", "C1")):
             label=f"{phase} (2D run)")
     bx.plot(p["track"].t, p["track"].d, color=colour, label=phase)
 ax.axhline(0.0, color="k", lw=0.5)
-ax.set(xlabel="d", ylabel="ḋ", ylim=(-0.01, 0.01), title="the interaction law")
+ax.set(xlabel="d", ylabel="dd/dt", ylim=(-0.01, 0.01), title="the interaction law")
 ax.legend(fontsize=8)
 bx.set(xlabel="t", ylabel="d", title="the distance in the 2D runs")
 bx.legend(fontsize=8)

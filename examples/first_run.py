@@ -48,8 +48,6 @@ print(f"growth rate: measured {measured:.5f}, theory {theory:.5f}")
 # %%
 # The norm against the theory, and the mode at the end
 # ----------------------------------------------------
-# (With the run object of a later version, ``r.times`` and ``r.field("re_psi")`` give the
-# same columns.)
 fig, (ax, bx) = plt.subplots(1, 2, figsize=(9, 3.5))
 ax.semilogy(t, norm, "o", ms=3, label="fem-granular")
 ax.semilogy(t, norm[late][0] * np.exp(theory * (t - t[late][0])), label="e^{λ₊(k) t}")

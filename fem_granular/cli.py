@@ -363,18 +363,15 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 
 def _cmd_analyze(args: argparse.Namespace) -> int:
-    from .analysis import analysis_destinations, analyze_run, write_analysis
+    from .analysis import analysis_destinations, analyze_run, describe, write_analysis
     from .runfolder import open_run
 
     open_run(args.run)                                  # a bad run folder is named first,
     analysis_destinations(args.run, args.output)       # then a bad output, before the work
     summary, rows = analyze_run(args.run, args.frame)
     paths = write_analysis(args.run, summary, rows, args.output)
-    k_star = summary["spectrum"]["k_star"]
-    print(f"t = {summary['t']:g}: {summary['classification']}, "
-          f"{_count(summary['oscillons']['count'], 'oscillon')}, max|psi| = "
-          f"{summary['max_abs_psi']:.4g}, k* = {'-' if k_star is None else f'{k_star:.4g}'} "
-          f"(k_c = {summary['k_c']:.4g}); {_count(len(rows), 'frame')}")
+    # the class and each registered measure's phrase
+    print(f"t = {summary['t']:g}: {describe(summary)}; {_count(len(rows), 'frame')}")
     print(f"{paths[0]}\n{paths[1]}")
     return 0
 

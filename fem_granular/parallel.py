@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .analysis import analyze_run, lumped_mass, write_analysis
+from .analysis import analysis_columns, analyze_run, lumped_mass, write_analysis
 from .case import load_case, parse_case
 from .checkpoint import list_checkpoints
 from .containers import load_mesh
@@ -63,18 +63,17 @@ from .stepper import THREADS_ENV
 from .study import PlannedRun, Study, plan
 from .validation import TOML_LIMIT
 
-__all__ = ["RESULT_COLUMNS", "StudyError", "StudyResult", "read_results", "run_one",
+__all__ = ["StudyError", "StudyResult", "read_results", "result_columns", "run_one",
            "run_study"]
 
 #: The feature that needs the 'study' extra, for its message.
 _DASK_USER = "A study on Dask (fem-granular study; fem_granular.parallel)"
 
-#: Columns of ``results.csv`` before and after the study's parameter columns.
+#: Columns of ``results.csv`` before the study's parameter columns.
 HEAD_COLUMNS = ("run", "container", "shape", "point")
-RESULT_COLUMNS = ("area", "n_nodes", "status", "classification", "n_oscillons", "n_positive",
-                  "n_negative", "mean_nn_distance", "max_coordination", "k_star", "k_ratio",
-                  "patterned_fraction", "max_abs_psi", "mass_drift", "t", "steps",
-                  "wall_time", "worker", "error", "folder")
+#: After them: of the run, then every analysis column (:func:`result_columns`), then these.
+RUN_COLUMNS = ("area", "n_nodes", "status")
+TAIL_COLUMNS = ("mass_drift", "t", "steps", "wall_time", "worker", "error", "folder")
 RESULT_FILE, ERROR_FILE = STUDY_FILES
 PLAN_FILE = "plan.json"
 
@@ -86,16 +85,26 @@ class StudyError(InputError):
 # ------------------------------------------------------------------------ one run (worker)
 
 
+def result_columns() -> tuple[str, ...]:
+    """The columns of ``results.csv`` after the study's parameters: the run's, the analysis
+    row of its last frame (every registered measure's, :mod:`fem_granular.analysis`), and
+    the run's time, steps, worker and error."""
+    return (*RUN_COLUMNS, *analysis_columns(), *TAIL_COLUMNS)
+
+
+def __getattr__(name: str) -> Any:
+    # RESULT_COLUMNS follows the analysis registry: a measure registered later adds columns
+    if name == "RESULT_COLUMNS":
+        return result_columns()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 def _analysis_row(folder: Path) -> dict[str, Any]:
-    summary, rows = analyze_run(folder, "last")
-    write_analysis(folder, summary, rows)
-    osc, spec = summary["oscillons"], summary["spectrum"]
-    return {"classification": summary["classification"], "n_oscillons": osc["count"],
-            "n_positive": osc["n_positive"], "n_negative": osc["n_negative"],
-            "mean_nn_distance": osc["mean_nn_distance"],
-            "max_coordination": osc["max_coordination"], "k_star": spec["k_star"],
-            "k_ratio": spec["k_ratio"], "patterned_fraction": summary["patterned_fraction"],
-            "max_abs_psi": summary["max_abs_psi"], "mass_drift": summary["mass_drift"],
+    """Analyse the last frame into ``analysis.json``/``.csv`` and return its row, with the
+    frame's mass drift, the node count and the area."""
+    summary, (row,) = analyze_run(folder, "last")
+    write_analysis(folder, summary, [row])
+    return {**{k: row[k] for k in analysis_columns()}, "mass_drift": row["mass_drift"],
             "n_nodes": summary["n_nodes"], "area": _area(folder)}
 
 
@@ -131,7 +140,7 @@ def run_one(case_toml: str, run_id: str, folder: str | Path) -> dict[str, Any]:
     Returns
     -------
     dict
-        The :data:`RESULT_COLUMNS` that the run knows (not the study's parameters), also
+        The :func:`result_columns` that the run knows (not the study's parameters), also
         written to ``folder/result.json``. Errors do not propagate: they are the row's
         ``status`` (``"failed"``, ``"blew-up"``) and ``error``.
 
@@ -245,7 +254,7 @@ def columns(study: Study) -> list[str]:
     for point in study.points:
         for section, keys in point.items():
             params += [f"{section}.{k}" for k in keys if f"{section}.{k}" not in params]
-    return [*HEAD_COLUMNS, *params, *RESULT_COLUMNS]
+    return [*HEAD_COLUMNS, *params, *result_columns()]
 
 
 def _row(planned: PlannedRun, shape: str, result: dict[str, Any]) -> dict[str, Any]:

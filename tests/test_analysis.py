@@ -35,6 +35,7 @@ import pytest
 import fem_granular as fg
 from fem_granular import analysis as A
 from fem_granular import oscillon
+from fem_granular.analysis.spectrum import _angle_between
 from fem_granular.case import ModelParams
 from fem_granular.cli import main
 from fem_granular.containers import ContainerSpec, MeshOptions, build_mesh
@@ -205,7 +206,7 @@ def _check_angles(r: dict, expected: list[float]) -> None:
     tol = math.degrees(2 * math.pi / L / (2 * K))
     got = r["directions"]["angles_deg"][: len(expected)]
     for a in expected:
-        assert min(A._angle_between(a, g) for g in got) <= tol, (a, got)
+        assert min(_angle_between(a, g) for g in got) <= tol, (a, got)
 
 
 @pytest.mark.parametrize(("where", "angle"), [("square", 0.0), ("square", 30.0), ("disk", 15.0)])
@@ -328,7 +329,7 @@ def test_principal_axes_of_a_rectangular_cluster(square):
     assert major == pytest.approx(math.sqrt(96.0), abs=0.15)
     assert minor == pytest.approx(6.0, abs=0.15)
     assert osc["anisotropy"] == pytest.approx(math.sqrt(96.0) / 6.0, rel=0.04)
-    assert A._angle_between(angle, 30.0) <= 1.5
+    assert _angle_between(angle, 30.0) <= 1.5
     # corners have 2 neighbours within 1.3 x 12 (the diagonal 16.97 is beyond 15.6), the
     # middle ones 3
     assert osc["mean_coordination"] == pytest.approx((4 * 2 + 2 * 3) / 6)
@@ -347,7 +348,7 @@ def test_envelope_axes_of_an_elongated_bump(square):
     assert major == pytest.approx(8 / math.sqrt(2), rel=0.01)
     assert minor == pytest.approx(4 / math.sqrt(2), rel=0.01)
     assert r["envelope_anisotropy"] == pytest.approx(2.0, rel=0.01)
-    assert A._angle_between(angle, 20.0) <= 0.5
+    assert _angle_between(angle, 20.0) <= 0.5
 
 
 def test_active_fraction_of_a_half_plane(square):
@@ -390,16 +391,20 @@ def _documented_keys() -> set[str]:
     return set(re.findall(r"`([A-Za-z_0-9]+)`", DOCS.read_text()))
 
 
+#: A seeded oscillon on a disk of radius 15 (h = 1), 4 steps, 5 frames.
+SHORT_RUN = {"model": {"gamma": 1.8, "omega": 1.0, "b": 2.0, "alpha": 1.0, "eta": 2.78,
+                       "mu": 0.527},
+             "container": {"shape": "disk", "radius": 15.0}, "mesh": {"h": 1.0},
+             "initial": {"psi": "gaussians",
+                         "bumps": [{"x": 0.0, "y": 0.0, "amplitude": 1.5, "width": 4.0}]},
+             "time": {"dt": 0.5, "t_end": 2.0},
+             "output": {"folder": "unused", "save_every": 0.5}}
+
+
 def test_cli_analyze_a_short_run(tmp_path, capsys):
-    """A seeded oscillon on a disk of radius 15 (h = 1), 4 steps, 5 frames."""
-    case = {"model": {"gamma": 1.8, "omega": 1.0, "b": 2.0, "alpha": 1.0, "eta": 2.78,
-                      "mu": 0.527},
-            "container": {"shape": "disk", "radius": 15.0}, "mesh": {"h": 1.0},
-            "initial": {"psi": "gaussians",
-                        "bumps": [{"x": 0.0, "y": 0.0, "amplitude": 1.5, "width": 4.0}]},
-            "time": {"dt": 0.5, "t_end": 2.0}, "output": {"folder": "unused", "save_every": 0.5}}
+    """:data:`SHORT_RUN` through ``fem-granular analyze``."""
     folder = tmp_path / "run"
-    fg.run(case, folder=folder)
+    fg.run(SHORT_RUN, folder=folder)
     assert main(["analyze", str(folder)]) == 0
     assert "localized" in capsys.readouterr().out
     summary = json.loads((folder / "analysis.json").read_text())

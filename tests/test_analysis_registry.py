@@ -173,15 +173,31 @@ def tracked(tmp_path_factory):
     return folder, live
 
 
-def test_tracker_rows_equal_the_saved_frames_analysis(tracked):
-    folder, live = tracked
+def _saved_rows(folder: Path) -> list[dict]:
+    """``t`` and the row of analyze_frame on each saved frame of a run folder."""
     run = open_run(folder)
     case = run.case()
-    saved = [{"t": fr.t, **A.analyze_frame(fr.points, fr.triangles, fr.psi, fr.rho,
-                                           case.container, case.model).row()}
-             for fr in run.frames()]
+    return [{"t": fr.t, **A.analyze_frame(fr.points, fr.triangles, fr.psi, fr.rho,
+                                          case.container, case.model).row()}
+            for fr in run.frames()]
+
+
+def test_tracker_rows_equal_the_saved_frames_analysis(tracked):
+    folder, live = tracked
+    saved = _saved_rows(folder)
     assert len(saved) == 5 and live.rows() == saved
     assert [t for t, _ in live.results] == [0.0, 0.5, 1.0, 1.5, 2.0]
+
+
+def test_tracker_at_order_2_uses_the_element_lattice(tmp_path):
+    """At [mesh] order 2 the states live on the P2 lattice, the frames' mesh: the tracker
+    makes it from the case (4 s)."""
+    case = {**CASE, "mesh": {"h": 1.5, "order": 2}}
+    live = A.AnalysisTracker(case)
+    fg.run(case, folder=tmp_path / "run", trackers=[live])
+    assert live.rows() == _saved_rows(tmp_path / "run")
+    assert len(live.results[0][1]["oscillons"]["items"]) == 1
+    assert live.results[0][1]["n_nodes"] == len(open_run(tmp_path / "run").frame(0).points)
 
 
 def _toy(frame: A.FrameData, so_far) -> dict:
@@ -245,10 +261,20 @@ def _study(folder: Path) -> Study:
                         "grid": {"model": {"gamma": [1.8]}}})
 
 
+#: The columns of a study's results.csv before the registry, after its parameters.
+STUDY_COLUMNS_BEFORE = (
+    "area", "n_nodes", "status", "classification", "n_oscillons", "n_positive", "n_negative",
+    "mean_nn_distance", "max_coordination", "k_star", "k_ratio", "patterned_fraction",
+    "max_abs_psi", "mass_drift", "t", "steps", "wall_time", "worker", "error", "folder")
+
+
 def test_the_registry_holds_the_builtin_columns_once():
+    """The study table keeps every column it had (now with every analysis column)."""
     assert A.analysis_columns()[0] == "classification"
     assert len(set(A.analysis_columns())) == len(A.analysis_columns())
-    assert parallel.result_columns()[:3] == ("area", "n_nodes", "status")
+    assert set(STUDY_COLUMNS_BEFORE) <= set(parallel.result_columns())
+    assert parallel.result_columns()[:3] == STUDY_COLUMNS_BEFORE[:3]
+    assert parallel.result_columns()[-7:] == STUDY_COLUMNS_BEFORE[-7:]
 
 
 # ----------------------------------------------------------------------------- pair distance

@@ -9,13 +9,15 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from ..case import Case, as_case
 from ..state import State
 from .frame import analyze_frame
 from .mesh import GridSampler
 from .registry import FrameResult
+
+if TYPE_CHECKING:
+    from ..case import Case
 
 
 class AnalysisTracker:
@@ -43,6 +45,8 @@ class AnalysisTracker:
     """
 
     def __init__(self, case: Case | dict | str | Path, mesh: Any = None) -> None:
+        from ..case import as_case  # the parser loads the shapes' meshing: only if used
+
         self.case = as_case(case)
         self.results: list[tuple[float, FrameResult]] = []
         self._mesh = mesh

@@ -13,7 +13,7 @@ tracker, and the sub-node pair distance.
   frames, exactly (the frames keep the fields' float64 bits).
 * The distance of two Gaussians placed off the nodes, to h/10 (see the test).
 
-About 15 s on 2 cores.
+About 30 s on 2 cores at load 16 (most of it meshing the two squares once).
 """
 
 from __future__ import annotations

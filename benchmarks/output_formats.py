@@ -20,8 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from fem_granular.containers import ContainerSpec, MeshOptions, build_mesh
+from fem_granular.mesh_sizes import MeshOptions
+from fem_granular.meshing import build_mesh
 from fem_granular.runfolder import FrameStore, prepare_folder
+from fem_granular.shapes import ContainerSpec
 
 
 def measure(fmt: str, mesh, n_frames: int, root: Path) -> tuple[float, float, int]:

@@ -26,10 +26,10 @@ meshing is a real gmsh run. The pieces of :func:`fem_granular.simulation.build` 
 one by one:
 
 mesh (gmsh)
-    :func:`~fem_granular.containers.generate_mesh`; ``cache`` says whether the file was
+    :func:`~fem_granular.meshing.generate_mesh`; ``cache`` says whether the file was
     already there (it should read ``miss``: a hit would mean a near-zero meshing time).
 load + RCM
-    :func:`~fem_granular.containers.load_mesh`: read the ``.msh``, check it, renumber the
+    :func:`~fem_granular.triangulation.load_mesh`: read the ``.msh``, check it, renumber the
     nodes by reverse Cuthill-McKee.
 assembly
     :func:`~fem_granular.operators.assemble` (M, K and the drift operators, scikit-fem).
@@ -188,12 +188,13 @@ def measure_one(target: float, steps: int, warmup: int, startup_max: float,
                 record: dict) -> None:
     """Measure one size, filling ``record`` as it goes (so a failure keeps what was done)."""
     from fem_granular.case import parse_case
-    from fem_granular.containers import default_cache_dir, generate_mesh, load_mesh
     from fem_granular.initial import initial_fields
+    from fem_granular.meshing import default_cache_dir, generate_mesh
     from fem_granular.operators import assemble
     from fem_granular.pde import TsimringAranson
     from fem_granular.state import Level, State
     from fem_granular.stepper import IMEXStepper
+    from fem_granular.triangulation import load_mesh
 
     h = h_for_nodes(target)
     record["h"] = h

@@ -140,9 +140,9 @@ import spectral  # noqa: E402  (benchmarks/spectral.py, beside this script)
 
 import fem_granular as fg  # noqa: E402
 from fem_granular.case import ModelParams  # noqa: E402
-from fem_granular.containers import Mesh2D, check_triangulation  # noqa: E402
 from fem_granular.controller import BlowUp, integrate, integrate_adaptive  # noqa: E402
 from fem_granular.theory import threshold, unstable_phase  # noqa: E402
+from fem_granular.triangulation import Mesh2D, check_triangulation  # noqa: E402
 
 L = 40.0
 MU = 0.527

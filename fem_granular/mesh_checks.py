@@ -180,7 +180,7 @@ def check_mesh(points: np.ndarray, triangles: np.ndarray, *, name: str, area: fl
         the fewest a correct mesh has, as refinements only add nodes.
     estimate : float
         The node count estimated before meshing, refinements included (see
-        :func:`~fem_granular.containers.estimated_nodes`).
+        :func:`~fem_granular.mesh_sizes.estimated_nodes`).
     wall_nodes : int
         The number of nodes of the 1D wall mesh. They are added to the upper limit: on
         coarse meshes they are most of the nodes (a 4 x 3 rectangle at h = 1 gets 28 wall

@@ -45,7 +45,6 @@ from typing import Any
 from .analysis import analyze_run, lumped_mass, write_analysis
 from .case import load_case, parse_case
 from .checkpoint import list_checkpoints
-from .containers import load_mesh
 from .errors import InputError
 from .extras import needs
 from .runfolder import (
@@ -61,6 +60,7 @@ from .safe_read import read_regular
 from .simulation import Run, RunBlewUp, resume, run
 from .stepper import THREADS_ENV
 from .study import PlannedRun, Study, plan
+from .triangulation import load_mesh
 from .validation import TOML_LIMIT
 
 __all__ = ["RESULT_COLUMNS", "StudyError", "StudyResult", "read_results", "run_one",

@@ -28,7 +28,6 @@ from .checkpoint import (
     load_newest_good,
     mesh_fingerprint,
 )
-from .containers import Mesh2D, load_mesh
 from .controller import BlowUp, Ladder, TimeTracker, integrate, integrate_adaptive
 from .curved_meshing import mesh_for_order
 from .diagnostics import diagnostics
@@ -72,7 +71,14 @@ from .schemes import SCHEMES
 from .state import State, on_grid
 from .stepper import IMEXStepper
 from .theory import max_growth_rate
-from .triangulation import check_triangulation, corner_mesh, curved_meshio, load_curved_mesh
+from .triangulation import (
+    Mesh2D,
+    check_triangulation,
+    corner_mesh,
+    curved_meshio,
+    load_curved_mesh,
+    load_mesh,
+)
 
 log = logging.getLogger("fem_granular")
 
@@ -147,7 +153,7 @@ def build(case: Case | dict | str | Path, mesh: Mesh2D | CurvedMesh | None = Non
         A :class:`~fem_granular.case.Case`, a case dictionary, or the path of a TOML case.
     mesh
         Use this mesh instead of meshing ``[container]`` with ``[mesh]`` (for example a
-        :func:`~fem_granular.containers.refined` one, in a convergence study). It must
+        :func:`~fem_granular.triangulation.refined` one, in a convergence study). It must
         cover the container: the initial state is evaluated at its nodes. At ``[mesh]
         order`` 2-4 a :class:`~fem_granular.lagrange.CurvedMesh` of that order (a linear
         mesh is given straight-sided elements of the order).

@@ -37,8 +37,10 @@ from fem_granular import analysis as A
 from fem_granular import oscillon
 from fem_granular.case import ModelParams
 from fem_granular.cli import main
-from fem_granular.containers import ContainerSpec, MeshOptions, build_mesh
+from fem_granular.mesh_sizes import MeshOptions
+from fem_granular.meshing import build_mesh
 from fem_granular.operators import assemble
+from fem_granular.shapes import ContainerSpec
 from fem_granular.theory import threshold, unstable_phase
 
 FIG2 = ModelParams(gamma=1.8, omega=1.0, b=2.0, alpha=1.0, beta=1 / 2.78, mu=0.527)

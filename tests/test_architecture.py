@@ -133,7 +133,7 @@ def test_readers_of_fields_do_not_load_the_mesher(module):
     notebook that only reads runs does not pay for (or depend on) the mesher."""
     code = (f"import sys, fem_granular.{module}\n"
             "print(sorted(m for m in sys.modules if m.split('.')[0] in ('gmsh', 'pygmsh') "
-            "or m in ('fem_granular.meshing', 'fem_granular.containers')))")
+            "or m == 'fem_granular.meshing'))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     assert out.stdout.strip() == "[]", out.stdout

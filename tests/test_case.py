@@ -23,11 +23,12 @@ from fem_granular.case import (
     parse_case,
     with_overrides,
 )
-from fem_granular.containers import parse_container, parse_mesh_options
 from fem_granular.errors import CaseError
 from fem_granular.examples import example_path
+from fem_granular.mesh_sizes import parse_mesh_options
+from fem_granular.shapes import parse_container
 
-# Container tables, valid for fem_granular.containers.
+# Container tables, valid for fem_granular.shapes.parse_container.
 RECT = {"shape": "rectangle", "lx": 40.0, "ly": 30.0}
 DISK = {"shape": "disk", "radius": 20.0}
 POLYGON = {"shape": "polygon", "vertices": [[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]]}

@@ -46,7 +46,7 @@ from test_cases import CASES, COARSEST, NODE_LIMIT, _nodes
 import fem_granular as fg
 from fem_granular import analysis as A
 from fem_granular.case import load_case
-from fem_granular.containers import ContainerSpec
+from fem_granular.shapes import ContainerSpec
 from fem_granular.study import load_study, point_labels
 from fem_granular.study_report import CLASS_COLORS, summary_figure
 from fem_granular.theory import threshold, unstable_phase

@@ -26,28 +26,19 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_geo_safety import write_case
 
-from fem_granular import containers, mesh_sizes, meshing
-from fem_granular.containers import (
-    SHAPES,
-    ContainerSpec,
-    Mesh2D,
-    MeshOptions,
-    build_mesh,
-    check_resolution,
-    generate_mesh,
-    load_mesh,
-    parse_container,
-    parse_mesh_options,
-)
+from fem_granular import mesh_sizes, meshing
 from fem_granular.errors import CaseError, MeshError
 from fem_granular.geo_safety import CheckedGeo
-from fem_granular.shapes import polygon
+from fem_granular.mesh_sizes import MeshOptions, check_resolution, parse_mesh_options
+from fem_granular.meshing import build_mesh, generate_mesh
+from fem_granular.shapes import SHAPES, ContainerSpec, parse_container, polygon
+from fem_granular.triangulation import Mesh2D, load_mesh
 
 
 @pytest.fixture(autouse=True)
 def _private_cache(tmp_path_factory, monkeypatch):
     """Never write into the project's meshes/cache from the tests."""
-    monkeypatch.setenv(containers.CACHE_ENV, str(tmp_path_factory.mktemp("mesh-cache")))
+    monkeypatch.setenv(meshing.CACHE_ENV, str(tmp_path_factory.mktemp("mesh-cache")))
 
 
 # --------------------------------------------------------------------------------------
@@ -221,7 +212,7 @@ def test_digitised_polygon_is_not_over_refined(tmp_path):
     t = np.linspace(0.0, 2 * math.pi, 400, endpoint=False)
     spec = ContainerSpec("polygon", vertices=np.column_stack([8 * np.cos(t), 5 * np.sin(t)]))
     mesh = build_mesh(spec, MeshOptions(h=0.5), tmp_path)
-    assert len(mesh.points) < 2 * containers.estimated_nodes(spec, MeshOptions(h=0.5))
+    assert len(mesh.points) < 2 * mesh_sizes.estimated_nodes(spec, MeshOptions(h=0.5))
     assert triangle_areas(mesh).sum() == pytest.approx(spec.area(), rel=1e-12)
 
 
@@ -296,7 +287,7 @@ def test_cache_hit_does_not_run_gmsh(tmp_path, monkeypatch):
 
 
 def test_cache_folder_from_environment(tmp_path, monkeypatch):
-    monkeypatch.setenv(containers.CACHE_ENV, str(tmp_path / "env-cache"))
+    monkeypatch.setenv(meshing.CACHE_ENV, str(tmp_path / "env-cache"))
     path = generate_mesh(ContainerSpec("rectangle", lx=4, ly=3), MeshOptions(h=1.0))
     assert path.parent == tmp_path / "env-cache"
 
@@ -466,13 +457,13 @@ def test_sweep_finds_the_pair_the_brute_force_finds(vertices, batch):
 
 
 def test_sweep_on_large_outlines():
-    t = np.linspace(0.0, 2 * np.pi, containers.MAX_POLYGON_VERTICES, endpoint=False)
+    t = np.linspace(0.0, 2 * np.pi, polygon.MAX_POLYGON_VERTICES, endpoint=False)
     outline = np.column_stack([8 * np.cos(t) * (1 + 0.3 * np.sin(7 * t)), 5 * np.sin(t)])
     start = time.perf_counter()
     spec = ContainerSpec("polygon", vertices=outline)
     # measured 0.08 s at load 11 on 2 cores (the O(n^2) check took 12 s)
     assert time.perf_counter() - start < 5.0
-    assert len(spec.vertices) == containers.MAX_POLYGON_VERTICES
+    assert len(spec.vertices) == polygon.MAX_POLYGON_VERTICES
     # swapping two vertices makes crossings: the first (in the old check's order) is named
     crossed = outline.copy()
     crossed[[1000, 3000]] = crossed[[3000, 1000]]
@@ -507,7 +498,7 @@ def test_resolution_limits(tmp_path, monkeypatch):
 
 def test_estimated_nodes_is_close(meshes):
     spec = CASES["disk"][0]
-    estimate = containers.estimated_nodes(spec, MeshOptions(h=0.5))
+    estimate = mesh_sizes.estimated_nodes(spec, MeshOptions(h=0.5))
     assert 0.7 < len(meshes["disk", 0.5].points) / estimate < 1.4
 
 
@@ -688,7 +679,7 @@ def test_the_cli_ignores_code_in_the_current_folder(tmp_path):
     plant_code(tmp_path, sentinel)
     (tmp_path / "disk.geo").write_text(DISK_GEO)
     write_case(tmp_path / "case.toml", "disk.geo")
-    env = {**os.environ, containers.CACHE_ENV: str(tmp_path / "cache")}
+    env = {**os.environ, meshing.CACHE_ENV: str(tmp_path / "cache")}
     done = subprocess.run([str(CLI), "run", "case.toml", "-q"], cwd=tmp_path, env=env,
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
@@ -709,7 +700,7 @@ def test_the_child_ignores_the_environment_and_imports_this_package(tmp_path, mo
     mesh = build_mesh(spec, MeshOptions(h=1.0), tmp_path / "cache")
     assert triangle_areas(mesh).sum() == pytest.approx(9 * math.pi, rel=0.05)
     assert not sentinel.exists()
-    assert Path(meshing._PACKAGE_PARENT) == Path(containers.__file__).resolve().parents[1]
+    assert Path(meshing._PACKAGE_PARENT) == Path(meshing.__file__).resolve().parents[1]
     assert f"!= {str(Path(meshing.__file__).with_name('__init__.py'))!r}" in meshing._CHILD_CODE
 
 
@@ -746,7 +737,7 @@ def test_the_child_does_not_outlive_a_killed_run(sig, tmp_path):
     a SIGKILLed child that no process reaps stays a zombie, which runs nothing)."""
     (tmp_path / "loop.geo").write_text(LOOP_GEO)
     write_case(tmp_path / "case.toml", "loop.geo")
-    env = {**os.environ, containers.CACHE_ENV: str(tmp_path / "cache")}
+    env = {**os.environ, meshing.CACHE_ENV: str(tmp_path / "cache")}
     run = subprocess.Popen([str(CLI), "run", "case.toml", "-q"], cwd=tmp_path, env=env,
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     children: list[int] = []
@@ -792,19 +783,19 @@ def test_an_unusable_cache_folder_is_exit_2_with_one_paragraph(where, tmp_path, 
         if os.geteuid() == 0:
             pytest.skip("root writes into any folder")
         folder.mkdir(mode=0o500)
-    monkeypatch.setenv(containers.CACHE_ENV, str(folder))
+    monkeypatch.setenv(meshing.CACHE_ENV, str(folder))
     (tmp_path / "disk.geo").write_text(DISK_GEO)
     write_case(tmp_path / "case.toml", "disk.geo")
     code = main(["run", str(tmp_path / "case.toml"), "-o", str(tmp_path / "run"), "-q"])
     err = capsys.readouterr().err
     assert code == 2 and "Traceback" not in err
     assert err.count("\n") == 1 and f"mesh cache folder {str(folder)!r}" in err, err
-    assert f"${containers.CACHE_ENV}" in err
+    assert f"${meshing.CACHE_ENV}" in err
     assert (tmp_path / "afile").read_text() == "x"
 
 
 def test_the_default_cache_folder_needs_an_absolute_home(tmp_path, monkeypatch):
-    monkeypatch.delenv(containers.CACHE_ENV)
+    monkeypatch.delenv(meshing.CACHE_ENV)
     monkeypatch.setattr(meshing, "PROJECT_MESHES", tmp_path / "no-checkout")
     monkeypatch.setenv("XDG_CACHE_HOME", "relative")  # ignored: XDG paths are absolute
     monkeypatch.setenv("HOME", str(tmp_path))
@@ -816,7 +807,7 @@ def test_the_default_cache_folder_needs_an_absolute_home(tmp_path, monkeypatch):
         monkeypatch.setenv("HOME", home)
         with pytest.raises(meshing.MeshCacheError, match="HOME"):
             meshing.default_cache_dir()
-    monkeypatch.setenv(containers.CACHE_ENV, "~nosuchuser/cache")  # no RuntimeError
+    monkeypatch.setenv(meshing.CACHE_ENV, "~nosuchuser/cache")  # no RuntimeError
     assert meshing.default_cache_dir() == Path("~nosuchuser/cache")
 
 
@@ -847,7 +838,9 @@ def test_the_child_imports_an_uninstalled_checkout_of_the_parent(tmp_path):
         f.write(f"\nPath({str(marks)!r}, str(os.getpid())).touch()\n")
     (tmp_path / "disk.geo").write_text(DISK_GEO)
     code = ("import sys; sys.path.insert(0, sys.argv[1]); import fem_granular; "
-            "from fem_granular.containers import MeshOptions, build_mesh, parse_container; "
+            "from fem_granular.mesh_sizes import MeshOptions; "
+            "from fem_granular.meshing import build_mesh; "
+            "from fem_granular.shapes import parse_container; "
             "spec = parse_container({'shape': 'file', 'path': 'disk.geo'}, sys.argv[2]); "
             "build_mesh(spec, MeshOptions(h=1.0), sys.argv[3]); print(fem_granular.__file__)")
     done = subprocess.run([sys.executable, "-c", code, str(checkout), str(tmp_path),

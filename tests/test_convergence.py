@@ -9,12 +9,12 @@ import pytest
 from conftest import make_case
 from skfem import Basis, ElementTriP1
 
-from fem_granular.containers import refined
 from fem_granular.controller import integrate
 from fem_granular.operators import assemble, skfem_mesh
 from fem_granular.schemes import IMEX_EULER, SCHEMES
 from fem_granular.simulation import build
 from fem_granular.state import State
+from fem_granular.triangulation import refined
 
 SQUARE = {"shape": "rectangle", "lx": 20.0, "ly": 20.0}
 BUMP = {"psi": "gaussians", "bumps": [{"x": 1.0, "y": -0.5, "amplitude": 1.5, "width": 4.0}],

@@ -21,9 +21,11 @@ from conftest import make_case
 
 from fem_granular import geo_safety, meshing
 from fem_granular.cli import main
-from fem_granular.containers import MeshOptions, build_mesh, generate_mesh, parse_container
 from fem_granular.errors import InputError, MeshError
 from fem_granular.geo_safety import check_geo, tokenize
+from fem_granular.mesh_sizes import MeshOptions
+from fem_granular.meshing import build_mesh, generate_mesh
+from fem_granular.shapes import parse_container
 
 PROJECT = Path(__file__).resolve().parents[1]
 

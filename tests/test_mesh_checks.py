@@ -16,16 +16,12 @@ import gmsh
 import numpy as np
 import pytest
 
-from fem_granular import containers, mesh_checks, mesh_sizes, meshing
-from fem_granular.containers import (
-    ContainerSpec,
-    MeshOptions,
-    build_mesh,
-    estimated_nodes,
-    parse_container,
-)
+from fem_granular import mesh_checks, mesh_sizes, meshing
 from fem_granular.errors import CaseError, InputError, MeshError
 from fem_granular.mesh_checks import NODE_FACTOR, check_mesh, chord_deficit
+from fem_granular.mesh_sizes import MeshOptions, estimated_nodes
+from fem_granular.meshing import build_mesh
+from fem_granular.shapes import ContainerSpec, parse_container
 from fem_granular.triangulation import load_mesh
 
 
@@ -33,7 +29,7 @@ from fem_granular.triangulation import load_mesh
                     reason="reproduces gmsh 4.15's silent failure on this disk")
 def test_the_wall_only_disk_of_the_report_is_refused(tmp_path):
     spec, opts = ContainerSpec("disk", radius=20.0), MeshOptions(h=0.02)
-    assert 3.5e6 < estimated_nodes(spec, opts) < containers.MAX_NODES  # passes the a-priori check
+    assert 3.5e6 < estimated_nodes(spec, opts) < mesh_sizes.MAX_NODES  # passes the a-priori check
     with pytest.raises(MeshError, match=r"disk R=20 with h = 0\.02 with \d+ nodes, but about "
                                         r"3\.63e\+06 were expected"):
         build_mesh(spec, opts, tmp_path)

@@ -6,9 +6,11 @@ from skfem import Basis, ElementTriP1, LinearForm, asm
 from skfem.helpers import dot, grad
 
 from fem_granular.case import ModelParams
-from fem_granular.containers import ContainerSpec, MeshOptions, build_mesh
+from fem_granular.mesh_sizes import MeshOptions
+from fem_granular.meshing import build_mesh
 from fem_granular.operators import assemble, skfem_mesh
 from fem_granular.pde import TsimringAranson
+from fem_granular.shapes import ContainerSpec
 
 
 @pytest.fixture(scope="module")

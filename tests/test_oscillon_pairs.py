@@ -11,12 +11,14 @@ import pytest
 
 from fem_granular.analysis import lumped_mass
 from fem_granular.case import parse_case
-from fem_granular.containers import ContainerSpec, MeshOptions, build_mesh
 from fem_granular.errors import InputError
 from fem_granular.initial import oscillon_profile
+from fem_granular.mesh_sizes import MeshOptions
+from fem_granular.meshing import build_mesh
 from fem_granular.oscillon import FIG2
 from fem_granular.oscillon import pairs as P
 from fem_granular.oscillon.interaction import phase_sign
+from fem_granular.shapes import ContainerSpec
 
 H = 0.7
 

@@ -362,7 +362,9 @@ def test_mesh_without_physical_tags_is_accepted(tmp_path):
 
 @pytest.fixture(scope="module")
 def good_msh(tmp_path_factory):
-    from fem_granular.containers import ContainerSpec, MeshOptions, generate_mesh
+    from fem_granular.mesh_sizes import MeshOptions
+    from fem_granular.meshing import generate_mesh
+    from fem_granular.shapes import ContainerSpec
     d = tmp_path_factory.mktemp("msh")
     src = generate_mesh(ContainerSpec("disk", radius=3.0), MeshOptions(h=1.0))
     m = meshio.read(src)

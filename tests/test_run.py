@@ -27,11 +27,12 @@ import pytest
 import fem_granular as fg
 from fem_granular.case import load_case
 from fem_granular.cli import main
-from fem_granular.containers import CACHE_ENV, build_mesh, load_mesh
 from fem_granular.diagnostics import COLUMNS
+from fem_granular.meshing import CACHE_ENV, build_mesh
 from fem_granular.pde import PSI_MAX, RHO_NEGATIVE_TOL
 from fem_granular.runfolder import CSV_COLUMNS
 from fem_granular.stepper import IMEXStepper
+from fem_granular.triangulation import load_mesh
 
 FIELDS = ("re_psi", "im_psi", "abs_psi", "rho")
 

@@ -25,16 +25,11 @@ from test_linear_growth import measured_growth, space_tolerance
 
 from fem_granular import shapes
 from fem_granular.case import case_to_toml, parse_case
-from fem_granular.containers import (
-    SHAPES,
-    ContainerSpec,
-    MeshOptions,
-    build_mesh,
-    check_resolution,
-    parse_container,
-)
 from fem_granular.errors import CaseError
+from fem_granular.mesh_sizes import MeshOptions, check_resolution
+from fem_granular.meshing import build_mesh
 from fem_granular.operators import assemble
+from fem_granular.shapes import SHAPES, ContainerSpec, parse_container
 from fem_granular.shapes.sector import bessel_derivative_zero
 from fem_granular.theory import neutral_gamma
 

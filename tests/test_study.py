@@ -21,9 +21,9 @@ import pytest
 from conftest import FIG2_MODEL
 
 from fem_granular.cli import main
-from fem_granular.containers import ContainerSpec
 from fem_granular.errors import CaseError
 from fem_granular.parallel import StudyError, read_results, run_study
+from fem_granular.shapes import ContainerSpec
 from fem_granular.study import extent, load_study, parse_study, plan, scale_container
 
 distributed = pytest.importorskip("distributed")

@@ -16,8 +16,9 @@ from hypothesis import strategies as st
 
 from fem_granular import cli
 from fem_granular.case import parse_case
-from fem_granular.containers import ContainerSpec, MeshOptions, parse_mesh_options
 from fem_granular.errors import CaseError, InputError
+from fem_granular.mesh_sizes import MeshOptions, parse_mesh_options
+from fem_granular.shapes import ContainerSpec
 from fem_granular.study import parse_study
 from fem_granular.validation import MISSING, Table, as_float, choice, integer, real, show
 

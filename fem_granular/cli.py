@@ -496,7 +496,7 @@ def _cmd_oscillon_pairs(args: argparse.Namespace) -> int:
         data.append(_run_pairs(runs, write, args.t_end, args.run))
     measured = []
     if data:
-        from .oscillon import pairs
+        from . import pairs
 
         tracks = [tr for path in data for tr in pairs.read_pairs(path)[1]]
         for tr in tracks:
@@ -558,7 +558,7 @@ def _pair_runs(items: list[str], write: str | None,
     if write is None:
         raise InputError("--run needs --write FILE.json: the runs' data are kept there.")
     dest = destination("--write", write, replace=False)
-    from .oscillon.pairs import SKIP, WINDOW
+    from .pairs import SKIP, WINDOW
 
     if not (SKIP + WINDOW < t_end < 1e6):
         raise InputError(f"--t-end {t_end:g}: give a simulated time above the transient and "
@@ -569,9 +569,9 @@ def _pair_runs(items: list[str], write: str | None,
 
 def _run_pairs(runs: list[tuple[str, float]], write: Destination, t_end: float,
                items: list[str]) -> Path:
-    """Run ``runs`` (:func:`fem_granular.oscillon.pairs.measure_pair`) and write them to
+    """Run ``runs`` (:func:`fem_granular.pairs.measure_pair`) and write them to
     ``write`` (never over a file: one made there meanwhile is kept); return its path."""
-    from .oscillon import pairs
+    from . import pairs
 
     tracks = []
     for phase, d0 in runs:
@@ -747,10 +747,10 @@ def parser() -> argparse.ArgumentParser:
     _radial_options(q, mode=False)
     _figure_output(q, "pairs.png")
     q.add_argument("--data", action="append", help="measured pair runs to overlay (a JSON "
-                   "file of fem_granular.oscillon.pairs.write_pairs, e.g. "
+                   "file of fem_granular.pairs.write_pairs, e.g. "
                    "docs/data/oscillon_pairs.json; may be given more than once)")
     q.add_argument("--run", action="append", metavar="PHASE:D0[,D0...]",
-                   help="first run pairs in 2D (fem_granular.oscillon.pairs: walls 30 away, "
+                   help="first run pairs in 2D (fem_granular.pairs: walls 30 away, "
                    "far field held, h = 0.7), e.g. like:31,34; repeatable; needs --write")
     q.add_argument("--write", help="new JSON file for the data of --run, in an existing "
                    "folder (checked before the runs; never overwritten)")

@@ -1,4 +1,4 @@
-"""The pair measurement of the oscillon interaction law (fem_granular.oscillon.pairs):
+"""The pair measurement of the oscillon interaction law (fem_granular.pairs):
 the trackers on fields with known centres, the velocity fit on a d(t) with a known
 derivative, the case, and one short real run."""
 
@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from fem_granular import pairs as P
 from fem_granular.analysis import lumped_mass
 from fem_granular.case import parse_case
 from fem_granular.errors import InputError
@@ -16,7 +17,6 @@ from fem_granular.initial import oscillon_profile
 from fem_granular.mesh_sizes import MeshOptions
 from fem_granular.meshing import build_mesh
 from fem_granular.oscillon import FIG2
-from fem_granular.oscillon import pairs as P
 from fem_granular.oscillon.interaction import phase_sign
 from fem_granular.shapes import ContainerSpec
 

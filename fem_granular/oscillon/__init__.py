@@ -13,7 +13,7 @@ their branch, and their figures. One module per role:
 * :mod:`~fem_granular.oscillon.modes`: azimuthal modes :math:`\cos m\theta`;
 * :mod:`~fem_granular.oscillon.interaction`: the interaction law of two oscillons from the
   tail and the translation mode (:func:`interaction_law`); its 2D measurement is
-  :mod:`fem_granular.oscillon.pairs`, not imported here (it loads the simulation stack);
+  :mod:`fem_granular.pairs`, outside this package (it runs the 2D simulation stack);
 * :mod:`~fem_granular.oscillon.figures`: the figures (Agg canvas, no pyplot) and CSV tables.
 
 The model's pieces (the linear blocks, the density :math:`\rho_0 e^{-\eta|\psi|^2}`, the

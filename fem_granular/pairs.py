@@ -9,9 +9,10 @@ with ``write=False`` and a tracker), and the separation velocity :math:`\dot d` 
 locally against :math:`d`: the measured side of the interaction law of issue 15 (the
 predicted side is :mod:`fem_granular.oscillon.interaction`).
 
-Unlike the rest of :mod:`fem_granular.oscillon` this module runs 2D simulations, so it
-loads the simulation stack (meshing, the case parser); it is therefore not imported by
-the package's ``__init__``: ``from fem_granular.oscillon import pairs``.
+This is an experiment harness over the 2D solver, not part of the radial oscillon: it
+runs simulations, so it loads the simulation stack (meshing, the case parser), and it
+sits beside :mod:`fem_granular.study` at the top of the package, above
+:mod:`fem_granular.simulation` and :mod:`fem_granular.oscillon`, which it imports.
 
 The separation
 --------------
@@ -77,17 +78,17 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..analysis import FIT_EDGES, FIT_RADIUS, lumped_mass, refine_peak
-from ..destination import Destination, destination
-from ..errors import InputError
-from ..initial import far_field_density, oscillon_profile
-from ..model import threshold
-from ..provenance import utc_now
-from ..safe_read import read_regular_text
-from ..simulation import build, run
-from ..state import State
-from .interaction import PHASES, phase_sign
-from .radial import RadialProfile
+from .analysis import FIT_EDGES, FIT_RADIUS, lumped_mass, refine_peak
+from .destination import Destination, destination
+from .errors import InputError
+from .initial import far_field_density, oscillon_profile
+from .model import threshold
+from .oscillon.interaction import PHASES, phase_sign
+from .oscillon.radial import RadialProfile
+from .provenance import utc_now
+from .safe_read import read_regular_text
+from .simulation import build, run
+from .state import State
 
 #: Fig. 2/4 parameters of the paper (gamma is a parameter of :func:`pair_case`).
 PAIR_MODEL = {"omega": 1.0, "b": 2.0, "alpha": 1.0, "eta": 2.78, "mu": 0.527}
@@ -613,6 +614,6 @@ def read_pairs(path: str | Path) -> tuple[dict[str, Any], list[PairTrack]]:
         tracks = [PairTrack.from_json(item) for item in data.pop("tracks")]
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise InputError(f"{path}: not a pair-measurement file written by write_pairs "
-                         f"({err}); write it with fem_granular.oscillon.pairs.write_pairs."
+                         f"({err}); write it with fem_granular.pairs.write_pairs."
                          ) from err
     return data, tracks

@@ -251,9 +251,10 @@ def refined(mesh: Mesh2D) -> Mesh2D:
     The refined mesh covers exactly the same polygon, so a sequence of refinements is the
     nested family that convergence studies need.
     """
-    from .operators import skfem_mesh
+    from skfem import MeshTri  # scikit-fem's refinement; only a convergence study needs it
 
-    fine = skfem_mesh(mesh.points, mesh.triangles).refined()
+    fine = MeshTri(np.ascontiguousarray(mesh.points.T),
+                   np.ascontiguousarray(mesh.triangles.T)).refined()
     points, triangles = fine.p.T, fine.t.T.copy()
     # scikit-fem does not keep the orientation of the children: make them all positive
     cw = _signed_areas(points, triangles) < 0

@@ -10,6 +10,9 @@ by importing in a fresh interpreter.
   the open figures) of a notebook.
 * ``import fem_granular.analysis`` does not load pyvista (VTK): pattern analysis, and every
   Dask worker of a study, reads run folders without it.
+* No import runs back up the layers (:data:`LAYERS`): every module of the package is in
+  one layer and imports only from its own layer or those below it, at any depth of the
+  file (a function-level import counts: it is the same dependency, only later).
 """
 
 from __future__ import annotations
@@ -27,6 +30,26 @@ PACKAGE = Path(__file__).resolve().parents[1] / "fem_granular"
 #: subpackage, every module of which counts.
 PHYSICS = ("model.py", "pde.py", "theory.py", "initial.py", "amplitude.py", "operators.py",
            "stepper.py", "schemes.py", "controller.py", "imex_stability.py")
+
+
+#: The layers of the package, bottom first: a module imports from its own layer and those
+#: below, never from one above (``docs/architecture.md``). A package name stands for all its
+#: modules. A new module must be placed here.
+LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("foundations", ("errors", "version", "model", "lagrange", "mass", "ordering", "schemes",
+                     "state", "safe_read", "extras", "amplitude")),
+    ("input", ("validation",)),
+    ("geometry", ("shapes", "mesh_sizes", "geo_safety", "mesh_checks")),
+    ("mesh", ("triangulation", "gmsh_child", "meshing", "curved_meshing")),
+    ("numerics", ("operators", "pde", "stepper", "controller", "diagnostics", "jacobian",
+                  "theory", "imex_stability", "oscillon")),
+    ("case", ("case",)),
+    ("storage", ("runfolder", "checkpoint", "provenance", "destination")),
+    ("setup", ("initial",)),
+    ("run", ("simulation", "steady", "analysis", "plots", "render")),
+    ("experiments", ("pairs", "study", "parallel", "study_report")),
+    ("interface", ("cli", "examples", "__main__", "")),
+)
 
 
 def _physics_files() -> list[Path]:
@@ -137,3 +160,61 @@ def test_readers_of_fields_do_not_load_the_mesher(module):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+def _layer_of(module: str) -> int | None:
+    """The index in :data:`LAYERS` of ``fem_granular.<module>`` (None if not placed)."""
+    relative = module.removeprefix("fem_granular").removeprefix(".")
+    for index, (_, members) in enumerate(LAYERS):
+        if any(relative == m or (m and relative.startswith(m + ".")) for m in members):
+            return index
+    return None
+
+
+def _package_imports(path: Path) -> set[str]:
+    """The package modules that ``path`` imports: each name resolved to the longest module
+    of the package it names, without the file's own parent packages (importing a
+    submodule runs them anyway: ``from . import x`` names the parent and ``x``)."""
+    module = _module_name(path)
+    modules = {_module_name(p) for p in PACKAGE.rglob("*.py")}
+    parents = {".".join(module.split(".")[:i]) for i in range(1, module.count(".") + 1)}
+    if path.name == "__init__.py":
+        parents.add(module)
+    found = set()
+    for name in _runtime_imports(path):
+        while name and name not in modules:
+            name = name.rpartition(".")[0]
+        if name and name not in parents and name != module:
+            found.add(name)
+    return found
+
+
+def test_every_module_is_in_one_layer():
+    unplaced = sorted(m for p in PACKAGE.rglob("*.py")
+                      if _layer_of(m := _module_name(p)) is None)
+    assert unplaced == [], f"place these modules in LAYERS: {unplaced}"
+
+
+def test_no_import_runs_back_up_the_layers():
+    upwards = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        module = _module_name(path)
+        here = _layer_of(module)
+        for target in sorted(_package_imports(path)):
+            there = _layer_of(target)
+            if there is not None and here is not None and there > here:
+                upwards.append(f"{module} ({LAYERS[here][0]}) imports {target} "
+                               f"({LAYERS[there][0]})")
+    assert upwards == [], "imports that run back up the layers:\n" + "\n".join(upwards)
+
+
+def test_the_layer_check_sees_an_upward_import(tmp_path, monkeypatch):
+    # a mesh module that imports the run layer, inside a function, is caught
+    package = tmp_path / "fem_granular"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    (package / "simulation.py").write_text("")
+    (package / "triangulation.py").write_text("def f():\n    from .simulation import run\n")
+    monkeypatch.setattr(sys.modules[__name__], "PACKAGE", package)
+    assert _package_imports(package / "triangulation.py") == {"fem_granular.simulation"}
+    assert _layer_of("fem_granular.simulation") > _layer_of("fem_granular.triangulation")

@@ -13,6 +13,10 @@ long, in 2.6 s. :func:`check_mesh` refuses such a result with a
 3. **Edge length.** No edge may be longer than :data:`EDGE_FACTOR` times the target size at
    its ends.
 
+A mesh raised to order 2-4 is checked the same way on its corner triangles, and
+:func:`check_high_order` checks where its other nodes lie: at the lattice points of the
+order on straight elements, on the wall curve on wall edges.
+
 The other functions read what the checks need from the current gmsh model: the
 triangulation, the area enclosed by the boundary curves (from their parametrisations, before
 meshing) and the area enclosed by the 1D mesh of those curves (after meshing).
@@ -24,11 +28,15 @@ import gmsh
 import numpy as np
 
 from fem_granular.errors import MeshError
+from fem_granular.lagrange import GMSH_NODES
 
 __all__ = [
     "EDGE_FACTOR",
+    "LATTICE_TOL",
     "NODE_FACTOR",
+    "WALL_TOL",
     "boundary_loops",
+    "check_high_order",
     "check_mesh",
     "chord_deficit",
     "curve_points",
@@ -49,6 +57,18 @@ NODE_FACTOR = 3.0
 #: edges were 1.47 times the target (grading zones included) on those 60 meshes; the
 #: failure above has 1,700.
 EDGE_FACTOR = 2.5
+
+#: How far, relative to the mesh's extent, a node of order 2-4 may lie from its lattice point
+#: (the point of the order's lattice under the affine map of its triangle's corners) on a
+#: straight edge or element: gmsh's were within 4e-15 on a disk, an annulus and a stadium at
+#: orders 2-4, round-off of the corner coordinates; a node left off a curved wall edge is
+#: off by its sagitta, about 1e-3 of the extent at h = R / 10.
+LATTICE_TOL = 1e-9
+#: How far, relative to the mesh's extent, a node of a wall edge may lie from the wall
+#: curve (gmsh's closest point on it): 7e-14 on a disk of radius 10, 1.7e-8 absolute on the
+#: stadium's caps (OpenCASCADE's projection), so 60 times that; a node left on the chord
+#: (a straight wall edge on a curved wall) is 1e4 times farther.
+WALL_TOL = 1e-7
 
 _SAMPLES = 2001  # points sampled on each curve's parametrisation
 
@@ -230,3 +250,70 @@ def check_mesh(points: np.ndarray, triangles: np.ndarray, *, name: str, area: fl
             f"{EDGE_FACTOR:g} times is accepted): the mesh does not resolve the container at "
             "the size asked for and is refused. " + hint
         )
+
+
+def check_high_order(nodes: np.ndarray, cells: np.ndarray, walls: list, order: int, *,
+                     name: str) -> None:
+    """Refuse triangles of ``order`` (2-4) whose extra nodes are not where the order puts
+    them, on the current gmsh model (its wall curves).
+
+    * A node of a wall edge must lie on the wall curve of that edge, within
+      :data:`WALL_TOL` of the mesh's extent.
+    * Every other node of an edge, and every node of an element with no wall edge, must
+      lie at its lattice point of the corners, within :data:`LATTICE_TOL`.
+    * The interior nodes of an element with a wall edge (orders 3, 4), which gmsh moves
+      with the curved edge, no farther from their lattice points than the element's wall
+      nodes are from theirs (and :data:`LATTICE_TOL`).
+
+    Parameters
+    ----------
+    nodes : ndarray (N, 2)
+    cells : ndarray (E, n)
+        The triangles of ``order`` in gmsh's node order
+        (:data:`~fem_granular.lagrange.GMSH_NODES`: corners, edges 0-1, 1-2, 2-0, interior).
+    walls : list of (ndarray (W, order + 1), ndarray (W,))
+        The wall's edges of ``order`` (node indices) and the curve tag of each.
+    order : int
+    name : str
+        What was meshed, for the message.
+
+    Raises
+    ------
+    MeshError
+        If a node is not where it should be.
+    """
+    local = np.asarray(GMSH_NODES[order])
+    weights = np.column_stack([1.0 - local.sum(axis=1), local])
+    lattice = np.einsum("nk,ekd->end", weights, nodes[cells[:, :3]])
+    off = np.linalg.norm(nodes[cells] - lattice, axis=2)
+    scale = float(np.ptp(nodes, axis=0).max())
+    on_wall = np.zeros(len(nodes), dtype=bool)
+    distance = np.zeros(len(nodes))
+    for lines, tags in walls:
+        on_wall[lines.ravel()] = True
+        for tag in np.unique(tags):
+            at = np.unique(lines[tags == tag].ravel())
+            xyz = np.column_stack([nodes[at], np.zeros(len(at))]).ravel()
+            closest = np.reshape(gmsh.model.getClosestPoint(1, int(tag), xyz)[0], (-1, 3))
+            distance[at] = np.linalg.norm(closest[:, :2] - nodes[at], axis=1)
+    worst = float(distance.max(initial=0.0))
+    if worst > WALL_TOL * scale:
+        k = int(np.argmax(distance))
+        raise MeshError(
+            f"gmsh returned a mesh of {name} with a node of a wall edge at ({nodes[k, 0]:.6g}, "
+            f"{nodes[k, 1]:.6g}), {worst:.3g} from the wall (at most {WALL_TOL:g} of the "
+            f"extent {scale:.6g} is accepted); the curved mesh is refused.")
+    wall_node = on_wall[cells]
+    allowed = np.full(off.shape, LATTICE_TOL * scale)
+    interior = 3 * order    # the first interior node, after the corners and edges
+    curved = np.max(np.where(wall_node, off, 0.0), axis=1)
+    allowed[:, interior:] += curved[:, None]
+    allowed[wall_node] = np.inf          # those are held to the wall instead
+    excess = off - allowed
+    if excess.max() > 0:
+        e, i = np.unravel_index(int(np.argmax(excess)), excess.shape)
+        raise MeshError(
+            f"gmsh returned a mesh of {name} with node {i} of a triangle of order {order} "
+            f"at ({nodes[cells[e, i], 0]:.6g}, {nodes[cells[e, i], 1]:.6g}), {off[e, i]:.3g} "
+            f"from where the order's lattice puts it (at most {allowed[e, i]:.3g} is "
+            "accepted); the curved mesh is refused.")

@@ -217,10 +217,10 @@ def check_resolution(spec: ContainerSpec, opts: MeshOptions) -> None:
     CaseError
         If ``h`` exceeds the container's half-width (so there would be hardly an element
         across it), or if the mesh would have more than :data:`MAX_NODES` nodes (the
-        nodes of its elements: about ``order**2`` per vertex). Shape
-        ``"file"`` is not checked: its size is known only after meshing.
+        nodes of its elements: about ``order**2`` per vertex). A shape whose area is
+        known only after meshing (a file) is not checked.
     """
-    if spec.shape == "file":
+    if spec.area() is None:
         return
     width, what = spec.geometry.half_width()
     if opts.h > width:

@@ -1,39 +1,27 @@
 """Meshing a container with gmsh, and the cache of generated meshes.
 
-Generated containers are built through their shape's geometry
-(:meth:`~fem_granular.shapes.base.Shape.add_geometry`, OpenCASCADE kernel) and meshed by
-gmsh into linear triangles; a ``.geo`` file is checked and flattened
-(:mod:`fem_granular.geo_safety`) and meshed in an isolated child process. Every mesh is
-checked against its container as it was written, reloaded from the file
-(:mod:`fem_granular.mesh_checks`), and kept on disk under a content hash, so a repeated
-run never calls gmsh. :func:`build_mesh` returns the loaded, checked
-:class:`~fem_granular.triangulation.Mesh2D`.
-
-The child that meshes a ``.geo`` (:func:`_run_gmsh_isolated`) is started with ``python
--I`` (no current folder, user site or ``PYTHON*`` variables on its path), in a private
-temporary folder that is also its working folder, with an environment of ``PATH`` alone;
-it imports the fem_granular of the parent by its folder, computed in the parent. gmsh in
-the child reads only the flattened, checked text copied into that folder. The child asks
-Linux to kill it when its parent dies (``PR_SET_PDEATHSIG``), and the parent kills it when
-it is stopped by SIGTERM or SIGINT while waiting, or when the time limit is reached.
-gmsh has no option that disables its ``SystemCall``, so behind the checks of
-:mod:`~fem_granular.geo_safety` the child installs a seccomp filter on Linux (x86-64 and
-ARM64) under which ``execve`` fails: no program can start from it (:func:`_forbid_exec`).
+Every container is meshed by one code path, :func:`_run_gmsh`, which asks the shape
+(:class:`~fem_granular.shapes.base.Shape`, its meshing section) for what differs: its
+surfaces (a generated shape's :meth:`~fem_granular.shapes.base.Shape.add_geometry`,
+OpenCASCADE kernel, or a ``.geo`` file's, read by gmsh in an isolated child process,
+:mod:`fem_granular.gmsh_child`, after :mod:`fem_granular.geo_safety` has checked it), its
+outline and node estimate, and the area its mesh must cover. gmsh makes linear triangles,
+raised to the element order of ``[mesh] order`` (``setOrder``: the nodes of a wall edge on
+the exact curve) before the file is written. Every mesh is checked against its container as
+it was written, reloaded from the file (:mod:`fem_granular.mesh_checks`: the corner
+triangles, and at orders 2-4 where the other nodes lie), then sealed with a digest of its
+bytes and kept on disk under a key of its inputs, so a repeated run never calls gmsh; a
+cached file whose seal does not match is refused and made again. :func:`build_mesh`
+returns the loaded, checked mesh.
 """
 
 from __future__ import annotations
 
-import ctypes
-import errno
+import dataclasses
 import hashlib
 import json
 import math
 import os
-import pickle
-import shutil
-import signal
-import subprocess
-import sys
 import tempfile
 import threading
 from collections.abc import Iterator
@@ -44,66 +32,39 @@ from typing import Any
 import gmsh
 import meshio
 import numpy as np
-import pygmsh
 from scipy.spatial import cKDTree
 
 from fem_granular import mesh_checks
 from fem_granular.errors import CaseError, InputError, MeshError
-from fem_granular.geo_safety import CheckedGeo, check_geo
-from fem_granular.mesh_sizes import (
-    MAX_NODES,
-    MeshOptions,
-    check_resolution,
-    estimate,
-    estimated_nodes,
-    refuse_too_many,
-    sci,
-    transition,
+from fem_granular.geo_safety import CheckedGeo
+from fem_granular.gmsh_child import (
+    GEO_TIME_ENV,
+    GEO_TIME_LIMIT,
+    MAX_GEO_TIME_LIMIT,
+    geo_time_limit,
+    private_folder,
+    run_isolated,
+    write_geo,
 )
+from fem_granular.lagrange import CELL_TYPES, CurvedMesh, straight
+from fem_granular.mesh_sizes import MeshOptions, check_resolution, estimate, transition
+from fem_granular.safe_read import UnsafeFileError, read_regular
 from fem_granular.shapes import ContainerSpec
 from fem_granular.shapes.base import fmt
-from fem_granular.shapes.file import PROJECT_MESHES
-from fem_granular.triangulation import Mesh2D, load_mesh
+from fem_granular.shapes.file import MAX_WALL_EDGES, PROJECT_MESHES
+from fem_granular.triangulation import MAX_MESH_BYTES, Mesh2D, load_curved_mesh, load_mesh
 
 __all__ = ["CACHE_ENV", "GEO_TIME_ENV", "GEO_TIME_LIMIT", "MAX_GEO_TIME_LIMIT", "MAX_WALL_EDGES",
-           "MESH_FORMAT_VERSION", "MeshCacheError", "add_geometry", "build_mesh",
-           "default_cache_dir", "generate_mesh", "geo_time_limit"]
+           "MESH_FORMAT_VERSION", "MeshCacheError", "build_mesh", "default_cache_dir",
+           "generate_mesh", "geo_time_limit"]
 
 #: Bump when the way meshes are generated changes, so that stale cache entries are ignored.
 #: (2: meshes are checked after gmsh returns; 3: checked as written, .geo keyed by its
-#: flattened text.)
-MESH_FORMAT_VERSION = 3
-
-#: Most edges on the wall of a .geo mesh (the containers of the studies have < 1e4): no
-#: element is made smaller than the wall length over this, which bounds the 1D mesh made
-#: to estimate the 2D one (5e5 edges: 1.5 s, 150 MB).
-MAX_WALL_EDGES = MAX_NODES // 10
+#: flattened text; 4: sealed with a digest, and curved meshes of order 2-4 cached too.)
+MESH_FORMAT_VERSION = 4
 
 #: Environment variable that overrides the default mesh cache folder.
 CACHE_ENV = "FEM_GRANULAR_MESH_CACHE"
-
-#: Seconds gmsh may take on a user's .geo file (parse, mesh, check and write), and the
-#: environment variable that changes it. Measured: a .geo disk of 8e5 nodes (R = 120,
-#: h = 0.25) took 378 s here at load 5; an hour bounds a looping file and leaves room
-#: for the 5e6 nodes of MAX_NODES.
-GEO_TIME_LIMIT = 3600.0
-GEO_TIME_ENV = "FEM_GRANULAR_GEO_TIME_LIMIT"
-#: Largest limit accepted (30 days): a timeout far beyond it overflows the wait.
-MAX_GEO_TIME_LIMIT = 30 * 86400.0
-
-#: The folder that holds this fem_granular package, computed here rather than taken from
-#: the environment: the meshing child imports the same code, from a source checkout too.
-_PACKAGE_PARENT = str(Path(__file__).resolve().parents[1])
-#: What the child runs: this package first on its path, checked to be the one imported.
-_CHILD_CODE = f"""\
-import sys
-sys.path.insert(0, {_PACKAGE_PARENT!r})
-import fem_granular
-if fem_granular.__file__ != {str(Path(__file__).resolve().with_name("__init__.py"))!r}:
-    sys.exit(f"the gmsh child imported {{fem_granular.__file__}}, not the parent's fem_granular")
-from fem_granular.meshing import _gmsh_child
-_gmsh_child()
-"""
 
 # gmsh keeps global state and is not thread-safe: one model at a time per process.
 _GMSH_LOCK = threading.Lock()
@@ -165,11 +126,12 @@ def generate_mesh(spec: ContainerSpec, opts: MeshOptions, cache_dir: Path | None
     Parameters
     ----------
     spec : ContainerSpec
-        The container. For shape ``"file"``, a ``.msh`` is returned as is (``opts`` and the
-        cache are not used) and a ``.geo`` is meshed by gmsh with ``Mesh.MeshSizeMax = h``
-        and the refinements of ``opts``, with the ``wall`` being every boundary curve.
+        The container. A shape's given mesh (a ``.msh`` file) is returned as is (``opts``
+        and the cache are not used); a ``.geo`` is meshed by gmsh with
+        ``Mesh.MeshSizeMax = h`` and the refinements of ``opts``, with the ``wall`` being
+        every boundary curve.
     opts : MeshOptions
-        Element sizes.
+        Element sizes and the element order the mesh is raised to.
     cache_dir : Path, optional
         Where to keep generated meshes; default :func:`default_cache_dir`.
 
@@ -189,14 +151,11 @@ def generate_mesh(spec: ContainerSpec, opts: MeshOptions, cache_dir: Path | None
     MeshCacheError
         If the cache folder cannot be made, read or written.
     """
-    geo = limit = None
-    if spec.shape == "file":
-        source = Path(spec.path)
-        if not source.is_file():
-            raise MeshError(f"Mesh file {source} does not exist (any more).")
-        if source.suffix.lower() == ".msh":
-            return source
-        geo, limit = check_geo(source), geo_time_limit()  # read and checked once, here
+    given = spec.geometry.given_mesh()
+    if given is not None:
+        return given
+    geo = spec.geometry.geometry_program()  # read and checked once, here
+    limit = None if geo is None else geo_time_limit()
     check_resolution(spec, opts)
     folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     target = folder / f"{spec.shape}-{_cache_key(spec, opts, geo)}.msh"
@@ -211,7 +170,7 @@ def generate_mesh(spec: ContainerSpec, opts: MeshOptions, cache_dir: Path | None
         os.close(fd)
     try:
         if geo is not None:
-            _run_gmsh_isolated(spec, opts, geo, Path(tmp_name), limit)
+            run_isolated(spec, opts, geo, Path(tmp_name), limit)
         else:
             _run_gmsh(spec, opts, Path(tmp_name))
         with _cache_errors(folder, default):
@@ -310,23 +269,20 @@ def _gmsh_model(name: str) -> Iterator[None]:
 
 
 def _run_gmsh(spec: ContainerSpec, opts: MeshOptions, out: Path, geo: Path | None = None) -> None:
-    """Build the geometry of ``spec``, mesh it with ``opts`` and write ``out`` (.msh).
+    """Build the geometry of ``spec``, mesh it with ``opts``, raise it to ``opts.order`` and
+    write ``out`` (.msh), checked as written and sealed (:func:`_seal`).
 
-    For a ``.geo`` container, ``geo`` is the checked, flattened copy that gmsh reads
-    (default: check and flatten ``spec.path`` into a private folder, for tests in this
+    For a shape with a geometry program (a ``.geo``), ``geo`` is the checked, flattened copy
+    that gmsh reads (default: check and flatten it into a private folder, for tests in this
     process). The mesh is checked as written: ``out`` is read back.
     """
-    if spec.shape == "file" and geo is None:
-        with _private_folder() as work:
-            return _run_gmsh(spec, opts, out, _write_geo(check_geo(Path(spec.path)), work))
+    shape = spec.geometry
+    if geo is None and (program := shape.geometry_program()) is not None:
+        with private_folder() as work:
+            return _run_gmsh(spec, opts, out, write_geo(program, work))
     with _gmsh_model(spec.shape):
         try:
-            if spec.shape == "file":
-                surfaces = _merge_geo(geo, Path(spec.path).name)
-            else:
-                add_geometry(spec)
-                gmsh.model.occ.synchronize()
-                surfaces = gmsh.model.getEntities(2)
+            surfaces = shape.add_surfaces(geo)
             wall = sorted(
                 {
                     abs(tag)
@@ -341,337 +297,78 @@ def _run_gmsh(spec: ContainerSpec, opts: MeshOptions, out: Path, geo: Path | Non
             for key, value in _GMSH_OPTIONS.items():
                 gmsh.option.setNumber(key, value)
             gmsh.option.setNumber("Mesh.MeshSizeMax", opts.h)
-            if spec.shape != "file":
-                # Generated walls carry no sizes of their own; without this, the many short
-                # edges of a digitised polygon would set the size of the whole interior.
-                gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
+            gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", int(shape.sizes_from_wall))
             # the surfaces written to the file: those of the 2D physical groups
             meshed = [(2, int(t)) for dim, group in gmsh.model.getPhysicalGroups(2)
                       for t in gmsh.model.getEntitiesForPhysicalGroup(dim, group)]
             loops = mesh_checks.boundary_loops(meshed)
-            outline = None
-            if spec.shape == "file":
-                outline = _geo_outline(spec, opts, loops)
+            outline = shape.outline(opts, loops)
             _add_size_fields(opts, wall)
             gmsh.model.mesh.generate(1)
-            if outline is None:
-                area, perimeter = spec.area(), spec.geometry.perimeter()
-                expected = estimated_nodes(spec, opts)
-            else:
-                area, perimeter = outline
-                expected = _geo_estimate(spec, opts, loops, outline)
+            expected = shape.node_estimate(opts, loops, outline)
             gmsh.model.mesh.generate(2)
-            nodes_at_h = estimate(area, perimeter, MeshOptions(h=opts.h))
+            walls = mesh_checks.curve_segments(wall)  # the straight wall edges: before setOrder
+            covered = shape.covered_area(loops, np.linalg.norm(walls[:, 1] - walls[:, 0], axis=1))
+            if opts.order > 1:
+                gmsh.model.mesh.setOrder(opts.order)
+            nodes_at_h = estimate(*outline, MeshOptions(h=opts.h))
             for key, value in _WRITE_OPTIONS.items():
                 gmsh.option.setNumber(key, value)
             gmsh.write(str(out))
-            _check_generated(spec, opts, _written_triangulation(out), loops, wall,
-                             (nodes_at_h, expected))
+            written = _written_mesh(out, opts.order)
+            _check_generated(spec, opts, written[:2], walls, covered, (nodes_at_h, expected))
+            if opts.order > 1:
+                mesh_checks.check_high_order(*written, opts.order, name=_title(spec, opts))
         except (CaseError, MeshError):
             raise
         except Exception as exc:  # gmsh reports every failure as a bare Exception
-            raise MeshError(
-                f"gmsh could not mesh {spec.describe()} with h = {fmt(opts.h)}: {exc}"
-            ) from exc
+            raise MeshError(f"gmsh could not mesh {_title(spec, opts)}: {exc}") from exc
+    _seal(out)
 
 
-def geo_time_limit() -> float:
-    """Seconds gmsh may take on a user's ``.geo``: ``$FEM_GRANULAR_GEO_TIME_LIMIT``, else
-    :data:`GEO_TIME_LIMIT`.
-
-    Raises
-    ------
-    CaseError
-        If the variable is set to anything but a positive number of seconds of at most
-        :data:`MAX_GEO_TIME_LIMIT`.
-    """
-    text = os.environ.get(GEO_TIME_ENV)
-    if text is None:
-        return GEO_TIME_LIMIT
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not 0 < value <= MAX_GEO_TIME_LIMIT:
-        raise CaseError(f"${GEO_TIME_ENV} = {text!r}: give the seconds gmsh may take on a "
-                        f".geo file as a positive number of at most {MAX_GEO_TIME_LIMIT:g} "
-                        f"(default {GEO_TIME_LIMIT:g}).")
-    return value
+def _title(spec: ContainerSpec, opts: MeshOptions) -> str:
+    """The mesh as messages name it: ``"disk R=20 with h = 1"`` (and its order if not 1)."""
+    order = f" at order {opts.order}" if opts.order > 1 else ""
+    return f"{spec.describe()} with h = {fmt(opts.h)}{order}"
 
 
-@contextmanager
-def _private_folder() -> Iterator[Path]:
-    """A new folder only this user can enter (``tempfile.mkdtemp``), removed afterwards."""
-    try:
-        work = Path(tempfile.mkdtemp(prefix="fem-granular-gmsh-"))
-    except OSError as err:
-        raise MeshError(f"No private temporary folder for gmsh could be made in "
-                        f"{tempfile.gettempdir()} ({err.strerror}); set $TMPDIR to a "
-                        "writable folder.") from err
-    try:
-        yield work
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
-
-
-def _write_geo(geo: CheckedGeo, folder: Path) -> Path:
-    """Write the checked, flattened text into ``folder``; the file gmsh is to read."""
-    path = folder / "container.geo"
-    path.write_bytes(geo.text.encode("latin-1"))
-    return path
-
-
-def _run_gmsh_isolated(spec: ContainerSpec, opts: MeshOptions, geo: CheckedGeo, out: Path,
-                       limit: float) -> None:
-    """:func:`_run_gmsh` on ``geo`` in a child Python process, killed after ``limit`` s.
-
-    A ``.geo`` file is a program: ``For i In {1:1e9}`` keeps gmsh's parser busy and
-    no option of gmsh bounds it, so the file is meshed in a process that can be killed.
-    The child runs ``python -I`` in a private folder (its working folder, holding the
-    flattened ``.geo``) with ``PATH`` as its only environment variable, and imports the
-    fem_granular of :data:`_PACKAGE_PARENT`. It gets ``(spec, opts, geo, out, result)``
-    pickled on stdin (from this process, not from the file) and writes its outcome,
-    ``None`` or the ``(kind, message)`` of a CaseError or MeshError, pickled into the
-    private folder. A plain subprocess rather than multiprocessing, so that it works
-    inside daemonic worker processes (Dask) too.
-    """
-    with _private_folder() as work:
-        result = work / "result.pickle"
-        payload = (spec, opts, str(_write_geo(geo, work)), str(out), str(result))
-        argv = [sys.executable, "-I", "-c", _CHILD_CODE, str(os.getpid())]
-        try:
-            returncode, stderr = _wait_child(argv, pickle.dumps(payload), work, limit)
-        except subprocess.TimeoutExpired as exc:
-            raise MeshError(
-                f"gmsh did not finish {spec.describe()} within {limit:g} s and was stopped: "
-                f"the file may loop (For ... In {{1:1e9}}) or mesh far too finely. Set "
-                f"${GEO_TIME_ENV} to allow more time."
-            ) from exc
-        if not result.is_file():
-            tail = stderr.decode(errors="replace").strip().splitlines()[-1:]
-            raise MeshError(f"gmsh stopped without a result on {spec.describe()} (exit code "
-                            f"{returncode}{': ' + tail[0] if tail else ''}).")
-        outcome = pickle.loads(result.read_bytes())
-    if outcome is not None:
-        kind, message = outcome
-        raise (CaseError if kind == "CaseError" else MeshError)(message)
-
-
-def _wait_child(argv: list[str], payload: bytes, cwd: Path, limit: float) -> tuple[int, bytes]:
-    """Run ``argv`` in ``cwd`` with ``payload`` on stdin; its exit code and stderr.
-
-    The child is killed if the wait ends in any way but its exit: the time limit
-    (``TimeoutExpired`` is raised), an exception, or SIGTERM or SIGINT to this process
-    (:func:`_kill_on_signal`).
-    """
-    try:
-        proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
-                                stderr=subprocess.PIPE, cwd=cwd, env={"PATH": os.defpath})
-    except OSError as err:
-        raise MeshError(f"The gmsh child process could not be started ({err.strerror}).") from err
-    with proc, _kill_on_signal(proc):
-        try:
-            _, stderr = proc.communicate(payload, timeout=limit)
-        except BaseException:
-            proc.kill()
-            proc.wait()
-            raise
-    return proc.returncode, stderr
-
-
-@contextmanager
-def _kill_on_signal(proc: subprocess.Popen) -> Iterator[None]:
-    """While in the block, SIGTERM and SIGINT first kill ``proc``, then act as before.
-
-    A handler of the caller (the CLI's, raising KeyboardInterrupt) is called; where the
-    default action would end the process, SystemExit(128 + signal) ends it instead, so that
-    the temporary files are removed on the way out. Signals are handled in the main thread
-    only; elsewhere (a Dask worker's thread) and for SIGKILL, the child's parent-death
-    signal ends it (:func:`_die_with_parent`).
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    before = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT)}
-    before = {sig: h for sig, h in before.items() if h not in (signal.SIG_IGN, None)}
-
-    def stop(signum: int, frame: Any) -> None:
-        proc.kill()
-        signal.signal(signum, before[signum])
-        if callable(before[signum]):
-            before[signum](signum, frame)
-        else:
-            raise SystemExit(128 + signum)
-
-    for sig in before:
-        signal.signal(sig, stop)
-    try:
-        yield
-    finally:
-        for sig, handler in before.items():
-            signal.signal(sig, handler)
-
-
-_PR_SET_PDEATHSIG = 1  # from <linux/prctl.h>
-
-
-def _die_with_parent(parent: int) -> None:
-    """Have Linux SIGKILL this process when its parent ends, and end now if it has already.
-
-    A parent killed during meshing (SIGKILL, a Dask worker stopped by its nanny) would
-    otherwise leave gmsh running without a time limit. The signal follows the death of the
-    parent's thread that started the child, which waits for the child until it ends. On
-    other systems only the check is made.
-    """
-    if sys.platform.startswith("linux"):
-        libc = ctypes.CDLL(None, use_errno=True)
-        if libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) != 0:
-            raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
-    if os.getppid() != parent:  # the parent died before the signal was armed
-        os._exit(1)
-
-
-# seccomp: the audit architecture and the numbers of execve and execveat, per machine
-_EXEC_SYSCALLS = {"x86_64": (0xC000003E, (59, 322)), "aarch64": (0xC00000B7, (221, 281))}
-_X32_BIT = 0x40000000  # x86_64's x32 ABI: the same calls with this bit set
-
-
-def _forbid_exec() -> bool:
-    """Make every later ``execve`` of this process fail with EPERM (Linux seccomp filter).
-
-    The second wall behind :mod:`~fem_granular.geo_safety`: gmsh has no option that turns
-    its ``SystemCall`` off, and the meshing child never starts a program, so a command that
-    slipped through the check still could not run. Returns whether the filter is in place
-    (not on other systems or machines, or where seccomp is unavailable).
-    """
-    arch = _EXEC_SYSCALLS.get(os.uname().machine) if sys.platform.startswith("linux") else None
-    if arch is None:
-        return False
-    audit, calls = arch
-
-    def op(code: int, k: int, jt: int = 0, jf: int = 0) -> tuple[int, int, int, int]:
-        return code, jt, jf, k
-
-    ld, jeq, jge, ret = 0x20, 0x15, 0x35, 0x06  # BPF_LD|W|ABS, BPF_JMP|JEQ|K, JGE, BPF_RET
-    allow, deny, kill = 0x7FFF0000, 0x00050000 | errno.EPERM, 0x80000000
-    program = [op(ld, 4), op(jeq, audit, 1, 0), op(ret, kill),  # another ABI: end
-               op(ld, 0), op(jge, _X32_BIT, len(calls) + 1, 0),
-               *(op(jeq, nr, len(calls) - i, 0) for i, nr in enumerate(calls)),
-               op(ret, allow), op(ret, deny)]
-
-    class Filter(ctypes.Structure):
-        _fields_ = [("code", ctypes.c_ushort), ("jt", ctypes.c_ubyte), ("jf", ctypes.c_ubyte),
-                    ("k", ctypes.c_uint)]
-
-    class Program(ctypes.Structure):
-        _fields_ = [("len", ctypes.c_ushort), ("filter", ctypes.POINTER(Filter))]
-
-    filters = (Filter * len(program))(*(Filter(*f) for f in program))
-    libc = ctypes.CDLL(None, use_errno=True)
-    no_new_privs, set_seccomp, mode_filter = 38, 22, 2  # from <linux/prctl.h>, <linux/seccomp.h>
-    return (libc.prctl(no_new_privs, 1, 0, 0, 0) == 0 and libc.prctl(
-        set_seccomp, mode_filter, ctypes.byref(Program(len(program), filters)), 0, 0) == 0)
-
-
-def _gmsh_child() -> None:
-    """The child of :func:`_run_gmsh_isolated`; ``sys.argv[1]`` is the parent's pid."""
-    _die_with_parent(int(sys.argv[1]))
-    _forbid_exec()
-    spec, opts, geo, out, result = pickle.loads(sys.stdin.buffer.read())
-    try:
-        _run_gmsh(spec, opts, Path(out), Path(geo))
-        outcome = None
-    except (CaseError, MeshError) as exc:
-        outcome = (type(exc).__name__, str(exc))
-    Path(result).write_bytes(pickle.dumps(outcome))
-
-
-def _geo_outline(spec: ContainerSpec, opts: MeshOptions,
-                 loops: list[list[tuple[int, int]]]) -> tuple[float, float]:
-    """Area and wall length of a .geo geometry, before meshing; refuse it if too large.
-
-    Every element size is at most ``h`` (``Mesh.MeshSizeMax``), so a mesh of the outline's
-    area has at least about :func:`estimated_nodes` of it: beyond :data:`MAX_NODES` the
-    file is refused before gmsh allocates anything. No element is made smaller than the
-    wall length / :data:`MAX_WALL_EDGES`, which bounds the 1D mesh that
-    :func:`_geo_estimate` makes.
-    """
-    area, perimeter = mesh_checks.enclosed_area(loops, meshed=False)
-    basis = f" (its outline encloses {area:.6g} with a wall of {perimeter:.6g})"
-    refuse_too_many(estimate(area, perimeter, opts), spec, opts, basis)
-    gmsh.option.setNumber("Mesh.MeshSizeMin", perimeter / MAX_WALL_EDGES)
-    return area, perimeter
-
-
-def _geo_estimate(spec: ContainerSpec, opts: MeshOptions, loops: list[list[tuple[int, int]]],
-                  outline: tuple[float, float]) -> float:
-    r"""Node count of a .geo mesh, from the 1D mesh of its wall; refuse it if too large.
-
-    Without refinements, the sizes in a .geo file (``lc`` of its points) reach the interior
-    from the wall (``Mesh.MeshSizeExtendFromBoundary``), so the interior is meshed at about
-    the wall's edge length: the estimate uses the mean wall edge, capped by ``h``. That is
-    exact for uniform sizes and rough (a factor of a few) where the sizes in the file vary
-    strongly; its job is to stop the gross cases (a tiny ``lc`` or ``h``) before 2D
-    meshing. With refinements the size fields alone set the sizes.
-    """
-    area, perimeter = outline
-    segments = mesh_checks.curve_segments(sorted({t for loop in loops for t, _ in loop}))
-    ell = np.linalg.norm(segments[:, 1] - segments[:, 0], axis=1)
-    ell = ell[ell > 0]
-    floor = perimeter / MAX_WALL_EDGES
-    if ell.size and ell.min() < 1.5 * floor:  # gmsh stopped at Mesh.MeshSizeMin
-        raise MeshError(
-            f"Geometry file {Path(spec.path).name} (or the [mesh] refinements) asks for "
-            f"elements smaller than {floor:.2g} on its wall, its length {perimeter:.6g} over "
-            f"{sci(MAX_WALL_EDGES)}; this tool makes no elements that small (the containers of "
-            "the studies have fewer than 1e4 wall edges) and refuses the file before 2D "
-            "meshing. Use larger sizes (lc) in the file."
-        )
-    sizes, basis = opts, ""
-    if opts.refine_wall is None and opts.refine_point is None:
-        typical = float(ell.mean()) if ell.size else opts.h
-        if typical < opts.h:
-            sizes = MeshOptions(h=typical)
-            basis = (f" (the sizes given in the file make its wall edges {typical:.3g} long on "
-                     "average, and gmsh carries them into the interior)")
-    nodes = estimate(area, perimeter, sizes)
-    refuse_too_many(nodes, spec, opts, basis)
-    return nodes
-
-
-def _written_triangulation(out: Path) -> tuple[np.ndarray, np.ndarray]:
-    """The nodes (N, 2) and linear triangles (E, 3) of the .msh file as gmsh wrote it (only
-    the nodes the triangles use)."""
+def _written_mesh(out: Path, order: int) -> tuple[np.ndarray, np.ndarray, list]:
+    """The .msh file as gmsh wrote it: the nodes (N, 2), the triangles of ``order`` (E, n)
+    in gmsh's node order (corners first), and the wall's edges of that order as
+    ``(cells, curve tags)`` blocks; the nodes are only those the triangles use."""
     mesh = meshio.gmsh.read(str(out))  # (meshio.read would try other formats first)
-    blocks = [c.data for c in mesh.cells if c.type == "triangle"]
-    nodes = np.concatenate(blocks) if blocks else np.zeros((0, 3), dtype=np.int64)
-    used, triangles = np.unique(nodes, return_inverse=True)
-    return mesh.points[used, :2], triangles.reshape(-1, 3)
+    cell = CELL_TYPES[order]
+    blocks = [c.data for c in mesh.cells if c.type == cell]
+    n_local = (order + 1) * (order + 2) // 2
+    nodes = np.concatenate(blocks) if blocks else np.zeros((0, n_local), dtype=np.int64)
+    used, cells = np.unique(nodes, return_inverse=True)
+    renumber = np.full(len(mesh.points), -1, dtype=np.int64)
+    renumber[used] = np.arange(len(used))
+    line = "line" if order == 1 else f"line{order + 1}"
+    walls = [(renumber[c.data], np.asarray(tags))
+             for c, tags in zip(mesh.cells, mesh.cell_data.get("gmsh:geometrical", []),
+                                strict=False) if c.type == line]
+    return mesh.points[used, :2], cells.reshape(-1, n_local), walls
 
 
 def _check_generated(spec: ContainerSpec, opts: MeshOptions,
-                     written: tuple[np.ndarray, np.ndarray],
-                     loops: list[list[tuple[int, int]]], wall: list[int],
-                     estimates: tuple[float, float]) -> None:
-    """Refuse a written mesh that does not cover the container at the sizes of ``opts``.
+                     written: tuple[np.ndarray, np.ndarray], walls: np.ndarray,
+                     covered: tuple[float, float], estimates: tuple[float, float]) -> None:
+    """Refuse a written mesh whose corner triangles do not cover the container at the sizes
+    of ``opts``.
 
-    The area to cover is the analytic one for generated shapes, within the chord deficit
-    of the wall edges (:func:`~fem_granular.mesh_checks.chord_deficit`; zero for straight
-    walls), and for a .geo file the polygon of its 1D wall mesh, which a correct
-    triangulation tiles exactly. Both have a 1e-9 relative allowance for rounding.
-    ``estimates`` are the node counts at the uniform size h and with the refinements.
+    ``covered`` is the area to cover and its allowance, from the shape
+    (:meth:`~fem_granular.shapes.base.Shape.covered_area`: the analytic area within the
+    chord deficit of the ``walls`` edges for generated shapes, the polygon of its 1D wall
+    mesh for a .geo file), with a 1e-9 relative allowance more for rounding. ``estimates``
+    are the node counts at the uniform size h and with the refinements.
     """
-    points, triangles = written
-    walls = mesh_checks.curve_segments(wall)
-    if spec.shape == "file":
-        area, _ = mesh_checks.enclosed_area(loops, meshed=True)
-        tol = 0.0
-    else:
-        area = spec.area()
-        tol = mesh_checks.chord_deficit(
-            np.linalg.norm(walls[:, 1] - walls[:, 0], axis=1), spec.geometry.min_wall_radius())
+    nodes, cells = written
+    used, triangles = np.unique(cells[:, :3], return_inverse=True)
+    points = nodes[used]
+    area, tol = covered
     mesh_checks.check_mesh(
-        points, triangles, name=f"{spec.describe()} with h = {fmt(opts.h)}", area=area,
+        points, triangles.reshape(-1, 3), name=_title(spec, opts), area=area,
         area_tol=tol + 1e-9 * area, nodes_at_h=estimates[0], estimate=estimates[1],
         wall_nodes=len(walls),
         sizes=_target_sizes(points, opts, walls.reshape(-1, 2)),
@@ -699,31 +396,6 @@ def _target_sizes(points: np.ndarray, opts: MeshOptions, wall: np.ndarray) -> np
         sizes = np.minimum(sizes, ramp(np.hypot(points[:, 0] - x, points[:, 1] - y),
                                        h_point, radius))
     return sizes
-
-
-def _merge_geo(path: Path, name: str) -> list[tuple[int, int]]:
-    """Read the checked, flattened .geo ``path`` of the user's file ``name`` into the
-    current model; return its surfaces."""
-    gmsh.merge(str(path))
-    if gmsh.model.getEntities(3):
-        raise MeshError(
-            f"Geometry file {name} defines volumes; the solver needs a plane 2D "
-            "geometry (points, curves and plane surfaces only)."
-        )
-    surfaces = gmsh.model.getEntities(2)
-    if not surfaces:
-        raise MeshError(
-            f"Geometry file {name} has no surface to mesh; it must define at least one "
-            "Plane Surface (or an OpenCASCADE surface such as Disk or Rectangle)."
-        )
-    # (a surface that is not plane is caught by load_mesh on the meshed nodes)
-    return surfaces
-
-
-def add_geometry(spec: ContainerSpec) -> None:
-    """Add the container surface to the current gmsh model (OpenCASCADE kernel)."""
-    # Used without its context manager: _gmsh_model owns initialisation and the model.
-    spec.geometry.add_geometry(pygmsh.occ.Geometry())
 
 
 def _curve_length(tag: int) -> float:
@@ -770,25 +442,70 @@ def _add_size_fields(opts: MeshOptions, wall: list[int]) -> None:
         gmsh.option.setNumber(f"Mesh.{key}", 0)
 
 
-def build_mesh(spec: ContainerSpec, opts: MeshOptions, cache_dir: Path | None = None) -> Mesh2D:
+def build_mesh(spec: ContainerSpec, opts: MeshOptions,
+               cache_dir: Path | None = None) -> Mesh2D | CurvedMesh:
     """Generate (or fetch from the cache) and load the mesh of a container.
 
     Parameters
     ----------
     spec : ContainerSpec
     opts : MeshOptions
+        Sizes and the element order: at order 1 the linear mesh, at orders 2-4 gmsh's
+        curved mesh of that order (straight-sided elements for a shape whose walls gmsh
+        does not curve, :attr:`~fem_granular.shapes.base.Shape.curved_walls`: the
+        cached linear mesh, raised).
     cache_dir : Path, optional
         See :func:`generate_mesh`.
 
     Returns
     -------
-    Mesh2D
-        The checked, RCM-renumbered mesh.
+    Mesh2D or CurvedMesh
+        The checked, RCM-renumbered :class:`~fem_granular.triangulation.Mesh2D` at order
+        1, else the :class:`~fem_granular.lagrange.CurvedMesh`.
+
+    Raises
+    ------
+    CaseError, MeshError, MeshCacheError
+        As :func:`generate_mesh`, or if the mesh file fails the checks of
+        :func:`~fem_granular.triangulation.load_mesh`.
     """
+    if opts.order > 1 and not spec.geometry.curved_walls:
+        p1 = build_mesh(spec, dataclasses.replace(opts, order=1), cache_dir)
+        return straight(p1.points, p1.triangles, opts.order)
     path = generate_mesh(spec, opts, cache_dir)
+    if spec.geometry.given_mesh() is None and not _intact(path):
+        # a cached file that is not as it was written: refused, made again in its place
+        with _cache_errors(path.parent, cache_dir is None):
+            path.unlink(missing_ok=True)
+        path = generate_mesh(spec, opts, cache_dir)
     try:
-        return load_mesh(path)
+        return load_mesh(path) if opts.order == 1 else load_curved_mesh(path, opts.order)
     except MeshError as exc:
-        if path.suffix == ".msh" and spec.shape == "file" and Path(spec.path) != path:
-            raise MeshError(f"{exc} (The mesh was generated from {spec.path}.)") from exc
+        source = spec.geometry.source_file()
+        if source is not None and Path(source) != path:
+            raise MeshError(f"{exc} (The mesh was generated from {source}.)") from exc
         raise
+
+
+#: The section :func:`_seal` appends to a .msh file; gmsh and meshio skip sections they do
+#: not know.
+_SEAL = b"$FemGranularSeal"
+
+
+def _seal(out: Path) -> None:
+    """Append the sha256 of the checked file's bytes, as a last section of ``out``."""
+    digest = hashlib.sha256(out.read_bytes()).hexdigest()
+    with out.open("ab") as f:
+        f.write(b"%s\nsha256 %s\n$EndFemGranularSeal\n" % (_SEAL, digest.encode()))
+
+
+def _intact(path: Path) -> bool:
+    """Whether the cached file ``path`` ends in the seal of its own bytes (:func:`_seal`):
+    False for a file cut short, changed, or written by anything but :func:`_run_gmsh`."""
+    try:
+        data = read_regular(path, "cached mesh", MAX_MESH_BYTES)
+    except UnsafeFileError:
+        return False
+    body, found, seal = data.rpartition(_SEAL + b"\n")
+    digest = hashlib.sha256(body).hexdigest().encode()
+    return bool(found) and seal == b"sha256 %s\n$EndFemGranularSeal\n" % digest

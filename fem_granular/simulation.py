@@ -29,11 +29,11 @@ from .checkpoint import (
     mesh_fingerprint,
 )
 from .controller import BlowUp, Ladder, TimeTracker, integrate, integrate_adaptive
-from .curved_meshing import mesh_for_order
 from .diagnostics import diagnostics
 from .errors import CaseError
 from .initial import density_note, initial_fields
 from .lagrange import CurvedMesh, straight
+from .meshing import build_mesh
 from .operators import LagrangeOperators, Operators, assemble, assemble_lagrange
 from .pde import TsimringAranson
 from .runfolder import (
@@ -162,7 +162,7 @@ def build(case: Case | dict | str | Path, mesh: Mesh2D | CurvedMesh | None = Non
     n_steps = whole_steps(case, case.time.t_end, "[time] t_end")
     whole_steps(case, case.output.save_every, "[output] save_every")   # validation only
     check_step_size(case)
-    mesh = mesh if mesh is not None else mesh_for_order(case.container, case.mesh)
+    mesh = mesh if mesh is not None else build_mesh(case.container, case.mesh)
     order, geometry = case.mesh.order, None
     if order == 1:
         if isinstance(mesh, CurvedMesh):

@@ -158,8 +158,8 @@ def scale_container(spec: ContainerSpec, factor: float) -> ContainerSpec:
 
 
 def _scaled(spec: ContainerSpec, scale: str, target: float) -> ContainerSpec:
-    if spec.shape == "file":
-        return spec                     # used at its own size (module docstring)
+    if spec.area() is None:
+        return spec                     # a file: used at its own size (module docstring)
     if scale == "area":
         return scale_container(spec, math.sqrt(target / spec.area()))
     if scale == "size":

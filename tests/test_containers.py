@@ -26,7 +26,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_geo_safety import write_case
 
-from fem_granular import mesh_sizes, meshing
+from fem_granular import gmsh_child, mesh_sizes, meshing
 from fem_granular.errors import CaseError, MeshError
 from fem_granular.geo_safety import CheckedGeo
 from fem_granular.mesh_sizes import MeshOptions, check_resolution, parse_mesh_options
@@ -700,8 +700,9 @@ def test_the_child_ignores_the_environment_and_imports_this_package(tmp_path, mo
     mesh = build_mesh(spec, MeshOptions(h=1.0), tmp_path / "cache")
     assert triangle_areas(mesh).sum() == pytest.approx(9 * math.pi, rel=0.05)
     assert not sentinel.exists()
-    assert Path(meshing._PACKAGE_PARENT) == Path(meshing.__file__).resolve().parents[1]
-    assert f"!= {str(Path(meshing.__file__).with_name('__init__.py'))!r}" in meshing._CHILD_CODE
+    assert Path(gmsh_child._PACKAGE_PARENT) == Path(meshing.__file__).resolve().parents[1]
+    assert (f"!= {str(Path(meshing.__file__).with_name('__init__.py'))!r}"
+            in gmsh_child._CHILD_CODE)
 
 
 def processes() -> dict[int, tuple[int, str]]:
@@ -811,7 +812,7 @@ def test_the_default_cache_folder_needs_an_absolute_home(tmp_path, monkeypatch):
     assert meshing.default_cache_dir() == Path("~nosuchuser/cache")
 
 
-@pytest.mark.skipif(not meshing._EXEC_SYSCALLS.get(os.uname().machine)
+@pytest.mark.skipif(not gmsh_child._EXEC_SYSCALLS.get(os.uname().machine)
                     or not sys.platform.startswith("linux"), reason="seccomp filter of Linux")
 def test_the_child_cannot_start_a_program_even_unchecked(tmp_path):
     """The second wall: the child's seccomp filter makes execve fail, so a SystemCall that
@@ -821,7 +822,7 @@ def test_the_child_cannot_start_a_program_even_unchecked(tmp_path):
     evil = CheckedGeo(DISK_GEO + f'SystemCall "touch {sentinel}";\n', [])
     spec = ContainerSpec("file", path=str(tmp_path / "evil.geo"))
     with pytest.raises(MeshError, match="aborting system call"):
-        meshing._run_gmsh_isolated(spec, MeshOptions(h=1.0), evil, tmp_path / "evil.msh", 60.0)
+        gmsh_child.run_isolated(spec, MeshOptions(h=1.0), evil, tmp_path / "evil.msh", 60.0)
     assert not sentinel.exists()
 
 

@@ -22,6 +22,7 @@ from fem_granular.mesh_checks import NODE_FACTOR, check_mesh, chord_deficit
 from fem_granular.mesh_sizes import MeshOptions, estimated_nodes
 from fem_granular.meshing import build_mesh
 from fem_granular.shapes import ContainerSpec, parse_container
+from fem_granular.shapes.file import MeshFile
 from fem_granular.triangulation import load_mesh
 
 
@@ -109,9 +110,8 @@ def test_chord_deficit_bounds_the_lost_area_of_a_regular_polygon(n):
 def test_areas_from_the_geometry_and_from_the_1d_mesh():
     """The parametrisation gives the exact area; the 1D mesh the inscribed polygon's."""
     with meshing._gmsh_model("annulus"):
-        meshing.add_geometry(ContainerSpec("annulus", r_inner=3.0, r_outer=7.0))
-        gmsh.model.occ.synchronize()
-        loops = mesh_checks.boundary_loops(gmsh.model.getEntities(2))
+        surfaces = ContainerSpec("annulus", r_inner=3.0, r_outer=7.0).geometry.add_surfaces(None)
+        loops = mesh_checks.boundary_loops(surfaces)
         area, length = mesh_checks.enclosed_area(loops, meshed=False)
         # 2001 samples per circle: relative error (2 pi / 2000)^2 / 6 = 1.6e-6
         assert area == pytest.approx(math.pi * 40.0, rel=1e-5)
@@ -154,8 +154,8 @@ def test_geo_estimate_is_close_to_gmsh(lc, h, tmp_path, monkeypatch):
     (tmp_path / "square.geo").write_text(SQUARE.format(lc=lc))
     spec = parse_container({"shape": "file", "path": "square.geo"}, tmp_path)
     seen = []
-    estimate = meshing._geo_estimate
-    monkeypatch.setattr(meshing, "_geo_estimate",
+    estimate = MeshFile.node_estimate
+    monkeypatch.setattr(MeshFile, "node_estimate",
                         lambda *a: seen.append(estimate(*a)) or seen[-1])
     meshing._run_gmsh(spec, MeshOptions(h=h), tmp_path / "square.msh")  # in this process
     mesh = load_mesh(tmp_path / "square.msh")

@@ -13,12 +13,15 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
-from typing import Any, ClassVar, NoReturn, Self
+from typing import TYPE_CHECKING, Any, ClassVar, NoReturn, Self
 
 import numpy as np
 
 from ..errors import CaseError
 from ..validation import Table
+
+if TYPE_CHECKING:  # the meshing layer imports shapes, not the other way round
+    from ..mesh_sizes import MeshOptions
 
 __all__ = ["REGISTRY", "Shape", "fmt"]
 
@@ -136,6 +139,64 @@ class Shape:
         """Add the container surface to the current gmsh model through the
         ``pygmsh.occ.Geometry`` ``geom`` (OpenCASCADE kernel)."""
         raise ValueError(f"shape {self.name!r} has no generated geometry")
+
+    # --------------------------------------------------------------------- meshing
+    # What :mod:`fem_granular.meshing` asks of a shape. The defaults are those of a shape
+    # generated from :meth:`add_geometry`; a shape read from a file overrides them
+    # (``file.py``). gmsh is imported here only when a mesh is made.
+
+    #: Whether gmsh carries the sizes given at the wall's points into the interior
+    #: (``Mesh.MeshSizeExtendFromBoundary``): a generated wall carries none, and the many
+    #: short edges of a digitised polygon would otherwise set the size of the interior.
+    sizes_from_wall: ClassVar[bool] = False
+    #: Whether gmsh's elements of order p follow the true wall (``setOrder`` places the
+    #: nodes of a wall edge on the exact curve); else they are made straight-sided.
+    curved_walls: ClassVar[bool] = True
+
+    def given_mesh(self) -> Path | None:
+        """A mesh file to use as it is, without gmsh or the cache (None: mesh the shape)."""
+        return None
+
+    def geometry_program(self) -> Any:
+        """The checked, flattened geometry file gmsh is to run (a
+        :class:`~fem_granular.geo_safety.CheckedGeo`), meshed in an isolated child
+        process under a time limit; None for a shape generated from :meth:`add_geometry`."""
+        return None
+
+    def add_surfaces(self, geo: Path | None) -> list[tuple[int, int]]:
+        """Add the container to the current gmsh model; return its surfaces ``(2, tag)``.
+        ``geo`` is the flattened copy of :meth:`geometry_program` that gmsh reads."""
+        import gmsh
+        import pygmsh
+
+        # pygmsh's Geometry without its context manager: the caller owns gmsh's model
+        self.add_geometry(pygmsh.occ.Geometry())
+        gmsh.model.occ.synchronize()
+        return gmsh.model.getEntities(2)
+
+    def outline(self, opts: MeshOptions, loops: list[list[tuple[int, int]]]) -> tuple[float, float]:
+        """Area and wall length before meshing (the wall curves are ``loops``), for the node
+        estimates of the mesh of sizes ``opts``; refuse (CaseError) a mesh too large."""
+        return self.area(), self.perimeter()
+
+    def node_estimate(self, opts: MeshOptions, loops: list[list[tuple[int, int]]],
+                      outline: tuple[float, float]) -> float:
+        """Node count expected of the mesh of sizes ``opts``, once the wall is meshed."""
+        from ..mesh_sizes import estimate
+
+        return estimate(*outline, opts)
+
+    def covered_area(self, loops: list[list[tuple[int, int]]],
+                     wall_edges: np.ndarray) -> tuple[float, float]:
+        """The area a correct mesh covers and the allowance for the chords of a curved wall
+        (its meshed edges have the lengths ``wall_edges``)."""
+        from ..mesh_checks import chord_deficit
+
+        return self.area(), chord_deficit(wall_edges, self.min_wall_radius())
+
+    def source_file(self) -> str | None:
+        """The user's file the container comes from, named in mesh errors (None here)."""
+        return None
 
     # --------------------------------------------------------------------- eigenmodes
 

@@ -218,3 +218,26 @@ def test_the_layer_check_sees_an_upward_import(tmp_path, monkeypatch):
     monkeypatch.setattr(sys.modules[__name__], "PACKAGE", package)
     assert _package_imports(package / "triangulation.py") == {"fem_granular.simulation"}
     assert _layer_of("fem_granular.simulation") > _layer_of("fem_granular.triangulation")
+
+
+def _shape_name_tests(path: Path) -> list[int]:
+    """Lines of ``path`` that compare a ``.shape`` with a string (``spec.shape == "file"``)."""
+    lines = []
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.Compare):
+            sides = [node.left, *node.comparators]
+            if (any(isinstance(s, ast.Attribute) and s.attr == "shape" for s in sides)
+                    and any(isinstance(s, ast.Constant) and isinstance(s.value, str)
+                            for s in sides)):
+                lines.append(node.lineno)
+    return lines
+
+
+def test_no_module_outside_shapes_tests_a_shape_by_name(tmp_path):
+    """What differs between shapes (the file shape's whole pipeline) is asked of the shape
+    class, never branched on its name elsewhere."""
+    (tmp_path / "x.py").write_text('def f(spec):\n    return spec.shape == "file"\n')
+    assert _shape_name_tests(tmp_path / "x.py") == [2]  # the reader sees one
+    found = {_module_name(p): lines for p in sorted(PACKAGE.rglob("*.py"))
+             if p.parent.name != "shapes" and (lines := _shape_name_tests(p))}
+    assert found == {}, f"these modules branch on a shape's name: {found}"

@@ -214,3 +214,11 @@ def test_a_shape_added_as_one_class_is_meshed(hexagon, tmp_path):
         parse_container({"shape": "hexagon", "radius": -1.0}, tmp_path)
     with pytest.raises(CaseError, match="h = 5"):     # above the inradius 3.46
         meshing.build_mesh(spec, MeshOptions(h=5.0), tmp_path)
+
+
+def test_the_wall_edge_limit_is_a_tenth_of_the_node_limit():
+    # written out in shapes/file.py, which cannot import mesh_sizes when the package loads
+    from fem_granular.mesh_sizes import MAX_NODES
+    from fem_granular.shapes.file import MAX_WALL_EDGES
+
+    assert MAX_WALL_EDGES == MAX_NODES // 10 == meshing.MAX_WALL_EDGES

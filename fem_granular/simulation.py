@@ -28,13 +28,12 @@ from .checkpoint import (
     load_newest_good,
     mesh_fingerprint,
 )
-from .containers import Mesh2D, load_mesh
 from .controller import BlowUp, Ladder, TimeTracker, integrate, integrate_adaptive
-from .curved_meshing import mesh_for_order
 from .diagnostics import diagnostics
 from .errors import CaseError
 from .initial import density_note, initial_fields
 from .lagrange import CurvedMesh, straight
+from .meshing import build_mesh
 from .operators import LagrangeOperators, Operators, assemble, assemble_lagrange
 from .pde import TsimringAranson
 from .runfolder import (
@@ -72,7 +71,14 @@ from .schemes import SCHEMES
 from .state import State, on_grid
 from .stepper import IMEXStepper
 from .theory import max_growth_rate
-from .triangulation import check_triangulation, corner_mesh, curved_meshio, load_curved_mesh
+from .triangulation import (
+    Mesh2D,
+    check_triangulation,
+    corner_mesh,
+    curved_meshio,
+    load_curved_mesh,
+    load_mesh,
+)
 
 log = logging.getLogger("fem_granular")
 
@@ -147,7 +153,7 @@ def build(case: Case | dict | str | Path, mesh: Mesh2D | CurvedMesh | None = Non
         A :class:`~fem_granular.case.Case`, a case dictionary, or the path of a TOML case.
     mesh
         Use this mesh instead of meshing ``[container]`` with ``[mesh]`` (for example a
-        :func:`~fem_granular.containers.refined` one, in a convergence study). It must
+        :func:`~fem_granular.triangulation.refined` one, in a convergence study). It must
         cover the container: the initial state is evaluated at its nodes. At ``[mesh]
         order`` 2-4 a :class:`~fem_granular.lagrange.CurvedMesh` of that order (a linear
         mesh is given straight-sided elements of the order).
@@ -156,7 +162,7 @@ def build(case: Case | dict | str | Path, mesh: Mesh2D | CurvedMesh | None = Non
     n_steps = whole_steps(case, case.time.t_end, "[time] t_end")
     whole_steps(case, case.output.save_every, "[output] save_every")   # validation only
     check_step_size(case)
-    mesh = mesh if mesh is not None else mesh_for_order(case.container, case.mesh)
+    mesh = mesh if mesh is not None else build_mesh(case.container, case.mesh)
     order, geometry = case.mesh.order, None
     if order == 1:
         if isinstance(mesh, CurvedMesh):

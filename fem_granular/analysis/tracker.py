@@ -71,10 +71,10 @@ class AnalysisTracker:
 
 def _output_mesh(case: Case) -> Any:
     """The mesh whose nodes a run's states live on (:func:`fem_granular.simulation.build`)."""
-    from ..curved_meshing import mesh_for_order
+    from ..meshing import build_mesh
 
     if case.mesh.order == 1:
-        return mesh_for_order(case.container, case.mesh)
+        return build_mesh(case.container, case.mesh)
     # the element lattice, made with the case's operators
     from ..simulation import build
 

@@ -20,9 +20,9 @@ law's.
 # ---------------------------------
 import matplotlib.pyplot as plt
 import numpy as np
+from fem_granular.oscillon.pairs import measure_pair
 
 from fem_granular import oscillon as osc
-from fem_granular.oscillon.pairs import measure_pair
 
 law = osc.interaction_law(osc.solve(osc.FIG2, R=40, h=0.2))
 print(f"tail exponent p = {law.p:.5f}, K = {law.K:.5f}")

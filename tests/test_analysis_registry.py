@@ -37,8 +37,8 @@ import fem_granular as fg
 from fem_granular import analysis as A
 from fem_granular import parallel
 from fem_granular.cli import main
-from fem_granular.shapes import ContainerSpec
 from fem_granular.runfolder import open_run
+from fem_granular.shapes import ContainerSpec
 from fem_granular.study import Study, parse_study, plan
 from fem_granular.theory import threshold, unstable_phase
 

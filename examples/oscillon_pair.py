@@ -10,7 +10,7 @@ tail's decay exponent, 𝒦 the projection of the partner's tail on the translat
 every π/Im p ≈ 9.3, bound for one phase where unstable for the other.
 
 This script computes the law from the radial oscillon, then releases one pair of each
-phase in a box (:func:`fem_granular.oscillon.pairs.measure_pair`: a 2D run, nothing
+phase in a box (:func:`fem_granular.pairs.measure_pair`: a 2D run, nothing
 written, the distance tracked every 5 time units) and compares the measured ḋ with the
 law's.
 """
@@ -20,9 +20,9 @@ law's.
 # ---------------------------------
 import matplotlib.pyplot as plt
 import numpy as np
-from fem_granular.oscillon.pairs import measure_pair
 
 from fem_granular import oscillon as osc
+from fem_granular.pairs import measure_pair
 
 law = osc.interaction_law(osc.solve(osc.FIG2, R=40, h=0.2))
 print(f"tail exponent p = {law.p:.5f}, K = {law.K:.5f}")

@@ -201,7 +201,8 @@ class OutputSpec:
     """Where results go (as given; relative to the working directory at run time), how
     much simulated time separates saved frames, and when checkpoints are written: every
     ``checkpoint_every`` of simulated time and at least every ``checkpoint_wall`` seconds
-    of wall time."""
+    of wall time. ``given_save_every`` is False where ``save_every`` is the default
+    ``t_end/20``, which :func:`with_overrides` then recomputes from a new ``t_end``."""
 
     folder: str
     save_every: float
@@ -209,6 +210,7 @@ class OutputSpec:
     checkpoint_wall: float = 600.0
     format: str = "vtu"    # "vtu": a VTU per frame and run.pvd; "xdmf": mesh.h5 once,
     #                        an HDF5 file of fields per frame and run.xdmf
+    given_save_every: bool = dataclasses.field(default=True, compare=False)
 
 
 @dataclass(frozen=True)
@@ -500,7 +502,8 @@ def _parse_output(data: Any, name: str, time: TimeSpec, prefix: str) -> OutputSp
     checkpoint_wall = t.real("checkpoint_wall", 600.0, low=0, strict=True)
     fmt = t.choice("format", OUTPUT_FORMATS, "vtu")
     return OutputSpec(folder=folder, save_every=save_every, checkpoint_every=checkpoint_every,
-                      checkpoint_wall=checkpoint_wall, format=fmt)
+                      checkpoint_wall=checkpoint_wall, format=fmt,
+                      given_save_every="save_every" in t.data)
 
 
 def _delegate(parse: Callable[..., Any], *args: Any, prefix: str) -> Any:
@@ -735,8 +738,9 @@ def with_overrides(case: Case, **sections: dict[str, Any]) -> Case:
     an ``[initial] rho`` other than ``"far-field"`` drops ``rho_far`` (which only that
     density reads) unless ``rho_far`` is given too; an override that changes
     ``[container] shape`` or ``[initial] psi`` replaces that section instead of merging
-    into it; and a ``save_every`` equal to its default ``t_end/20`` follows a new
-    ``t_end`` unless ``save_every`` is overridden too.
+    into it; and a ``save_every`` that the case left to its default ``t_end/20`` stays
+    the default, so it follows a new ``t_end``, while one the case gives is kept as it
+    is (give ``output={"save_every": ...}`` to change it).
 
     Parameters
     ----------
@@ -755,13 +759,7 @@ def with_overrides(case: Case, **sections: dict[str, Any]) -> Case:
         If the result is not a valid case; the message says it came from overrides.
     """
     tables: dict[str, Any] = _case_tables(case)
-    time, output = sections.get("time"), sections.get("output")
-    if (
-        isinstance(time, dict)
-        and "t_end" in time
-        and not (isinstance(output, dict) and "save_every" in output)
-        and case.output.save_every == case.time.t_end / 20
-    ):
+    if not case.output.given_save_every:     # a default stays one: t_end/20 of the new t_end
         del tables["output"]["save_every"]
     for section, override in sections.items():
         base = tables.get(section, {})

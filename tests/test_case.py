@@ -337,6 +337,7 @@ def test_with_overrides():
     assert changed.model == dataclasses.replace(case.model, gamma=1.9)
     assert changed.time == dataclasses.replace(case.time, t_end=10.0)
     assert changed.output == OutputSpec(folder="runs/run", save_every=0.5)  # follows t_end
+    assert not changed.output.given_save_every      # still the default
     assert changed.name == "run" and changed.initial == case.initial
     kept = with_overrides(case, time={"t_end": 100}, output={"save_every": 50})
     assert kept.output.save_every == 50.0
@@ -345,6 +346,28 @@ def test_with_overrides():
     flat = with_overrides(case, initial={"psi": "flat"})
     assert flat.initial == InitialSpec(psi="flat")
     assert with_overrides(case) == case
+
+
+def test_a_save_every_the_case_gives_is_kept_when_t_end_changes():
+    """``save_every`` written in the case always wins over a new ``t_end``, also where it
+    equals ``t_end/20`` (the old rule took that for the default: t_end = 20 of a case with
+    t_end = 200 and save_every = 10 gave 21 frames, not 3)."""
+    data = base()
+    data["time"]["t_end"] = 200.0
+    data["output"] = {"save_every": 10.0}
+    case = parse_case(data, name="run")
+    assert case.output.given_save_every
+    shorter = with_overrides(case, time={"t_end": 20.0})
+    assert shorter.output.save_every == 10.0 and shorter.output.given_save_every
+    assert with_overrides(shorter, model={"gamma": 1.9}).output.save_every == 10.0
+    # a default stays a default through any chain of overrides
+    del data["output"]
+    default = with_overrides(parse_case(data, name="run"), model={"gamma": 1.9})
+    assert not default.output.given_save_every
+    assert with_overrides(default, time={"t_end": 20.0}).output.save_every == 1.0
+    # and a case read back from its TOML (a run folder's case.toml) gives it explicitly
+    again = parse_case(tomllib.loads(case_to_toml(default)), name="run")
+    assert again.output.given_save_every and again == default
 
 
 def test_overriding_the_density_drops_rho_far():

@@ -96,6 +96,17 @@ def test_set_overrides_reach_the_run_folders_case(tmp_path, case_file, capsys):
     assert "3 frames" in capsys.readouterr().out
 
 
+def test_set_t_end_keeps_the_case_files_save_every(tmp_path, capsys):
+    """save_every = 0.5 written in a case with t_end = 10 (so equal to t_end/20) stays 0.5
+    under --set time.t_end=2: frames at 0, 0.5, ..., 2. The old rule took it for the default
+    and made it 0.1, which is not a whole number of steps of dt = 0.5: exit 2."""
+    case = write_case(tmp_path / "ten.toml", t_end=10.0)
+    folder = tmp_path / "run"
+    assert main(["run", str(case), "-o", str(folder), "-q", "--set", "time.t_end=2"]) == 0
+    assert load_case(folder / "case.toml").output.save_every == 0.5
+    assert len(list((folder / "frames").glob("frame_*.vtu"))) == 5
+
+
 def test_a_repeated_set_keeps_the_last(case_file, capsys):
     assert main(["theory", str(case_file), "--json", "--set", "model.gamma=1.7",
                  "--set", "model.gamma=1.81"]) == 0

@@ -493,7 +493,7 @@ def _recorded(folder: Path, kind: str, sim: Simulation, start: State) -> Iterato
     ``provenance.json`` its code, machine and times, and at the end its status (the body
     sets ``record["status"]``; a stop on a fault sets it from the exception)."""
     sessions = read_provenance(folder)
-    now = provenance.session(kind, sim.stepper.solver)
+    now = provenance.session(kind, sim.stepper.solver, folder, sim.case)
     handler = open_log(folder)
     level = log.level
     log.addHandler(handler)

@@ -28,6 +28,7 @@ worker ran it or how many workers there were.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -42,6 +43,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from . import provenance
 from .analysis import analyze_run, lumped_mass, write_analysis
 from .case import load_case, parse_case
 from .checkpoint import list_checkpoints
@@ -116,7 +118,9 @@ def _start_or_continue(case_toml: str, run_id: str, folder: Path) -> Run | None:
     return run(case, folder=folder)
 
 
-def run_one(case_toml: str, run_id: str, folder: str | Path) -> dict[str, Any]:
+def run_one(case_toml: str, run_id: str, folder: str | Path,
+            study: tuple[str, str] | None = None,
+            versions: dict[str, str] | None = None) -> dict[str, Any]:
     """Run one case of a study into ``folder`` and return its results row (a Dask task).
 
     Parameters
@@ -127,6 +131,13 @@ def run_one(case_toml: str, run_id: str, folder: str | Path) -> dict[str, Any]:
         The run's name (:attr:`~fem_granular.study.PlannedRun.run_id`).
     folder
         Its run folder, on a file system the client can read too.
+    study
+        The study's name and id (:func:`fem_granular.provenance.study_id`), recorded with
+        ``run_id`` in the run's ``provenance.json``.
+    versions
+        The client's :func:`package_versions`: a worker that runs others (one that joined
+        after the check at the start, such as a batch job started later) records the run
+        as failed, naming them, instead of running it.
 
     Returns
     -------
@@ -140,14 +151,22 @@ def run_one(case_toml: str, run_id: str, folder: str | Path) -> dict[str, Any]:
     second is recorded as failed, naming the holder.
     """
     folder = Path(folder)
+    worker = socket.gethostname() + f":{os.getpid()}"
+    if versions is not None and (differ := _version_differences(versions)):
+        return {"status": "failed", "folder": str(folder), "worker": worker,
+                "error": f"StudyError: this worker runs other versions than the client: "
+                         f"{differ}; install the same versions on every worker."}
     try:
         folder.mkdir(parents=True, exist_ok=True)
         lock = RunLock(folder)
     except (OSError, InputError) as err:
         return {"status": "failed", "error": f"{type(err).__name__}: {err}",
-                "folder": str(folder), "worker": socket.gethostname() + f":{os.getpid()}"}
+                "folder": str(folder), "worker": worker}
+    task = (provenance.study_task(*study, run_id) if study is not None
+            else contextlib.nullcontext())
     try:
-        return _run_locked(case_toml, run_id, folder)
+        with task:
+            return _run_locked(case_toml, run_id, folder)
     finally:
         lock.release()
 
@@ -388,6 +407,14 @@ def package_versions() -> dict[str, str]:
     return out
 
 
+def _version_differences(client: dict[str, str]) -> str:
+    """The packages of :data:`SAME_VERSIONS` whose versions here differ from ``client``'s,
+    as ``"numpy 1.26.4 (client 2.1.0); ..."`` (empty if none)."""
+    here = package_versions()
+    return "; ".join(f"{name} {here[name]} (client {client.get(name)})"
+                     for name in SAME_VERSIONS if here[name] != client.get(name))
+
+
 def check_versions(client: Any) -> None:
     """Refuse a cluster whose workers run other versions than the client.
 
@@ -511,8 +538,9 @@ def run_study(study: Study, *, scheduler: str | None = None, client: Any = None,
 
     dashboard = None
     if todo:
-        dashboard = _run_tasks(study, todo, shapes, results, ordered, scheduler, client,
-                               n_workers, memory_limit, worker_folder, progress, log)
+        study_id = provenance.study_id({r.run_id: r.fingerprint for r in runs})
+        dashboard = _run_tasks(study, study_id, todo, shapes, results, ordered, scheduler,
+                               client, n_workers, memory_limit, worker_folder, progress, log)
     rows = ordered()
     out = StudyResult(study, rows, skipped, _write_csv(study, rows), _write_parquet(study, rows),
                       dashboard=dashboard)
@@ -523,7 +551,7 @@ def run_study(study: Study, *, scheduler: str | None = None, client: Any = None,
     return out
 
 
-def _run_tasks(study: Study, todo: list[PlannedRun], shapes: dict[str, str],
+def _run_tasks(study: Study, study_id: str, todo: list[PlannedRun], shapes: dict[str, str],
                results: dict[str, dict[str, Any]], ordered: Callable[[], list[dict]],
                scheduler: str | None, client: Any, n_workers: int | None,
                memory_limit: str | None, worker_folder: str | Path | None, progress: bool,
@@ -532,6 +560,8 @@ def _run_tasks(study: Study, todo: list[PlannedRun], shapes: dict[str, str],
         from distributed import as_completed
     from tqdm import tqdm
 
+    if client is not None:
+        check_versions(client)        # a client of the caller's cluster: checked as --scheduler
     own_client, cluster = (client, None) if client is not None else \
         _connect(scheduler, n_workers, memory_limit, log)
 
@@ -545,9 +575,11 @@ def _run_tasks(study: Study, todo: list[PlannedRun], shapes: dict[str, str],
         log(f"Dask dashboard: {dashboard}")
     by_key = {}
     futures = []
+    versions = package_versions()
     for planned in todo:
         fut = own_client.submit(run_one, planned.case_toml, planned.run_id,
-                                on_worker(planned.folder), key=f"fem-granular-{planned.run_id}-"
+                                on_worker(planned.folder), (study.name, study_id), versions,
+                                key=f"fem-granular-{planned.run_id}-"
                                 f"{planned.fingerprint[:12]}-{time.time_ns()}", pure=False)
         by_key[fut.key] = planned
         futures.append(fut)

@@ -20,6 +20,7 @@ import os
 import re
 import signal
 import sys
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -379,6 +380,27 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Stages:
+    """Progress of a command made of a few long steps: a line on stderr as each starts
+    (``[2/3] what``, with the seconds so far) and the total time at the end; none with -q."""
+
+    def __init__(self, args: argparse.Namespace, total: int) -> None:
+        self.quiet, self.total, self.done = args.quiet, total, 0
+        self.start = time.perf_counter()
+
+    def _say(self, text: str) -> None:
+        if not self.quiet:
+            print(f"fem-granular: {text}", file=sys.stderr, flush=True)
+
+    def __call__(self, what: str) -> None:
+        self.done += 1
+        self._say(f"[{self.done}/{self.total}] {what} "
+                  f"({time.perf_counter() - self.start:.0f} s so far)")
+
+    def finish(self) -> None:
+        self._say(f"done in {time.perf_counter() - self.start:.0f} s")
+
+
 def _cmd_phase_diagram(args: argparse.Namespace) -> int:
     from . import amplitude, oscillon
 
@@ -388,13 +410,20 @@ def _cmd_phase_diagram(args: argparse.Namespace) -> int:
                          f"{amplitude.DENSITY:g}, the density's own (docs/model.md).")
     name = "fig1.png" if args.kappa == amplitude.PRINTED else f"fig1_kappa{args.kappa:g}.png"
     output, table = _figure(args.output, name), _table(args.table)
+    stage = _Stages(args, 2 if args.no_oscillons else 3)
+    stage("the regions of Eq. (A), point by point")
     diagram = amplitude.phase_diagram(mu=args.mu, kappa=args.kappa,
                                       eps_range=(-0.05, args.eps_max))
-    dots = [] if args.no_oscillons else oscillon.stable_points()
+    dots = []
+    if not args.no_oscillons:
+        stage("the stable oscillons for the dots (the Fig. 3 branch and its spectra)")
+        dots = oscillon.stable_points()
+    stage(f"drawing {output.path}")
     output.write_with(lambda p: amplitude.plot_phase_diagram(
         diagram, p, [(d["mu_eta"], d["eps"], d["label"]) for d in dots]))
     if table:
         table.write_with(lambda p: oscillon.write_csv(diagram.table(), p))
+    stage.finish()
     for d in dots:
         print(f"stable oscillon ({d['label']}): gamma = {d['gamma']:.5f}, mu eta = "
               f"{d['mu_eta']:.4f}, eps = {d['eps']:.5f}, lambda = {d['lambda']:.2e}")
@@ -446,6 +475,8 @@ def _cmd_oscillon_branch(args: argparse.Namespace) -> int:
                          "table has no spectra; run them separately.")
     table = _table(args.table)
     if args.convergence:
+        _Stages(args, 1)("the convergence table: 9 branches, R = 40, 60, 80 by h = 0.2, "
+                         "0.1, 0.05")
         rows = oscillon.convergence_study(mode=args.mode)
         for row in rows:
             print("  ".join(f"{k} = {v:.10g}" for k, v in row.items()))
@@ -453,16 +484,25 @@ def _cmd_oscillon_branch(args: argparse.Namespace) -> int:
             table.write_with(lambda p: oscillon.write_csv(rows, p))
         return 0
     output = _figure(args.output, "fig3.png" if modes is None else "fig3_modes.png")
+    stage = _Stages(args, 4 if modes is None else 5)
     space = oscillon.radial_space(args.R, args.h)
+    stage(f"the Fig. 2 oscillon (R = {args.R:g}, h = {args.h:g})")
     fig2 = oscillon.solve(oscillon.FIG2, space=space, mode=args.mode)
+    stage("the start of the branch, gamma = 1.8")
     start = oscillon.solve(oscillon.fig3_params(1.8), space=space, mode=args.mode, guess=fig2.X)
+    stage("continuing the branch" + (" (and the spectrum at every point)" if modes is None
+                                     else ""))
     branch = oscillon.continue_branch(start, eigen=modes is None)
     if modes is not None:
+        stage(f"the spectra of modes {', '.join(map(str, modes))} at "
+              f"{len(branch.points)} points")
         mb = mode_branch(branch, modes)
         print("\n".join(summary(mb)))
+        stage(f"drawing {output.path}")
         output.write_with(lambda p: plot_mode_branch(mb, p))
         if table:
             table.write_with(lambda p: oscillon.write_csv(mb.table(), p))
+        stage.finish()
         print(output.path)
         return 0
     for name, fold in zip(("gamma_c1", "gamma_c2"), branch.bounding_folds(), strict=True):
@@ -471,9 +511,11 @@ def _cmd_oscillon_branch(args: argparse.Namespace) -> int:
                   f"{fold.mass_deficit:.4f})")
     print("all folds: " + ", ".join(f"{f.gamma:.7f}" for f in branch.folds))
     print("lambda = 0 at: " + ", ".join(f"{g:.7f}" for g in branch.crossings))
+    stage(f"drawing {output.path}")
     output.write_with(lambda p: oscillon.plot_branch(branch, p))
     if table:
         table.write_with(lambda p: oscillon.write_csv(branch.table(), p))
+    stage.finish()
     print(output.path)
     return 0
 
@@ -650,16 +692,32 @@ def _verbosity(p: argparse.ArgumentParser) -> None:
                    help="no progress bar, and only errors on stderr")
 
 
+#: The logger of a run's progress lines (fem_granular.controller.progress_log).
+PROGRESS_LOGGER = "fem_granular.progress"
+
+
 def _log_handler(args: argparse.Namespace) -> logging.Handler:
     """Log records of ``fem_granular`` on stderr: warnings by default, more with -v, errors
-    only with -q. (A progress bar shows only on a terminal.)"""
+    only with -q. A progress bar shows only on a terminal; where stderr is not one (a
+    file, a batch job's log), a run's progress lines show instead, unless -q."""
     verbose = getattr(args, "verbose", 0)
-    level = (logging.ERROR if getattr(args, "quiet", False) else
+    quiet = getattr(args, "quiet", False)
+    level = (logging.ERROR if quiet else
              logging.WARNING if not verbose else logging.INFO if verbose == 1 else logging.DEBUG)
+    lines = not quiet and not sys.stderr.isatty()
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter("fem-granular: %(levelname)s: %(message)s"))
-    handler.setLevel(level)
+    handler.setLevel(min(level, logging.INFO) if lines else level)
+    if lines:
+        handler.addFilter(lambda r: r.levelno >= level or r.name == PROGRESS_LOGGER)
+    elif level <= logging.INFO:                     # -v on a terminal: the bar shows it
+        handler.addFilter(lambda r: r.name != PROGRESS_LOGGER)
     return handler
+
+
+def _quiet_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("-q", "--quiet", action="store_true",
+                   help="no progress lines on stderr (one as each step starts)")
 
 
 def _set_option(p: argparse.ArgumentParser) -> None:
@@ -720,6 +778,7 @@ def parser() -> argparse.ArgumentParser:
                    "fig1.png) or 0.5, the density's own (docs/model.md; fig1_kappa0.5.png)")
     a.add_argument("--eps-max", type=float, default=0.06, help="top of the epsilon axis "
                    "(default 0.06; the kappa = 0.5 bistable band lies at 0.10-0.17)")
+    _quiet_option(a)
     a.set_defaults(func=_cmd_phase_diagram)
     o = sub.add_parser("oscillon", help="Fig. 2: the stationary axisymmetric oscillon")
     _model_options(o)
@@ -740,6 +799,7 @@ def parser() -> argparse.ArgumentParser:
     b.add_argument("--modes", help="instead of Fig. 3: the largest Re lambda of each azimuthal "
                    "mode cos(m theta) along the branch, e.g. 0-6, 2 or 0,2,3 (-o the plot, "
                    "--table one row per branch point)")
+    _quiet_option(b)
     b.set_defaults(func=_cmd_oscillon_branch)
     q = sub.add_parser("oscillon-pairs", help="the interaction law of two oscillons: ddot "
                        "against d from the tail, its bound distances, and 2D data")

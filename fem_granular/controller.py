@@ -14,6 +14,7 @@ nor the scheme's arithmetic: it talks to a :class:`~fem_granular.stepper.Stepper
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import signal
 import threading
@@ -27,6 +28,13 @@ from tqdm import tqdm
 
 from .state import State, StepControl, on_grid
 from .stepper import Stepper
+
+#: Where the loop's progress lines go: a run folder's run.log keeps them, and the command
+#: line shows them on stderr where no progress bar can (output to a file, a batch job).
+progress_log = logging.getLogger("fem_granular.progress")
+#: A progress line at every tenth of the run's simulated time, and at least this often
+#: (seconds of wall time).
+PROGRESS_PARTS, PROGRESS_WALL = 10, 60.0
 
 
 class BlowUp(Exception):
@@ -150,6 +158,7 @@ def _drive(steps: Iterator[tuple[State, str]], state: State, t_end: float,
     ``steps`` yields each accepted state with a progress note, and raises BlowUp."""
     bar = tqdm(total=t_end, initial=state.t, unit="t", disable=None if progress else True,
                bar_format="{l_bar}{bar}| t={n:.4g}/{total:.4g} [{elapsed}<{remaining}{postfix}]")
+    lines = _ProgressLines(state, t_end)
     status = "completed"
     with _caught_signals(catch_signals) as flag:
         try:
@@ -163,6 +172,7 @@ def _drive(steps: Iterator[tuple[State, str]], state: State, t_end: float,
                     tr(state)
                 bar.update(state.t - previous.t)
                 bar.set_postfix_str(note, refresh=False)
+                lines(state, note)
             else:
                 status = STOP_STATUS[flag.signum]
         except KeyboardInterrupt:
@@ -174,6 +184,29 @@ def _drive(steps: Iterator[tuple[State, str]], state: State, t_end: float,
             bar.close()
     _flush(trackers, state)
     return state, status
+
+
+class _ProgressLines:
+    """Log a line on :data:`progress_log` (INFO) at each of :data:`PROGRESS_PARTS` parts
+    of the simulated span and after :data:`PROGRESS_WALL` seconds without one: simulated
+    time, percentage, step, the loop's note (steps per second), wall time and time left."""
+
+    def __init__(self, start: State, t_end: float) -> None:
+        self.t0, self.t_end, self.wall0 = start.t, t_end, time.perf_counter()
+        self.part = (t_end - start.t) / PROGRESS_PARTS
+        self.next_t, self.next_wall = start.t + self.part, self.wall0 + PROGRESS_WALL
+
+    def __call__(self, state: State, note: str) -> None:
+        now = time.perf_counter()
+        if self.part <= 0 or (state.t < self.next_t * (1 - 1e-12) and now < self.next_wall):
+            return
+        while self.next_t <= state.t * (1 + 1e-12):
+            self.next_t += self.part
+        self.next_wall = now + PROGRESS_WALL
+        elapsed, done = now - self.wall0, (state.t - self.t0) / (self.t_end - self.t0)
+        left = f", about {elapsed * (1 - done) / done:.0f} s left" if 0 < done < 1 else ""
+        progress_log.info("t = %g of %g (%.0f %%), step %d, %s, %.0f s%s", state.t,
+                          self.t_end, 100 * done, state.step, note, elapsed, left)
 
 
 def _flush(trackers: Sequence[Callable[..., None]], state: State) -> None:

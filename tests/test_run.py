@@ -565,7 +565,8 @@ def test_api_run_without_writing(tmp_path, monkeypatch):
 
 def test_progress_bar_only_on_a_terminal(tmp_path, capsys):
     """The bar shows when stderr is a terminal (a pseudo-terminal here) and stays out of a
-    batch log (stderr a file or pipe), so that logs stay clean; -q hides it everywhere."""
+    batch log (stderr a file or pipe), so that logs stay clean; there a line at each tenth
+    of the run shows instead (tests/test_progress.py); -q hides both."""
     import fcntl
     import pty
     import struct
@@ -591,10 +592,12 @@ def test_progress_bar_only_on_a_terminal(tmp_path, capsys):
     assert p.wait(timeout=120) == 0
     os.close(leader)
     assert b"t=" in seen and b"steps/s" in seen and b"Traceback" not in seen
+    assert b"(50 %)" not in seen                  # the bar, not the lines of a batch log
 
     assert main(["run", str(case_file), "-o", str(tmp_path / "batch")]) == 0
     _, err = capsys.readouterr()
-    assert "steps/s" not in err and "t=" not in err and "Traceback" not in err
+    assert "t=" not in err and "\r" not in err and "Traceback" not in err
+    assert "t = 5 of 10 (50 %), step 50, " in err
     assert main(["run", str(case_file), "-o", str(tmp_path / "quiet"), "-q"]) == 0
     _, err = capsys.readouterr()
     assert "steps/s" not in err and "t=" not in err

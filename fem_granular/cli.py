@@ -53,6 +53,10 @@ exit codes: 0 done, 1 not found / not converged or a study with failed runs, 2 b
 3 blow-up, 4 I/O error while writing, 130 SIGINT (Ctrl-C), 143 SIGTERM.
 'fem-granular COMMAND --help' lists the options of one command."""
 _SET_KEY = re.compile(r"([A-Za-z0-9_-]+)\.([A-Za-z0-9_-]+)")
+#: A --set VALUE that is not TOML but is taken as a string (a word, a scheme, a path): it
+#: starts with a letter, '_', '/' or '~' (not like a number) and has no spaces, quotes,
+#: brackets, braces, commas, '=' or '#'.
+_BARE_WORD = re.compile(r"[A-Za-z_/~][^\s\"'\[\]{},=#]*")
 
 
 def _count(n: int, noun: str) -> str:
@@ -62,8 +66,9 @@ def _count(n: int, noun: str) -> str:
 
 def _overrides(items: list[str]) -> dict[str, dict[str, Any]]:
     """The ``--set SECTION.KEY=VALUE`` options as :func:`~fem_granular.case.with_overrides`
-    keywords. VALUE is one TOML value (``1.81``, ``'"noise"'``, ``[1, 2]``, ``{h = 0.2}``);
-    a later ``--set`` of the same key wins.
+    keywords. VALUE is one TOML value (``1.81``, ``'"noise"'``, ``[1, 2]``, ``{h = 0.2}``)
+    or a bare word, which is a string (``noise``: the same as ``'"noise"'``); a later
+    ``--set`` of the same key wins.
 
     Raises
     ------
@@ -78,16 +83,17 @@ def _overrides(items: list[str]) -> dict[str, dict[str, Any]]:
         found = _SET_KEY.fullmatch(name.strip())
         if not equals or found is None:
             raise InputError(f"--set {item}: give SECTION.KEY=VALUE, e.g. --set "
-                             "model.gamma=1.81 or --set initial.psi='\"noise\"'.")
+                             "model.gamma=1.81 or --set initial.psi=noise.")
         try:
             data = parse_toml(f"value = {text}", f"--set {item}")
         except InputError:
-            data = {}
+            # a bare word is a string: initial.psi=noise as initial.psi='"noise"'
+            data = {"value": text.strip()} if _BARE_WORD.fullmatch(text.strip()) else {}
         if data.keys() != {"value"}:
             raise InputError(f"--set {item}: {text.strip()!r} is not a TOML value; give a "
-                             "number, true/false, a string in double quotes (quote it for "
-                             f"the shell: --set {name.strip()}='\"{text.strip()}\"'), an "
-                             "array [...] or an inline table {...}.")
+                             "number, true/false, a word, a string in double quotes (quote "
+                             f"it for the shell: --set {name.strip()}='\"{text.strip()}\"'),"
+                             " an array [...] or an inline table {...}.")
         sections.setdefault(found.group(1), {})[found.group(2)] = data["value"]
     return sections
 
@@ -352,7 +358,11 @@ def _cmd_montage(args: argparse.Namespace) -> int:
 
     # like render and movie: without -o, beside the (first) run, in its images/
     out = args.output or Path(args.runs[0]) / "images" / f"montage_{args.field}.png"
-    print(montage(args.runs, out, args.field, args.frame, size=args.size, mesh=args.mesh).path)
+    frame = args.frame.strip()
+    if frame not in ("first", "last") and not re.fullmatch(r"-?\d+", frame):
+        raise InputError(f"--frames {args.frame!r}: a montage shows one frame of each run; "
+                         "give first, last or a frame number N (negative from the end).")
+    print(montage(args.runs, out, args.field, frame, size=args.size, mesh=args.mesh).path)
     return 0
 
 
@@ -723,8 +733,8 @@ def _quiet_option(p: argparse.ArgumentParser) -> None:
 def _set_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
                    help="override one key of the case, e.g. --set model.gamma=1.81 or --set "
-                   "initial.psi='\"noise\"' (VALUE is a TOML value; repeatable, the last of a "
-                   "key wins); checked like the case file")
+                   "initial.psi=noise (VALUE is a TOML value, or a bare word as a string; "
+                   "repeatable, the last of a key wins); checked like the case file")
 
 
 def parser() -> argparse.ArgumentParser:
@@ -845,7 +855,9 @@ def parser() -> argparse.ArgumentParser:
     n.add_argument("-o", "--output", help="image file (.png; default "
                    "RUN_A/images/montage_FIELD.png, beside the first run)")
     n.add_argument("--field", default="re_psi", help=f"{fields} (default re_psi)")
-    n.add_argument("--frame", default="last", help="first, last (default) or a frame number")
+    n.add_argument("--frames", "--frame", dest="frame", default="last",
+                   help="the one frame of each run shown: first, last (default) or a frame "
+                   "number (--frame is the same)")
     n.add_argument("--mesh", action="store_true", help="draw the mesh edges")
     n.add_argument("--size", type=int, default=500, help="largest panel's size (default 500)")
     n.set_defaults(func=_cmd_montage)

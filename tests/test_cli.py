@@ -118,7 +118,8 @@ def test_a_repeated_set_keeps_the_last(case_file, capsys):
     ("modle.gamma=1.81", "[modle]"),                           # unknown section
     ('model.gamma="abc"', "[model] gamma must be a finite number"),   # valid TOML, bad value
     ("model.gamma=-1", "[model] gamma must be a finite number >= 0"),
-    ("model.gamma=abc", "--set model.gamma=abc"),             # not a TOML value
+    ("model.gamma=abc", "[model] gamma must be a finite number"),   # a word, not a number
+    ("model.gamma=a b", "--set model.gamma=a b"),               # not a TOML value nor a word
     ("model.gamma=1 2", "--set model.gamma=1 2"),
     ("model.gamma=1\ngamma = 2", "not a TOML value"),            # one value, not a document
     ("gamma=1.81", "SECTION.KEY=VALUE"),                         # no section
@@ -135,9 +136,22 @@ def test_bad_set_exits_2_naming_the_key(tmp_path, case_file, capsys, option, nam
     assert named in capsys.readouterr().err
 
 
-def test_a_bare_word_gets_the_quoting_hint(case_file, capsys):
-    assert main(["theory", str(case_file), "--set", "initial.psi=noise"]) == 2
-    assert """--set initial.psi='"noise"'""" in capsys.readouterr().err
+def test_a_bare_word_is_a_string(tmp_path, case_file, capsys):
+    """--set initial.psi=noise needs no TOML quotes; it is the same as '"noise"'."""
+    folder = tmp_path / "run"
+    assert main(["run", str(case_file), "-o", str(folder), "-q", "--set", "initial.psi=flat",
+                 "--set", "time.scheme=sbdf1", "--set", f"output.folder={tmp_path}/x"]) == 0
+    case = load_case(folder / "case.toml")
+    assert (case.initial.psi, case.time.scheme) == ("flat", "sbdf1")
+    assert main(["theory", str(case_file), "--set", "initial.psi=noise", "--set",
+                 'initial.psi="noise"']) == 0
+    assert main(["theory", str(case_file), "--set", "initial.psi=nosie"]) == 2
+    assert "[initial] psi" in capsys.readouterr().err
+
+
+def test_text_that_is_neither_toml_nor_a_word_gets_the_quoting_hint(case_file, capsys):
+    assert main(["theory", str(case_file), "--set", "initial.psi=no ise"]) == 2
+    assert """--set initial.psi='"no ise"'""" in capsys.readouterr().err
 
 
 # ----------------------------------------------------------------------------- theory
@@ -360,6 +374,25 @@ def test_montage_defaults_beside_the_first_run(runs, capsys):
         str(run_a / "images" / "montage_re_psi.png"), str(run_b / "images" / "montage_rho.png")]
     assert (run_a / "images" / "montage_re_psi.png").stat().st_size > 1000
     assert [p.name for p in (run_b / "images").iterdir()] == ["montage_rho.png"]
+
+
+def test_montage_takes_frames_as_render_and_movie_do(runs, tmp_path, capsys):
+    """--frames (as render and movie spell it) or --frame picks the one frame of each run; a
+    selection of several frames is refused with one paragraph (it was an unpacking
+    traceback), before anything is drawn."""
+    run_a, run_b = runs
+    for option, frame in (("--frames", "first"), ("--frame", "-1"), ("--frames", "2")):
+        out = tmp_path / f"m{frame}.png"
+        assert main(["montage", str(run_a), str(run_b), "--size", "64", "-o", str(out),
+                     option, frame]) == 0
+        assert out.stat().st_size > 1000
+    capsys.readouterr()
+    for bad in ("all", "0:3", "2x"):
+        assert main(["montage", str(run_a), "--frames", bad, "-o", str(tmp_path / "x.png")]) == 2
+        err = capsys.readouterr().err
+        assert "one frame of each run" in err and "Traceback" not in err
+        assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "x.png").exists()
 
 
 # ----------------------------------------------------------------------------- help, numbers

@@ -419,18 +419,29 @@ class _Layout:
     px: float  # world units per pixel
     title_band: int
     colorbar: tuple[int, int] | None
+    time_band: int = 0       # kept free for the time label, above or below the container
+    time_top: bool = True
+
+
+#: The band kept free for the time label: a fraction of ``size``, at least this many pixels
+#: (two lines of the smallest font), so that the label never touches a wall.
+TIME_BAND, MIN_TIME_BAND = 0.06, 24
 
 
 def _layout(boxes: Sequence[tuple[float, float, float, float]], size: int, titled: bool,
-            colorbar: bool) -> _Layout:
+            colorbar: bool, time_corner: str | None = None) -> _Layout:
     """Panel sizes: one world scale for all panels, the largest container's longer side
-    ``size`` pixels (plus margins); every dimension even, so MP4 frames need no padding."""
+    ``size`` pixels (plus margins); every dimension even, so MP4 frames need no padding.
+    With a ``time_corner`` (``"upper_left"``, ``"lower_left"``) a band of its own is kept
+    free for the time label above or below the containers: a square fills its panel, and
+    a label in the margin alone touched its wall."""
     grow = 1.0 + 2.0 * PAD
     extents = [(b[1] - b[0], b[3] - b[2]) for b in boxes]
     px = max(max(w, h) for w, h in extents) * grow / size
     band = _even(0.07 * size) if titled else 0
+    time_band = _even(max(TIME_BAND * size, MIN_TIME_BAND)) if time_corner else 0
     content = max(max(h for _, h in extents) * grow / px, size / 4)
-    height = _even(content + band)
+    height = _even(content + band + time_band)
     columns, c = [], 0
     for w, _ in extents:
         wide = _even(max(w * grow / px, size / 4))
@@ -440,7 +451,8 @@ def _layout(boxes: Sequence[tuple[float, float, float, float]], size: int, title
     if colorbar:
         bar = (c, c + _even(max(96.0, 0.2 * height)))
         c = bar[1]
-    return _Layout(c, height, tuple(columns), px, band, bar)
+    return _Layout(c, height, tuple(columns), px, band, bar, time_band,
+                   (time_corner or "upper").startswith("upper"))
 
 
 def _text_actor(text: str, size: int, x: float, y: float, *, halign: str = "left",
@@ -468,7 +480,8 @@ class _Scene:
                  time_corner: str = "upper_left") -> None:
         configure_headless()
         boxes = [g.bounds[:4] for g in grids]
-        lay = _layout(boxes, size, titled=any(titles), colorbar=colorbar)
+        lay = _layout(boxes, size, titled=any(titles), colorbar=colorbar,
+                      time_corner=time_corner if time_label else None)
         self.layout, self.field, self.clim, self.cmap = lay, field, clim, cmap
         n = len(grids) + (1 if colorbar else 0)
         self.plotter = p = pv.Plotter(off_screen=True, window_size=(lay.width, lay.height),
@@ -503,7 +516,10 @@ class _Scene:
                 p.add_mesh(walls, color=[c / 255 for c in OUTLINE_COLOR], lighting=False,
                            line_width=max(2, round(lay.height / 400)))
             cx, cy = 0.5 * (box[0] + box[1]), 0.5 * (box[2] + box[3])
-            focal = (cx, cy + 0.5 * lay.title_band * lay.px)
+            # the containers in the middle of what the title and time bands leave
+            above = lay.title_band + (lay.time_band if lay.time_top else 0)
+            below = 0 if lay.time_top else lay.time_band
+            focal = (cx, cy + 0.5 * (above - below) * lay.px)
             cam = ren.camera
             cam.focal_point = (*focal, 0.0)
             cam.position = (*focal, 10.0 * extent + 1.0)
@@ -519,9 +535,9 @@ class _Scene:
                 ren.add_actor(label, reset_camera=False, pickable=False)
             text = None
             if time_label:
-                top = time_corner.startswith("upper")
+                top = lay.time_top
                 text = _text_actor("", font, margin,
-                                   lay.height - margin if top else margin,
+                                   lay.height - lay.title_band - margin if top else margin,
                                    valign="top" if top else "bottom")
                 ren.add_actor(text, reset_camera=False, pickable=False)
             self.grids.append(shown)

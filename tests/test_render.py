@@ -160,13 +160,17 @@ def test_upper_left_corner_is_background_without_the_time(pair_run):
 
 
 def test_time_label_is_drawn(pair_run):
+    """The label has a band of its own above the container (tests/test_time_label.py): below
+    it the picture is the one without a label, pixel for pixel."""
     with_t = R.render_frame(pair_run, frame=-1, size=200, colorbar=False).image
     without = R.render_frame(pair_run, frame=-1, size=200, colorbar=False,
                              time_label=False).image
-    diff = np.any(with_t != without, axis=2)
-    rows, cols = np.nonzero(diff)
-    assert diff.sum() > 30  # "t = 2" in black
-    assert rows.max() < 0.15 * diff.shape[0] and cols.max() < 0.4 * diff.shape[1]  # upper left
+    band = with_t.shape[0] - without.shape[0]
+    assert band >= R.MIN_TIME_BAND
+    np.testing.assert_array_equal(with_t[band:], without)
+    rows, cols = np.nonzero(np.any(with_t[:band] != R.BACKGROUND, axis=2))
+    assert len(rows) > 30  # "t = 2" in black
+    assert cols.max() < 0.4 * with_t.shape[1]  # upper left
 
 
 def test_pixels_are_the_gray_code_of_the_p1_field(pair_run):

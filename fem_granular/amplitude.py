@@ -384,22 +384,25 @@ def plot_phase_diagram(diagram: PhaseDiagram, path: str,
     from matplotlib.patches import Patch
 
     mu, s, eps, kappa = diagram.mu, diagram.s, diagram.eps, diagram.kappa
-    fig = Figure(figsize=(7.5, 5.5))  # the Agg canvas, not pyplot: a notebook's backend stays
+    fig = Figure(figsize=(10, 5.5))  # the Agg canvas, not pyplot: a notebook's backend stays
     FigureCanvasAgg(fig)
     ax = fig.subplots()
     cmap = ListedColormap([_COLOURS[r] for r in REGIONS])
     ax.pcolormesh(s, eps, diagram.labels, cmap=cmap, vmin=-0.5, vmax=len(REGIONS) - 0.5,
                   shading="nearest", rasterized=True)
     eta = s / mu
+    # the denominators said (96), (48) with nothing to say what they were: the formulas
+    sn = f"{32 * (1 + kappa):g}"
     lines = [
         (squares_saddle_node(mu, eta, kappa), s > 9 / 5, "-", "k",
-         rf"squares saddle-node $\varepsilon_{{sn}}$ ({32 * (1 + kappa):g})"),
+         "squares saddle-node $\\varepsilon_{sn}$ =\n"
+         rf"$-(5\mu\eta - 9)^2/({sn}\mu\eta^2)$, ${sn} = 32(1 + \kappa)$"),
         (squares_stability_limit(mu, eta, kappa), s > 1, "--", "k",
          r"squares stable below $\varepsilon^*$"),
         (rolls_stability_limit(mu, eta, kappa), (s > 1) & (s < 3), ":", "k",
          r"rolls stable above $\varepsilon_R$"),
         (paper_squares_saddle_node(mu, eta), s > 9 / 5, "-", "tab:red",
-         "saddle-node as printed (48)"),
+         "saddle-node as printed:\n" r"$-(5\mu\eta - 9)^2/(48\mu\eta^2)$"),
     ]
     for y, keep, style, colour, label in lines:
         ax.plot(s[keep], y[keep], style, color=colour, lw=1.2, label=label)
@@ -416,7 +419,9 @@ def plot_phase_diagram(diagram: PhaseDiagram, path: str,
         ax.annotate("stable oscillons\n(Figs. 2, 3)", (max(xs), np.mean(ys)), fontsize=8,
                     xytext=(8, -4), textcoords="offset points")
     handles += ax.get_legend_handles_labels()[0][: len(lines)]
-    ax.legend(handles=handles, fontsize=7, loc="lower left", framealpha=0.9)
+    # beside the plot, not on it: inside it covered the curves near mu eta = 1 (kappa = 1/2)
+    ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0),
+              borderaxespad=0.0)
     ax.set_xlim(s[0], s[-1])
     ax.set_ylim(eps[0], eps[-1])
     ax.set_xlabel(rf"$\mu\eta$  ($\mu$ = {mu:.3g} fixed, $\eta$ varies)")

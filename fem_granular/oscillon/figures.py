@@ -112,7 +112,7 @@ def plot_mode_branch(mb: ModeBranch, path: str) -> None:
     :math:`\gamma_{c1}, \gamma_{c2}` marked; (b) on the stable segment against the mass
     deficit, which spreads out the narrow range of :math:`\gamma` below :math:`\gamma_{c2}`
     where the oscillon widens."""
-    fig = _figure(7, 7.5)
+    fig = _figure(8.2, 7.5)
     ax, bx = fig.subplots(2, 1)
     g = np.array([q.gamma for q in mb.branch.points])
     deficit = -np.array([q.mass_deficit for q in mb.branch.points])
@@ -132,7 +132,8 @@ def plot_mode_branch(mb: ModeBranch, path: str) -> None:
     ax.set_xlabel(r"$\gamma$  ($\mu$ = 0.527, b = 2, $\omega = \alpha$ = 1, $\eta = 5/\gamma$)")
     ax.set_title("(a) the branch; thick: axisymmetrically stable, between the folds",
                  fontsize=9)
-    ax.legend(fontsize=8, ncol=2)
+    # one legend for both panels, beside (a): inside it covered the curves
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     bx.set_xlabel(r"mass deficit $-m$ along the stable segment ($\gamma_{c1}$ left, "
                   r"$\gamma_{c2}$ right)")
     bx.set_title("(b) the stable segment (m = 1 without the neutral translation)", fontsize=9)

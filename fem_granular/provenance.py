@@ -166,8 +166,7 @@ def inputs(folder: Path | None, case: Case | None) -> dict[str, Any]:
             out[key] = sha256_file(folder / name, follow=False)
     if case is not None:
         out["case_file"] = _source(case.source)
-        out["mesh_file"] = _source(case.container.path if case.container.shape == "file"
-                                   else None)
+        out["mesh_file"] = _source(case.container.geometry.source_file())
     return out
 
 

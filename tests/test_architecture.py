@@ -44,7 +44,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("numerics", ("operators", "pde", "stepper", "controller", "diagnostics", "jacobian",
                   "theory", "imex_stability", "oscillon")),
     ("case", ("case",)),
-    ("storage", ("runfolder", "checkpoint", "provenance", "destination")),
+    ("storage", ("runfolder", "checkpoint", "provenance", "gitinfo", "destination")),
     ("setup", ("initial",)),
     ("run", ("simulation", "steady", "analysis", "plots", "render")),
     ("experiments", ("pairs", "study", "parallel", "study_report")),

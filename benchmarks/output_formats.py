@@ -21,15 +21,17 @@ from pathlib import Path
 import numpy as np
 
 from fem_granular.containers import ContainerSpec, MeshOptions, build_mesh
-from fem_granular.runfolder import FrameStore, prepare_folder
+from fem_granular.runfolder import RunFolder
+from fem_granular.state import State
 
 
 def measure(fmt: str, mesh, n_frames: int, root: Path) -> tuple[float, float, int]:
     """Median seconds per frame, bytes per frame, bytes written once (the mesh)."""
-    folder, lock = prepare_folder(root / fmt)
+    store = RunFolder.create(root / fmt)
+    folder = store.path
     rng = np.random.default_rng(1)
     n = len(mesh.points)
-    store = FrameStore(folder, mesh.points, mesh.triangles, fmt)
+    store.start(fmt, mesh.points, mesh.triangles)
     once = sum(p.stat().st_size for p in folder.glob("*.h5"))
     row = dict.fromkeys(("t", "step", "mass", "mass_drift", "max_abs_psi", "min_rho",
                          "max_rho", "l2_psi", "l2_rho_dev", "dt", "rejected",
@@ -37,11 +39,12 @@ def measure(fmt: str, mesh, n_frames: int, root: Path) -> tuple[float, float, in
     times = []
     for k in range(n_frames):
         U, rho = rng.normal(0, 0.3, 2 * n), 0.5 + rng.normal(0, 0.05, n)
+        state = State.initial(U[0::2] + 1j * U[1::2], rho, t=float(k))
         start = time.perf_counter()
-        store.write_frame(float(k), U, rho, row)
+        store.append(state, row)
         times.append(time.perf_counter() - start)
     frames = sorted((folder / "frames").iterdir())
-    lock.release()
+    store.release()
     return statistics.median(times), np.mean([f.stat().st_size for f in frames]), once
 
 

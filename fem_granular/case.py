@@ -34,6 +34,8 @@ from typing import Any
 from fem_granular.errors import CaseError
 from fem_granular.mesh_sizes import MeshOptions, parse_mesh_options
 from fem_granular.model import ModelParams  # re-exported: the case's [model]
+from fem_granular.runfolder.formats import FORMATS
+from fem_granular.runfolder.names import FRAMES
 from fem_granular.schemes import SCHEMES
 from fem_granular.shapes import REGISTRY, ContainerSpec, parse_container
 from fem_granular.validation import (
@@ -192,8 +194,6 @@ class TimeSpec:
     dt_max: float | None = None
 
 
-#: The values of ``[output] format``.
-OUTPUT_FORMATS = ("vtu", "xdmf")
 
 
 @dataclass(frozen=True)
@@ -304,11 +304,11 @@ def _frame_path(t: Table, value: Any, base_dir: Path) -> str:
             t.fail(f"{t.name('path')} = {show(value)} is not a usable path: "
                    f"{path_problem(str(p), recorded=True)} (it resolves to {str(p)!r}).")
         if p.is_dir():
-            frames = (sorted((p / "frames").glob("frame_*.vtu"))
-                      or sorted((p / "frames").glob("frame_*.h5")))
+            frames = next((found for f in FORMATS.values() if (found := sorted(
+                (p / FRAMES).glob(f"frame_*{f.suffix}")))), [])
             if frames:
                 return str(frames[-1])
-        elif p.is_file() and p.suffix in (".vtu", ".h5"):
+        elif p.is_file() and p.suffix in {f.suffix for f in FORMATS.values()}:
             return str(p)
     t.fail(f"[initial] path: {value!r} is neither a frame (.vtu, or .h5 of an XDMF run) nor "
            f"a run folder with frames (looked in {base_dir} and {Path.cwd()}).")
@@ -498,7 +498,7 @@ def _parse_output(data: Any, name: str, time: TimeSpec, prefix: str) -> OutputSp
     if checkpoint_every is not None:
         checkpoint_every = t.real("checkpoint_every", low=0, strict=True)
     checkpoint_wall = t.real("checkpoint_wall", 600.0, low=0, strict=True)
-    fmt = t.choice("format", OUTPUT_FORMATS, "vtu")
+    fmt = t.choice("format", tuple(FORMATS), "vtu")      # the registered frame formats
     return OutputSpec(folder=folder, save_every=save_every, checkpoint_every=checkpoint_every,
                       checkpoint_wall=checkpoint_wall, format=fmt)
 

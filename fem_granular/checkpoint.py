@@ -29,14 +29,8 @@ import numpy as np
 from .case import Case, case_to_toml
 from .lagrange import CurvedMesh
 from .mesh_sizes import MAX_NODES
-from .runfolder import (
-    CHECKPOINTS,
-    OWN_NAMES,
-    RunFolderError,
-    is_regular_file,
-    is_scratch,
-    write_file,
-)
+from .runfolder.names import CHECKPOINT_NAMES, CHECKPOINTS, RunFolderError
+from .runfolder.safe import is_regular_file, is_scratch, write_file
 from .safe_read import UnsafeFileError, read_regular
 from .schemes import SCHEMES
 from .state import Level, State, StepControl
@@ -45,7 +39,7 @@ from .triangulation import Mesh2D
 FORMAT = 3
 KEEP = 2
 FOLDER = CHECKPOINTS
-_NAME = OWN_NAMES[CHECKPOINTS]
+_NAME = CHECKPOINT_NAMES
 
 #: The scalar entries: kind ("i" integer, "f" finite float, "U" text) of each.
 _SCALARS = {"format": "i", "t": "f", "step": "i", "dt": "f", "mass0": "f", "n_frames": "i",

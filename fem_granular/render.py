@@ -44,9 +44,9 @@ from .extras import needs
 from .runfolder import (
     FIELDS,
     Frame,
-    FrameList,
     RunFolder,
     RunFolderError,
+    RunRecord,
     open_run,
     select_frames,
 )
@@ -270,7 +270,7 @@ def _grid(frame: Frame) -> pv.UnstructuredGrid:
     return grid
 
 
-def open_series(run_folder: str | Path | RunFolder | FrameList) -> FrameSeries:
+def open_series(run_folder: str | Path | RunRecord) -> FrameSeries:
     """The :class:`FrameSeries` of a run folder (see :func:`fem_granular.runfolder.open_run`),
     an opened one, or a run kept in memory (a :class:`~fem_granular.simulation.Run` of
     ``write=False``, or its ``series()``).
@@ -282,7 +282,7 @@ def open_series(run_folder: str | Path | RunFolder | FrameList) -> FrameSeries:
     """
     if hasattr(run_folder, "series"):          # a Run: its frames, in memory or on disk
         run_folder = run_folder.series()
-    run = run_folder if isinstance(run_folder, RunFolder | FrameList) else open_run(run_folder)
+    run = run_folder if isinstance(run_folder, RunRecord) else open_run(run_folder)
     if not len(run):
         raise RunFolderError("the run holds no frames to draw (was it run with "
                              "keep_frames=False?)")

@@ -10,7 +10,6 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
-import os
 import time
 import tomllib
 from collections.abc import Callable, Iterator, Sequence
@@ -39,29 +38,17 @@ from .operators import LagrangeOperators, Operators, assemble, assemble_lagrange
 from .pde import TsimringAranson
 from .runfolder import (
     CASE,
-    FRAMES,
     MAX_FRAMES,
     MESH,
-    OWN_NAMES,
     Frame,
-    FrameList,
-    FrameStore,
+    MemoryRun,
     RunFolder,
     RunFolderError,
-    RunLock,
     check_disk_space,
-    checked_path,
-    frame_name,
     open_log,
     open_run,
-    point_fields,
-    prepare_folder,
     read_provenance,
-    read_rows,
     read_run_file,
-    read_status,
-    remove_scratch,
-    run_files_are_real,
     write_file,
     write_mesh,
     write_provenance,
@@ -69,7 +56,7 @@ from .runfolder import (
     write_with,
 )
 from .schemes import SCHEMES
-from .state import State, on_grid
+from .state import State
 from .stepper import IMEXStepper
 from .theory import max_growth_rate
 from .triangulation import check_triangulation, corner_mesh, curved_meshio, load_curved_mesh
@@ -235,11 +222,12 @@ class Run:
     files: list[tuple[float, str]] = field(default_factory=list)
     frames: list[Frame] = field(default_factory=list)
 
-    def series(self) -> FrameList | RunFolder:
+    def series(self) -> MemoryRun | RunFolder:
         """The frames as the readers take them (render, analysis): those in memory, or
         else the run folder's."""
         if self.frames or self.folder is None:
-            return FrameList(tuple(self.frames), self.case)
+            return MemoryRun(self.case, self.mesh.points, self.mesh.triangles,
+                             frames=self.frames)
         return open_run(self.folder)
 
     @property
@@ -332,8 +320,7 @@ def run(
     keep = not write if keep_frames is None else keep_frames
     if not write:
         return _execute(sim, sim.state, None, [], progress, catch_signals, watch, keep)
-    out, lock = prepare_folder(Path(folder if folder is not None else case.output.folder),
-                               overwrite)
+    out = RunFolder.create(folder if folder is not None else case.output.folder, overwrite)
     try:
         try:
             n_frames = math.ceil(case.time.t_end / case.output.save_every) + 1
@@ -341,24 +328,24 @@ def run(
                 raise CaseError(f"[output] save_every = {case.output.save_every:g}: the run "
                                 f"would save {n_frames} frames, more than the {MAX_FRAMES} "
                                 "a run folder holds; save less often.")
-            check_disk_space(out, n_frames, sim.ops.n_nodes, len(sim.mesh.triangles),
+            check_disk_space(out.path, n_frames, sim.ops.n_nodes, len(sim.mesh.triangles),
                              sim.stepper.scheme.levels)
         except (RunFolderError, CaseError):
-            _unmake(out)
+            out.unmake()
             raise
         # the case as run names the folder it was run into
-        as_run = with_overrides(case, output={"folder": str(out)}) if folder else case
-        write_file(out, CASE, case_to_toml(as_run))
-        _write_run_mesh(out, sim)
-        store = FrameStore(out, sim.mesh.points, sim.mesh.triangles, case.output.format)
-        with _recorded(out, "run", sim, sim.state) as record:
-            record["status"] = (result := _execute(sim, sim.state, store, [], progress,
+        as_run = with_overrides(case, output={"folder": str(out.path)}) if folder else case
+        write_file(out.path, CASE, case_to_toml(as_run))
+        _write_run_mesh(out.path, sim)
+        out.start(case.output.format, sim.mesh.points, sim.mesh.triangles)
+        with _recorded(out.path, "run", sim, sim.state) as record:
+            record["status"] = (result := _execute(sim, sim.state, out, [], progress,
                                                    catch_signals, watch, keep)).status
             return result
     except OSError as err:
-        raise _unwritable(out, err) from err
+        raise _unwritable(out.path, err) from err
     finally:
-        lock.release()
+        out.release()
 
 
 def _user_trackers(case: Case, trackers: Sequence) -> list[TimeTracker]:
@@ -373,15 +360,6 @@ def _user_trackers(case: Case, trackers: Sequence) -> list[TimeTracker]:
             whole_steps(case, every, "trackers: the interval")
         out.append(TimeTracker(every, lambda s, fn=fn: fn(s.t, s)))
     return out
-
-
-def _unmake(folder: Path) -> None:
-    """Undo :func:`prepare_folder` on a folder that holds nothing else yet."""
-    for name in ("status.json", ".lock"):
-        with contextlib.suppress(FileNotFoundError):
-            (folder / name).unlink()
-    with contextlib.suppress(OSError):
-        folder.rmdir()          # only if nothing else is there
 
 
 def _run_mesh(sim: Simulation) -> Mesh2D | CurvedMesh:
@@ -420,19 +398,12 @@ def resume(folder: str | Path, *, progress: bool = False, catch_signals: bool = 
     RunBlewUp, RunIOError
         As :func:`run`.
     """
-    folder = checked_path(folder, "run folder")
-    # read_status says why a status.json that is there is unusable (a link, a FIFO, ...)
-    if not folder.is_dir() or "status" not in read_status(folder) or not all(
-            os.path.lexists(folder / name) for name in (CASE, MESH)):
-        raise RunFolderError(f"{folder}: not a fem-granular run folder that can be resumed "
-                             "(it needs status.json, case.toml and mesh.msh); give the "
-                             "folder a run wrote")
-    run_files_are_real(folder)
-    lock = RunLock(folder)
+    out = RunFolder.locked(folder)
+    folder = out.path
     try:
-        for left in remove_scratch(folder):   # of a writer killed mid-file; we hold the lock
+        for left in out.removed:      # of a writer killed mid-file
             log.info("removed %s, left by a writer that was stopped mid-write", left)
-        before = read_status(folder)
+        before = out.status()
         if before.get("status") == "blew-up":
             raise RunFolderError(
                 f"{folder}: this run blew up at t = {before.get('t', '?')}; resuming would "
@@ -446,20 +417,22 @@ def resume(folder: str | Path, *, progress: bool = False, catch_signals: bool = 
                                                       _not_of(case, mesh))
         sim = build(case, mesh=mesh)
         sim.mass0 = meta["mass0"]
-        store, rows = _reopen(folder, sim, state, meta["n_frames"])
+        out.start(case.output.format, sim.mesh.points, sim.mesh.triangles)
+        rows = out.reopen(state, meta["n_frames"], case.output.save_every,
+                          lambda wall: _row(sim, state, wall))
         with _recorded(folder, "resume", sim, state) as record:
             for _, reason in skipped:   # a newer checkpoint was bad: say so, use the older
                 log.warning("%s. Resuming from the older checkpoint %s instead.", reason,
                             used.name)
             log.info("resuming after frame %d of %d on disk, from %s", len(rows) - 1,
                      meta["n_frames"], used.name)
-            record["status"] = (result := _execute(sim, state, store, rows, progress,
+            record["status"] = (result := _execute(sim, state, out, rows, progress,
                                                    catch_signals)).status
             return result
     except OSError as err:
         raise _unwritable(folder, err) from err
     finally:
-        lock.release()
+        out.release()
 
 
 def _unwritable(folder: Path, err: OSError) -> RunFolderError:
@@ -531,64 +504,6 @@ def _recorded(folder: Path, kind: str, sim: Simulation, start: State) -> Iterato
         handler.close()
 
 
-def _reopen(folder: Path, sim: Simulation, state: State,
-            n_frames: int) -> tuple[FrameStore, list[dict]]:
-    """The frame store of a resumed run, with ``run.pvd`` and the CSV rebuilt from disk.
-
-    Frame ``k`` is ``frames/frame_k.vtu`` and row ``k`` of the CSV. The checkpoint counts
-    ``n_frames``; later frames and rows (written after it) and a cut last CSV row go. If
-    the last counted frame is the checkpoint's own state (a frame on the save grid at the
-    checkpoint's time, or a stop frame), a missing file or row of it is written again
-    from the state; any other missing frame cannot be rebuilt and is refused. A last frame
-    off the save grid (a stop frame) is dropped, since the resumed run goes on from that
-    very state, which makes the series the same as an uninterrupted one.
-    """
-    every = sim.case.output.save_every
-    fmt = sim.case.output.format
-    store = FrameStore(folder, sim.mesh.points, sim.mesh.triangles, fmt)
-    rows = read_rows(folder, strict=False)[:n_frames]
-    last = n_frames - 1
-    own = (last == round(state.t / every)) if on_grid(state.t, every) else (
-        last == math.floor(state.t / every) + 1)
-    missing = [k for k in range(n_frames) if not _looks_whole(folder / frame_name(k, fmt))]
-    lost = [k for k in missing if not (own and k == last)]
-    if lost or len(rows) < n_frames - (1 if own else 0):
-        what = (f"frames {', '.join(map(str, lost[:5]))}{' ...' if len(lost) > 5 else ''}"
-                if lost else f"rows {len(rows)}..{n_frames - 1} of diagnostics.csv")
-        raise RunFolderError(
-            f"{folder}: cannot resume: {what} are missing or damaged, and the checkpoint (t = "
-            f"{state.t:g}) holds only its own state, not those. Restore them from a copy, "
-            "or start the run again.")
-    if own and (last in missing or len(rows) < n_frames):
-        rows = rows[:last] + [_row(sim, state, rows[last - 1]["wall_time"] if last else 0.0)]
-        if last in missing:
-            store.write_fields(last, state.t, state.U, state.rho)
-    store.frames = [(r["t"], frame_name(k, fmt)) for k, r in enumerate(rows)]
-    if rows and not on_grid(rows[-1]["t"], every):
-        rows.pop()
-        store.frames.pop()
-    for stale in (folder / FRAMES).iterdir():     # a run's frames written after the checkpoint
-        if OWN_NAMES[FRAMES].fullmatch(stale.name) and int(stale.stem[6:]) >= len(rows):
-            stale.unlink()
-    store.rewrite_index(rows)
-    return store, rows
-
-
-#: The first bytes of a frame of each kind: every frame is written whole (atomically), so
-#: a frame without them was damaged from outside.
-_MAGIC = {".vtu": b"<?xml", ".h5": b"\x89HDF"}
-
-
-def _looks_whole(path: Path) -> bool:
-    """Whether a frame file is there and starts as its kind does (a cheap check, not a
-    full read: resume then treats a damaged frame like a missing one)."""
-    try:
-        with open(path, "rb") as fh:
-            return fh.read(8).startswith(_MAGIC[path.suffix])
-    except OSError:
-        return False
-
-
 def _row(sim: Simulation, s: State, wall_time: float) -> dict:
     """The diagnostics row of a saved state."""
     row = diagnostics(s, sim.ops, sim.case.model.mu, sim.mass0)
@@ -620,7 +535,7 @@ class _Latest:
         self.state = state
 
 
-def _execute(sim: Simulation, state: State, store: FrameStore | None, rows: list[dict],
+def _execute(sim: Simulation, state: State, store: RunFolder | None, rows: list[dict],
              progress: bool, catch_signals: bool, watch: Sequence = (),
              keep: bool = False) -> Run:
     """The loop of :func:`run` and :func:`resume`: frames, diagnostics, checkpoints, status.
@@ -632,37 +547,33 @@ def _execute(sim: Simulation, state: State, store: FrameStore | None, rows: list
     case = sim.case
     start = time.perf_counter() - (rows[-1]["wall_time"] if rows else 0.0)
 
-    kept: list[Frame] = []
+    record = MemoryRun(case, sim.mesh.points, sim.mesh.triangles, rows=rows, keep=keep,
+                       folder=store)
 
-    def save(s: State) -> None:
-        row = _row(sim, s, time.perf_counter() - start)
-        if store is not None:
-            store.write_frame(s.t, s.U, s.rho, row)
-        if keep:
-            kept.append(Frame(s.t, sim.mesh.points, sim.mesh.triangles,
-                              point_fields(s.U, s.rho)))
-        rows.append(row)
+    def row_of(s: State) -> dict:
+        return _row(sim, s, time.perf_counter() - start)
 
     latest = _Latest(state)
-    trackers: list = [latest, TimeTracker(case.output.save_every, save, last_step=state.step)]
+    trackers: list = [latest, record.tracker(case.output.save_every, row_of,
+                                             last_step=state.step)]
     for tr in watch:
         tr.last_step = state.step
     message = ""
     try:
         if not rows:
-            save(state)
+            record.append(state, row_of(state))
             for tr in watch:
                 tr.handle(state)
         if store is not None:
             case_hash, mesh_hash = case_fingerprint(case), mesh_fingerprint(_run_mesh(sim))
-            case_toml = read_run_file(store.folder, CASE, "case file")
+            case_toml = read_run_file(store.path, CASE, "case file")
             trackers.append(Checkpointer(
-                store.folder, case.output.checkpoint_every or case.output.save_every,
+                store.path, case.output.checkpoint_every or case.output.save_every,
                 case.output.checkpoint_wall, lambda: {
                     "dt": case.time.dt, "scheme": case.time.scheme, "mass0": sim.mass0,
-                    "n_frames": len(store.frames), "case_hash": case_hash,
+                    "n_frames": len(store.entries), "case_hash": case_hash,
                     "mesh_hash": mesh_hash, "case_toml": case_toml}))
-            write_status(store.folder, status="running", t=state.t, step=state.step)
+            write_status(store.path, status="running", t=state.t, step=state.step)
         trackers += watch
         loop = dict(progress=progress, catch_signals=catch_signals)
         if sim.ladder is None:
@@ -679,18 +590,17 @@ def _execute(sim: Simulation, state: State, store: FrameStore | None, rows: list
         message = (f"writing {err.filename or 'the run folder'} failed: "
                    f"{err.strerror or err}. The newest checkpoint is intact; free space or "
                    f"fix the file system, then continue with: fem-granular resume "
-                   f"{store.folder if store else ''}")
+                   f"{store.path if store else ''}")
     if store is not None:
         try:
-            write_status(store.folder, status=status, t=state.t, step=state.step,
+            write_status(store.path, status=status, t=state.t, step=state.step,
                          message=message)
         except OSError as err:
             message += (f" (status.json could not be updated either: {err.strerror or err}; "
                         "it may still say 'running')")
-    result = Run(case, sim.mesh, sim.ops, state, status,
-                 {k: np.array([r[k] for r in rows]) for k in (rows[0] if rows else ())},
-                 store.folder if store else None, message, time.perf_counter() - start,
-                 store.frames if store else [], kept)
+    result = Run(case, sim.mesh, sim.ops, state, status, record.diagnostics(),
+                 store.path if store else None, message, time.perf_counter() - start,
+                 store.entries if store else [], record.kept)
     log.info("%s at t = %g after %d steps, %.1f s", status, state.t, state.step,
              result.wall_time)
     if status == "blew-up":
@@ -701,6 +611,6 @@ def _execute(sim: Simulation, state: State, store: FrameStore | None, rows: list
         # Ctrl-C in a notebook: stop the cell, after the state was saved
         raise KeyboardInterrupt(
             f"run interrupted at t = {state.t:g}" + (
-                f"; its last state is saved: fem_granular.resume({str(store.folder)!r})"
+                f"; its last state is saved: fem_granular.resume({str(store.path)!r})"
                 if store is not None else " (nothing was written: write=False)"))
     return result

@@ -172,7 +172,7 @@ def test_resume_of_a_folder_without_checkpoint(tmp_path, capsys):
 def test_not_enough_disk_space_is_refused_before_anything_is_written(tmp_path, monkeypatch,
                                                                      capsys):
     (tmp_path / "case.toml").write_text(CASE)
-    monkeypatch.setattr(runfolder.shutil, "disk_usage",
+    monkeypatch.setattr(runfolder.folder.shutil, "disk_usage",
                         lambda _p: type("U", (), {"free": 10_000})())
     assert main(["run", str(tmp_path / "case.toml"), "-o", str(tmp_path / "run"), "-q"]) == 2
     assert "not enough disk space" in capsys.readouterr().err

@@ -770,10 +770,10 @@ def test_a_failed_write_while_a_resume_is_set_up_is_a_clean_exit_2(reference, tm
     folder = tmp_path / "run"
     shutil.copytree(reference, folder)
 
-    def refused(folder, *args):
-        raise PermissionError(errno.EACCES, "Permission denied", str(folder / rf.PVD))
+    def refused(self, *args):
+        raise PermissionError(errno.EACCES, "Permission denied", str(self.path / rf.PVD))
 
-    monkeypatch.setattr(simulation, "_reopen", refused)
+    monkeypatch.setattr(rf.RunFolder, "reopen", refused)
     assert main(["resume", str(folder), "-q"]) == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1

@@ -10,6 +10,12 @@ by importing in a fresh interpreter.
   the open figures) of a notebook.
 * ``import fem_granular.analysis`` does not load pyvista (VTK): pattern analysis, and every
   Dask worker of a study, reads run folders without it.
+* No import cycle: importing any module never needs one that is still being imported
+  (the modules' import-time imports, with the packages each implies, form no cycle; an
+  import inside a function, which runs later, may go up a layer).
+* The run-folder package is layered: each of its modules imports only those before it
+  in RUNFOLDER_LAYERS, and none of the package imports the simulation, the commands or
+  the pictures at import time.
 """
 
 from __future__ import annotations
@@ -45,11 +51,12 @@ def _is_type_checking(test: ast.expr) -> bool:
         isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
 
 
-def _runtime_imports(path: Path, module: str | None = None) -> set[str]:
+def _runtime_imports(path: Path, module: str | None = None, deferred: bool = True) -> set[str]:
     """Absolute names of the modules (and ``module.name`` for ``from module import name``)
     that ``path`` imports when it runs: every import statement, at any depth, except those
-    under ``if TYPE_CHECKING:``, which only annotations see. ``module``: the file's dotted
-    name, by default from its place in the package."""
+    under ``if TYPE_CHECKING:``, which only annotations see, and (unless ``deferred``)
+    those inside a function, which run only when it is called. ``module``: the file's
+    dotted name, by default from its place in the package."""
     module = _module_name(path) if module is None else module
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     found: set[str] = set()
@@ -58,6 +65,8 @@ def _runtime_imports(path: Path, module: str | None = None) -> set[str]:
         if isinstance(node, ast.If) and _is_type_checking(node.test):
             for child in node.orelse:
                 visit(child)
+            return
+        if not deferred and isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
             return
         if isinstance(node, ast.Import):
             found.update(alias.name for alias in node.names)
@@ -137,3 +146,89 @@ def test_readers_of_fields_do_not_load_the_mesher(module):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+def _module_graph(deferred: bool) -> dict[str, set[str]]:
+    """Each module of the package -> the modules of the package it imports (with every
+    package a dotted import implies: ``a.b.c`` runs ``a/__init__`` and ``a/b/__init__``)."""
+    modules = {_module_name(p): p for p in PACKAGE.rglob("*.py")}
+    graph = {}
+    for name, path in modules.items():
+        deps = set()
+        for found in _runtime_imports(path, deferred=deferred):
+            parts = found.split(".")
+            deps.update(".".join(parts[:i]) for i in range(1, len(parts) + 1)
+                        if ".".join(parts[:i]) in modules)
+        graph[name] = deps - {name} - {n for n in deps if name.startswith(n + ".")}
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    found: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while (w := stack.pop()) != v:
+                component.append(w)
+            if component:
+                found.append(sorted([v, *component]))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return found
+
+
+def test_the_cycle_finder_finds_a_cycle():
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert _cycles({"a": {"b"}, "b": set()}) == []
+
+
+def test_no_import_cycles():
+    graph = _module_graph(deferred=False)
+    assert "fem_granular.runfolder" in graph["fem_granular.simulation"]   # read, not empty
+    assert "fem_granular.runfolder.run" in graph["fem_granular.runfolder"]
+    assert _cycles(graph) == []
+
+
+#: The modules of fem_granular.runfolder, each importing only those before it (selection,
+#: the --frames grammar, needs only the names).
+RUNFOLDER_LAYERS = ("names", "safe", "formats", "table", "folder", "run")
+RUNFOLDER = PACKAGE / "runfolder"
+
+
+def test_the_run_folder_package_is_layered():
+    modules = {p.stem for p in RUNFOLDER.glob("*.py")} - {"__init__"}
+    assert modules == {*RUNFOLDER_LAYERS, "selection"}, "a new module needs its layer"
+    graph = _module_graph(deferred=True)
+    prefix = "fem_granular.runfolder."
+    for i, name in enumerate((*RUNFOLDER_LAYERS, "selection")):
+        allowed = set(RUNFOLDER_LAYERS[:i]) if name != "selection" else {"names"}
+        inside = {d.removeprefix(prefix) for d in graph[prefix + name] if d.startswith(prefix)}
+        assert inside <= allowed, f"runfolder.{name} imports {sorted(inside - allowed)}"
+    above = ("simulation", "cli", "render", "plots", "analysis", "parallel", "study")
+    at_import = _module_graph(deferred=False)
+    for name in (*RUNFOLDER_LAYERS, "selection", "__init__"):
+        module = "fem_granular.runfolder" + ("" if name == "__init__" else f".{name}")
+        bad = [d for d in at_import[module] if d.removeprefix("fem_granular.") in above]
+        assert bad == [], f"{module} imports {bad}"
+
+
+@pytest.mark.parametrize("path", [*sorted(RUNFOLDER.glob("*.py")),
+                                  PACKAGE / "simulation.py", PACKAGE / "checkpoint.py",
+                                  PACKAGE / "destination.py"], ids=_module_name)
+def test_the_run_folder_modules_stay_small(path):
+    assert len(path.read_text().splitlines()) <= 700

@@ -60,6 +60,7 @@ from fem_granular.mesh_sizes import (
     sci,
     transition,
 )
+from fem_granular.runfolder.safe import write_with
 from fem_granular.shapes import ContainerSpec
 from fem_granular.shapes.base import fmt
 from fem_granular.shapes.file import PROJECT_MESHES
@@ -205,21 +206,17 @@ def generate_mesh(spec: ContainerSpec, opts: MeshOptions, cache_dir: Path | None
         if target.is_file():
             return target
         folder.mkdir(parents=True, exist_ok=True)
-        # Write under a temporary name in the same folder, then rename atomically, so that
-        # a parallel run never reads a half-written file.
-        fd, tmp_name = tempfile.mkstemp(dir=folder, prefix=f".{target.stem}-", suffix=".msh")
-        os.close(fd)
-    try:
+
+    def mesh_to(path: Path) -> None:
         if geo is not None:
-            _run_gmsh_isolated(spec, opts, geo, Path(tmp_name), limit)
+            _run_gmsh_isolated(spec, opts, geo, path, limit)
         else:
-            _run_gmsh(spec, opts, Path(tmp_name))
-        with _cache_errors(folder, default):
-            os.chmod(tmp_name, 0o644)  # mkstemp makes it private; the cache may be shared
-            os.replace(tmp_name, target)
-    finally:
-        Path(tmp_name).unlink(missing_ok=True)
-    return target
+            _run_gmsh(spec, opts, path)
+
+    # gmsh writes under a temporary name in the same folder, renamed atomically into
+    # place, so that a parallel run never reads a half-written file
+    with _cache_errors(folder, default):
+        return write_with(folder, target.name, mesh_to)
 
 
 @contextmanager

@@ -56,6 +56,7 @@ from .runfolder import (
     is_run_folder,
     read_status,
     write_file,
+    write_with,
 )
 from .safe_read import read_regular
 from .simulation import Run, RunBlewUp, resume, run
@@ -281,11 +282,8 @@ def _write_parquet(study: Study, rows: list[dict[str, Any]]) -> Path | None:
             arrays[k] = pa.array(values)
         except (pa.ArrowInvalid, pa.ArrowTypeError):
             arrays[k] = pa.array([None if v is None else str(v) for v in values])
-    parquet = study.folder / "results.parquet"
-    tmp = parquet.with_name(parquet.name + ".tmp")
-    pq.write_table(pa.table(arrays), tmp)
-    os.replace(tmp, parquet)
-    return parquet
+    return write_with(study.folder, "results.parquet",
+                      lambda path: pq.write_table(pa.table(arrays), path))
 
 
 def read_results(folder: str | Path) -> list[dict[str, str]]:

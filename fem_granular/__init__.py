@@ -20,6 +20,7 @@ if TYPE_CHECKING:
     from . import steady
     from .case import Case, load_case, with_overrides
     from .errors import CaseError, InputError, MeshError
+    from .runfolder.view import RunView, open_run
     from .simulation import Run, RunBlewUp, RunIOError, Simulation, build, resume, run
     from .steady import SteadyState, SteadyStateError
 
@@ -30,13 +31,13 @@ _HOMES = {
     "CaseError": "errors", "InputError": "errors", "MeshError": "errors",
     "Run": "simulation", "RunBlewUp": "simulation", "RunIOError": "simulation",
     "Simulation": "simulation", "build": "simulation", "resume": "simulation",
-    "run": "simulation",
+    "run": "simulation", "open_run": "runfolder.view", "RunView": "runfolder.view",
     "SteadyState": "steady", "SteadyStateError": "steady", "steady": "steady",
 }
 
 __all__ = ["Case", "CaseError", "InputError", "MeshError", "Run", "RunBlewUp", "RunIOError",
-           "Simulation", "SteadyState", "SteadyStateError", "__version__", "build",
-           "load_case", "resume", "run", "steady", "with_overrides"]
+           "RunView", "Simulation", "SteadyState", "SteadyStateError", "__version__", "build",
+           "load_case", "open_run", "resume", "run", "steady", "with_overrides"]
 
 
 def __getattr__(name: str) -> object:

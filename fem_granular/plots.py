@@ -20,6 +20,7 @@ from matplotlib.figure import Figure
 from .destination import destination
 from .errors import InputError
 from .runfolder import RunFolderError, checked_path, read_diagnostics
+from .runfolder.view import as_record
 
 __all__ = ["DiagnosticsError", "diagnostics_figure", "plot_diagnostics"]
 
@@ -39,8 +40,15 @@ class DiagnosticsError(InputError):
     """The run folder has no usable diagnostics table."""
 
 
-def _table(run_folder: str | Path) -> dict[str, np.ndarray]:
-    folder = checked_path(run_folder, "run folder")
+def _table(run: object) -> dict[str, np.ndarray]:
+    """The diagnostics of a run folder's path, or of any run object (in memory too)."""
+    if not isinstance(run, str | Path):
+        try:
+            table = as_record(run, "diagnostics_figure").diagnostics()
+        except RunFolderError as err:
+            raise DiagnosticsError(str(err)) from None
+        return _complete(table, "the run")
+    folder = checked_path(run, "run folder")
     hint = "give a folder written by `fem-granular run`, such as runs/oscillon_disk"
     if not folder.is_dir():
         what = "is a file, not" if folder.exists() else "no such"
@@ -52,15 +60,28 @@ def _table(run_folder: str | Path) -> dict[str, np.ndarray]:
         table = read_diagnostics(folder)
     except RunFolderError as err:
         raise DiagnosticsError(f"{csv}: cannot be read as a diagnostics table ({err}).") from err
+    return _complete(table, str(csv))
+
+
+def _complete(table: dict[str, np.ndarray], where: str) -> dict[str, np.ndarray]:
+    """``table``, if it has rows and every column the panels draw."""
     needed = {"t", *(c for _, cols in PANELS for c in cols)}
     missing = sorted(needed - set(table))
     if not table or missing:
-        raise DiagnosticsError(f"{csv}: " + ("has no rows." if not table else
+        raise DiagnosticsError(f"{where}: " + ("has no rows." if not table else
                                f"lacks the column(s) {', '.join(missing)}."))
     return table
 
 
-def diagnostics_figure(run_folder: str | Path, *, title: str | None = None) -> Figure:
+def _name(run: object) -> str:
+    """The default title: the run folder's name, or the case's for a run in memory."""
+    if isinstance(run, str | Path):
+        return Path(run).resolve().name
+    record = as_record(run, "diagnostics_figure")
+    return record.path.resolve().name if record.path is not None else record.case().name
+
+
+def diagnostics_figure(run_folder: object, *, title: str | None = None) -> Figure:
     """A 2x2 figure of the diagnostics of a run against time.
 
     Panels: the relative mass drift (M - M0)/M0 (round-off sized for this scheme), the
@@ -69,10 +90,11 @@ def diagnostics_figure(run_folder: str | Path, *, title: str | None = None) -> F
 
     Parameters
     ----------
-    run_folder : str or Path
-        A run folder holding ``diagnostics.csv``.
+    run_folder : str, Path or a run
+        A run folder holding ``diagnostics.csv``, or any run object: the result of
+        ``fem_granular.run`` (also with ``write=False``), ``fem_granular.open_run(folder)``.
     title : str, optional
-        Figure title; default the folder's name.
+        Figure title; default the folder's name (in memory: the case's).
 
     Returns
     -------
@@ -82,7 +104,8 @@ def diagnostics_figure(run_folder: str | Path, *, title: str | None = None) -> F
     Raises
     ------
     DiagnosticsError
-        No such folder, no ``diagnostics.csv``, or a table without rows or columns.
+        No such folder, no ``diagnostics.csv``, a table without rows or columns, or an
+        object that is not a run (one paragraph, naming its type).
     """
     table = _table(run_folder)
     t = table["t"]
@@ -101,7 +124,7 @@ def diagnostics_figure(run_folder: str | Path, *, title: str | None = None) -> F
     axes[0, 0].ticklabel_format(axis="y", style="sci", scilimits=(-3, 3))
     for ax in axes[1]:
         ax.set_xlabel("t")
-    fig.suptitle(title if title is not None else Path(run_folder).resolve().name)
+    fig.suptitle(title if title is not None else _name(run_folder))
     return fig
 
 

@@ -55,6 +55,7 @@ from .runfolder import (
     write_status,
     write_with,
 )
+from .runfolder.view import RunReading
 from .schemes import SCHEMES
 from .state import State
 from .stepper import IMEXStepper
@@ -190,13 +191,17 @@ def ladder(case: Case) -> Ladder | None:
 
 
 @dataclass
-class Run:
-    """A finished (or stopped) run: its case, mesh, final state and diagnostics.
+class Run(RunReading):
+    """A finished (or stopped) run: its case, mesh, final state and diagnostics; and the
+    read API of every run object (:class:`~fem_granular.runfolder.view.RunReading`:
+    ``times``, ``frame(k)``, ``field(name)``, from the frames in memory or else the run
+    folder's).
 
     Attributes
     ----------
     status
         ``"completed"``, ``"interrupted"`` (SIGINT), ``"terminated"`` (SIGTERM),
+        ``"stopped"`` (a tracker raised StopIteration; ``message`` says why),
         ``"blew-up"`` or ``"io-error"``.
     diagnostics
         Column name -> array over the saved frames (``fem_granular.runfolder.CSV_COLUMNS``).
@@ -226,7 +231,9 @@ class Run:
         """The frames as the readers take them (render, analysis): those in memory, or
         else the run folder's."""
         if self.frames or self.folder is None:
-            return MemoryRun(self.case, self.mesh.points, self.mesh.triangles,
+            rows = [dict(zip(self.diagnostics, values, strict=True))
+                    for values in zip(*self.diagnostics.values(), strict=True)]
+            return MemoryRun(self.case, self.mesh.points, self.mesh.triangles, rows=rows,
                              frames=self.frames)
         return open_run(self.folder)
 
@@ -585,6 +592,13 @@ def _execute(sim: Simulation, state: State, store: RunFolder | None, rows: list[
                                                align=case.output.save_every, **loop)
     except BlowUp as err:
         state, status, message = err.state, "blew-up", str(err)
+    except StopIteration as err:   # a user tracker ends the run: save where it stopped
+        state, status = latest.state, "stopped"
+        message = f"stopped by a tracker at t = {state.t:g}" + (f": {err}" if str(err) else "")
+        users = {id(tr) for tr in watch}
+        for tr in trackers:
+            if id(tr) not in users:      # the frame, the checkpoint: as at any stop
+                tr(state, final=True)
     except OSError as err:
         state, status = latest.state, "io-error"      # where the run stopped
         message = (f"writing {err.filename or 'the run folder'} failed: "

@@ -206,7 +206,7 @@ def test_no_import_cycles():
 
 #: The modules of fem_granular.runfolder, each importing only those before it (selection,
 #: the --frames grammar, needs only the names).
-RUNFOLDER_LAYERS = ("names", "safe", "formats", "table", "folder", "run")
+RUNFOLDER_LAYERS = ("names", "safe", "formats", "table", "folder", "run", "view")
 RUNFOLDER = PACKAGE / "runfolder"
 
 

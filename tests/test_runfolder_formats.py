@@ -17,6 +17,7 @@ from typing import ClassVar
 import numpy as np
 import pytest
 from conftest import press_ctrl_c_at
+from test_notebook_run import CASE as TINY
 
 import fem_granular as fg
 from fem_granular import runfolder as rf
@@ -25,16 +26,8 @@ from fem_granular.cli import main
 from fem_granular.runfolder.formats import FORMATS, FrameFormat, register
 from fem_granular.safe_read import read_regular
 
-# The Fig. 2 model above gamma_c on a small disk (about 150 nodes): 24 steps, 7 frames.
-CASE = {
-    "model": {"gamma": 1.85, "omega": 1.0, "b": 2.0, "alpha": 1.0, "eta": 2.78, "mu": 0.527},
-    "container": {"shape": "disk", "radius": 6.0},
-    "mesh": {"h": 0.8},
-    "initial": {"psi": "gaussians",
-                "bumps": [{"x": 1.0, "y": 0.0, "amplitude": 1.5, "width": 3.0}]},
-    "time": {"dt": 0.25, "t_end": 6.0},
-    "output": {"save_every": 1.0, "format": "npz"},
-}
+# The tiny case of the notebook tests (24 steps, 7 frames), written as the toy format.
+CASE = dict(TINY, output={"save_every": 1.0, "format": "npz"})
 
 
 class Npz(FrameFormat):

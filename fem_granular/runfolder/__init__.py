@@ -28,6 +28,9 @@ The package, by role (each module imports only those above it):
 * :mod:`~.folder`: making, clearing and checking a folder; status, provenance, log, mesh;
 * :mod:`~.run`: one run as one object, ``RunFolder`` (create, append, reopen for a resume,
   read) and ``MemoryRun``, the same read protocol in memory (``RunRecord``);
+* :mod:`~.view`: the notebook's run object (``fg.open_run``, ``RunView``, and the read
+  API a ``fg.run`` result shares, ``RunReading``) and ``as_record``, how plots take any
+  run;
 * :mod:`~.selection`: the grammar of ``--frames``.
 
 Every file of a run folder is read as untrusted (:mod:`fem_granular.safe_read`): never

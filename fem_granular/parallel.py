@@ -49,7 +49,9 @@ from .containers import load_mesh
 from .errors import InputError
 from .extras import needs
 from .runfolder import (
+    CASE,
     LOCK,
+    MESH,
     STUDY_FILES,
     RunLock,
     clear_run_folder,
@@ -101,7 +103,7 @@ def _analysis_row(folder: Path) -> dict[str, Any]:
 
 
 def _area(folder: Path) -> float:
-    mesh = load_mesh(folder / "mesh.msh", renumber=False)
+    mesh = load_mesh(folder / MESH, renumber=False)
     return float(lumped_mass(mesh.points, mesh.triangles).sum())
 
 
@@ -188,7 +190,7 @@ def _run_locked(case_toml: str, run_id: str, folder: Path) -> dict[str, Any]:
         if result is not None:
             row.update(status=result.status, t=result.state.t, steps=result.state.step)
         else:
-            row.update(status="completed", t=load_case(folder / "case.toml").time.t_end)
+            row.update(status="completed", t=load_case(folder / CASE).time.t_end)
         row.update(_analysis_row(folder))
     except RunBlewUp as err:
         row.update(status="blew-up", error=str(err), t=err.run.state.t,

@@ -19,7 +19,7 @@ from matplotlib.figure import Figure
 
 from .destination import destination
 from .errors import InputError
-from .runfolder import RunFolderError, checked_path, read_diagnostics
+from .runfolder import CSV, IMAGES, RunFolderError, checked_path, read_diagnostics
 from .runfolder.view import as_record
 
 __all__ = ["DiagnosticsError", "diagnostics_figure", "plot_diagnostics"]
@@ -53,7 +53,7 @@ def _table(run: object) -> dict[str, np.ndarray]:
     if not folder.is_dir():
         what = "is a file, not" if folder.exists() else "no such"
         raise DiagnosticsError(f"{folder}: {what} run folder; {hint}.")
-    csv = folder / "diagnostics.csv"
+    csv = folder / CSV
     if not csv.is_file():
         raise DiagnosticsError(f"{folder}: has no diagnostics.csv; {hint}.")
     try:
@@ -152,7 +152,7 @@ def plot_diagnostics(run_folder: str | Path, out: str | Path | None = None, *,
     DiagnosticsError
         A bad run folder or diagnostics table, or an unknown image type.
     """
-    path = Path(out) if out is not None else Path(run_folder) / "images" / "diagnostics.png"
+    path = Path(out) if out is not None else Path(run_folder) / IMAGES / "diagnostics.png"
     if path.suffix.lower() not in IMAGE_SUFFIXES:
         raise DiagnosticsError(f"{path}: unknown image type {path.suffix or '(none)'!r}; "
                                f"give a file name ending in {', '.join(IMAGE_SUFFIXES)}.")

@@ -43,6 +43,7 @@ from .errors import InputError
 from .extras import needs
 from .runfolder import (
     FIELDS,
+    IMAGES,
     Frame,
     RunFolder,
     RunFolderError,
@@ -731,7 +732,7 @@ def _frame_paths(series: FrameSeries, field: str, ks: list[int],
     ``STEM_NNNNNN.SUFFIX`` beside it for several; ``FIELD_NNNNNN.png`` inside ``out`` if
     it is a folder (no image suffix), by default ``RUN/images/``."""
     if out is None:
-        out = _default_out(series) / "images"
+        out = _default_out(series) / IMAGES
     out = Path(out)
     if out.suffix.lower() in IMAGE_SUFFIXES:
         if len(ks) == 1:
@@ -844,7 +845,7 @@ def make_movie(run_folder: str | Path, out: str | Path | None = None, field: str
         A bad run folder, field, frame selection, size, frame rate or output name.
     """
     path = (Path(out) if out is not None else
-            _default_out(open_series(run_folder)) / "images" / f"{field}.mp4")
+            _default_out(open_series(run_folder)) / IMAGES / f"{field}.mp4")
     kind = path.suffix.lower()
     if kind not in MOVIE_SUFFIXES:
         raise RenderOptionError(f"{path}: a movie must end in .mp4 or .gif.")

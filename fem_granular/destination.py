@@ -7,7 +7,7 @@ nearest existing folder, the missing ones being made only when the result is wri
 be writable; the name must not be a folder, a FIFO, a device or a symlink; an existing file
 is refused unless the command replaces its own outputs (``replace``); and the name must be
 text, since it is printed and recorded. The write itself is
-:func:`fem_granular.runfolder.write_file` or :func:`~fem_granular.runfolder.write_with`: a
+:func:`fem_granular.runfolder.safe.write_file` or :func:`~fem_granular.runfolder.safe.write_with`: a
 fresh temporary renamed over the target, so a rename replaces a symlink planted meanwhile
 and never writes through it. A destination that must stay new is committed with a hard
 link, which, like ``O_EXCL``, fails if the name appeared during the work; the data are
@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path, PurePath
 
 from .errors import InputError
-from .runfolder import write_file, write_with
+from .runfolder.safe import write_file, write_with
 from .validation import path_problem
 
 __all__ = ["Destination", "OutputError", "destination"]
@@ -95,7 +95,7 @@ class Destination:
 
     def write_with(self, writer: Callable[[Path], None]) -> Path:
         """Let ``writer(path)`` (a plotting or movie library) write a private file that is
-        then renamed into place (:func:`~fem_granular.runfolder.write_with`)."""
+        then renamed into place (:func:`~fem_granular.runfolder.safe.write_with`)."""
         if not self.replace:
             raise ValueError("write_with replaces; use write() for a file that stays new")
         try:

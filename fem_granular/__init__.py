@@ -23,6 +23,7 @@ if TYPE_CHECKING:
     from .runfolder.view import RunView, open_run
     from .simulation import Run, RunBlewUp, RunIOError, Simulation, build, resume, run
     from .steady import SteadyState, SteadyStateError
+    from .trackers import StopWhenSteady
 
 #: Where each public name is defined; :func:`__getattr__` imports it from there on first use.
 #: A name that is its home's own name is that module, callable (``steady``).
@@ -32,11 +33,13 @@ _HOMES = {
     "Run": "simulation", "RunBlewUp": "simulation", "RunIOError": "simulation",
     "Simulation": "simulation", "build": "simulation", "resume": "simulation",
     "run": "simulation", "open_run": "runfolder.view", "RunView": "runfolder.view",
+    "StopWhenSteady": "trackers",
     "SteadyState": "steady", "SteadyStateError": "steady", "steady": "steady",
 }
 
 __all__ = ["Case", "CaseError", "InputError", "MeshError", "Run", "RunBlewUp", "RunIOError",
-           "RunView", "Simulation", "SteadyState", "SteadyStateError", "__version__", "build",
+           "RunView", "Simulation", "SteadyState", "SteadyStateError", "StopWhenSteady",
+           "__version__", "build",
            "load_case", "open_run", "resume", "run", "steady", "with_overrides"]
 
 

@@ -73,6 +73,20 @@ def _complete(table: dict[str, np.ndarray], where: str) -> dict[str, np.ndarray]
     return table
 
 
+def _folder(run: object) -> Path:
+    """The run folder of a path or a run object, where its pictures go by default."""
+    if isinstance(run, str | Path):
+        return Path(run)
+    try:
+        folder = as_record(run, "plot_diagnostics").path
+    except RunFolderError as err:
+        raise DiagnosticsError(str(err)) from None
+    if folder is None:
+        raise DiagnosticsError("plot_diagnostics: the run was kept in memory, so it has no "
+                               "folder to put its picture in; give out=\"diagnostics.png\".")
+    return folder
+
+
 def _name(run: object) -> str:
     """The default title: the run folder's name, or the case's for a run in memory."""
     if isinstance(run, str | Path):
@@ -128,17 +142,18 @@ def diagnostics_figure(run_folder: object, *, title: str | None = None) -> Figur
     return fig
 
 
-def plot_diagnostics(run_folder: str | Path, out: str | Path | None = None, *,
+def plot_diagnostics(run_folder: object, out: str | Path | None = None, *,
                      dpi: int = 100) -> Path:
     """Write the diagnostics figure of a run (:func:`diagnostics_figure`) to a file.
 
     Parameters
     ----------
-    run_folder : str or Path
-        A run folder holding ``diagnostics.csv``.
+    run_folder : str, Path or a run
+        A run folder holding ``diagnostics.csv``, or any run object (as
+        :func:`diagnostics_figure`).
     out : str or Path, optional
         The image to write (``.png``, ``.pdf``, ``.svg``, ...); its folder is created.
-        Default: ``RUN/images/diagnostics.png``.
+        Default: ``RUN/images/diagnostics.png`` (a run in memory needs ``out``).
     dpi : int
         Resolution of raster images (the figure is 9 x 6 inches).
 
@@ -152,7 +167,7 @@ def plot_diagnostics(run_folder: str | Path, out: str | Path | None = None, *,
     DiagnosticsError
         A bad run folder or diagnostics table, or an unknown image type.
     """
-    path = Path(out) if out is not None else Path(run_folder) / IMAGES / "diagnostics.png"
+    path = Path(out) if out is not None else _folder(run_folder) / IMAGES / "diagnostics.png"
     if path.suffix.lower() not in IMAGE_SUFFIXES:
         raise DiagnosticsError(f"{path}: unknown image type {path.suffix or '(none)'!r}; "
                                f"give a file name ending in {', '.join(IMAGE_SUFFIXES)}.")

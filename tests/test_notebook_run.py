@@ -102,3 +102,27 @@ def test_stop_iteration_from_a_tracker_ends_the_run_and_it_resumes(memory, tmp_p
     assert resumed.status == "completed" and resumed.times == memory.times
     np.testing.assert_array_equal(resumed.state.U, memory.state.U)
     np.testing.assert_array_equal(resumed.field("rho"), memory.field("rho"))
+
+
+def test_plot_diagnostics_of_a_run_in_memory_needs_an_output(memory, tmp_path):
+    from fem_granular.plots import plot_diagnostics
+
+    with pytest.raises(DiagnosticsError, match="give out=") as err:
+        plot_diagnostics(memory)
+    assert "\n" not in str(err.value)
+    assert plot_diagnostics(memory, tmp_path / "d.png").stat().st_size > 1000
+    view = fg.open_run(_written(tmp_path).folder)
+    assert plot_diagnostics(view) == tmp_path / "run" / "images" / "diagnostics.png"
+
+
+def test_stop_when_steady_ends_a_decaying_run(tmp_path):
+    """Below onset (gamma = 1 < gamma_c) psi decays and rho relaxes to uniform: the run
+    stops long before t_end, once nothing changes by 1e-4 of its size per unit time."""
+    case = dict(CASE, model=dict(CASE["model"], gamma=1.0), time={"dt": 0.25, "t_end": 200.0})
+    r = fg.run(case, write=False, trackers=[(1.0, fg.StopWhenSteady(1e-4))])
+    assert r.status == "stopped" and "steady" in r.message and r.state.t < 200.0
+    assert r.times[-1] == r.state.t
+    drift = np.max(np.abs(r.field("rho")[-1] - r.field("rho")[-2]))
+    assert drift < 1e-4 * np.max(np.abs(r.field("rho")[-1]))   # steady as claimed
+    with pytest.raises(ValueError, match="positive"):
+        fg.StopWhenSteady(0.0)

@@ -50,9 +50,11 @@ class RunRecord:
         return len(self.times)
 
     def frame(self, k: int) -> Frame:
+        """Frame ``k`` (0 <= k < len)."""
         raise NotImplementedError
 
     def append(self, state: State, row: dict) -> None:
+        """Record a saved state and its diagnostics row."""
         raise NotImplementedError
 
     def frames(self) -> Iterator[Frame]:
@@ -72,6 +74,7 @@ class RunRecord:
         return self.frame(len(self) - 1)
 
     def label(self, k: int) -> str:
+        """How frame ``k`` is named in messages."""
         raise NotImplementedError
 
     def tracker(self, every: float, row_of: RowOf, *, last_step: int = -1) -> TimeTracker:

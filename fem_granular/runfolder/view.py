@@ -23,6 +23,7 @@ class RunReading:
     """The read API of a run object, on top of ``self.series()`` (a RunRecord)."""
 
     def series(self) -> RunRecord:
+        """The record the reads go to."""
         raise NotImplementedError
 
     @property

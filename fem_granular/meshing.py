@@ -48,6 +48,7 @@ from fem_granular.gmsh_child import (
 )
 from fem_granular.lagrange import CELL_TYPES, CurvedMesh, straight
 from fem_granular.mesh_sizes import MeshOptions, check_resolution, estimate, transition
+from fem_granular.runfolder.safe import write_with
 from fem_granular.safe_read import UnsafeFileError, read_regular
 from fem_granular.shapes import ContainerSpec
 from fem_granular.shapes.base import fmt
@@ -164,21 +165,17 @@ def generate_mesh(spec: ContainerSpec, opts: MeshOptions, cache_dir: Path | None
         if target.is_file():
             return target
         folder.mkdir(parents=True, exist_ok=True)
-        # Write under a temporary name in the same folder, then rename atomically, so that
-        # a parallel run never reads a half-written file.
-        fd, tmp_name = tempfile.mkstemp(dir=folder, prefix=f".{target.stem}-", suffix=".msh")
-        os.close(fd)
-    try:
+
+    def mesh_to(path: Path) -> None:
         if geo is not None:
-            run_isolated(spec, opts, geo, Path(tmp_name), limit)
+            run_isolated(spec, opts, geo, path, limit)
         else:
-            _run_gmsh(spec, opts, Path(tmp_name))
-        with _cache_errors(folder, default):
-            os.chmod(tmp_name, 0o644)  # mkstemp makes it private; the cache may be shared
-            os.replace(tmp_name, target)
-    finally:
-        Path(tmp_name).unlink(missing_ok=True)
-    return target
+            _run_gmsh(spec, opts, path)
+
+    # gmsh writes under a temporary name in the same folder, renamed atomically into
+    # place, so that a parallel run never reads a half-written file
+    with _cache_errors(folder, default):
+        return write_with(folder, target.name, mesh_to)
 
 
 @contextmanager

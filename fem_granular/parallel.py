@@ -50,13 +50,16 @@ from .checkpoint import list_checkpoints
 from .errors import InputError
 from .extras import needs
 from .runfolder import (
+    CASE,
     LOCK,
+    MESH,
     STUDY_FILES,
     RunLock,
     clear_run_folder,
     is_run_folder,
     read_status,
     write_file,
+    write_with,
 )
 from .safe_read import read_regular
 from .simulation import Run, RunBlewUp, resume, run
@@ -111,7 +114,7 @@ def _analysis_row(folder: Path) -> dict[str, Any]:
 
 
 def _area(folder: Path) -> float:
-    mesh = load_mesh(folder / "mesh.msh", renumber=False)
+    mesh = load_mesh(folder / MESH, renumber=False)
     return float(lumped_mass(mesh.points, mesh.triangles).sum())
 
 
@@ -215,7 +218,7 @@ def _run_locked(case_toml: str, run_id: str, folder: Path) -> dict[str, Any]:
         if result is not None:
             row.update(status=result.status, t=result.state.t, steps=result.state.step)
         else:
-            row.update(status="completed", t=load_case(folder / "case.toml").time.t_end)
+            row.update(status="completed", t=load_case(folder / CASE).time.t_end)
         row.update(_analysis_row(folder))
     except RunBlewUp as err:
         row.update(status="blew-up", error=str(err), t=err.run.state.t,
@@ -309,11 +312,8 @@ def _write_parquet(study: Study, rows: list[dict[str, Any]]) -> Path | None:
             arrays[k] = pa.array(values)
         except (pa.ArrowInvalid, pa.ArrowTypeError):
             arrays[k] = pa.array([None if v is None else str(v) for v in values])
-    parquet = study.folder / "results.parquet"
-    tmp = parquet.with_name(parquet.name + ".tmp")
-    pq.write_table(pa.table(arrays), tmp)
-    os.replace(tmp, parquet)
-    return parquet
+    return write_with(study.folder, "results.parquet",
+                      lambda path: pq.write_table(pa.table(arrays), path))
 
 
 def read_results(folder: str | Path) -> list[dict[str, str]]:

@@ -19,7 +19,8 @@ from matplotlib.figure import Figure
 
 from .destination import destination
 from .errors import InputError
-from .runfolder import RunFolderError, checked_path, read_diagnostics
+from .runfolder import CSV, IMAGES, RunFolderError, checked_path, read_diagnostics
+from .runfolder.view import as_record
 
 __all__ = ["DiagnosticsError", "diagnostics_figure", "plot_diagnostics"]
 
@@ -39,28 +40,62 @@ class DiagnosticsError(InputError):
     """The run folder has no usable diagnostics table."""
 
 
-def _table(run_folder: str | Path) -> dict[str, np.ndarray]:
-    folder = checked_path(run_folder, "run folder")
+def _table(run: object) -> dict[str, np.ndarray]:
+    """The diagnostics of a run folder's path, or of any run object (in memory too)."""
+    if not isinstance(run, str | Path):
+        try:
+            table = as_record(run, "diagnostics_figure").diagnostics()
+        except RunFolderError as err:
+            raise DiagnosticsError(str(err)) from None
+        return _complete(table, "the run")
+    folder = checked_path(run, "run folder")
     hint = "give a folder written by `fem-granular run`, such as runs/oscillon_disk"
     if not folder.is_dir():
         what = "is a file, not" if folder.exists() else "no such"
         raise DiagnosticsError(f"{folder}: {what} run folder; {hint}.")
-    csv = folder / "diagnostics.csv"
+    csv = folder / CSV
     if not csv.is_file():
         raise DiagnosticsError(f"{folder}: has no diagnostics.csv; {hint}.")
     try:
         table = read_diagnostics(folder)
     except RunFolderError as err:
         raise DiagnosticsError(f"{csv}: cannot be read as a diagnostics table ({err}).") from err
+    return _complete(table, str(csv))
+
+
+def _complete(table: dict[str, np.ndarray], where: str) -> dict[str, np.ndarray]:
+    """``table``, if it has rows and every column the panels draw."""
     needed = {"t", *(c for _, cols in PANELS for c in cols)}
     missing = sorted(needed - set(table))
     if not table or missing:
-        raise DiagnosticsError(f"{csv}: " + ("has no rows." if not table else
+        raise DiagnosticsError(f"{where}: " + ("has no rows." if not table else
                                f"lacks the column(s) {', '.join(missing)}."))
     return table
 
 
-def diagnostics_figure(run_folder: str | Path, *, title: str | None = None) -> Figure:
+def _folder(run: object) -> Path:
+    """The run folder of a path or a run object, where its pictures go by default."""
+    if isinstance(run, str | Path):
+        return Path(run)
+    try:
+        folder = as_record(run, "plot_diagnostics").path
+    except RunFolderError as err:
+        raise DiagnosticsError(str(err)) from None
+    if folder is None:
+        raise DiagnosticsError("plot_diagnostics: the run was kept in memory, so it has no "
+                               "folder to put its picture in; give out=\"diagnostics.png\".")
+    return folder
+
+
+def _name(run: object) -> str:
+    """The default title: the run folder's name, or the case's for a run in memory."""
+    if isinstance(run, str | Path):
+        return Path(run).resolve().name
+    record = as_record(run, "diagnostics_figure")
+    return record.path.resolve().name if record.path is not None else record.case().name
+
+
+def diagnostics_figure(run_folder: object, *, title: str | None = None) -> Figure:
     """A 2x2 figure of the diagnostics of a run against time.
 
     Panels: the relative mass drift (M - M0)/M0 (round-off sized for this scheme), the
@@ -69,10 +104,11 @@ def diagnostics_figure(run_folder: str | Path, *, title: str | None = None) -> F
 
     Parameters
     ----------
-    run_folder : str or Path
-        A run folder holding ``diagnostics.csv``.
+    run_folder : str, Path or a run
+        A run folder holding ``diagnostics.csv``, or any run object: the result of
+        ``fem_granular.run`` (also with ``write=False``), ``fem_granular.open_run(folder)``.
     title : str, optional
-        Figure title; default the folder's name.
+        Figure title; default the folder's name (in memory: the case's).
 
     Returns
     -------
@@ -82,7 +118,8 @@ def diagnostics_figure(run_folder: str | Path, *, title: str | None = None) -> F
     Raises
     ------
     DiagnosticsError
-        No such folder, no ``diagnostics.csv``, or a table without rows or columns.
+        No such folder, no ``diagnostics.csv``, a table without rows or columns, or an
+        object that is not a run (one paragraph, naming its type).
     """
     table = _table(run_folder)
     t = table["t"]
@@ -101,21 +138,22 @@ def diagnostics_figure(run_folder: str | Path, *, title: str | None = None) -> F
     axes[0, 0].ticklabel_format(axis="y", style="sci", scilimits=(-3, 3))
     for ax in axes[1]:
         ax.set_xlabel("t")
-    fig.suptitle(title if title is not None else Path(run_folder).resolve().name)
+    fig.suptitle(title if title is not None else _name(run_folder))
     return fig
 
 
-def plot_diagnostics(run_folder: str | Path, out: str | Path | None = None, *,
+def plot_diagnostics(run_folder: object, out: str | Path | None = None, *,
                      dpi: int = 100) -> Path:
     """Write the diagnostics figure of a run (:func:`diagnostics_figure`) to a file.
 
     Parameters
     ----------
-    run_folder : str or Path
-        A run folder holding ``diagnostics.csv``.
+    run_folder : str, Path or a run
+        A run folder holding ``diagnostics.csv``, or any run object (as
+        :func:`diagnostics_figure`).
     out : str or Path, optional
         The image to write (``.png``, ``.pdf``, ``.svg``, ...); its folder is created.
-        Default: ``RUN/images/diagnostics.png``.
+        Default: ``RUN/images/diagnostics.png`` (a run in memory needs ``out``).
     dpi : int
         Resolution of raster images (the figure is 9 x 6 inches).
 
@@ -129,7 +167,7 @@ def plot_diagnostics(run_folder: str | Path, out: str | Path | None = None, *,
     DiagnosticsError
         A bad run folder or diagnostics table, or an unknown image type.
     """
-    path = Path(out) if out is not None else Path(run_folder) / "images" / "diagnostics.png"
+    path = Path(out) if out is not None else _folder(run_folder) / IMAGES / "diagnostics.png"
     if path.suffix.lower() not in IMAGE_SUFFIXES:
         raise DiagnosticsError(f"{path}: unknown image type {path.suffix or '(none)'!r}; "
                                f"give a file name ending in {', '.join(IMAGE_SUFFIXES)}.")

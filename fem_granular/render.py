@@ -43,10 +43,11 @@ from .errors import InputError
 from .extras import needs
 from .runfolder import (
     FIELDS,
+    IMAGES,
     Frame,
-    FrameList,
     RunFolder,
     RunFolderError,
+    RunRecord,
     open_run,
     select_frames,
 )
@@ -270,7 +271,7 @@ def _grid(frame: Frame) -> pv.UnstructuredGrid:
     return grid
 
 
-def open_series(run_folder: str | Path | RunFolder | FrameList) -> FrameSeries:
+def open_series(run_folder: str | Path | RunRecord) -> FrameSeries:
     """The :class:`FrameSeries` of a run folder (see :func:`fem_granular.runfolder.open_run`),
     an opened one, or a run kept in memory (a :class:`~fem_granular.simulation.Run` of
     ``write=False``, or its ``series()``).
@@ -282,7 +283,7 @@ def open_series(run_folder: str | Path | RunFolder | FrameList) -> FrameSeries:
     """
     if hasattr(run_folder, "series"):          # a Run: its frames, in memory or on disk
         run_folder = run_folder.series()
-    run = run_folder if isinstance(run_folder, RunFolder | FrameList) else open_run(run_folder)
+    run = run_folder if isinstance(run_folder, RunRecord) else open_run(run_folder)
     if not len(run):
         raise RunFolderError("the run holds no frames to draw (was it run with "
                              "keep_frames=False?)")
@@ -747,7 +748,7 @@ def _frame_paths(series: FrameSeries, field: str, ks: list[int],
     ``STEM_NNNNNN.SUFFIX`` beside it for several; ``FIELD_NNNNNN.png`` inside ``out`` if
     it is a folder (no image suffix), by default ``RUN/images/``."""
     if out is None:
-        out = _default_out(series) / "images"
+        out = _default_out(series) / IMAGES
     out = Path(out)
     if out.suffix.lower() in IMAGE_SUFFIXES:
         if len(ks) == 1:
@@ -860,7 +861,7 @@ def make_movie(run_folder: str | Path, out: str | Path | None = None, field: str
         A bad run folder, field, frame selection, size, frame rate or output name.
     """
     path = (Path(out) if out is not None else
-            _default_out(open_series(run_folder)) / "images" / f"{field}.mp4")
+            _default_out(open_series(run_folder)) / IMAGES / f"{field}.mp4")
     kind = path.suffix.lower()
     if kind not in MOVIE_SUFFIXES:
         raise RenderOptionError(f"{path}: a movie must end in .mp4 or .gif.")

@@ -46,9 +46,13 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
                      "state", "safe_read", "extras", "amplitude")),
     ("input", ("validation",)),
     ("geometry", ("shapes", "mesh_sizes", "geo_safety", "mesh_checks")),
+    # the run folder's file primitives (names, atomic writes, frame formats), which the
+    # mesh cache and the case's [output] check use; the rest of runfolder/ is storage
+    ("files", ("runfolder.names", "runfolder.safe", "runfolder.formats",
+               "runfolder.selection")),
     ("mesh", ("triangulation", "gmsh_child", "meshing", "curved_meshing")),
     ("numerics", ("operators", "pde", "stepper", "controller", "diagnostics", "jacobian",
-                  "theory", "imex_stability", "oscillon")),
+                  "theory", "imex_stability", "oscillon", "trackers")),
     ("case", ("case",)),
     ("storage", ("runfolder", "checkpoint", "provenance", "gitinfo", "destination")),
     ("setup", ("initial",)),

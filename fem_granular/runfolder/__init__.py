@@ -75,7 +75,6 @@ from .names import (
     CASE,
     CHECKPOINTS,
     CSV,
-    CSV_COLUMNS,
     FIELDS,
     FRAMES,
     IMAGE_NAMES,
@@ -105,7 +104,7 @@ from .safe import (
     write_with,
 )
 from .selection import select_frames
-from .table import read_diagnostics, read_rows
+from .table import CSV_COLUMNS, read_diagnostics, read_rows
 
 
 def read_pvd(folder) -> list[tuple[float, str]]:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from ..diagnostics import COLUMNS
 from ..errors import InputError
 from ..mesh_sizes import MAX_NODES
 from ..validation import path_problem
@@ -20,9 +19,6 @@ CSV, FRAMES, CHECKPOINTS = "diagnostics.csv", "frames", "checkpoints"
 PROVENANCE, LOG = "provenance.json", "run.log"
 #: The point fields of every frame, in this order.
 FIELDS = ("re_psi", "im_psi", "abs_psi", "rho")
-#: The diagnostics of a state, then the step that led to it, the steps rejected so far by
-#: the adaptive controller, and the wall time since the start of the run.
-CSV_COLUMNS = (*COLUMNS, "dt", "rejected", "wall_time")
 #: The files every run writes at the top of its folder, whatever its format (each format
 #: adds its index and its own files: fem_granular.runfolder.folder.run_files).
 CORE_FILES = (STATUS, LOCK, CASE, MESH, CSV, PROVENANCE, LOG)

@@ -13,8 +13,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .names import CSV, CSV_COLUMNS, RunFolderError
+from ..diagnostics import COLUMNS
+from .names import CSV, RunFolderError
 from .safe import append_line, read_run_file, write_file
+
+#: The columns of diagnostics.csv: the diagnostics of a state, then the step that led to
+#: it, the steps rejected so far by the adaptive controller, and the wall time since the
+#: start of the run.
+CSV_COLUMNS = (*COLUMNS, "dt", "rejected", "wall_time")
 
 _INT_COLUMNS = ("step", "rejected")
 

@@ -2,8 +2,8 @@
 
 The notebook entry points are :func:`run` (a case to a finished :class:`Run`),
 :func:`build` (the mesh, operators, stepper and initial state, to step by hand),
-:func:`steady` (Newton's method on the mesh from a run's frame, and the spectrum) and
-:func:`load_case`.
+:func:`steady` (Newton's method on the mesh from a run's frame, and the spectrum),
+:func:`continue_branch` (its continuation in a model parameter) and :func:`load_case`.
 
 The names are imported on first use (PEP 562), so that ``import fem_granular`` and the
 command line start without loading gmsh, scipy and scikit-fem until a command needs them.
@@ -18,6 +18,7 @@ from .version import __version__
 
 if TYPE_CHECKING:
     from . import steady
+    from .branch import SteadyBranch, continue_branch
     from .case import Case, load_case, with_overrides
     from .errors import CaseError, InputError, MeshError
     from .simulation import Run, RunBlewUp, RunIOError, Simulation, build, resume, run
@@ -32,11 +33,13 @@ _HOMES = {
     "Simulation": "simulation", "build": "simulation", "resume": "simulation",
     "run": "simulation",
     "SteadyState": "steady", "SteadyStateError": "steady", "steady": "steady",
+    "SteadyBranch": "branch", "continue_branch": "branch",
 }
 
 __all__ = ["Case", "CaseError", "InputError", "MeshError", "Run", "RunBlewUp", "RunIOError",
-           "Simulation", "SteadyState", "SteadyStateError", "__version__", "build",
-           "load_case", "resume", "run", "steady", "with_overrides"]
+           "Simulation", "SteadyBranch", "SteadyState", "SteadyStateError", "__version__",
+           "build", "continue_branch", "load_case", "resume", "run", "steady",
+           "with_overrides"]
 
 
 def __getattr__(name: str) -> object:

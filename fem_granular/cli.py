@@ -602,6 +602,13 @@ def _cmd_steady(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_continue(args: argparse.Namespace) -> int:
+    from .branch import run_cli
+
+    return run_cli(args.source, args.param, args.to, ds=args.ds, eigs=args.eigs,
+                   output=args.output, as_json=args.json)
+
+
 def _cmd_study(args: argparse.Namespace) -> int:
     from .extras import require
 
@@ -806,6 +813,21 @@ def parser() -> argparse.ArgumentParser:
     y.add_argument("--json", action="store_true", help="print one JSON object (eigenvalues "
                    "as [re, im], largest real part first, mass mode removed)")
     y.set_defaults(func=_cmd_steady)
+    c = sub.add_parser("continue", help="continue a run's steady state in a model parameter "
+                       "(pseudo-arclength): the branch as CSV and JSON, its folds and branch "
+                       "points, a figure (docs/steady.md)")
+    c.add_argument("source", help="run folder (its last frame) or case file (.toml)")
+    c.add_argument("--param", default="model.gamma", help="model.KEY to continue in: gamma "
+                   "(default), omega, b, alpha, beta or mu")
+    c.add_argument("--to", type=float, required=True, help="the parameter value to reach")
+    c.add_argument("--ds", type=float, default=0.05, help="first arclength step (default "
+                   "0.05; the largest is 8 times it)")
+    c.add_argument("--eigs", type=int, default=6, help="leading eigenvalues at each point "
+                   "(default 6; 0 for none)")
+    c.add_argument("-o", "--output", help="folder for branch.csv, branch.json, branch.png "
+                   "(default branches/SOURCE_KEY; never overwritten)")
+    c.add_argument("--json", action="store_true", help="print the branch as one JSON object")
+    c.set_defaults(func=_cmd_continue)
     s = sub.add_parser("study", help="run a study (containers x parameters) in parallel on "
                        "Dask, with a results table, montages and a summary plot")
     s.add_argument("study", help="TOML study file")

@@ -100,12 +100,19 @@ def _mass_matrix(pde: TsimringAranson) -> sp.csr_matrix:
     return sp.block_diag([pde.mass_psi.scaled(1.0), pde.mass_rho.scaled(1.0)]).tocsr()
 
 
+def _with_borders(A: sp.spmatrix, borders: list[np.ndarray]) -> sp.csc_matrix:
+    """:math:`[[A, B], [B^T, 0]]`, the columns of *B* being ``borders`` (none: *A*)."""
+    if not len(borders):
+        return sp.csc_matrix(A)
+    cols = sp.csc_matrix(np.column_stack(borders))
+    return sp.bmat([[A, cols], [cols.T, None]], format="csc")
+
+
 def _bordered(A: sp.spmatrix, borders: list[np.ndarray]) -> spla.SuperLU:
     """The LU of :math:`[[A, B], [B^T, 0]]` (the columns of *B* are ``borders``), or
     :class:`SteadyStateError` if it is singular or has a pivot below :data:`TINY_PIVOT`
     times the largest."""
-    cols = sp.csc_matrix(np.column_stack(borders))
-    B = sp.bmat([[A, cols], [cols.T, None]], format="csc")
+    B = _with_borders(A, borders)
     try:   # symmetric mode keeps the dense border last instead of pivoting it up (fill)
         lu = spla.splu(B, options={"SymmetricMode": True}, diag_pivot_thresh=0.1)
     except RuntimeError as err:   # "Factor is exactly singular"
@@ -135,9 +142,11 @@ def _gradient(pde: TsimringAranson, f: np.ndarray, axis: int) -> np.ndarray:
     return (ops.A.T @ (ops.area * (ops.G @ f)[axis * ne:(axis + 1) * ne])) / ops.m
 
 
-class _System:
+class System:
     """The residual, its norms and the bordered solves of one PDE at a fixed mass; counts
-    the factorisations in :attr:`steps`."""
+    the factorisations in :attr:`steps`. The unknowns are ``X = (U, rho, l)``; a subclass
+    may append more (:mod:`fem_granular.branch` appends the parameter) by overriding
+    :meth:`residual`, :meth:`norm` and :meth:`matrix`."""
 
     def __init__(self, pde: TsimringAranson, mass0: float, max_steps: int = 0) -> None:
         self.pde, self.mass0, self.n = pde, float(mass0), pde.n_nodes
@@ -158,9 +167,11 @@ class _System:
         return np.concatenate([self.pde.mass_psi.solve(R[:n2]), self.pde.mass_rho.solve(R[n2:])])
 
     def norm(self, F: np.ndarray) -> float:
-        r""":math:`\|R\|_{M^{-1}}` plus the relative mass error."""
+        r""":math:`\|R\|_{M^{-1}}` plus the relative mass error (and the size of the rows a
+        subclass appends)."""
         R = F[:3 * self.n]
-        return float(np.sqrt(max(R @ self._inverse_mass(R), 0.0)) + abs(F[-1]))
+        return float(np.sqrt(max(R @ self._inverse_mass(R), 0.0))
+                     + np.sum(np.abs(F[3 * self.n:])))
 
     def translations(self, X: np.ndarray) -> list[np.ndarray]:
         r""":math:`M\partial_x X` and :math:`M\partial_y X`, the directions in which a
@@ -182,7 +193,9 @@ class _System:
         P = np.column_stack(pins)
         MinvP = np.column_stack([self._inverse_mass(p) for p in pins])
         coef = np.linalg.lstsq(P.T @ MinvP, MinvP.T @ F[:3 * self.n], rcond=None)[0]
-        return self.norm(np.append(F[:3 * self.n] - P @ coef, F[-1]))
+        rest = F.copy()
+        rest[:3 * self.n] -= P @ coef
+        return self.norm(rest)
 
     def step(self, X: np.ndarray, F: np.ndarray, tau: float | None = None,
              pins: list[np.ndarray] = ()) -> np.ndarray:
@@ -194,11 +207,23 @@ class _System:
                 f"is {self.norm(F):.3g}; raise max_iter, start nearer a steady state, or "
                 "give tau0.")
         self.steps += 1
-        J = jacobian(self.pde, *self.split(X))
-        A = J if tau is None else J - self.M / tau
-        rhs = np.append(F, np.zeros(len(pins)))
+        rhs = F.copy()
         rhs[3 * self.n] *= self.mass0     # the constraint row is b^T X - mass0 unscaled
-        return -_bordered(A, [self.border, *pins]).solve(rhs)[:3 * self.n + 1]
+        return -self.solve(X, rhs, pins, tau)
+
+    def solve(self, X: np.ndarray, rhs: np.ndarray, pins: list[np.ndarray] = (),
+              tau: float | None = None) -> np.ndarray:
+        """:meth:`matrix` at ``X``, bordered by ``pins`` (their rows ask for a solution
+        orthogonal to them), solved for ``rhs``; the pins' multipliers are dropped."""
+        lu = _bordered(self.matrix(X, tau), [np.append(p, np.zeros(X.size - p.size))
+                                            for p in pins])
+        return lu.solve(np.append(rhs, np.zeros(len(pins))))[:X.size]
+
+    def matrix(self, X: np.ndarray, tau: float | None = None) -> sp.csc_matrix:
+        """The Jacobian of :meth:`residual` (with ``tau``, less :math:`M/\tau`), bordered
+        by the mass."""
+        J = jacobian(self.pde, *self.split(X))
+        return _with_borders(J if tau is None else J - self.M / tau, [self.border])
 
 
 def _stalled(norm: float, steps: int) -> SteadyStateError:
@@ -208,7 +233,7 @@ def _stalled(norm: float, steps: int) -> SteadyStateError:
         "from a later frame of the run, or give tau0 for pseudo-transient steps.")
 
 
-def _search(system: _System, X: np.ndarray, dX: np.ndarray, measure, ref: float,
+def _search(system: System, X: np.ndarray, dX: np.ndarray, measure, ref: float,
             shortest: float = 1.0 / 1024):
     """Backtracking from ``X`` along ``dX`` until ``measure(X', F')`` falls by the Armijo
     factor below ``ref``: ``(X', F', value)``."""
@@ -222,7 +247,7 @@ def _search(system: _System, X: np.ndarray, dX: np.ndarray, measure, ref: float,
     raise _stalled(ref, system.steps)
 
 
-def _pinned(system: _System, X: np.ndarray, F: np.ndarray, tol: float):
+def _pinned(system: System, X: np.ndarray, F: np.ndarray, tol: float):
     """Newton steps with the translations pinned, until the residual not along them is
     below a thousandth of the whole (or tol / 10): ``(X, F, norm)``."""
     norm = system.norm(F)
@@ -278,7 +303,7 @@ def newton(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, *, mass0: float
         No convergence in ``max_iter`` steps, a line search that cannot lower the
         residual, or a singular matrix.
     """
-    system = _System(pde, pde.mass_rho @ np.ones(pde.n_nodes) @ rho if mass0 is None
+    system = System(pde, pde.mass_rho @ np.ones(pde.n_nodes) @ rho if mass0 is None
                      else mass0, max_iter)
     X = np.concatenate([U, rho, [0.0]])
     F = system.residual(X)
@@ -290,6 +315,14 @@ def newton(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, *, mass0: float
         tau *= previous / max(norm, 1e-300)
         tau = None if tau > 1e8 else tau
 
+    X, norm = converge(system, X, F, tol, pin)
+    return *system.split(X), norm, system.steps
+
+
+def converge(system: System, X: np.ndarray, F: np.ndarray, tol: float, pin: bool = True
+             ) -> tuple[np.ndarray, float]:
+    """Damped Newton on ``system`` from ``X`` (residual ``F``) to ``tol``, the translations
+    pinned first if ``pin`` (:func:`newton`): ``(X, norm)``."""
     def pinned(Y: np.ndarray, G: np.ndarray):
         return _pinned(system, Y, G, tol) if pin else (Y, G, system.norm(G))
 
@@ -297,7 +330,7 @@ def newton(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, *, mass0: float
     while norm >= tol:
         X, F, norm = _search(system, X, system.step(X, F), pinned, norm,
                              1.0 / 64 if pin else 1.0 / 1024)
-    return *system.split(X), norm, system.steps
+    return X, norm
 
 
 def eigenvalues(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, k: int = 6,
@@ -311,7 +344,7 @@ def eigenvalues(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, k: int = 6
     ``k + extra`` nearest include them (a complex pair far from the real axis may be
     nearer σ than a real eigenvalue of larger real part: raise ``extra`` to be sure).
     """
-    system = _System(pde, 1.0)
+    system = System(pde, 1.0)
     M = system.M
     lu = _bordered(jacobian(pde, U, rho) - sigma * M, [system.border])
     n = M.shape[0]
@@ -340,10 +373,15 @@ def solve(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, *, eigs: int = 6
     U, rho, res, its = newton(pde, np.asarray(U, float), np.asarray(rho, float), tol=tol,
                               max_iter=max_iter, tau0=tau0, pin=pin)
     lam = eigenvalues(pde, U, rho, eigs, sigma) if eigs else np.zeros(0, dtype=complex)
+    return SteadyState(U, rho, res, its, *state_numbers(pde, U, rho), lam)
+
+
+def state_numbers(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray
+                  ) -> tuple[float, float, float]:
+    r"""``(psi_abs_max, psi_abs_center, mass)`` of a state (:class:`SteadyState`)."""
     abspsi = np.hypot(U[0::2], U[1::2])
-    return SteadyState(U, rho, res, its, float(abspsi.max()),
-                       float(abspsi[_center_node(pde)]), float(pde.mass_rho @ np.ones(
-                           pde.n_nodes) @ rho), lam)
+    return (float(abspsi.max()), float(abspsi[_center_node(pde)]),
+            float(pde.mass_rho @ np.ones(pde.n_nodes) @ rho))
 
 
 def start_from(source, frame: str | int = "last") -> tuple[TsimringAranson, np.ndarray,

@@ -408,9 +408,9 @@ def continue_branch(source, param: str = "model.gamma", to: float | None = None,
     name = parameter(param)
     if to is None:
         raise ContinuationError("--to: give the parameter value to continue to.")
+    _check_value(name, float(to))            # before the mesh is built
     pde, U, rho = start_from(source, frame)
     p0, to = float(getattr(pde.params, name)), float(to)
-    _check_value(name, to)
     if to == p0:
         raise ContinuationError(f"--to {to:g}: the start already has model.{name} = {p0:g}; "
                                 "give another value.")

@@ -98,14 +98,15 @@ def test_branch_passes_the_fold(coarse_run, coarse_branch):
     """From gamma = 1.8 towards 1.79 on the h = 3 disk: the branch passes the fold (the
     lower edge of the existence window), comes back past the start on the lower branch and
     stops there; every point is a steady state (residual < 1e-9) of the start's mass. The
-    fold's gamma lies within 0.001 h^2 of the radial fold (measured 2.8e-3 at h = 3,
-    1.2e-3 at h = 2 ... : O(h^2), docs/steady.md section 5), and |psi| at the centre falls
-    along the branch through the fold (the upper branch has the larger amplitude)."""
+    fold's gamma lies below the radial fold by C h^2, C = 3.1e-4, 2.8e-4, 2.7e-4 at
+    h = 3, 2, 1.5 (docs/steady.md section 5): the bound is 5e-4 h^2 (4.5e-3 here, measured
+    2.8e-3). |psi| at the centre falls along the branch through the fold (the upper branch
+    has the larger amplitude)."""
     b = coarse_branch
     assert b.stopped == "turned back" and b.complete
     assert len(b.folds) == 1 and len(b.events) == 1
     fold = b.folds[0]
-    assert abs(fold.parameter - GAMMA_FOLD_R40) < 0.001 * 3.0**2
+    assert 0 < GAMMA_FOLD_R40 - fold.parameter < 5e-4 * 3.0**2
     gammas = [q.parameter for q in b.points]
     assert min(gammas) >= fold.parameter - 1e-9 and gammas[0] == pytest.approx(1.8)
     assert min(gammas) - fold.parameter < 1e-4   # a point close to the fold
@@ -202,15 +203,17 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
 
 
 def test_cli_json_and_no_overwrite(coarse_run, tmp_path):
-    """``fem-granular continue RUN --to 1.79 --json -o OUT``: exit 0, one JSON object with
-    the points and the fold, and branch.csv/json/png in OUT. Run again into OUT: exit 2 with
+    """``fem-granular continue RUN --to 1.7995 --json -o OUT``: exit 0, one JSON object
+    with the points, and branch.csv/json/png in OUT. Run again into OUT: exit 2 with
     one paragraph before any work, the earlier files kept byte for byte."""
     out = tmp_path / "cont"
-    run = _cli(str(coarse_run), "--param", "model.gamma", "--to", "1.79", "--ds", "0.1",
+    run = _cli(str(coarse_run), "--param", "model.gamma", "--to", "1.7995", "--ds", "0.1",
                "--eigs", "0", "-o", str(out), "--json")
     assert run.returncode == 0, run.stderr
     data = json.loads(run.stdout)
-    assert data["stopped"] == "turned back" and data["events"][0]["kind"] == "fold"
+    assert data["stopped"] == "reached"
+    assert data["points"][-1]["gamma"] == pytest.approx(1.7995, abs=1e-12)
+    assert data["table"] == str(out / "branch.csv")
     assert sorted(p.name for p in out.iterdir()) == sorted(br.OUTPUT_FILES)
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     again = _cli(str(coarse_run), "--to", "1.79", "-o", str(out))
@@ -241,3 +244,22 @@ def test_continue_branch_is_exported():
     """``fg.continue_branch`` and ``fg.SteadyBranch`` beside ``fg.run`` and ``fg.steady``."""
     assert fg.continue_branch is br.continue_branch and fg.SteadyBranch is br.SteadyBranch
     assert {"continue_branch", "SteadyBranch"} <= set(fg.__all__)
+
+
+@pytest.mark.slow
+def test_fold_converges_to_the_radial_fold(tmp_path):
+    """h = 2 and 1.5: the 2D fold lies below the radial one by C h^2 with C = 2.82e-4 and
+    2.74e-4 (accepted: 2.4e-4 to 3.2e-4), and the Richardson extrapolation of the two as
+    gamma + C h^2 lands within 1e-4 of the radial fold (measured -4e-5): no offset between
+    the 2D and the radial window (docs/steady.md section 5)."""
+    folds = {}
+    for h in (2.0, 1.5):
+        folder = tmp_path / f"osc_h{h}"
+        fg.run(_disk(h, time={"t_end": 20.0}, output={"save_every": 20.0,
+                                                      "folder": str(folder)}))
+        b = fg.continue_branch(folder, "gamma", 1.79, ds=0.1, eigs=0)
+        assert b.stopped == "turned back" and len(b.folds) == 1
+        folds[h] = b.folds[0].parameter
+        assert 2.4e-4 < (GAMMA_FOLD_R40 - folds[h]) / h**2 < 3.2e-4
+    limit = (4.0 * folds[1.5] - 2.25 * folds[2.0]) / (4.0 - 2.25)
+    assert abs(limit - GAMMA_FOLD_R40) < 1e-4

@@ -240,3 +240,19 @@ def test_cli_refuses_a_linked_mesh(tmp_path):
     assert out.returncode == 2 and "mesh.msh" in out.stderr and "Traceback" not in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1
     assert other.read_bytes() == before
+
+
+def test_p1_field_maximum_is_nodal():
+    """docs/steady.md section 6: on each triangle |psi_h| of a P1 field is the norm of an
+    affine map, convex, so its maximum is at a vertex and ``psi_abs_max`` is the maximum of
+    the whole field. Sampled at 45 barycentric points per triangle of the h = 3 disk (a
+    random state), no value exceeds the largest nodal one (to round-off)."""
+    sim = build(_disk(3.0))
+    U, _ = _random_state(sim)
+    psi = U[0::2] + 1j * U[1::2]
+    tri = sim.mesh.triangles
+    k = 8
+    bary = np.array([(i, j, k - i - j) for i in range(k + 1) for j in range(k + 1 - i)]) / k
+    inside = np.abs(np.einsum("pb,tb->tp", bary, psi[tri]))
+    assert inside.max() <= np.abs(psi).max() * (1 + 1e-14)
+    assert inside.max() >= np.abs(psi).max() * (1 - 1e-14)   # the vertices are among them

@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.linalg import ArpackNoConvergence
 
 from .errors import InputError
 from .jacobian import jacobian, residual
@@ -294,9 +295,10 @@ class SteadyBranch:
         return self.stopped not in ("stalled", "interrupted")
 
     def table(self) -> list[dict[str, float | str]]:
-        """One row per point: the parameter, the norm, max and centre |ψ|, the mass, the
-        tangent's parameter component, the arclength, the leading eigenvalues (real and
-        imaginary parts) and the stable flag (1, 0, or empty without eigenvalues)."""
+        """One row per point: the parameter, the norm, ``psi_abs_max``,
+        ``psi_abs_center``, the mass, the tangent's parameter component, the arclength, the
+        leading eigenvalues (real and imaginary parts) and the stable flag (1, 0, or empty
+        without eigenvalues)."""
         key = self.name.removeprefix("model.")
         rows = []
         for q in self.points:
@@ -325,8 +327,9 @@ class SteadyBranch:
                 "points": rows, "events": [e.__dict__ for e in self.events]}
 
     def figure(self) -> Figure:
-        """|ψ| at the centre and the leading real part against the parameter (stable
-        solid, unstable dashed, events marked): a matplotlib Figure on the Agg canvas."""
+        """The modulus of ψ at the centre and the leading real part against the parameter
+        (stable solid, unstable dashed, events marked): a matplotlib Figure on the Agg
+        canvas."""
         from .oscillon.figures import _figure
 
         fig = _figure(6, 6)
@@ -346,8 +349,8 @@ class SteadyBranch:
         top.set_title(f"continuation in {self.name}: {len(p)} points, {self.stopped}"
                       + ("" if stable[0] is not None else " (no eigenvalues)"), fontsize=9)
         if stable[0] is not None:
-            bottom.plot(p, [q.eigenvalues[0].real for q in self.points], ".-",
-                        color="tab:green")
+            bottom.plot(p, [q.eigenvalues[0].real if q.eigenvalues.size else np.nan
+                            for q in self.points], ".-", color="tab:green")
             bottom.axhline(0.0, color="0.6", lw=0.5)
         bottom.set_ylabel(r"largest Re $\lambda$")
         bottom.set_xlabel(self.name.removeprefix("model."))
@@ -506,7 +509,12 @@ def _point(system: _Arclength, Y: np.ndarray, t: np.ndarray, s: float, eigs: int
            sigma: float) -> SteadyPoint:
     U, rho = system.split(Y)
     pde = at_parameter(system.pde, system.name, Y[-1])
-    lam = eigenvalues(pde, U, rho, eigs, sigma) if eigs else np.zeros(0, dtype=complex)
+    lam = np.zeros(0, dtype=complex)
+    if eigs:
+        try:
+            lam = eigenvalues(pde, U, rho, eigs, sigma)
+        except (ArpackNoConvergence, SteadyStateError):   # keep the point, without them
+            pass
     return SteadyPoint(float(Y[-1]), U.copy(), rho.copy(),
                        float(np.sqrt(U @ (pde.mass_psi @ U))), *state_numbers(pde, U, rho),
                        float(t[-1]), float(s), lam)
@@ -574,8 +582,10 @@ def outputs(folder: str | Path) -> list:
 
 
 def default_folder(source: str | Path, name: str) -> Path:
-    """``branches/SOURCE_KEY`` (``SOURCE`` the run folder's name, ``KEY`` the parameter's)."""
-    return Path("branches") / f"{Path(source).resolve().name}_{name.removeprefix('model.')}"
+    """``branches/SOURCE_KEY``: ``SOURCE`` the run folder's name (a case file's stem),
+    ``KEY`` the parameter's."""
+    path = Path(source).resolve()
+    return Path("branches") / f"{path.name if path.is_dir() else path.stem}_{name}"
 
 
 def run_cli(source: str, param: str, to: float, *, ds: float, eigs: int,

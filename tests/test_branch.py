@@ -263,3 +263,11 @@ def test_fold_converges_to_the_radial_fold(tmp_path):
         assert 2.4e-4 < (GAMMA_FOLD_R40 - folds[h]) / h**2 < 3.2e-4
     limit = (4.0 * folds[1.5] - 2.25 * folds[2.0]) / (4.0 - 2.25)
     assert abs(limit - GAMMA_FOLD_R40) < 1e-4
+
+
+def test_default_output_folder(coarse_run, tmp_path):
+    """Without -o the files go to branches/RUN_KEY (a case file: its stem)."""
+    assert br.default_folder(coarse_run, "gamma") == br.Path("branches") / "osc_h3_gamma"
+    case = tmp_path / "disk.toml"
+    case.write_text("")
+    assert br.default_folder(case, "beta") == br.Path("branches") / "disk_beta"

@@ -137,7 +137,7 @@ def _gradient(pde: TsimringAranson, f: np.ndarray, axis: int) -> np.ndarray:
     orders 2-4 with the consistent mass."""
     ops = pde.ops
     if isinstance(ops, LagrangeOperators):
-        return pde.mass_rho.solve(ops.load((ops.Dx, ops.Dy)[axis] @ f))
+        return pde.mass_rho.solve(ops.Phi.T @ (ops.w * ((ops.Dx, ops.Dy)[axis] @ f)))
     ne = ops.area.size
     return (ops.A.T @ (ops.area * (ops.G @ f)[axis * ne:(axis + 1) * ne])) / ops.m
 

@@ -256,3 +256,16 @@ def test_p1_field_maximum_is_nodal():
     inside = np.abs(np.einsum("pb,tb->tp", bary, psi[tri]))
     assert inside.max() <= np.abs(psi).max() * (1 + 1e-14)
     assert inside.max() >= np.abs(psi).max() * (1 - 1e-14)   # the vertices are among them
+
+
+@pytest.mark.parametrize("order", [1, 2])
+def test_gradient_projection_is_exact_for_a_linear_field(order):
+    """The translation pins are the L2 projections of the state's gradients
+    (steady._gradient): exact for a linear field, d(2x - 3y)/dx = 2 and /dy = -3 at every
+    node, to 1e-10. At order 2 this failed with an AttributeError (the operators lost the
+    load vector it used), so pinned Newton, the default, could not run at orders 2-4."""
+    pde = build(_disk(3.0, mesh={"order": order})).pde
+    x, y = pde.ops.points.T
+    f = 2.0 * x - 3.0 * y
+    assert np.max(np.abs(st._gradient(pde, f, 0) - 2.0)) < 1e-10
+    assert np.max(np.abs(st._gradient(pde, f, 1) + 3.0)) < 1e-10

@@ -426,7 +426,15 @@ def continue_branch(source, param: str = "model.gamma", to: float | None = None,
     cont = _Walk(system, np.sign(to - p0), to, tol, pin)
     chain, stopped = cont.run(np.concatenate([U, rho, [0.0, p0]]), ds, ds_max or 8 * ds,
                               max_steps, max_folds)
-    points = [_point(system, Y, t, s, eigs, sigma) for Y, t, s in chain]
+    points = []
+    for Y, t, s in chain:
+        try:
+            points.append(_point(system, Y, t, s, eigs, sigma))
+        except KeyboardInterrupt:    # keep the points whose spectra are done
+            if not points:
+                raise
+            stopped = "interrupted"
+            break
     messages = {
         "reached": f"reached model.{name} = {to:g}",
         "turned back": f"turned back past the start (model.{name} = {p0:g}) after a fold",

@@ -271,3 +271,22 @@ def test_default_output_folder(coarse_run, tmp_path):
     case = tmp_path / "disk.toml"
     case.write_text("")
     assert br.default_folder(case, "beta") == br.Path("branches") / "disk_beta"
+
+
+def test_ctrl_c_keeps_what_it_found(coarse_run, tmp_path, monkeypatch):
+    """Ctrl-C during the third corrector: the start and the two points found are written,
+    and the CLI exits 130 (as a run stopped by SIGINT)."""
+    calls, correct = [], br._Arclength.correct
+
+    def interrupted(self, *args, **kwargs):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return correct(self, *args, **kwargs)
+
+    monkeypatch.setattr(br._Arclength, "correct", interrupted)
+    out = tmp_path / "stopped"
+    assert cli.main(["continue", str(coarse_run), "--to", "1.79", "--ds", "0.1", "--eigs",
+                     "0", "-o", str(out)]) == 130
+    data = json.loads((out / "branch.json").read_text())
+    assert data["stopped"] == "interrupted" and len(data["points"]) == 3

@@ -2,8 +2,8 @@
 
 The notebook entry points are :func:`run` (a case to a finished :class:`Run`),
 :func:`build` (the mesh, operators, stepper and initial state, to step by hand),
-:func:`steady` (Newton's method on the mesh from a run's frame, and the spectrum) and
-:func:`load_case`.
+:func:`steady` (Newton's method on the mesh from a run's frame, and the spectrum),
+:func:`continue_branch` (its continuation in a model parameter) and :func:`load_case`.
 
 The names are imported on first use (PEP 562), so that ``import fem_granular`` and the
 command line start without loading gmsh, scipy and scikit-fem until a command needs them.
@@ -18,6 +18,7 @@ from .version import __version__
 
 if TYPE_CHECKING:
     from . import steady
+    from .branch import SteadyBranch, continue_branch
     from .case import Case, load_case, with_overrides
     from .errors import CaseError, InputError, MeshError
     from .runfolder.view import RunView, open_run
@@ -35,12 +36,13 @@ _HOMES = {
     "run": "simulation", "open_run": "runfolder.view", "RunView": "runfolder.view",
     "StopWhenSteady": "trackers",
     "SteadyState": "steady", "SteadyStateError": "steady", "steady": "steady",
+    "SteadyBranch": "branch", "continue_branch": "branch",
 }
 
 __all__ = ["Case", "CaseError", "InputError", "MeshError", "Run", "RunBlewUp", "RunIOError",
-           "RunView", "Simulation", "SteadyState", "SteadyStateError", "StopWhenSteady",
-           "__version__", "build",
-           "load_case", "open_run", "resume", "run", "steady", "with_overrides"]
+           "RunView", "Simulation", "SteadyBranch", "SteadyState", "SteadyStateError",
+           "StopWhenSteady", "__version__", "build", "continue_branch", "load_case", "open_run",
+           "resume", "run", "steady", "with_overrides"]
 
 
 def __getattr__(name: str) -> object:

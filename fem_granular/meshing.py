@@ -22,7 +22,6 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager

@@ -56,7 +56,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("case", ("case",)),
     ("storage", ("runfolder", "checkpoint", "provenance", "gitinfo", "destination")),
     ("setup", ("initial",)),
-    ("run", ("simulation", "steady", "analysis", "plots", "render")),
+    ("run", ("simulation", "steady", "branch", "analysis", "plots", "render")),
     ("experiments", ("pairs", "study", "parallel", "study_report")),
     ("interface", ("cli", "examples", "__main__", "")),
 )

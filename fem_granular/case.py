@@ -1,7 +1,8 @@
 """Case files: the TOML description of one simulation, validated into frozen dataclasses.
 
 A case file has the sections ``[model]``, ``[container]``, ``[mesh]`` and ``[time]``
-(required) and ``[initial]``, ``[output]`` (optional). ``[container]`` is validated by
+(required) and ``[initial]``, ``[output]``, ``[noise]`` (optional; ``[noise]`` is
+:mod:`fem_granular.noise`'s). ``[container]`` is validated by
 :mod:`fem_granular.shapes` and ``[mesh]`` by :mod:`fem_granular.mesh_sizes`; everything
 else here, all through the reader of :mod:`fem_granular.validation`. Every mistake a user can
 make in a case file raises :class:`~fem_granular.errors.CaseError` whose message names the
@@ -34,6 +35,7 @@ from typing import Any
 from fem_granular.errors import CaseError
 from fem_granular.mesh_sizes import MeshOptions, parse_mesh_options
 from fem_granular.model import ModelParams  # re-exported: the case's [model]
+from fem_granular.noise import OFF, NoiseSpec, noise_table, parse_noise
 from fem_granular.schemes import SCHEMES
 from fem_granular.shapes import REGISTRY, ContainerSpec, parse_container
 from fem_granular.validation import (
@@ -61,7 +63,7 @@ __all__ = [
     "with_overrides",
 ]
 
-SECTIONS = ("model", "container", "mesh", "initial", "time", "output")
+SECTIONS = ("model", "container", "mesh", "initial", "time", "output", "noise")
 REQUIRED_SECTIONS = ("model", "container", "mesh", "time")
 PSI_KINDS = ("flat", "noise", "gaussians", "eigenmode", "oscillons", "rolls", "squares", "file")
 RHO_KINDS = ("uniform", "equilibrium", "far-field", "file")
@@ -213,7 +215,8 @@ class OutputSpec:
 
 @dataclass(frozen=True)
 class Case:
-    """A fully validated case. ``source`` is the file it was read from, if any."""
+    """A fully validated case. ``source`` is the file it was read from, if any; ``noise``
+    the ``[noise]`` section (:mod:`fem_granular.noise`)."""
 
     name: str
     model: ModelParams
@@ -223,6 +226,7 @@ class Case:
     time: TimeSpec
     output: OutputSpec
     source: str | None = None
+    noise: NoiseSpec = OFF
 
 
 # ----------------------------------------------------------------------------- validation
@@ -557,7 +561,7 @@ def parse_case(
         if section not in data:
             raise CaseError(
                 f"{prefix}Missing required section [{section}]; the sections are {allowed}, "
-                f"of which [initial] and [output] are optional."
+                f"of which [initial], [output] and [noise] are optional."
             )
     model = _parse_model(data["model"], prefix)
     table = Table(data["container"], "[container]", prefix)
@@ -571,7 +575,8 @@ def parse_case(
     time = _parse_time(data["time"], prefix)
     _check_stability_angle(model, time, prefix)
     output = _parse_output(data.get("output", {}), name, time, prefix)
-    return Case(name, model, container, mesh, initial, time, output, source)
+    noise = parse_noise(data.get("noise", {}), time.tol is not None, prefix)
+    return Case(name, model, container, mesh, initial, time, output, source, noise)
 
 
 def load_case(path: str | Path) -> Case:
@@ -669,7 +674,7 @@ def _case_tables(case: Case) -> dict[str, dict[str, Any]]:
                    "format": case.output.format}
         | ({"checkpoint_every": case.output.checkpoint_every}
            if case.output.checkpoint_every is not None else {}),
-    }
+    } | noise_table(case.noise)
 
 
 def case_to_toml(case: Case) -> str:

@@ -4,9 +4,10 @@ A checkpoint ``checkpoints/ckpt_SSSSSSSSS.npz`` (S = the step) holds the state (
 U, rho), the history levels of a multistep scheme (fields, explicit terms and step of
 each, ``h{i}_*`` for level n - 1 - i), dt and the scheme, the initial mass, the number of
 frames written so far, fingerprints of the case and of the mesh, and a ``checksum``: the
-sha256 of every other array (:func:`digest`). The time loop draws no random numbers
-(noise enters only the initial state, from its seed), so there is no generator state to
-keep. Restarting from it repeats the arithmetic of the uninterrupted run exactly: the
+sha256 of every other array (:func:`digest`). A run with ``[noise]`` adds the generator's
+state (``rng``, numpy's ``PCG64.state`` as JSON) and each level's noise increment
+(``h{i}_B_psi``), so that the resumed run draws exactly what the uninterrupted one draws.
+Restarting from it repeats the arithmetic of the uninterrupted run exactly: the
 matrices, and so their factors, are rebuilt identically from the same case and mesh.
 
 A checkpoint is only used after :func:`read_checkpoint` has verified it: readable, the
@@ -20,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import io
+import json
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -110,6 +112,10 @@ def write_checkpoint(folder: Path, state: State, *, dt: float, scheme: str, mass
     }
     for i, level in enumerate(state.history):
         arrays |= {f"h{i}_{k}": np.asarray(getattr(level, k)) for k in (*_LEVEL, "dt")}
+        if level.B_psi is not None:
+            arrays[f"h{i}_B_psi"] = level.B_psi
+    if state.rng is not None:
+        arrays["rng"] = np.array(json.dumps(state.rng))
     if state.control is not None:
         arrays["control"] = np.array(dataclasses.astuple(state.control))
     arrays["checksum"] = np.array(digest(arrays))
@@ -147,10 +153,10 @@ def list_checkpoints(folder: Path) -> list[Path]:
 
 def size_limit(n_nodes: int | None) -> int:
     """The largest checkpoint read for a mesh of ``n_nodes`` nodes (any mesh if None): the
-    state (3 doubles per node) and the most history levels a scheme keeps (6 each), plus
-    1 MB for the case, the scalars and the zip headers."""
+    state (3 doubles per node) and the most history levels a scheme keeps (8 each, with
+    the noise increment), plus 1 MB for the case, the scalars and the zip headers."""
     most = max(s.levels for s in SCHEMES.values())
-    return 8 * (3 + 6 * most) * (n_nodes or MAX_NODES) + (1 << 20)
+    return 8 * (3 + 8 * most) * (n_nodes or MAX_NODES) + (1 << 20)
 
 
 def _load(path: Path, n_nodes: int | None) -> dict[str, np.ndarray]:
@@ -222,7 +228,8 @@ def _verify(data: dict[str, np.ndarray], n_nodes: int | None) -> tuple[State, di
         arrays = {k: _vector(data, f"h{i}_{k}", per * n) for k, per in _LEVEL.items()}
         level_dt = _scalar(data, f"h{i}_dt", "f")
         _require(level_dt > 0, f"'h{i}_dt' = {level_dt} is not positive")
-        history.append(Level(**arrays, dt=level_dt))
+        noise = _vector(data, f"h{i}_B_psi", 2 * n) if f"h{i}_B_psi" in data else None
+        history.append(Level(**arrays, dt=level_dt, B_psi=noise))
     control = None
     if "control" in data:
         c = data["control"]
@@ -230,8 +237,22 @@ def _verify(data: dict[str, np.ndarray], n_nodes: int | None) -> tuple[State, di
                  f"'control' has dtype {c.dtype} and shape {c.shape}")
         control = StepControl(*(int(x) for x in c))
     state = State(t=meta["t"], step=meta["step"], U=fields["U"], rho=fields["rho"],
-                  history=tuple(history), control=control)
+                  history=tuple(history), control=control, rng=_rng(data))
     return state, {k: meta[k] for k in META}
+
+
+def _rng(data: dict[str, np.ndarray]) -> dict | None:
+    """The noise generator's state, if the checkpoint has one, checked by loading it."""
+    if "rng" not in data:
+        return None
+    a = data["rng"]
+    _require(a.shape == () and a.dtype.kind == "U", "'rng' is not a text scalar")
+    try:
+        state = json.loads(a.item())
+        np.random.PCG64().state = state
+    except (ValueError, TypeError, KeyError) as err:
+        raise CheckpointError(f"'rng' is not a PCG64 generator state ({err})") from None
+    return state
 
 
 def read_checkpoint(path: Path, n_nodes: int | None = None) -> tuple[State, dict]:

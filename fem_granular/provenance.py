@@ -8,7 +8,8 @@ for each resume, each with
   ``.git`` folder beside the package, no command is run);
 * ``versions`` of Python, numpy, scipy, scikit-fem, gmsh and meshio;
 * ``host``, ``command`` (the command line, ``sys.argv``);
-* ``solver``: the factorization, its ordering and the thread count.
+* ``solver``: the factorization, its ordering and the thread count;
+* ``noise``, for a noisy run only: ``[noise]`` psi, seed and stream (:mod:`fem_granular.noise`).
 
 A resume is bit-identical to an uninterrupted run only with the same versions (the
 arithmetic of the factorization and of numpy's kernels may change between releases):
@@ -71,12 +72,13 @@ def versions() -> dict[str, str]:
     return out
 
 
-def session(kind: str, solver: dict[str, object]) -> dict[str, object]:
-    """The provenance entry of a run or a resume starting now."""
+def session(kind: str, solver: dict[str, object],
+            noise: dict[str, object] | None = None) -> dict[str, object]:
+    """The provenance entry of a run or a resume starting now (``noise``: its seed)."""
     return {"kind": kind, "started": utc_now(), "ended": None, "status": "running",
             "fem_granular": __version__, "git_commit": git_commit(),
             "versions": versions(), "host": socket.gethostname(),
-            "command": list(sys.argv), "solver": solver}
+            "command": list(sys.argv), "solver": solver} | ({"noise": noise} if noise else {})
 
 
 def differences(before: dict[str, object], now: dict[str, object]) -> list[str]:

@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import math
 import os
@@ -35,6 +36,7 @@ from .diagnostics import diagnostics
 from .errors import CaseError
 from .initial import density_note, initial_fields
 from .lagrange import CurvedMesh, straight
+from .noise import PsiNoise, seeded
 from .operators import LagrangeOperators, Operators, assemble, assemble_lagrange
 from .pde import TsimringAranson
 from .runfolder import (
@@ -153,6 +155,7 @@ def build(case: Case | dict | str | Path, mesh: Mesh2D | CurvedMesh | None = Non
         mesh is given straight-sided elements of the order).
     """
     case = as_case(case)
+    case = dataclasses.replace(case, noise=seeded(case.noise))   # the case.toml records it
     n_steps = whole_steps(case, case.time.t_end, "[time] t_end")
     whole_steps(case, case.output.save_every, "[output] save_every")   # validation only
     check_step_size(case)
@@ -171,10 +174,13 @@ def build(case: Case | dict | str | Path, mesh: Mesh2D | CurvedMesh | None = Non
         mesh = check_triangulation(ops.points, ops.triangles, "the element lattice",
                                    renumber=False)
     pde = TsimringAranson(case.model, ops, shift=case.time.shift)
-    stepper = IMEXStepper(pde, case.time.scheme, case.time.dt)
+    noise = PsiNoise(case.noise.psi, pde.mass_rho, ops) if case.noise.on else None
+    stepper = IMEXStepper(pde, case.time.scheme, case.time.dt, noise)
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # the guard reports
         psi, rho = initial_fields(case, ops)
         state = State.initial(psi, rho)
+        if noise is not None:
+            state = dataclasses.replace(state, rng=noise.start(case.noise))
         reason = pde.check(state.U, state.rho)
     if reason is not None:   # the same guard as every step: never keep a bad state as "good"
         raise CaseError(f"{_where(case)}[initial]: the initial state is not acceptable: "
@@ -493,7 +499,8 @@ def _recorded(folder: Path, kind: str, sim: Simulation, start: State) -> Iterato
     ``provenance.json`` its code, machine and times, and at the end its status (the body
     sets ``record["status"]``; a stop on a fault sets it from the exception)."""
     sessions = read_provenance(folder)
-    now = provenance.session(kind, sim.stepper.solver)
+    now = provenance.session(kind, sim.stepper.solver,
+                             sim.case.noise.record() if sim.case.noise.on else None)
     handler = open_log(folder)
     level = log.level
     log.addHandler(handler)

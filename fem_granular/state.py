@@ -15,14 +15,16 @@ def on_grid(t: float, every: float) -> bool:
 
 @dataclass(frozen=True)
 class Level:
-    """One earlier time level kept for a multistep scheme: fields, their explicit terms, and
-    the step ``dt`` that led from this level to the next one."""
+    """One earlier time level kept for a multistep scheme: fields, their explicit terms, the
+    step ``dt`` that led from this level to the next one, and the noise increment of that
+    step (``B_psi``, :class:`fem_granular.noise.PsiNoise`; ``None`` without noise)."""
 
     U: np.ndarray
     rho: np.ndarray
     F_psi: np.ndarray
     F_rho: np.ndarray
     dt: float
+    B_psi: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -56,6 +58,9 @@ class State:
         declares (:attr:`fem_granular.schemes.Scheme.levels`); empty at the start.
     control
         The adaptive step controller's state (``None`` for a fixed step).
+    rng
+        The noise generator's state (numpy's ``PCG64.state``) after the draws that led to
+        this state (``None`` without noise, :mod:`fem_granular.noise`).
     """
 
     t: float
@@ -64,6 +69,7 @@ class State:
     rho: np.ndarray
     history: tuple[Level, ...] = ()
     control: StepControl | None = None
+    rng: dict | None = None
 
     @property
     def u(self) -> np.ndarray:

@@ -22,6 +22,13 @@ independent within a step, and SuperLU releases the GIL, so with :func:`solver_t
 2 the ρ factorization and solve run on a second thread beside the ψ ones (opt-in:
 ``FEM_GRANULAR_THREADS=2``).
 
+Noise (``[noise] psi``, :mod:`fem_granular.noise`): each step draws one increment
+:math:`\sigma\Delta B` from the generator state the state carries and adds it to the ψ
+right-hand side, a multistep step with the weights of
+:func:`~fem_granular.noise.multistep_weights` on it and the increments of the history
+levels, a Runge–Kutta stage with its explicit abscissa (noise as a force constant over the
+step). Without noise nothing of this runs.
+
 Mass: with :math:`\mathbf 1^T K = 0` and :math:`\mathbf 1^T F_\rho = 0` every step keeps
 :math:`\sum_i m_i\rho_i` fixed up to the round-off of the solve (the start-up stages too:
 they are combinations of such solves).
@@ -41,6 +48,7 @@ from threadpoolctl import ThreadpoolController
 
 from .errors import InputError
 from .mass import Mass
+from .noise import PsiNoise, multistep_weights
 from .ordering import fill_reducing_order
 from .pde import TsimringAranson
 from .schemes import SCHEMES, Scheme, Tableau
@@ -180,6 +188,8 @@ class IMEXStepper:
         A name in :data:`fem_granular.schemes.SCHEMES`.
     dt
         The (base) time step.
+    noise
+        The noise increments of ``[noise] psi`` (``None``: none, the deterministic scheme).
 
     Attributes
     ----------
@@ -192,8 +202,10 @@ class IMEXStepper:
         again appears twice).
     """
 
-    def __init__(self, pde: TsimringAranson, scheme: str, dt: float) -> None:
+    def __init__(self, pde: TsimringAranson, scheme: str, dt: float,
+                 noise: PsiNoise | None = None) -> None:
         self.pde = pde
+        self.noise = noise
         self.scheme = SCHEMES[scheme]
         self.dt = float(dt)
         self._L_psi = pde.linear_psi()
@@ -281,10 +293,11 @@ class IMEXStepper:
         """
         pde, hist = self.pde, state.history
         dt_n = self.dt if dt is None else dt
+        B, rng = self.noise.draw(state.rng, dt_n) if self.noise is not None else (None, None)
         if self.scheme.tableau is not None:
-            U, rho, F_psi, F_rho = self._one_step(state, dt_n, self.scheme.tableau)
+            U, rho, F_psi, F_rho = self._one_step(state, dt_n, self.scheme.tableau, B)
         elif len(hist) < self.scheme.levels:
-            U, rho, F_psi, F_rho = self._one_step(state, dt_n, self.scheme.startup)
+            U, rho, F_psi, F_rho = self._one_step(state, dt_n, self.scheme.startup, B)
         else:
             F_psi, F_rho = pde.explicit(state.U, state.rho)
             co = self.scheme.coefficients((dt_n, *(level.dt for level in hist)))
@@ -294,9 +307,12 @@ class IMEXStepper:
             for a, b, level in zip(co.a[1:], co.b[1:], hist, strict=True):
                 rhs_psi += M_psi @ (a * level.U) + dt_n * (b * level.F_psi)
                 rhs_rho += M_rho @ (a * level.rho) + dt_n * (b * level.F_rho)
+            if B is not None:
+                rhs_psi += sum(g * dB for g, dB in zip(
+                    multistep_weights(co), (B, *(level.B_psi for level in hist)), strict=True))
             solve_psi, solve_rho = self._solvers(co.c0, dt_n)
             U, rho = self._both(solve_psi, (rhs_psi,), solve_rho, (rhs_rho,))
-        new_level = Level(state.U, state.rho, F_psi, F_rho, dt_n)
+        new_level = Level(state.U, state.rho, F_psi, F_rho, dt_n, B)
         return State(
             t=(state.step + 1) * dt_n if dt is None else state.t + dt_n,
             step=state.step + 1,
@@ -304,12 +320,16 @@ class IMEXStepper:
             rho=rho,
             history=(new_level, *hist)[:self.scheme.levels],
             control=state.control,
+            rng=rng,
         )
 
-    def _one_step(self, state: State, dt_n: float, rk: Tableau) -> tuple[np.ndarray, ...]:
+    def _one_step(self, state: State, dt_n: float, rk: Tableau,
+                  B: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
         r"""One step of length ``dt_n`` by the one-step method ``rk``: a one-step scheme's
         own, or a multistep scheme's start-up. Returns the new fields and the explicit
-        terms at ``state``.
+        terms at ``state``. A noise increment ``B`` enters as the constant force
+        :math:`B/\Delta t_n` over the step: stage i gets :math:`c_i B`, :math:`c_i` its
+        explicit abscissa (1 at the last stage, so the step adds all of B).
 
         Its stages solve :math:`(\gamma^{-1} m - \Delta t_n L) Y_i = r_i`. For a one-step scheme
         that is the factorized matrix (:math:`c_0 = \gamma^{-1}`). A start-up of one stage
@@ -349,6 +369,8 @@ class IMEXStepper:
                 if al:
                     rhs_psi += dt_n * ((scale * al) * LY[j - 1][0])
                     rhs_rho += dt_n * ((scale * al) * LY[j - 1][1])
+            if B is not None:
+                rhs_psi += (scale * sum(row_f)) * B
             Y.append(self._both(solves[0], (rhs_psi,), solves[1], (rhs_rho,)))
             if i + 1 < len(rk.explicit):                 # the last stage is y^{n+1}
                 F.append(pde.explicit(*Y[-1]))

@@ -31,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 import secrets
 from dataclasses import dataclass
+from functools import cache
 from typing import Any
 
 import numpy as np
@@ -122,6 +123,7 @@ def seeded(spec: NoiseSpec) -> NoiseSpec:
     return spec
 
 
+@cache
 def multistep_weights(co: Coefficients) -> tuple[float, ...]:
     r"""The weights :math:`\gamma_i` of the increments :math:`\Delta B_{n+1-i}` in a step of
     :math:`c_0 M y^{n+1} - \sum_j a_j M y^{n-j} = \Delta t(\dots) + \sigma\sum_i\gamma_i
@@ -154,6 +156,8 @@ class PsiNoise:
 
     def __init__(self, sigma: float, mass, ops) -> None:
         self.sigma = float(sigma)
+        self._bits = np.random.PCG64(0)    # its state is set from the State at each draw
+        self._normal = np.random.Generator(self._bits).standard_normal
         if mass.diagonal:
             self._root = np.repeat(np.sqrt(mass.m), 2)      # interleaved (u, v)
             self._S = None
@@ -165,17 +169,91 @@ class PsiNoise:
     def draw(self, rng: dict, dt: float) -> tuple[np.ndarray, dict]:
         r"""The increment :math:`\sigma\Delta B` over a step ``dt`` (2N, interleaved), and
         the generator state after it; ``rng`` is the state before (it is not changed)."""
-        bits = np.random.PCG64()
-        bits.state = rng
-        z = np.random.Generator(bits).standard_normal(self.draws)
+        self._bits.state = rng
+        z = self._normal(self.draws)
         scale = self.sigma * np.sqrt(dt)
         if self._S is None:
             B = (scale * self._root) * z
         else:
             B = (self._S @ (scale * z).reshape(-1, 2)).ravel()
-        return B, bits.state
+        return B, self._bits.state
 
     @staticmethod
     def start(spec: NoiseSpec) -> dict:
         """The generator state at t = 0 of a run of ``spec`` (which has its seed)."""
         return np.random.PCG64(spec.seed_sequence()).state
+
+
+def continuum_covariance(A: np.ndarray, q: float) -> np.ndarray:
+    r"""The stationary covariance C of :math:`dx = Ax\,dt + \sqrt q\,dW` (A stable):
+    :math:`AC + CA^T + qI = 0`."""
+    from scipy.linalg import solve_continuous_lyapunov
+
+    return solve_continuous_lyapunov(A, -q * np.eye(A.shape[0]))
+
+
+def scheme_covariance(scheme: str, A_implicit: np.ndarray, A_explicit: np.ndarray,
+                      q: float, dt: float) -> np.ndarray:
+    r"""The stationary covariance of a scheme's steps on one mode.
+
+    The linear mode :math:`dx = (A_I + A_E)x\,dt + \sqrt q\,dW` stepped as the stepper
+    steps ψ (:func:`mode_map`): the discrete Lyapunov equation of its companion map. Its
+    distance to :func:`continuum_covariance` is the scheme's error in the stationary
+    statistics, and what a measured variance is compared with.
+    """
+    from scipy.linalg import solve_discrete_lyapunov
+
+    T, G = mode_map(scheme, A_implicit, A_explicit, dt)
+    d = A_implicit.shape[0]
+    P = solve_discrete_lyapunov(T, (q * dt) * (G @ G.T))
+    return P[:d, :d]
+
+
+def mode_map(scheme: str, A_implicit: np.ndarray, A_explicit: np.ndarray,
+             dt: float) -> tuple[np.ndarray, np.ndarray]:
+    r"""The companion map :math:`X_{n+1} = T X_n + G\,\Delta W_{n+1}` of a scheme's fixed
+    steps on the linear mode :math:`M\,dx = (A_I + A_E)x\,dt + dW` (:math:`A_I`
+    implicit, :math:`A_E` explicit, the increments weighted by :func:`multistep_weights`,
+    or by each stage's abscissa in a one-step scheme), as :class:`~fem_granular.stepper.
+    IMEXStepper` steps each mode of ψ once its start-up is over. :math:`X_n` holds
+    :math:`x^n, x^{n-1}, \dots, x^{n-k+1}` and then the increments
+    :math:`\Delta W_n, \dots, \Delta W_{n-k+2}` of an SBDF\ *k*; :math:`x^n` alone for
+    a one-step scheme.
+    """
+    from .schemes import SCHEMES
+
+    s, d = SCHEMES[scheme], A_implicit.shape[0]
+    eye = np.eye(d)
+    if s.tableau is not None:
+        T, G = _runge_kutta_map(s.tableau, A_implicit, A_explicit, dt)
+    else:
+        co, k = s.fixed, s.levels + 1
+        g = multistep_weights(co)
+        D = np.linalg.inv(co.c0 * eye - dt * A_implicit)
+        n = d * (2 * k - 1)                  # y^n ... y^{n-k+1}, then dW_n ... dW_{n-k+2}
+        T, G = np.zeros((n, n)), np.zeros((n, d))
+        for j in range(k):
+            T[:d, j * d:(j + 1) * d] = D @ (co.a[j] * eye + dt * co.b[j] * A_explicit)
+        for i in range(1, k):
+            T[:d, (k + i - 1) * d:(k + i) * d] = g[i] * D
+        T[d:k * d, :(k - 1) * d] = np.eye((k - 1) * d)          # shift the levels
+        if k > 1:
+            G[k * d:(k + 1) * d] = eye                          # the new dW_{n+1}
+            T[(k + 1) * d:, k * d:-d] = np.eye((k - 2) * d)
+        G[:d] = g[0] * D
+    return T, G
+
+
+def _runge_kutta_map(rk, A_implicit: np.ndarray, A_explicit: np.ndarray,
+                     dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(R, G)`` of one step ``y -> R y + G dW`` of a tableau as the stepper takes it."""
+    eye, scale = np.eye(A_implicit.shape[0]), 1.0 / rk.gamma
+    D = np.linalg.inv(scale * eye - dt * A_implicit)
+    Y = [(eye, 0.0 * eye)]                          # each stage: (d/dy, d/dW)
+    for row_f, row_l in zip(rk.explicit, rk.implicit, strict=True):
+        P, Q = scale * eye, scale * sum(row_f) * eye
+        for j, (af, al) in enumerate(zip(row_f, row_l, strict=True)):
+            M = dt * scale * (af * A_explicit + al * A_implicit)
+            P, Q = P + M @ Y[j][0], Q + M @ Y[j][1]
+        Y.append((D @ P, D @ Q))
+    return Y[-1]

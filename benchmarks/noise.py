@@ -18,8 +18,9 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import time
+
+from orders import _cpu  # benchmarks/orders.py, beside this script
 
 from fem_granular.simulation import build
 
@@ -46,18 +47,6 @@ def per_step(sim, steps: int) -> float:
     return (time.perf_counter() - start) / steps
 
 
-def cpu() -> str:
-    """The CPU's model name (Linux), else the platform's processor."""
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--h", type=float, nargs="+", default=[2.0, 1.0, 0.5])
@@ -65,7 +54,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--rounds", type=int, default=5)
     args = ap.parse_args()
-    print(f"{cpu()}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}, "
+    print(f"{_cpu()}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}, "
           f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
     print(f"{'order':>5} {'h':>5} {'nodes':>7} {'det ms':>8} {'noisy ms':>9} {'ratio':>6}")
     for order in args.orders:
@@ -74,7 +63,7 @@ def main() -> None:
             for sim in sims:
                 sim.stepper.prepare()
             best = [min(t) for t in zip(*([per_step(sim, args.steps) for sim in sims]
-                                          for _ in range(args.rounds)))]
+                                          for _ in range(args.rounds)), strict=True)]
             print(f"{order:>5} {h:>5g} {sims[0].ops.n_nodes:>7} {1e3 * best[0]:>8.3f} "
                   f"{1e3 * best[1]:>9.3f} {best[1] / best[0]:>6.3f}")
     print(f"load {os.getloadavg()[0]:.2f} at the end")

@@ -142,7 +142,8 @@ def test_the_stepper_steps_each_mode_by_the_mode_map(scheme, order):
         X = np.concatenate([project(row, first.U), *(project(row, lv.U) for lv in hist),
                             *(project(row_rhs, lv.B_psi) for lv in hist)])
         ys, xs = [], []
-        for old, new in zip(states[max(levels - 1, 0):], states[max(levels, 1):]):
+        for old, new in zip(states[max(levels - 1, 0):-1], states[max(levels, 1):],
+                            strict=True):
             B, _ = sim.stepper.noise.draw(old.rng, 0.1)      # what the step drew
             X = T @ X + G @ project(row_rhs, B)
             ys.append(project(row, new.U))
@@ -362,35 +363,13 @@ BAD = [("psi = -0.1", "[noise] psi"), ('psi = 0.1\nseed = 1.5', "[noise] seed"),
        ("psi = 0.1\nsigma = 2", "[noise]"), ('psi = "big"', "[noise] psi")]
 
 
-def noise_case_file(tmp_path: Path, noise: str, time: str = "") -> Path:
+def noise_case_file(tmp_path: Path, noise: str, time: dict | None = None) -> Path:
+    """A valid case file (a disk, writing into ``tmp_path/run``) with ``[noise]`` given as
+    TOML text, and ``time`` merged into its ``[time]``."""
+    case = {**NOISY, "time": {**NOISY["time"], "scheme": "sbdf2", **(time or {})},
+            "output": {"folder": str(tmp_path / "run"), "save_every": 2.5}, "noise": {}}
     path = tmp_path / "case.toml"
-    path.write_text(f"""
-[model]
-gamma = 1.8
-omega = 1.0
-b = 2.0
-alpha = 1.0
-eta = 2.78
-mu = 0.527
-
-[container]
-shape = "disk"
-radius = 4.0
-
-[mesh]
-h = 1.0
-
-[time]
-dt = 0.25
-t_end = 1.0
-{time}
-
-[output]
-folder = "{tmp_path / 'run'}"
-
-[noise]
-{noise}
-""")
+    path.write_text(case_to_toml(parse_case(case)) + f"\n[noise]\n{noise}\n")
     return path
 
 
@@ -407,9 +386,9 @@ def fg_cli(*args, cwd: Path) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.parametrize("noise,time,field", [
-    ("psi = -0.1", "", "[noise] psi"),
-    ("psi = 0.1\nseed = 1.5", "", "[noise] seed"),
-    ("psi = 0.1\nseed = 1", "tol = 1e-3", "[time] tol")])
+    ("psi = -0.1", None, "[noise] psi"),
+    ("psi = 0.1\nseed = 1.5", None, "[noise] seed"),
+    ("psi = 0.1\nseed = 1", {"tol": 1e-3}, "[time] tol")])
 def test_the_cli_refuses_bad_noise_with_exit_2_and_writes_nothing(tmp_path, noise, time,
                                                                   field):
     p = fg_cli("run", noise_case_file(tmp_path, noise, time), cwd=tmp_path)

@@ -60,7 +60,7 @@ from .runfolder import (
 from .safe_read import read_regular
 from .simulation import Run, RunBlewUp, resume, run
 from .stepper import THREADS_ENV
-from .study import PlannedRun, Study, plan
+from .study import PlannedRun, Study, ensemble, plan
 from .validation import TOML_LIMIT
 
 __all__ = ["RESULT_COLUMNS", "StudyError", "StudyResult", "read_results", "run_one",
@@ -219,6 +219,9 @@ class StudyResult:
         Runs already completed before this call (``resume=True``), not run again.
     table
         ``results.csv``; ``parquet`` the Parquet copy (None without pyarrow).
+    ensemble
+        ``ensemble.csv`` of a ``seeds`` study (:func:`fem_granular.study.ensemble`), else
+        None.
     montages, summary
         Images written by :mod:`fem_granular.study_report` (empty/None when ``report``
         was off or nothing completed).
@@ -229,6 +232,7 @@ class StudyResult:
     skipped: list[str] = field(default_factory=list)
     table: Path | None = None
     parquet: Path | None = None
+    ensemble: Path | None = None
     montages: list[Path] = field(default_factory=list)
     summary: Path | None = None
     dashboard: str | None = None
@@ -255,15 +259,24 @@ def _row(planned: PlannedRun, shape: str, result: dict[str, Any]) -> dict[str, A
             "folder": str(planned.folder)}
 
 
-def _write_csv(study: Study, rows: list[dict[str, Any]]) -> Path:
-    header = columns(study)
+def _write_csv(study: Study, rows: list[dict[str, Any]], name: str = "results.csv",
+               header: list[str] | None = None) -> Path:
+    header = columns(study) if header is None else header
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=header, extrasaction="ignore", lineterminator="\n")
     writer.writeheader()
     writer.writerows({k: "" if r.get(k) is None else r.get(k) for k in header} for r in rows)
-    table = study.folder / "results.csv"
+    table = study.folder / name
     write_file(table.parent, table.name, buf.getvalue())
     return table
+
+
+def _write_ensemble(study: Study, rows: list[dict[str, Any]]) -> Path | None:
+    """``ensemble.csv``: the mean and spread over the streams of a ``seeds`` study."""
+    if not study.seeds or not rows:
+        return None
+    table = ensemble(study, rows)
+    return _write_csv(study, table, "ensemble.csv", list(table[0]))
 
 
 def _write_parquet(study: Study, rows: list[dict[str, Any]]) -> Path | None:
@@ -515,7 +528,7 @@ def run_study(study: Study, *, scheduler: str | None = None, client: Any = None,
                                n_workers, memory_limit, worker_folder, progress, log)
     rows = ordered()
     out = StudyResult(study, rows, skipped, _write_csv(study, rows), _write_parquet(study, rows),
-                      dashboard=dashboard)
+                      _write_ensemble(study, rows), dashboard=dashboard)
     if report:
         from .study_report import report as draw
 

@@ -13,6 +13,7 @@ A study file (TOML)::
     scale = "area"                   # "area" (default), "size" or "none"
     area = 3600.0                    # target area; default the base container's
     field = "re_psi"                 # the field the montages show
+    seeds = 32                       # optional: an ensemble of 32 noisy runs per point
 
     [[container]]                    # proportions only, when scaled
     label = "disk"                   # optional; default the shape (numbered if repeated)
@@ -25,6 +26,13 @@ A study file (TOML)::
 
 or, instead of ``[grid]``, a list of points, ``[[point]]`` with ``model.gamma = 1.84`` and
 so on. Without either the study has one point, the base case itself.
+
+Ensembles. ``seeds = n`` runs every (container, point) ``n`` times, with the base case's
+``[noise] seed`` (which must be given, with ``psi > 0``) and ``[noise] stream = 0 …
+n - 1``: the streams of :class:`~numpy.random.SeedSequence` that ``spawn(n)`` gives,
+independent by construction. The parameter ``noise.stream`` is then one more column of
+the results, and :func:`ensemble` reduces the table to one row per (container, point):
+the mean and spread of each measure over the streams.
 
 Scaling. With ``scale = "area"`` every container is scaled about the origin by
 :math:`s = \\sqrt{A/A_0}` so that its area is :math:`A`; with ``scale = "size"`` by
@@ -52,14 +60,20 @@ from .errors import CaseError
 from .shapes import ContainerSpec, parse_container
 from .validation import Table, path_problem, read_toml
 
-__all__ = ["PlannedRun", "Study", "StudyContainer", "extent", "load_study", "parse_study",
-           "plan", "point_labels", "safe_label", "scale_container"]
+__all__ = ["PlannedRun", "Study", "StudyContainer", "ensemble", "extent", "load_study",
+           "parse_study", "plan", "point_labels", "safe_label", "scale_container"]
 
 SCALES = ("area", "size", "none")
 FIELDS = ("re_psi", "im_psi", "abs_psi", "rho")
 #: Sections a parameter point may change; the container and the output belong to the study.
-POINT_SECTIONS = ("model", "mesh", "initial", "time")
-_STUDY_KEYS = ("base", "folder", "scale", "area", "size", "field")
+POINT_SECTIONS = ("model", "mesh", "initial", "time", "noise")
+_STUDY_KEYS = ("base", "folder", "scale", "area", "size", "field", "seeds")
+#: The parameter a ``seeds`` ensemble adds to every point.
+STREAM = "noise.stream"
+#: The measures of ``results.csv`` that :func:`ensemble` averages over the streams.
+MEASURES = ("n_oscillons", "n_positive", "n_negative", "mean_nn_distance",
+            "max_coordination", "k_star", "k_ratio", "patterned_fraction", "max_abs_psi",
+            "mass_drift", "t", "wall_time")
 _TOP_KEYS = ("study", "base", "container", "grid", "point")
 
 
@@ -95,6 +109,9 @@ class Study:
         The field of the montages.
     source
         The study file, if any.
+    seeds
+        The runs of each (container, point) with ``[noise] stream`` 0 … seeds - 1 (its
+        points then include :data:`STREAM`), or ``None``.
     """
 
     name: str
@@ -106,6 +123,7 @@ class Study:
     target: float | None = None
     field: str = "re_psi"
     source: str | None = None
+    seeds: int | None = None
 
 
 @dataclass(frozen=True)
@@ -338,11 +356,81 @@ def parse_study(data: dict, name: str = "study", base_dir: Path | None = None,
     folder_path = Path(folder)
     if not folder_path.is_absolute():
         folder_path = Path.cwd() / folder_path
+    points = _points(top)
+    seeds = study.integer("seeds", low=1) if "seeds" in study.data else None
+    if seeds is not None:
+        points = _with_streams(study, base, points, seeds)
     result = Study(name=name, base=base, containers=tuple(containers),
-                   points=tuple(_nested(p) for p in _points(top)),
-                   folder=folder_path, scale=scale, target=target, field=field, source=source)
+                   points=tuple(_nested(p) for p in points),
+                   folder=folder_path, scale=scale, target=target, field=field, source=source,
+                   seeds=seeds)
     plan(result)
     return result
+
+
+def _with_streams(study: Table, base: Case, points: list[dict[str, Any]],
+                  seeds: int) -> list[dict[str, Any]]:
+    """Each point once per stream 0 … seeds - 1 (``[study] seeds``)."""
+    if not base.noise.on or base.noise.seed is None:
+        study.fail(f"[study] seeds = {seeds} runs an ensemble over the streams of one seed: "
+                   "the base case needs [noise] psi > 0 and a [noise] seed (a whole "
+                   "number), so that every run of the study can be repeated.")
+    for point in points:
+        for key in (STREAM, "noise.seed"):
+            if key in point:
+                study.fail(f"[study] seeds sets {STREAM} (0 to {seeds - 1}) with the base "
+                           f"case's seed; a point may not give {key} too.")
+    return [{**p, STREAM: i} for p in points for i in range(seeds)]
+
+
+def ensemble(study: Study, rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The results of a ``seeds`` study, one row per (container, point) over its streams.
+
+    Each row has the container, the point's parameters (without :data:`STREAM`), ``runs``
+    (rows given) and ``completed``, and for each of :data:`MEASURES` its ``mean_*`` and
+    ``std_*`` (sample standard deviation, ddof = 1) over the completed runs whose value is
+    a number (``None`` where there are none, or one for the spread), and
+    ``classification``: how many runs ended in each class, as ``"squares: 30; rolls: 2"``.
+    """
+    groups: dict[tuple, list[dict[str, Any]]] = {}
+    for row in rows:
+        params = tuple((k, row.get(k)) for k in _parameters(study) if k != STREAM)
+        groups.setdefault((row.get("container"), params), []).append(row)
+    out = []
+    for (container, params), members in groups.items():
+        done = [r for r in members if r.get("status") == "completed"]
+        entry: dict[str, Any] = {"container": container, **dict(params),
+                                 "runs": len(members), "completed": len(done)}
+        for key in MEASURES:
+            values = [v for v in (_number(r.get(key)) for r in done) if v is not None]
+            entry[f"mean_{key}"] = sum(values) / len(values) if values else None
+            entry[f"std_{key}"] = (math.sqrt(sum((v - entry[f"mean_{key}"])**2 for v in values)
+                                             / (len(values) - 1)) if len(values) > 1 else None)
+        counts: dict[str, int] = {}
+        for r in done:
+            counts[str(r.get("classification"))] = counts.get(str(r.get("classification")),
+                                                              0) + 1
+        entry["classification"] = "; ".join(f"{k}: {n}" for k, n in
+                                            sorted(counts.items(), key=lambda kv: -kv[1]))
+        out.append(entry)
+    return out
+
+
+def _parameters(study: Study) -> list[str]:
+    """The study's parameters by dotted key, in the order of its points."""
+    keys: list[str] = []
+    for point in study.points:
+        keys += [k for k in _flat_point(point) if k not in keys]
+    return keys
+
+
+def _number(value: Any) -> float | None:
+    """A finite number from a results value (a number, or its text in ``results.csv``)."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        return None
+    return x if math.isfinite(x) else None
 
 
 def load_study(path: str | Path) -> Study:

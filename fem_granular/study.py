@@ -14,6 +14,7 @@ A study file (TOML)::
     area = 3600.0                    # target area; default the base container's
     field = "re_psi"                 # the field the montages show
     seeds = 32                       # optional: an ensemble of 32 noisy runs per point
+    event = {column = "max_abs_psi", above = 0.3}   # optional, with seeds: an event time
 
     [[container]]                    # proportions only, when scaled
     label = "disk"                   # optional; default the shape (numbered if repeated)
@@ -32,7 +33,11 @@ Ensembles. ``seeds = n`` runs every (container, point) ``n`` times, with the bas
 n - 1``: the streams of :class:`~numpy.random.SeedSequence` that ``spawn(n)`` gives,
 independent by construction. The parameter ``noise.stream`` is then one more column of
 the results, and :func:`ensemble` reduces the table to one row per (container, point):
-the mean and spread of each measure over the streams.
+the mean and spread of each measure over the streams. ``event = {column, above | below}``
+adds the time of an event, the first saved frame at which a column of
+``diagnostics.csv`` reaches the value (for example when noise below threshold has grown
+``max_abs_psi`` to an oscillon's): its mean and spread over the runs that had it, and
+how many did.
 
 Scaling. With ``scale = "area"`` every container is scaled about the origin by
 :math:`s = \\sqrt{A/A_0}` so that its area is :math:`A`; with ``scale = "size"`` by
@@ -57,6 +62,7 @@ from typing import Any
 
 from .case import Case, case_to_toml, load_case, parse_case, with_overrides
 from .errors import CaseError
+from .runfolder import CSV_COLUMNS, read_rows
 from .shapes import ContainerSpec, parse_container
 from .validation import Table, path_problem, read_toml
 
@@ -67,7 +73,7 @@ SCALES = ("area", "size", "none")
 FIELDS = ("re_psi", "im_psi", "abs_psi", "rho")
 #: Sections a parameter point may change; the container and the output belong to the study.
 POINT_SECTIONS = ("model", "mesh", "initial", "time", "noise")
-_STUDY_KEYS = ("base", "folder", "scale", "area", "size", "field", "seeds")
+_STUDY_KEYS = ("base", "folder", "scale", "area", "size", "field", "seeds", "event")
 #: The parameter a ``seeds`` ensemble adds to every point.
 STREAM = "noise.stream"
 #: The measures of ``results.csv`` that :func:`ensemble` averages over the streams.
@@ -75,6 +81,24 @@ MEASURES = ("n_oscillons", "n_positive", "n_negative", "mean_nn_distance",
             "max_coordination", "k_star", "k_ratio", "patterned_fraction", "max_abs_psi",
             "mass_drift", "t", "wall_time")
 _TOP_KEYS = ("study", "base", "container", "grid", "point")
+
+
+@dataclass(frozen=True)
+class Event:
+    """``[study] event``: the first saved time at which ``column`` of ``diagnostics.csv``
+    is at least ``above`` (or at most ``below``)."""
+
+    column: str
+    above: float | None = None
+    below: float | None = None
+
+    def time(self, folder: Path) -> float | None:
+        """When it happened in the run folder, or ``None`` if it did not."""
+        for row in read_rows(folder, strict=False):
+            x = row[self.column]
+            if (x >= self.above) if self.above is not None else (x <= self.below):
+                return float(row["t"])
+        return None
 
 
 @dataclass(frozen=True)
@@ -112,6 +136,8 @@ class Study:
     seeds
         The runs of each (container, point) with ``[noise] stream`` 0 … seeds - 1 (its
         points then include :data:`STREAM`), or ``None``.
+    event
+        The event whose time :func:`ensemble` reports, or ``None``.
     """
 
     name: str
@@ -124,6 +150,7 @@ class Study:
     field: str = "re_psi"
     source: str | None = None
     seeds: int | None = None
+    event: Event | None = None
 
 
 @dataclass(frozen=True)
@@ -360,10 +387,13 @@ def parse_study(data: dict, name: str = "study", base_dir: Path | None = None,
     seeds = study.integer("seeds", low=1) if "seeds" in study.data else None
     if seeds is not None:
         points = _with_streams(study, base, points, seeds)
+    event = _event(study, where) if "event" in study.data else None
+    if event is not None and seeds is None:
+        study.fail("[study] event is an ensemble statistic: it needs [study] seeds.")
     result = Study(name=name, base=base, containers=tuple(containers),
                    points=tuple(_nested(p) for p in points),
                    folder=folder_path, scale=scale, target=target, field=field, source=source,
-                   seeds=seeds)
+                   seeds=seeds, event=event)
     plan(result)
     return result
 
@@ -383,6 +413,29 @@ def _with_streams(study: Table, base: Case, points: list[dict[str, Any]],
     return [{**p, STREAM: i} for p in points for i in range(seeds)]
 
 
+def _event(study: Table, where: str) -> Event:
+    """``[study] event = {column = "...", above = x}`` (or ``below``)."""
+    t = Table(study.data["event"], "[study] event", where)
+    t.check_keys(("column", "above", "below"))
+    numeric = [c for c in CSV_COLUMNS if c not in ("t", "step")]
+    column = t.choice("column", numeric)
+    given = [k for k in ("above", "below") if k in t.data]
+    if len(given) != 1:
+        t.fail("[study] event needs exactly one of above or below, e.g. "
+               '{column = "max_abs_psi", above = 0.3}.')
+    return Event(column, **{given[0]: t.real(given[0])})
+
+
+def _spread(values: list[float]) -> tuple[float | None, float | None]:
+    """Mean and sample standard deviation (ddof = 1) of ``values`` (None where undefined)."""
+    if not values:
+        return None, None
+    mean = sum(values) / len(values)
+    if len(values) == 1:
+        return mean, None
+    return mean, math.sqrt(sum((v - mean)**2 for v in values) / (len(values) - 1))
+
+
 def ensemble(study: Study, rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """The results of a ``seeds`` study, one row per (container, point) over its streams.
 
@@ -391,6 +444,9 @@ def ensemble(study: Study, rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     ``std_*`` (sample standard deviation, ddof = 1) over the completed runs whose value is
     a number (``None`` where there are none, or one for the spread), and
     ``classification``: how many runs ended in each class, as ``"squares: 30; rolls: 2"``.
+    With a :attr:`Study.event`, also ``events`` (how many completed runs had it) and the
+    ``mean_event_t`` and ``std_event_t`` of its time over those, read from each run
+    folder's ``diagnostics.csv``.
     """
     groups: dict[tuple, list[dict[str, Any]]] = {}
     for row in rows:
@@ -403,9 +459,12 @@ def ensemble(study: Study, rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                                  "runs": len(members), "completed": len(done)}
         for key in MEASURES:
             values = [v for v in (_number(r.get(key)) for r in done) if v is not None]
-            entry[f"mean_{key}"] = sum(values) / len(values) if values else None
-            entry[f"std_{key}"] = (math.sqrt(sum((v - entry[f"mean_{key}"])**2 for v in values)
-                                             / (len(values) - 1)) if len(values) > 1 else None)
+            entry[f"mean_{key}"], entry[f"std_{key}"] = _spread(values)
+        if study.event is not None:
+            times = [t for t in (study.event.time(Path(r["folder"])) for r in done)
+                     if t is not None]
+            entry["events"] = len(times)
+            entry["mean_event_t"], entry["std_event_t"] = _spread(times)
         counts: dict[str, int] = {}
         for r in done:
             counts[str(r.get("classification"))] = counts.get(str(r.get("classification")),

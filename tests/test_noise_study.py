@@ -2,6 +2,7 @@
 ensemble table (mean and spread of each measure over the streams)."""
 
 import csv
+import dataclasses
 import math
 import tomllib
 from pathlib import Path
@@ -11,16 +12,18 @@ import pytest
 from test_study import study_toml
 
 from fem_granular.errors import CaseError
-from fem_granular.study import STREAM, ensemble, load_study, plan
+from fem_granular.study import STREAM, Event, ensemble, load_study, plan
 
 NOISE = "\n[base.noise]\npsi = 0.02\nseed = 4242\n"
 
 
 def seeds_study(tmp_path: Path, seeds: int = 3, noise: str = NOISE,
-                grid: str = "model.gamma = [1.8, 1.85]", name: str = "ens") -> Path:
+                grid: str = "model.gamma = [1.8, 1.85]", name: str = "ens",
+                event: str = "") -> Path:
     path = tmp_path / f"{name}.toml"
     text = study_toml(tmp_path / f"{name}-out", containers=[{"shape": "disk", "radius": 1.0}],
-                      area=150.0, h=2.0, t_end=2.0, grid=grid, extra=f"seeds = {seeds}")
+                      area=150.0, h=2.0, t_end=2.0, grid=grid,
+                      extra=f"seeds = {seeds}\n{event}")
     path.write_text(text + noise)
     return path
 
@@ -87,10 +90,16 @@ def test_the_ensemble_table_has_the_mean_and_spread_over_the_streams(tmp_path):
 
 
 def test_a_seeds_study_runs_and_writes_its_ensemble_table(tmp_path):
+    """Three streams, their mean and spread, and event times: "max_abs_psi > 0" at the
+    first frame of each run, and "max_abs_psi <= x" (x the median of every frame of the
+    three) at the first frame of each run that reaches it, as diagnostics.csv has it."""
     pytest.importorskip("distributed")
     from fem_granular.parallel import run_study
+    from fem_granular.runfolder import read_rows
 
-    study = load_study(seeds_study(tmp_path, seeds=3, grid="model.gamma = [1.8]"))
+    event = 'event = {column = "max_abs_psi", above = 0.0}'
+    study = load_study(seeds_study(tmp_path, seeds=3, grid="model.gamma = [1.8]",
+                                   event=event))
     result = run_study(study, n_workers=1, report=False)
     assert [r["status"] for r in result.rows] == ["completed"] * 3
     with open(result.ensemble, newline="") as fh:
@@ -98,6 +107,33 @@ def test_a_seeds_study_runs_and_writes_its_ensemble_table(tmp_path):
     assert row["runs"] == row["completed"] == "3" and float(row["std_max_abs_psi"]) > 0
     assert float(row["mean_max_abs_psi"]) == pytest.approx(
         np.mean([r["max_abs_psi"] for r in result.rows]))
+    assert row["events"] == "3" and float(row["mean_event_t"]) == 0.0   # the first frame
+    runs = [read_rows(Path(r["folder"])) for r in result.rows]
+    x = float(np.median([d["max_abs_psi"] for rows in runs for d in rows]))
+    expected = [next(d["t"] for d in rows if d["max_abs_psi"] <= x) for rows in runs
+                if any(d["max_abs_psi"] <= x for d in rows)]
+    (again,) = ensemble(dataclasses.replace(study, event=Event("max_abs_psi", below=x)),
+                        result.rows)
+    assert again["events"] == len(expected) >= 1
+    assert again["mean_event_t"] == pytest.approx(np.mean(expected))
+
+
+@pytest.mark.parametrize("event,message", [
+    ('event = {column = "max_abs_psi"}', "exactly one of above or below"),
+    ('event = {column = "max_abs_psi", above = 1, below = 0}', "exactly one of"),
+    ('event = {column = "colour", above = 1}', r"\[study\] event column"),
+    ('event = {column = "max_abs_psi", above = 1, when = 2}', "when"),
+])
+def test_bad_events_name_the_field(tmp_path, event, message):
+    with pytest.raises(CaseError, match=message):
+        load_study(seeds_study(tmp_path, event=event))
+
+
+def test_an_event_needs_seeds(tmp_path):
+    path = seeds_study(tmp_path, event='event = {column = "max_abs_psi", above = 1}')
+    path.write_text(path.read_text().replace("seeds = 3", ""))
+    with pytest.raises(CaseError, match="needs \\[study\\] seeds"):
+        load_study(path)
 
 
 def test_a_study_without_seeds_is_planned_as_before(tmp_path):

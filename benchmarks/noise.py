@@ -11,7 +11,8 @@ interleaving the two kinds in ``rounds`` rounds and keeping each kind's fastest 
 loaded machine slows some rounds; the fastest is the least disturbed). It prints the node
 count, the ms per step of each and their ratio, and the CPU, load and date the figures were
 taken at. The draw is ``2N`` normal numbers (P1) or two per quadrature point (orders 2-4)
-and one sparse product.
+and one sparse product; its own cost is timed alone too (``draw ms``, the fastest of the
+rounds), which a loaded machine disturbs less than the difference of two step times.
 """
 
 from __future__ import annotations
@@ -36,6 +37,16 @@ def case(h: float, order: int, sigma: float) -> dict:
             "noise": {"psi": sigma, "seed": 1}}
 
 
+def per_draw(sim, steps: int) -> float:
+    """Seconds per draw of the noisy stepper's increment (the generator state restored and
+    advanced, the normal numbers, the product with the mass factor)."""
+    noise, rng = sim.stepper.noise, sim.state.rng
+    start = time.perf_counter()
+    for _ in range(steps):
+        _, rng = noise.draw(rng, sim.stepper.dt)
+    return (time.perf_counter() - start) / steps
+
+
 def per_step(sim, steps: int) -> float:
     """Seconds per step of the stepper over ``steps`` steps (after two warm-up steps)."""
     state = sim.state
@@ -56,7 +67,8 @@ def main() -> None:
     args = ap.parse_args()
     print(f"{_cpu()}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}, "
           f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
-    print(f"{'order':>5} {'h':>5} {'nodes':>7} {'det ms':>8} {'noisy ms':>9} {'ratio':>6}")
+    print(f"{'order':>5} {'h':>5} {'nodes':>7} {'det ms':>8} {'noisy ms':>9} {'ratio':>6} "
+          f"{'draw ms':>8}")
     for order in args.orders:
         for h in args.h:
             sims = [build(case(h, order, sigma)) for sigma in (0.0, 0.01)]
@@ -64,8 +76,9 @@ def main() -> None:
                 sim.stepper.prepare()
             best = [min(t) for t in zip(*([per_step(sim, args.steps) for sim in sims]
                                           for _ in range(args.rounds)), strict=True)]
+            draw = min(per_draw(sims[1], args.steps) for _ in range(args.rounds))
             print(f"{order:>5} {h:>5g} {sims[0].ops.n_nodes:>7} {1e3 * best[0]:>8.3f} "
-                  f"{1e3 * best[1]:>9.3f} {best[1] / best[0]:>6.3f}")
+                  f"{1e3 * best[1]:>9.3f} {best[1] / best[0]:>6.3f} {1e3 * draw:>8.3f}")
     print(f"load {os.getloadavg()[0]:.2f} at the end")
 
 

@@ -236,9 +236,13 @@ def _verify(data: dict[str, np.ndarray], n_nodes: int | None) -> tuple[State, di
         _require(c.dtype.kind in "iu" and c.shape == (len(dataclasses.fields(StepControl)),),
                  f"'control' has dtype {c.dtype} and shape {c.shape}")
         control = StepControl(*(int(x) for x in c))
+    rng = _rng(data)
+    _require(all((level.B_psi is not None) == (rng is not None) for level in history),
+             "the noise increments of the history levels and the generator state 'rng' "
+             "must be there together")
     state = State(t=meta["t"], step=meta["step"], U=fields["U"], rho=fields["rho"],
-                  history=tuple(history), control=control, rng=_rng(data))
-    return state, {k: meta[k] for k in META}
+                  history=tuple(history), control=control, rng=rng)
+    return state, {k: meta[k] for k in META} | {"noisy": rng is not None}
 
 
 def _rng(data: dict[str, np.ndarray]) -> dict | None:
@@ -249,8 +253,8 @@ def _rng(data: dict[str, np.ndarray]) -> dict | None:
     _require(a.shape == () and a.dtype.kind == "U", "'rng' is not a text scalar")
     try:
         state = json.loads(a.item())
-        np.random.PCG64().state = state
-    except (ValueError, TypeError, KeyError) as err:
+        np.random.PCG64(0).state = state
+    except (ValueError, TypeError, KeyError, OverflowError, RecursionError) as err:
         raise CheckpointError(f"'rng' is not a PCG64 generator state ({err})") from None
     return state
 
@@ -296,7 +300,8 @@ def load_newest_good(folder: Path, n_nodes: int | None = None,
     Returns
     -------
     (state, meta, path, skipped)
-        The state and metadata, the file they came from, and ``(file, reason)`` for each
+        The state and metadata (with ``noisy``: whether it holds a noise generator
+        state), the file they came from, and ``(file, reason)`` for each
         newer checkpoint that failed, newest first (empty when the newest was good).
 
     Raises

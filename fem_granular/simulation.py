@@ -488,6 +488,10 @@ def _not_of(case: Case, mesh: Mesh2D | CurvedMesh) -> Callable[[dict], str | Non
                            f"({_changed_keys(meta['case_toml'], case)})")
         if meta["mesh_hash"] != mesh_hash:
             reasons.append("mesh.msh differs from the mesh the checkpoint was made with")
+        if meta["noisy"] != case.noise.on:
+            reasons.append("it has no noise generator state for [noise] psi > 0" if
+                           case.noise.on else "it holds a noise generator state, and the "
+                           "case has no [noise]")
         return "; ".join(reasons) or None
 
     return why

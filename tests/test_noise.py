@@ -34,7 +34,7 @@ from fem_granular.noise import (
     multistep_weights,
     scheme_covariance,
 )
-from fem_granular.runfolder import read_provenance
+from fem_granular.runfolder import RunFolderError, read_provenance
 from fem_granular.schemes import SCHEMES
 from fem_granular.simulation import build
 
@@ -338,21 +338,54 @@ def test_a_fresh_seed_is_drawn_and_recorded(tmp_path):
     np.testing.assert_array_equal(again.state.U, r.state.U)
 
 
-def test_a_checkpoint_with_a_damaged_generator_state_is_refused(tmp_path):
+def rewrite_checkpoint(path: Path, change) -> None:
+    """Rewrite a checkpoint with ``change(arrays)`` applied and a matching checksum (what
+    a deliberate edit would do: the checksum only guards against damage)."""
     from fem_granular.checkpoint import digest
-    case = {**NOISY, "time": {**NOISY["time"], "t_end": 1.0},
-            "output": {"folder": str(tmp_path / "run"), "save_every": 1.0}}
-    fg.run(case)
-    path = list_checkpoints(tmp_path / "run")[-1]
     with np.load(path) as z:
         arrays = {k: z[k] for k in z.files if k != "checksum"}
-    state = json.loads(arrays["rng"].item())
-    state["bit_generator"] = "MT19937"
-    arrays["rng"] = np.array(json.dumps(state))
+    change(arrays)
     arrays["checksum"] = np.array(digest(arrays))
     np.savez(path, **arrays)
+
+
+def noisy_run(tmp_path: Path, scheme: str = "sbdf3") -> Path:
+    case = {**NOISY, "time": {**NOISY["time"], "scheme": scheme, "t_end": 1.0},
+            "output": {"folder": str(tmp_path / "run"), "save_every": 0.5}}
+    fg.run(case)
+    return list_checkpoints(tmp_path / "run")[-1]
+
+
+@pytest.mark.parametrize("text", [
+    json.dumps({"bit_generator": "MT19937", "state": {"key": [0], "pos": 0}}),
+    "[" * 100_000 + "]" * 100_000,                          # deep nesting: RecursionError
+    json.dumps({"bit_generator": "PCG64", "state": {"state": 10**60, "inc": 1},
+                "has_uint32": 0, "uinteger": 0}),
+    "not json"])
+def test_a_checkpoint_with_a_damaged_generator_state_is_refused(tmp_path, text):
+    path = noisy_run(tmp_path)
+
+    def damage(arrays):
+        arrays["rng"] = np.array(text)
+
+    rewrite_checkpoint(path, damage)
     with pytest.raises(CheckpointError, match="'rng' is not a PCG64 generator state"):
         read_checkpoint(path)
+
+
+def test_a_noisy_checkpoint_without_its_generator_state_is_refused(tmp_path):
+    """With history levels (SBDF3) the file itself is inconsistent; without (ARS(4,4,3))
+    it is not this run's: a noisy case cannot go on without the generator."""
+    path = noisy_run(tmp_path)
+    rewrite_checkpoint(path, lambda arrays: arrays.pop("rng"))
+    with pytest.raises(CheckpointError, match="must be there together"):
+        read_checkpoint(path)
+    path = noisy_run(tmp_path / "b", "ars443")
+    rewrite_checkpoint(path, lambda arrays: arrays.pop("rng"))
+    for older in list_checkpoints(tmp_path / "b" / "run")[:-1]:
+        older.unlink()
+    with pytest.raises(RunFolderError, match="no noise generator state"):
+        fg.resume(tmp_path / "b" / "run")
 
 
 # ------------------------------------------------------------------ bad input

@@ -388,6 +388,27 @@ def test_a_noisy_checkpoint_without_its_generator_state_is_refused(tmp_path):
         fg.resume(tmp_path / "b" / "run")
 
 
+CONTAINERS = [
+    {"shape": "disk", "radius": 6.0}, {"shape": "rectangle", "lx": 12.0, "ly": 8.0},
+    {"shape": "ellipse", "rx": 7.0, "ry": 4.0},
+    {"shape": "annulus", "r_inner": 2.0, "r_outer": 6.0},
+    {"shape": "stadium", "lx": 6.0, "radius": 3.0},
+    {"shape": "sector", "radius": 7.0, "angle": 120.0},
+    {"shape": "polygon", "vertices": [[0.0, 0.0], [10.0, 0.0], [4.0, 8.0]]}]
+
+
+@pytest.mark.parametrize("container", CONTAINERS, ids=lambda c: c["shape"])
+def test_noise_on_every_container_keeps_the_mass_and_moves_psi(container):
+    """A few noisy SBDF2 steps from the flat state: ψ is no longer zero, and the total
+    mass is what it was (the noise is in ψ only)."""
+    case = {**NOISY, "container": container, "mesh": {"h": 1.5},
+            "time": {"scheme": "sbdf2", "dt": 0.25, "t_end": 1.0},
+            "output": {"folder": "unused", "save_every": 0.5}}
+    r = fg.run(case, write=False)
+    assert r.status == "completed" and np.abs(r.psi).max() > 1e-3
+    assert abs(r.diagnostics["mass_drift"][-1]) < 1e-12
+
+
 # ------------------------------------------------------------------ bad input
 
 BAD = [("psi = -0.1", "[noise] psi"), ('psi = 0.1\nseed = 1.5', "[noise] seed"),

@@ -19,7 +19,8 @@ for each resume, each with
   be read: provenance informs, it never stops a run);
 * ``study``: for a run of a study, the study's ``name``, its ``id`` (a hash of the plan:
   every run's case, the same on ``--resume``) and the ``run`` (the task's label);
-* ``solver``: the factorization, its ordering and the thread count.
+* ``solver``: the factorization, its ordering and the thread count;
+* ``noise``, for a noisy run only: ``[noise]`` psi, seed and stream (:mod:`fem_granular.noise`).
 
 A resume is bit-identical to an uninterrupted run only with the same code and versions
 (the arithmetic of the factorization and of numpy's kernels may change between releases):
@@ -205,7 +206,12 @@ def session(kind: str, solver: dict[str, object], folder: str | Path | None = No
             "blas": blas(), "platform": machine(), "host": socket.gethostname(),
             "cwd": _cwd(), "command": list(sys.argv),
             "inputs": inputs(None if folder is None else Path(folder), case),
-            "study": _TASK.get(), "solver": solver}
+            "study": _TASK.get(), "solver": solver} | _noise(case)
+
+
+def _noise(case: Case | None) -> dict[str, object]:
+    """The ``noise`` entry of a noisy run's session (its seed and stream), else nothing."""
+    return {"noise": case.noise.record()} if case is not None and case.noise.on else {}
 
 
 def differences(before: dict[str, object], now: dict[str, object]) -> list[str]:

@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import math
 import time
@@ -33,6 +34,7 @@ from .errors import CaseError
 from .initial import density_note, initial_fields
 from .lagrange import CurvedMesh, straight
 from .meshing import build_mesh
+from .noise import PsiNoise, seeded
 from .operators import LagrangeOperators, Operators, assemble, assemble_lagrange
 from .pde import TsimringAranson
 from .runfolder import (
@@ -147,6 +149,7 @@ def build(case: Case | dict | str | Path, mesh: Mesh2D | CurvedMesh | None = Non
         mesh is given straight-sided elements of the order).
     """
     case = as_case(case)
+    case = dataclasses.replace(case, noise=seeded(case.noise))   # the case.toml records it
     n_steps = whole_steps(case, case.time.t_end, "[time] t_end")
     whole_steps(case, case.output.save_every, "[output] save_every")   # validation only
     check_step_size(case)
@@ -165,10 +168,13 @@ def build(case: Case | dict | str | Path, mesh: Mesh2D | CurvedMesh | None = Non
         mesh = check_triangulation(ops.points, ops.triangles, "the element lattice",
                                    renumber=False)
     pde = TsimringAranson(case.model, ops, shift=case.time.shift)
-    stepper = IMEXStepper(pde, case.time.scheme, case.time.dt)
+    noise = PsiNoise(case.noise.psi, pde.mass_rho, ops) if case.noise.on else None
+    stepper = IMEXStepper(pde, case.time.scheme, case.time.dt, noise)
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # the guard reports
         psi, rho = initial_fields(case, ops)
         state = State.initial(psi, rho)
+        if noise is not None:
+            state = dataclasses.replace(state, rng=noise.start(case.noise))
         reason = pde.check(state.U, state.rho)
     if reason is not None:   # the same guard as every step: never keep a bad state as "good"
         raise CaseError(f"{_where(case)}[initial]: the initial state is not acceptable: "
@@ -468,6 +474,10 @@ def _not_of(case: Case, mesh: Mesh2D | CurvedMesh) -> Callable[[dict], str | Non
                            f"({_changed_keys(meta['case_toml'], case)})")
         if meta["mesh_hash"] != mesh_hash:
             reasons.append("mesh.msh differs from the mesh the checkpoint was made with")
+        if meta["noisy"] != case.noise.on:
+            reasons.append("it has no noise generator state for [noise] psi > 0" if
+                           case.noise.on else "it holds a noise generator state, and the "
+                           "case has no [noise]")
         return "; ".join(reasons) or None
 
     return why

@@ -52,7 +52,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
                "runfolder.selection")),
     ("mesh", ("triangulation", "gmsh_child", "meshing", "curved_meshing")),
     ("numerics", ("operators", "pde", "stepper", "controller", "diagnostics", "jacobian",
-                  "theory", "imex_stability", "oscillon", "trackers")),
+                  "theory", "imex_stability", "oscillon", "trackers", "noise")),
     ("case", ("case",)),
     ("storage", ("runfolder", "checkpoint", "provenance", "gitinfo", "destination")),
     ("setup", ("initial",)),

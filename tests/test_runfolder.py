@@ -232,7 +232,7 @@ def test_resume_refuses_when_an_earlier_frame_is_missing(tmp_path, capsys):
     (folder / "frames" / "frame_000007.vtu").unlink()
     before = tree(folder)
     assert main(["resume", str(folder), "-q"]) == 2
-    assert "frames 7 are missing" in capsys.readouterr().err
+    assert "frames/frame_000007.vtu is missing" in capsys.readouterr().err
     assert tree(folder) == before
 
 

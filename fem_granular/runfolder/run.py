@@ -263,10 +263,12 @@ class RunFolder(RunRecord):
                    if not self.format.looks_whole(self.path / self.format.frame_name(k))]
         lost = [k for k in missing if not (own and k == last)]
         if lost or len(rows) < n_frames - (1 if own else 0):
-            what = (f"frames {', '.join(map(str, lost[:5]))}{' ...' if len(lost) > 5 else ''}"
+            names = ", ".join(self.format.frame_name(k) for k in lost[:5])
+            what = (f"{names}{' ...' if len(lost) > 5 else ''}"
                     if lost else f"rows {len(rows)}..{n_frames - 1} of diagnostics.csv")
+            verb = "is" if len(lost) == 1 else "are"
             raise RunFolderError(
-                f"{self.path}: cannot resume: {what} are missing or damaged, and the "
+                f"{self.path}: cannot resume: {what} {verb} missing or damaged, and the "
                 f"checkpoint (t = {state.t:g}) holds only its own state, not those. Restore "
                 "them from a copy, or start the run again.")
         if own and (last in missing or len(rows) < n_frames):

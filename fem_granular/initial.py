@@ -57,6 +57,20 @@ scaled to mean :math:`\mu`), ``equilibrium``,
 (lumped mass) is exactly :math:`\mu`: the zero-flux state of the density equation for that
 :math:`\psi`, or ``far-field``, the same zero-flux state with :math:`\rho_0 = \rho_\infty`
 instead (above).
+
+At orders 2-4 "the zero-flux state" is the discrete one: the nodal Boltzmann values
+:math:`\rho_0 e^{-\eta|\psi_i|^2}` interpolated are not a steady state of the discrete
+density equation (the drift of the interpolated field, at the quadrature points, does not
+cancel the diffusion of the interpolated exponential), so the stepper would first relax
+:math:`\rho` towards the null vector of :math:`\alpha D_q + \beta K`.
+:func:`discrete_equilibrium` gives that null vector, with the mass of the nodal values;
+it is a fixed point of every IMEX scheme for that :math:`\psi`. Where the mesh does not
+resolve the density dip of the seed, the Galerkin null vector has negative nodal values
+(advection-diffusion at element Péclet numbers about 1 and above); then the nodal
+Boltzmann values are kept, positive, and the stepper's guard may stop the run in its
+first steps (``docs/numerics.md``): a finer mesh, not a different initial :math:`\rho`,
+is the remedy there. P1 keeps the nodal values: with lumped mass and the nodal drift
+they are its own (monotone) scheme's state to second order.
 """
 
 from __future__ import annotations
@@ -66,11 +80,13 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.interpolate import LinearNDInterpolator, NearestNDInterpolator
+from scipy.sparse.linalg import splu
 
 from .errors import CaseError
 from .model import ModelParams, boltzmann_density, threshold
-from .operators import Operators
+from .operators import LagrangeOperators, Operators
 from .runfolder import RunFolderError, read_frame_file
 from .shapes import ContainerSpec
 from .theory import unstable_phase
@@ -170,10 +186,39 @@ def far_field_density(spec: InitialSpec, p: ModelParams) -> float:
     return p.mu if spec.rho_far is None else spec.rho_far
 
 
-def equilibrium_rho(psi: np.ndarray, p: ModelParams, ops: Operators) -> np.ndarray:
-    r""":math:`\rho_0 e^{-\eta|\psi|^2}`, :math:`\rho_0` making the lumped mean :math:`\mu`."""
-    g = boltzmann_density(np.abs(psi) ** 2, p.eta)
-    return g * (p.mu * ops.m.sum() / (ops.m @ g))
+def equilibrium_rho(psi: np.ndarray, p: ModelParams, ops: Operators | LagrangeOperators,
+                    rho0: float | None = None) -> np.ndarray:
+    r"""The zero-flux density of ``psi``: :math:`\rho_0 e^{-\eta|\psi|^2}` at the nodes,
+    :math:`\rho_0` = ``rho0`` or, by default, making the mean :math:`\mu`; at orders 2-4
+    the discrete state of that mass where it is positive (module docstring)."""
+    q = np.abs(psi) ** 2
+    g = boltzmann_density(q, p.eta)
+    rho = g * (p.mu * ops.m.sum() / (ops.m @ g) if rho0 is None else rho0)
+    if isinstance(ops, LagrangeOperators) and p.alpha:
+        discrete = discrete_equilibrium(q, p, ops, ops.integral(rho))
+        if discrete.min() > 0.0:
+            return discrete
+    return rho
+
+
+def discrete_equilibrium(q: np.ndarray, p: ModelParams, ops: LagrangeOperators,
+                         mass: float) -> np.ndarray:
+    r"""The density of zero discrete flux for the nodal :math:`q = |\psi|^2` and the mass
+    ``mass``: :math:`(\alpha D_q + \beta K)\rho = 0`, :math:`m^T\rho` = ``mass``.
+
+    :math:`D_q\rho` is the weak drift :math:`(\rho\nabla q, \nabla\phi_i)` at the
+    quadrature points, as the stepper evaluates it. The rows of
+    :math:`\alpha D_q + \beta K` sum to zero (the mass is conserved), so one of them is
+    redundant; it is replaced by the mass row, which closes the system. Not positive
+    in general (module docstring).
+    """
+    w = ops.w
+    drift = (ops.DxT @ sp.diags(w * (ops.Dx @ q)) + ops.DyT @ sp.diags(w * (ops.Dy @ q))) @ ops.Phi
+    A = sp.lil_matrix(p.alpha * drift + p.beta * ops.K)
+    A[0] = ops.m
+    b = np.zeros(ops.n_nodes)
+    b[0] = mass
+    return splu(sp.csc_matrix(A)).solve(b)
 
 
 def density_note(case: Case, ops: Operators, mass: float) -> str | None:
@@ -218,7 +263,5 @@ def initial_fields(case: Case, ops: Operators) -> tuple[np.ndarray, np.ndarray]:
         return psi, np.full(ops.n_nodes, case.model.mu)
     if case.initial.rho == "file":
         return psi, rho * (case.model.mu * ops.m.sum() / ops.integral(rho))
-    if case.initial.rho == "far-field":
-        far = far_field_density(case.initial, case.model)
-        return psi, boltzmann_density(np.abs(psi) ** 2, case.model.eta, far)
-    return psi, equilibrium_rho(psi, case.model, ops)
+    far = far_field_density(case.initial, case.model) if case.initial.rho == "far-field" else None
+    return psi, equilibrium_rho(psi, case.model, ops, far)

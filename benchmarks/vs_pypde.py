@@ -75,7 +75,8 @@ and resolution the cheapest setting whose error is at or below the threshold is 
 seconds per unit of simulated time, the median of ``--reps`` repetitions (one at 513^2).
 
 Settings searched (each grid; fixed-unknowns view at 129^2 and 513^2)
-    fem-granular: SBDF2, SBDF3 and SBDF4 (``OUR_SCHEMES``), shift 1, fixed dt
+    fem-granular: SBDF2, SBDF3 and SBDF4 (``OUR_SCHEMES``), shift 1 (and 1.5, 2 on the
+    oscillon, ``OUR_SHIFTS``), fixed dt
     (``OUR_DTS``: searched per scheme, the cheapest passing scheme is kept), and at 129^2
     the adaptive SBDF2 ladder (``[time] tol``); a supplementary SBDF2 row with shift = mu
     for ``mode``.
@@ -168,6 +169,10 @@ HIGH_ORDER_DTS = {"mode": [2.0, 1.25, 1.0, 0.5, 0.4, 0.25, 0.2, 0.125, 0.1, 0.06
                   "oscillon": [1.25, 1.0, 0.8, 0.625, 0.5, 0.4, 0.25]}
 
 
+#: fem-granular's implicit shifts searched per task in the matched-accuracy view: on the
+#: oscillon s = 2 ran at dt = 4 at half the cost of s = 1 for 1e-3, s = 1.5 at dt = 2.5 at
+#: 2.1x less for 1e-4 (benchmarks/shifts.py, docs/numerics.md)
+OUR_SHIFTS = {"mode": (1.0,), "oscillon": (1.0, 1.5, 2.0)}
 #: fem-granular's element orders ([mesh] order) searched in the matched-accuracy view; an
 #: order the installed package rejects is skipped (supported_orders)
 OUR_ORDERS = (1, 2, 3, 4)
@@ -773,12 +778,14 @@ def supported_orders() -> tuple[int, ...]:
 
 
 def fem_best(task: str, n: int, thr: float, ref: float, reps: int, order: int = 1):
-    """fem-granular's cheapest passing (scheme, dt) on the structured mesh n: each scheme of
-    :data:`OUR_SCHEMES` searched over its steps, cheap to dear."""
+    """fem-granular's cheapest passing (scheme, shift, dt) on the structured mesh n: each
+    scheme of :data:`OUR_SCHEMES` at each shift of :data:`OUR_SHIFTS` searched over its
+    steps, cheap to dear."""
     label = f"fem-granular {'' if order == 1 else f'P{order} '}n={n}"
-    return cheapest(search([ours_candidate(task, n, dt, scheme=sc, order=order)
-                            for dt in our_dts(task, sc)], ref, thr, reps, f"{label} {sc}")
-                    for sc in OUR_SCHEMES)
+    return cheapest(search([ours_candidate(task, n, dt, scheme=sc, order=order, shift=s)
+                            for dt in our_dts(task, sc)], ref, thr, reps,
+                           f"{label} {sc} s={s:g}")
+                    for sc in OUR_SCHEMES for s in OUR_SHIFTS[task])
 
 
 def pypde_searches(pde, task: str, n: int, thr: float, ref: float, reps: int, mode: str):

@@ -14,8 +14,10 @@ is too coarse for one.
   its first step. The test pins that limit (``docs/numerics.md``).
 """
 
+import os
 import sys
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -53,10 +55,17 @@ def test_the_initial_density_is_the_discrete_equilibrium_on_a_coarse_disk(order)
     assert status == "completed" and state.rho.min() > 0.2
 
 
-def test_too_coarse_a_mesh_has_no_positive_discrete_equilibrium():
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    import vs_pypde
+def _benchmark():
+    """benchmarks/vs_pypde.py, imported with the thread variables it sets kept out of the
+    rest of the suite."""
+    with mock.patch.dict(os.environ), mock.patch.object(sys, "path",
+                                                         [str(ROOT / "benchmarks"), *sys.path]):
+        import vs_pypde
+    return vs_pypde
 
+
+def test_too_coarse_a_mesh_has_no_positive_discrete_equilibrium():
+    vs_pypde = _benchmark()
     n = 16
     case = vs_pypde.our_case("oscillon", n, 0.5, 5.0, 1.0, None, "sbdf2", 3)
     sim = fg.build(case, mesh=vs_pypde.structured_mesh(n))

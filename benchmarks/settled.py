@@ -1,0 +1,133 @@
+"""The settled Fig. 2 oscillon on the disk of radius 40 against the exact finite-disk value.
+
+The exact value (``docs/numerics.md``): the fixed-mass radial oscillon,
+|psi(0)| = 0.50272677804 +- 2e-11. Here the shipped ``cases/oscillon_disk.toml`` is run at
+``[mesh] order`` p and h from that radial state itself (interpolated at the dofs, the
+density the discrete zero-flux state of the case's mass), so that only the discretisation's
+own relaxation is left: its slowest mode decays at about 8e-4 per unit time (a factor 0.85
+per 200), so the peak is read every ``CHUNK`` time units and extrapolated by Aitken's
+delta-squared from the last three readings; a run stops when two successive extrapolations
+agree to ``SETTLED`` (and after ``T_MIN``). The time error: an IMEX scheme's fixed points
+are the semi-discrete steady states whatever dt is (the explicit and implicit parts
+balance exactly at a steady state), so dt only changes the path, not the settled value
+(``main`` prints one run at dt = 1 beside dt = 2 to show it).
+
+The peak is the maximum of the finite-element field |psi_h| (not of the nodal values,
+which miss it where the mesh puts the oscillon's centre between nodes), found by
+Nelder-Mead on the polynomial of the element that holds the point; the elements there are
+straight (the curved ones are at the wall).
+
+    python benchmarks/settled.py [p:h:dt ...]    # default: the table of docs/numerics.md
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import scipy.optimize as so
+from scipy.spatial import cKDTree
+
+from fem_granular import oscillon
+from fem_granular.case import load_case, with_overrides
+from fem_granular.controller import integrate
+from fem_granular.initial import equilibrium_rho
+from fem_granular.lagrange import space
+from fem_granular.simulation import Simulation, build
+from fem_granular.state import State
+
+CASE = Path(__file__).resolve().parents[1] / "cases" / "oscillon_disk.toml"
+#: |psi(0)| of the fixed-mass radial oscillon (docs/numerics.md), +- 2e-11
+EXACT = 0.50272677804
+CHUNK, T_MIN, T_MAX, SETTLED = 200.0, 1000.0, 8000.0, 1e-7
+RUNS = ("2:2:2", "3:2:2", "4:2:2", "2:1:2", "3:1:2", "4:1:2", "2:2:1")
+
+
+def _reference(corners: np.ndarray, x: np.ndarray) -> tuple[float, np.ndarray]:
+    """How far ``x`` lies outside the straight triangle of ``corners`` (2, 3) (<= 0: inside)
+    and its reference coordinates there."""
+    v0, v1, v2 = corners.T
+    X = np.linalg.solve(np.column_stack([v1 - v0, v2 - v0]), x - v0)
+    return max(-X[0], -X[1], X.sum() - 1.0), X
+
+
+def fe_peak(sim: Simulation) -> Callable[[np.ndarray], float]:
+    """``psi -> max |psi_h|`` near the largest nodal value, on the mesh of ``sim``."""
+    ops = sim.ops
+    basis = space(sim.geometry, ops.order)
+    _, perm = cKDTree(basis.doflocs.T).query(ops.points)   # solver dof k is skfem's perm[k]
+    P, T = basis.mesh.p, basis.mesh.t
+    centres = P[:, T].mean(axis=1)
+
+    def peak(psi: np.ndarray) -> float:
+        dofs = np.empty(basis.N, complex)
+        dofs[perm] = psi
+        start = ops.points[int(np.argmax(np.abs(psi)))]
+        near = np.flatnonzero(np.hypot(*(centres - start[:, None])) < 3 * sim.case.mesh.h)
+
+        def value(x: np.ndarray) -> float:
+            fits = [(*_reference(P[:, T[:, e]], x), e) for e in near]
+            _, X, e = min(fits, key=lambda f: f[0])
+            phi = [basis.elem.lbasis(X[:, None], i)[0][0] for i in range(basis.Nbfun)]
+            return float(abs(np.dot(phi, dofs[basis.element_dofs[:, e]])))
+
+        res = so.minimize(lambda x: -value(x), start, method="Nelder-Mead",
+                          options={"xatol": 1e-9, "fatol": 1e-15})
+        return -float(res.fun)
+
+    return peak
+
+
+def aitken(a: float, b: float, c: float) -> float:
+    """The limit of a geometric sequence through ``a, b, c`` (``c`` if it is not one)."""
+    d = (c - b) - (b - a)
+    return c - (c - b) ** 2 / d if d != 0.0 else c
+
+
+def settle(order: int, h: float, dt: float, say=print) -> dict:
+    """Run the oscillon case at ``order``, ``h``, ``dt`` from the radial state until the
+    Aitken limit of its peak is settled (module docstring); the readings and the result."""
+    c0 = time.process_time()
+    base = load_case(CASE)
+    sim = build(with_overrides(base, mesh={"h": h, "order": order},
+                               time={"dt": dt, "t_end": CHUNK}, output={"save_every": CHUNK}))
+    exact = oscillon.profile_function(oscillon.solve(base.model, R=40.0, h=0.05,
+                                                     mode=oscillon.FIXED_MASS))
+    psi = exact(np.hypot(*sim.ops.points.T))[0]
+    state = State.initial(psi, equilibrium_rho(psi, sim.pde.params, sim.ops))
+    peak = fe_peak(sim)
+    readings, limits, t = [peak(state.psi)], [], 0.0
+    while t < T_MAX and not (t >= T_MIN and len(limits) > 1
+                             and abs(limits[-1] - limits[-2]) < SETTLED):
+        state, _ = integrate(sim.stepper, state, round(CHUNK / dt))
+        t += CHUNK
+        readings.append(peak(state.psi))
+        if len(readings) >= 3:
+            limits.append(aitken(*readings[-3:]))
+    mass = sim.ops.integral(state.rho) / (sim.pde.params.mu * sim.ops.m.sum()) - 1.0
+    out = {"order": order, "h": h, "dt": dt, "dofs": sim.ops.n_nodes, "t": t,
+           "peak": readings[-1], "limit": limits[-1], "error": limits[-1] - EXACT,
+           "remaining": limits[-1] - readings[-1], "mass_drift": mass,
+           "cpu": time.process_time() - c0}
+    say(f"P{order} h = {h:g} dt = {dt:g}: {out['dofs']} dofs, t = {t:g}, peak "
+        f"{out['peak']:.10f}, limit {out['limit']:.10f}, error {out['error']:+.2e} "
+        f"(limit - last reading {out['remaining']:+.1e}), mass drift {mass:+.0e}, "
+        f"{out['cpu']:.0f} CPU-s, load {os.getloadavg()[0]:.1f}")
+    return out
+
+
+def main(argv: list[str]) -> int:
+    print(f"# settled oscillon, R = 40, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
+          f", load {os.getloadavg()[0]:.1f}")
+    for run in argv or RUNS:
+        order, h, dt = run.split(":")
+        settle(int(order), float(h), float(dt))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

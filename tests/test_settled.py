@@ -2,8 +2,9 @@ r"""The settled Fig. 2 oscillon of a disk of radius 40 against the exact finite-
 |psi(0)| = 0.50272677804 (``docs/numerics.md``), by ``benchmarks/settled.py``.
 
 - The peak finder: on P2 elements a quadratic field is represented exactly, so the maximum
-  of :math:`1 - |x - x_0|^2/4000` (positive on the disk) with :math:`x_0` between the nodes must come out 1 (to
-  Nelder-Mead's tolerance, 1e-12 here) where the nodal maximum is below it.
+  of :math:`1 - |x - x_0|^2/4000` (positive on the disk) with :math:`x_0` between the nodes
+  must come out 1 (to Nelder-Mead's tolerance, 1e-12 here) where the nodal maximum is
+  below it.
 - P3 at h = 2 (1.3e4 dofs) is the cheapest setting that meets the target 1e-4 on a mesh
   no finer than h = 1: the settled peak (the Aitken limit of readings every 200 time units,
   SBDF2 dt = 4) was -2.5e-5 off in 11 s of CPU; P2 meets it only at h = 1 (+2.9e-5, 2.4e4

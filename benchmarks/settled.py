@@ -2,7 +2,7 @@
 
 The exact value (``docs/numerics.md``): the fixed-mass radial oscillon,
 |psi(0)| = 0.50272677804 +- 2e-11. Here the shipped ``cases/oscillon_disk.toml`` is run at
-``[mesh] order`` p and h from that radial state itself (interpolated at the dofs, the
+``[mesh] order`` p = 2-4 and h from that radial state itself (interpolated at the dofs, the
 density the discrete zero-flux state of the case's mass), so that only the discretisation's
 own relaxation is left: its slowest mode decays at about 8e-4 per unit time (a factor 0.85
 per 200), so the peak is read every ``CHUNK`` time units and extrapolated by Aitken's
@@ -10,14 +10,15 @@ delta-squared from the last three readings; a run stops when two successive extr
 agree to ``SETTLED`` (and after ``T_MIN``). The time error: an IMEX scheme's fixed points
 are the semi-discrete steady states whatever dt is (the explicit and implicit parts
 balance exactly at a steady state), so dt only changes the path, not the settled value
-(``main`` prints one run at dt = 1 beside dt = 2 to show it).
+(``main`` runs P2 at h = 2 at dt = 2 beside dt = 4 to show it).
 
 The peak is the maximum of the finite-element field |psi_h| (not of the nodal values,
 which miss it where the mesh puts the oscillon's centre between nodes), found by
 Nelder-Mead on the polynomial of the element that holds the point; the elements there are
 straight (the curved ones are at the wall).
 
-    python benchmarks/settled.py [p:h:dt ...]    # default: the table of docs/numerics.md
+    python benchmarks/settled.py [p:h:dt ...]    # default: the table of docs/numerics.md,
+                                                  # about 3 minutes of CPU
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ CASE = Path(__file__).resolve().parents[1] / "cases" / "oscillon_disk.toml"
 #: |psi(0)| of the fixed-mass radial oscillon (docs/numerics.md), +- 2e-11
 EXACT = 0.50272677804
 CHUNK, T_MIN, T_MAX, SETTLED = 200.0, 1000.0, 8000.0, 1e-7
-RUNS = ("2:2:2", "3:2:2", "4:2:2", "2:1:2", "3:1:2", "4:1:2", "2:2:1")
+RUNS = ("2:2:4", "3:2:4", "4:2:4", "2:1:4", "3:1:4", "4:1:4", "2:2:2")
 
 
 def _reference(corners: np.ndarray, x: np.ndarray) -> tuple[float, np.ndarray]:

@@ -329,12 +329,14 @@ def test_the_run_folder_package_is_layered():
     at_import = _module_graph(deferred=False)
     for name in (*RUNFOLDER_LAYERS, "selection", "__init__"):
         module = "fem_granular.runfolder" + ("" if name == "__init__" else f".{name}")
-        bad = [d for d in at_import[module] if d.removeprefix("fem_granular.") in above]
+        bad = [d for d in at_import[module]
+               if d.removeprefix("fem_granular.").partition(".")[0] in above]
         assert bad == [], f"{module} imports {bad}"
 
 
 @pytest.mark.parametrize("path", [*sorted(RUNFOLDER.glob("*.py")),
                                   PACKAGE / "simulation.py", PACKAGE / "checkpoint.py",
-                                  PACKAGE / "destination.py"], ids=_module_name)
+                                  PACKAGE / "destination.py",
+                                  *sorted((PACKAGE / "render").glob("*.py"))], ids=_module_name)
 def test_the_run_folder_modules_stay_small(path):
     assert len(path.read_text().splitlines()) <= 700

@@ -48,6 +48,7 @@ import pyvista
 
 import fem_granular as fg
 from fem_granular import render as R
+from fem_granular.render.movies import _pad_even
 from fem_granular.cli import main
 from fem_granular.errors import InputError
 from fem_granular.plots import DiagnosticsError, diagnostics_figure, plot_diagnostics
@@ -276,7 +277,7 @@ def test_movie_has_one_frame_per_saved_frame(pair_run, tmp_path, suffix):
 
 def test_odd_frames_are_padded_even():
     odd = np.zeros((7, 9, 3), dtype=np.uint8)
-    padded = R._pad_even(odd)
+    padded = _pad_even(odd)
     assert padded.shape == (8, 10, 3)
     assert (padded[7] == R.BACKGROUND).all() and (padded[:, 9] == R.BACKGROUND).all()
 

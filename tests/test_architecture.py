@@ -316,14 +316,19 @@ RUNFOLDER_LAYERS = ("names", "safe", "formats", "table", "folder", "run", "view"
 RUNFOLDER = PACKAGE / "runfolder"
 
 
+def _inside(graph: dict[str, set[str]], package: str, name: str) -> set[str]:
+    """The modules of ``fem_granular.<package>`` (short names) that its ``name`` imports."""
+    prefix = f"fem_granular.{package}."
+    return {d.removeprefix(prefix) for d in graph[prefix + name] if d.startswith(prefix)}
+
+
 def test_the_run_folder_package_is_layered():
     modules = {p.stem for p in RUNFOLDER.glob("*.py")} - {"__init__"}
     assert modules == {*RUNFOLDER_LAYERS, "selection"}, "a new module needs its layer"
     graph = _module_graph(deferred=True)
-    prefix = "fem_granular.runfolder."
     for i, name in enumerate((*RUNFOLDER_LAYERS, "selection")):
         allowed = set(RUNFOLDER_LAYERS[:i]) if name != "selection" else {"names"}
-        inside = {d.removeprefix(prefix) for d in graph[prefix + name] if d.startswith(prefix)}
+        inside = _inside(graph, "runfolder", name)
         assert inside <= allowed, f"runfolder.{name} imports {sorted(inside - allowed)}"
     above = ("simulation", "cli", "render", "plots", "analysis", "parallel", "study")
     at_import = _module_graph(deferred=False)
@@ -334,9 +339,24 @@ def test_the_run_folder_package_is_layered():
         assert bad == [], f"{module} imports {bad}"
 
 
+#: The modules of fem_granular.render, each importing only those before it; its
+#: ``__init__`` (the headless set-up and the public names) imports them all.
+RENDER_LAYERS = ("series", "scene", "pictures", "movies", "montages")
+RENDER = PACKAGE / "render"
+
+
+def test_the_render_package_is_layered():
+    modules = {p.stem for p in RENDER.glob("*.py")} - {"__init__"}
+    assert modules == set(RENDER_LAYERS), "a new module needs its layer"
+    graph = _module_graph(deferred=True)
+    for i, name in enumerate(RENDER_LAYERS):
+        inside = _inside(graph, "render", name)
+        assert inside <= set(RENDER_LAYERS[:i]), f"render.{name} imports {sorted(inside)}"
+
+
 @pytest.mark.parametrize("path", [*sorted(RUNFOLDER.glob("*.py")),
                                   PACKAGE / "simulation.py", PACKAGE / "checkpoint.py",
                                   PACKAGE / "destination.py",
-                                  *sorted((PACKAGE / "render").glob("*.py"))], ids=_module_name)
+                                  *sorted(RENDER.glob("*.py"))], ids=_module_name)
 def test_the_run_folder_modules_stay_small(path):
     assert len(path.read_text().splitlines()) <= 700

@@ -48,10 +48,10 @@ import pyvista
 
 import fem_granular as fg
 from fem_granular import render as R
-from fem_granular.render.movies import _pad_even
 from fem_granular.cli import main
 from fem_granular.errors import InputError
 from fem_granular.plots import DiagnosticsError, diagnostics_figure, plot_diagnostics
+from fem_granular.render.movies import _pad_even
 from fem_granular.runfolder import FrameSelectionError, RunFolderError, select_frames
 
 pyvista.OFF_SCREEN = True

@@ -53,7 +53,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("mesh", ("triangulation", "gmsh_child", "meshing", "curved_meshing")),
     ("numerics", ("operators", "pde", "stepper", "controller", "diagnostics", "jacobian",
                   "theory", "imex_stability", "oscillon", "trackers", "noise")),
-    ("case", ("case",)),
+    ("case", ("case_initial", "case")),
     ("storage", ("runfolder", "checkpoint", "provenance", "gitinfo", "destination")),
     ("setup", ("initial",)),
     ("run", ("simulation", "steady", "branch", "analysis", "plots", "render")),

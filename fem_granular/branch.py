@@ -577,7 +577,7 @@ def _events(points: list[SteadyPoint]) -> list[BranchEvent]:
     return events
 
 
-# ------------------------------------------------------------------------------ the CLI
+# -------------------------------------------------------------------------- the outputs
 
 
 def outputs(folder: str | Path) -> list:
@@ -596,30 +596,13 @@ def default_folder(source: str | Path, name: str) -> Path:
     return Path("branches") / f"{path.name if path.is_dir() else path.stem}_{name}"
 
 
-def run_cli(source: str, param: str, to: float, *, ds: float, eigs: int,
-            output: str | None, as_json: bool) -> int:
-    """``fem-granular continue``: continue, write the table (CSV, JSON) and the figure into
-    ``output`` (default :func:`default_folder`), print a summary (or the JSON). Exit 0,
-    or 1 if the continuation stopped early (what it found is written), 130 if interrupted.
-    """
-    key = parameter(param)
-    dests = outputs(output or default_folder(source, key))  # refused before the work
-    branch = continue_branch(source, param, to, ds=ds, eigs=eigs)
+def write_outputs(branch: SteadyBranch, dests: list) -> dict:
+    """Write ``branch`` into the checked destinations of :func:`outputs` (``branch.csv``,
+    ``branch.json``, ``branch.png``); return what ``branch.json`` holds: the summary, with
+    the table's and the figure's paths."""
     csv_dest, json_dest, png_dest = dests
     data = {**branch.summary(), "table": str(csv_dest.path), "figure": str(png_dest.path)}
     csv_dest.write(branch.csv())
     json_dest.write(json.dumps(data, indent=2, allow_nan=False) + "\n")
     png_dest.write(branch.png())
-    if as_json:
-        print(json.dumps(data, indent=2, allow_nan=False))
-    else:
-        print(f"continuation in {branch.name}: {branch.message}")
-        for e in branch.events:
-            print(f"  {e.kind} at {key} = {e.parameter:.8g} (|psi| at the centre "
-                  f"{e.psi_abs_center:.6f}, after point {e.index})")
-        print(csv_dest.path)
-    if not branch.complete:
-        import sys
-        print(f"fem-granular: the continuation stopped early: {branch.message}",
-              file=sys.stderr)
-    return {"stalled": 1, "interrupted": 130}.get(branch.stopped, 0)
+    return data

@@ -338,3 +338,11 @@ def test_the_run_folder_package_is_layered():
                                   PACKAGE / "destination.py"], ids=_module_name)
 def test_the_run_folder_modules_stay_small(path):
     assert len(path.read_text().splitlines()) <= 700
+
+
+@pytest.mark.parametrize("path", [*sorted((PACKAGE / "cli").glob("*.py")),
+                                  PACKAGE / "case.py", PACKAGE / "case_initial.py"],
+                         ids=_module_name)
+def test_the_command_line_and_the_case_parser_stay_small(path):
+    # the commands, one module per group, and the case parser, [initial] apart
+    assert len(path.read_text().splitlines()) <= 700

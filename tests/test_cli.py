@@ -1,4 +1,4 @@
-"""The command line's habits (fem_granular/cli.py): ``--set`` overrides, ``theory`` on a run
+"""The command line's habits (fem_granular/cli/): ``--set`` overrides, ``theory`` on a run
 folder and ``--json``, ``oscillon --json``, ``--frames A:B:STEP``, the default outputs of
 ``montage`` and of the figure commands, the top-level help, and counts in the right number.
 
@@ -22,7 +22,8 @@ from conftest import FIG2_MODEL
 
 from fem_granular import amplitude
 from fem_granular.case import load_case
-from fem_granular.cli import DESCRIPTION, EPILOG, _count, main, parser
+from fem_granular.cli import DESCRIPTION, EPILOG, main, parser
+from fem_granular.cli.common import count
 from fem_granular.runfolder import FrameSelectionError, select_frames
 
 needs_render = pytest.mark.skipif(importlib.util.find_spec("pyvista") is None,
@@ -429,8 +430,8 @@ def test_exit_codes_are_documented_in_the_module_and_the_readme():
 
 
 def test_counts_agree_in_number(tmp_path, capsys):
-    """_count, and the run and analyze reports of a one-step run holding one oscillon."""
-    assert [_count(n, "frame") for n in (0, 1, 2)] == ["0 frames", "1 frame", "2 frames"]
+    """count, and the run and analyze reports of a one-step run holding one oscillon."""
+    assert [count(n, "frame") for n in (0, 1, 2)] == ["0 frames", "1 frame", "2 frames"]
     case = write_case(tmp_path / "one.toml", radius=15.0, t_end=0.5,
                       initial='psi = "oscillons"\noscillons = [{x = 0.0, y = 0.0}]')
     folder = tmp_path / "run"

@@ -53,7 +53,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("mesh", ("triangulation", "gmsh_child", "meshing", "curved_meshing")),
     ("numerics", ("operators", "pde", "stepper", "controller", "diagnostics", "jacobian",
                   "theory", "imex_stability", "oscillon", "trackers", "noise")),
-    ("case", ("case",)),
+    ("case", ("case_initial", "case")),
     ("storage", ("runfolder", "checkpoint", "provenance", "gitinfo", "destination")),
     ("setup", ("initial",)),
     ("run", ("simulation", "steady", "branch", "analysis", "plots", "render")),
@@ -359,4 +359,12 @@ def test_the_render_package_is_layered():
                                   PACKAGE / "destination.py",
                                   *sorted(RENDER.glob("*.py"))], ids=_module_name)
 def test_the_run_folder_modules_stay_small(path):
+    assert len(path.read_text().splitlines()) <= 700
+
+
+@pytest.mark.parametrize("path", [*sorted((PACKAGE / "cli").glob("*.py")),
+                                  PACKAGE / "case.py", PACKAGE / "case_initial.py"],
+                         ids=_module_name)
+def test_the_command_line_and_the_case_parser_stay_small(path):
+    # the commands, one module per group, and the case parser, [initial] apart
     assert len(path.read_text().splitlines()) <= 700

@@ -354,17 +354,10 @@ def test_the_render_package_is_layered():
         assert inside <= set(RENDER_LAYERS[:i]), f"render.{name} imports {sorted(inside)}"
 
 
-@pytest.mark.parametrize("path", [*sorted(RUNFOLDER.glob("*.py")),
-                                  PACKAGE / "simulation.py", PACKAGE / "checkpoint.py",
-                                  PACKAGE / "destination.py",
-                                  *sorted(RENDER.glob("*.py"))], ids=_module_name)
-def test_the_run_folder_modules_stay_small(path):
-    assert len(path.read_text().splitlines()) <= 700
+#: The most lines a module may have: past it, a module holds more than one concern.
+MAX_MODULE_LINES = 700
 
 
-@pytest.mark.parametrize("path", [*sorted((PACKAGE / "cli").glob("*.py")),
-                                  PACKAGE / "case.py", PACKAGE / "case_initial.py"],
-                         ids=_module_name)
-def test_the_command_line_and_the_case_parser_stay_small(path):
-    # the commands, one module per group, and the case parser, [initial] apart
-    assert len(path.read_text().splitlines()) <= 700
+@pytest.mark.parametrize("path", sorted(PACKAGE.rglob("*.py")), ids=_module_name)
+def test_every_module_stays_small(path):
+    assert len(path.read_text().splitlines()) <= MAX_MODULE_LINES

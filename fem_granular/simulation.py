@@ -206,8 +206,8 @@ def ladder(case: Case) -> Ladder | None:
 class Run(RunReading):
     """A finished (or stopped) run: its case, mesh, final state and diagnostics; and the
     read API of every run object (:class:`~fem_granular.runfolder.view.RunReading`:
-    ``times``, ``frame(k)``, ``field(name)``, from the frames in memory or else the run
-    folder's).
+    ``times``, ``frames``, ``frame(k)``, ``field(name)``, from the frames in memory or
+    else the run folder's).
 
     Attributes
     ----------
@@ -221,10 +221,10 @@ class Run(RunReading):
         The run folder, or ``None`` when nothing was written.
     files
         ``(t, name)`` of each frame written, ``name`` relative to ``folder``.
-    frames
+    kept
         The saved frames kept in memory (:class:`~fem_granular.runfolder.Frame`: ``t``,
         ``points``, ``triangles``, ``fields``, ``psi``, ``rho``): by default when nothing is
-        written.
+        written. ``frames`` reads the same frames from these or else from the folder.
     """
 
     case: Case
@@ -237,16 +237,16 @@ class Run(RunReading):
     message: str = ""
     wall_time: float = 0.0
     files: list[tuple[float, str]] = field(default_factory=list)
-    frames: list[Frame] = field(default_factory=list)
+    kept: list[Frame] = field(default_factory=list)
 
     def series(self) -> MemoryRun | RunFolder:
         """The frames as the readers take them (render, analysis): those in memory, or
         else the run folder's."""
-        if self.frames or self.folder is None:
+        if self.kept or self.folder is None:
             rows = [dict(zip(self.diagnostics, values, strict=True))
                     for values in zip(*self.diagnostics.values(), strict=True)]
             return MemoryRun(self.case, self.mesh.points, self.mesh.triangles, rows=rows,
-                             frames=self.frames)
+                             frames=self.kept)
         return open_run(self.folder)
 
     @property
@@ -307,7 +307,8 @@ def run(
         Write the run folder (VTU frames, PVD, CSV, case, mesh, checkpoints). With
         ``False`` only the returned object holds the results.
     keep_frames
-        Keep every saved frame in memory as ``Run.frames`` (default: when not writing).
+        Keep every saved frame in memory as ``Run.kept`` (default: when not writing);
+        ``Run.frames`` reads them from the folder otherwise.
     trackers
         Callables ``f(t, state)`` called on each saved frame (every ``[output]
         save_every``), or pairs ``(every, f)`` called whenever the simulated time reaches a

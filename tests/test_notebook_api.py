@@ -48,9 +48,10 @@ def test_frames_in_memory_match_the_diagnostics_and_the_final_state():
 
 def test_frames_are_not_kept_when_written_unless_asked(tmp_path):
     case = {**CASE, "output": {**CASE["output"], "folder": str(tmp_path / "a")}}
-    assert fg.run(case).frames == []
+    written = fg.run(case)
+    assert written.kept == [] and len(written.frames) == 9     # these read the folder
     case["output"]["folder"] = str(tmp_path / "b")
-    assert len(fg.run(case, keep_frames=True).frames) == 9
+    assert len(fg.run(case, keep_frames=True).kept) == 9
 
 
 def test_trackers_are_called_at_their_simulated_times():

@@ -67,6 +67,23 @@ def test_a_run_in_memory_and_its_folder_read_the_same(memory, tmp_path):
         memory.field("pressure")
 
 
+def test_the_same_frame_from_a_written_run_its_folder_and_memory(memory, tmp_path):
+    """Before, ``frames`` of a run written without keep_frames was an empty list."""
+    written = _written(tmp_path)
+    opened = fg.open_run(written.folder)
+    assert written.kept == [] and len(written.frames) == len(opened.frames) == 7
+    for k in (0, 3, -1):
+        frames = (written.frames[k], opened.frames[k], memory.frames[k], memory.frame(k))
+        for f in frames[1:]:
+            assert f.t == frames[0].t
+            for a, b in ((f.points, frames[0].points), (f.triangles, frames[0].triangles),
+                         (f.psi, frames[0].psi), (f.rho, frames[0].rho)):
+                np.testing.assert_array_equal(a, b)
+    assert [f.t for f in written.frames[::3]] == [0.0, 3.0, 6.0]
+    np.testing.assert_array_equal(written.frames[-1].psi, written.psi)
+    assert memory.frames[-1] is memory.kept[-1]          # in memory: the kept frame itself
+
+
 @pytest.mark.parametrize("kind", ["run", "series", "view"])
 def test_the_diagnostics_figure_takes_any_run_object(memory, tmp_path, kind):
     run = {"run": memory, "series": memory.series(),

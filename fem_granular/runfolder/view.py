@@ -31,6 +31,12 @@ class RunReading:
         """Simulated time of each saved frame."""
         return self.series().times
 
+    @property
+    def frames(self) -> Sequence[Frame]:
+        """Every saved frame, in time order: those kept in memory, or else each read from
+        the run folder when indexed (``frames[-1]``, ``frames[::10]``)."""
+        return _Frames(self.series())
+
     def frame(self, k: int) -> Frame:
         """Saved frame ``k`` (negative counts from the end)."""
         record = self.series()
@@ -84,11 +90,6 @@ class RunView(RunReading):
     def series(self) -> RunRecord:
         """The record it reads (what render, analysis and plots take)."""
         return self._record
-
-    @property
-    def frames(self) -> Sequence[Frame]:
-        """Every saved frame, in time order, each read from disk when indexed."""
-        return _Frames(self._record)
 
     @property
     def diagnostics(self) -> dict[str, np.ndarray]:

@@ -24,7 +24,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
-from tqdm import tqdm
+import tqdm.auto
 
 from .state import State, StepControl, on_grid
 from .stepper import Stepper
@@ -156,8 +156,9 @@ def _drive(steps: Iterator[tuple[State, str]], state: State, t_end: float,
     """The loop shared by both step kinds: trackers, progress bar, stops and blow-ups.
 
     ``steps`` yields each accepted state with a progress note, and raises BlowUp."""
-    bar = tqdm(total=t_end, initial=state.t, unit="t", disable=None if progress else True,
-               bar_format="{l_bar}{bar}| t={n:.4g}/{total:.4g} [{elapsed}<{remaining}{postfix}]")
+    bar = progress_bar(progress, total=t_end, initial=state.t, unit="t",
+                       bar_format="{l_bar}{bar}| t={n:.4g}/{total:.4g} "
+                                  "[{elapsed}<{remaining}{postfix}]")
     lines = _ProgressLines(state, t_end)
     status = "completed"
     with _caught_signals(catch_signals) as flag:
@@ -184,6 +185,17 @@ def _drive(steps: Iterator[tuple[State, str]], state: State, t_end: float,
             bar.close()
     _flush(trackers, state)
     return state, status
+
+
+def progress_bar(show: bool, **options) -> tqdm.auto.tqdm:
+    """The progress bar of a long loop (``tqdm.auto``, with tqdm's ``options``): a widget
+    in a Jupyter notebook, the console bar on a terminal, and none where stderr is neither
+    (a file, a batch job: :class:`_ProgressLines` write there) or without ``show``.
+
+    tqdm.auto picks the notebook class in a Jupyter kernel with ipywidgets, which shows
+    with ``disable=None`` (it turns that into False), where the console class asks for a
+    TTY. It is looked up on each call, so that a test can stand a fake class in."""
+    return tqdm.auto.tqdm(disable=None if show else True, **options)
 
 
 class _ProgressLines:

@@ -24,7 +24,7 @@ if TYPE_CHECKING:
     from .runfolder.view import RunView, open_run
     from .simulation import Run, RunBlewUp, RunIOError, Simulation, build, resume, run
     from .steady import SteadyState, SteadyStateError
-    from .trackers import StopWhenSteady
+    from .trackers import Collect, LivePlot, StopWhenSteady
 
 #: Where each public name is defined; :func:`__getattr__` imports it from there on first use.
 #: A name that is its home's own name is that module, callable (``steady``).
@@ -34,15 +34,15 @@ _HOMES = {
     "Run": "simulation", "RunBlewUp": "simulation", "RunIOError": "simulation",
     "Simulation": "simulation", "build": "simulation", "resume": "simulation",
     "run": "simulation", "open_run": "runfolder.view", "RunView": "runfolder.view",
-    "StopWhenSteady": "trackers",
+    "StopWhenSteady": "trackers", "Collect": "trackers", "LivePlot": "trackers",
     "SteadyState": "steady", "SteadyStateError": "steady", "steady": "steady",
     "SteadyBranch": "branch", "continue_branch": "branch",
 }
 
-__all__ = ["Case", "CaseError", "InputError", "MeshError", "Run", "RunBlewUp", "RunIOError",
-           "RunView", "Simulation", "SteadyBranch", "SteadyState", "SteadyStateError",
-           "StopWhenSteady", "__version__", "build", "continue_branch", "load_case", "open_run",
-           "resume", "run", "steady", "with_overrides"]
+__all__ = ["Case", "CaseError", "Collect", "InputError", "LivePlot", "MeshError", "Run",
+           "RunBlewUp", "RunIOError", "RunView", "Simulation", "SteadyBranch", "SteadyState",
+           "SteadyStateError", "StopWhenSteady", "__version__", "build", "continue_branch",
+           "load_case", "open_run", "resume", "run", "steady", "with_overrides"]
 
 
 def __getattr__(name: str) -> object:

@@ -24,7 +24,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
-import tqdm.auto
+import tqdm
 
 from .state import State, StepControl, on_grid
 from .stepper import Stepper
@@ -187,15 +187,22 @@ def _drive(steps: Iterator[tuple[State, str]], state: State, t_end: float,
     return state, status
 
 
-def progress_bar(show: bool, **options) -> tqdm.auto.tqdm:
-    """The progress bar of a long loop (``tqdm.auto``, with tqdm's ``options``): a widget
-    in a Jupyter notebook, the console bar on a terminal, and none where stderr is neither
-    (a file, a batch job: :class:`_ProgressLines` write there) or without ``show``.
+def progress_bar(show: bool, **options) -> tqdm.tqdm:
+    """The progress bar of a long loop, with tqdm's ``options``: with ``show``,
+    ``tqdm.auto``'s, which is a widget in a Jupyter notebook, the console bar on a
+    terminal, and none where stderr is neither (a file, a batch job:
+    :class:`_ProgressLines` write there); without, none.
 
-    tqdm.auto picks the notebook class in a Jupyter kernel with ipywidgets, which shows
-    with ``disable=None`` (it turns that into False), where the console class asks for a
-    TTY. It is looked up on each call, so that a test can stand a fake class in."""
-    return tqdm.auto.tqdm(disable=None if show else True, **options)
+    tqdm.auto picks its notebook class in a Jupyter kernel with ipywidgets (without them
+    it warns, and falls back to the console class), and that class shows with
+    ``disable=None``, where the console one asks for a TTY. It is imported only when a bar
+    is asked for (in a kernel its import is that warning), and looked up on each call, so
+    that a test can stand a fake class in."""
+    if not show:
+        return tqdm.tqdm(disable=True, **options)
+    from tqdm import auto
+
+    return auto.tqdm(disable=None, **options)
 
 
 class _ProgressLines:

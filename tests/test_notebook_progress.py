@@ -82,9 +82,10 @@ class _Seen(tqdm.std.tqdm):
 
 
 def test_the_run_asks_tqdm_auto_for_its_bar(monkeypatch):
-    """disable=None (tqdm decides: a TTY, a notebook) with progress, True without."""
+    """With progress, disable=None (tqdm decides: a TTY, a notebook); without, no
+    tqdm.auto bar at all (its import alone warns in a kernel without ipywidgets)."""
     monkeypatch.setattr(tqdm.auto, "tqdm", _Seen)
     _Seen.disables.clear()
     fg.run(CASE, write=False, progress=True)
     fg.run(CASE, write=False)
-    assert _Seen.disables == [None, True]
+    assert _Seen.disables == [None]

@@ -103,9 +103,10 @@ class LivePlot(Collect):
     the mesh, a field of the state on it (right).
 
     The figure is a :class:`matplotlib.figure.Figure` on the Agg canvas (never pyplot, so
-    no window opens and no backend is changed): in a Jupyter kernel it is shown below the
-    cell and updated in place (``IPython.display``); elsewhere ``plot.figure`` holds the
-    latest picture (``plot.figure.savefig("live.png")``).
+    no window opens and no backend is changed; an
+    :class:`~fem_granular.inline.InlineFigure`, which a notebook shows as a picture): in a
+    Jupyter kernel it is shown below the cell and updated in place (``IPython.display``);
+    elsewhere ``plot.figure`` holds the latest picture (``plot.figure.savefig("a.png")``).
 
     Parameters
     ----------
@@ -124,16 +125,14 @@ class LivePlot(Collect):
 
     def __init__(self, fn: Callable[[State], float] | None = None, label: str = "max |ψ|", *,
                  mesh: Any = None, field: str = "abs_psi", show: bool | None = None) -> None:
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
+        from .inline import InlineFigure
 
         super().__init__(fn or (lambda state: float(np.max(np.abs(state.psi)))))
         if field not in ("re_psi", "im_psi", "abs_psi", "rho"):
             raise ValueError(f"LivePlot: field {field!r}: give re_psi, im_psi, abs_psi or rho")
         self.mesh, self.field = mesh, field
-        self.figure: Figure = Figure(figsize=(9.0 if mesh is not None else 5.0, 3.5),
-                                     layout="constrained")
-        FigureCanvasAgg(self.figure)
+        self.figure: Figure = InlineFigure(figsize=(9.0 if mesh is not None else 5.0, 3.5),
+                                           layout="constrained")
         axes = self.figure.subplots(1, 2 if mesh is not None else 1, squeeze=False)[0]
         self.axes: tuple[Axes, ...] = tuple(axes)
         (self.line,) = axes[0].plot([], [], "o-", ms=3)

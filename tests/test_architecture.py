@@ -43,7 +43,7 @@ PHYSICS = ("model.py", "pde.py", "theory.py", "initial.py", "amplitude.py", "ope
 #: modules. A new module must be placed here.
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("foundations", ("errors", "version", "model", "lagrange", "mass", "ordering", "schemes",
-                     "state", "safe_read", "extras", "amplitude")),
+                     "state", "safe_read", "extras", "amplitude", "inline")),
     ("input", ("validation",)),
     ("geometry", ("shapes", "mesh_sizes", "geo_safety", "mesh_checks")),
     # the run folder's file primitives (names, atomic writes, frame formats), which the

@@ -76,7 +76,7 @@ results = {}
 for label, container in CONTAINERS.items():
     case = case_in(container)
     r = fg.run(case, write=False)
-    t, norm = r.diagnostics["t"], r.diagnostics["l2_psi"]
+    t, norm = np.asarray(r.times), r.diagnostics["l2_psi"]
     k, theory = linear_theory(fg.build(case), t)
     late = t >= 50.0
     rate = float(np.polyfit(t[late], np.log(norm[late]), 1)[0])
@@ -91,14 +91,14 @@ for label, container in CONTAINERS.items():
 fig, axes = plt.subplots(1, len(results) + 1, figsize=(14, 3.2),
                          gridspec_kw={"width_ratios": [1.6] + [1] * len(results)})
 for label, res in results.items():
-    d = res["run"].diagnostics
-    line, = axes[0].semilogy(d["t"], d["l2_psi"], "o", ms=2, label=label)
-    axes[0].semilogy(d["t"], res["theory"], color=line.get_color(), lw=0.8)
+    run = res["run"]
+    line, = axes[0].semilogy(run.times, run.diagnostics["l2_psi"], "o", ms=2, label=label)
+    axes[0].semilogy(run.times, res["theory"], color=line.get_color(), lw=0.8)
 axes[0].set(xlabel="t", ylabel="‖ψ‖ (L²)", title="growth from noise (lines: theory)")
 axes[0].legend(fontsize=7)
 for ax, (label, res) in zip(axes[1:], results.items(), strict=True):
-    last = res["run"].frames[-1]
-    ax.tripcolor(last.points[:, 0], last.points[:, 1], last.triangles, last.psi.real,
+    last = res["run"].frame(-1)
+    ax.tripcolor(last.points[:, 0], last.points[:, 1], last.triangles, last.fields["re_psi"],
                  shading="gouraud", cmap="gray_r")
     ax.set(aspect="equal", title=label, xticks=[], yticks=[])
 fig.tight_layout()

@@ -35,11 +35,11 @@ print(f"k = {k:.4f}, gamma = {gamma:.4f}")
 # %%
 # Run it in memory and measure the rate
 # -------------------------------------
-# ``write=False``: no run folder, the frames stay in ``r.frames`` and the per-frame
-# diagnostics in ``r.diagnostics``. The L² norm of ψ grows exponentially; its slope in
-# log scale after a short transient is the measured rate.
+# ``write=False``: no run folder, the frames stay in memory (``r.times``, ``r.frame(k)``,
+# ``r.field(name)``) and the per-frame diagnostics in ``r.diagnostics``. The L² norm of ψ
+# grows exponentially; its slope in log scale after a short transient is the measured rate.
 r = fg.run(case, write=False)
-t, norm = r.diagnostics["t"], r.diagnostics["l2_psi"]
+t, norm = np.asarray(r.times), r.diagnostics["l2_psi"]
 late = t >= 5.0
 measured = float(np.polyfit(t[late], np.log(norm[late]), 1)[0])
 theory = float(growth_rate(k, case.model))
@@ -53,9 +53,9 @@ ax.semilogy(t, norm, "o", ms=3, label="fem-granular")
 ax.semilogy(t, norm[late][0] * np.exp(theory * (t - t[late][0])), label="e^{λ₊(k) t}")
 ax.set(xlabel="t", ylabel="‖ψ‖ (L²)", title="growth of the (3, 2) mode")
 ax.legend()
-last = r.frames[-1]
-tpc = bx.tripcolor(last.points[:, 0], last.points[:, 1], last.triangles, last.psi.real,
-                   shading="gouraud", cmap="gray_r")
-bx.set(aspect="equal", title=f"Re ψ at t = {last.t:g}")
+mesh = r.mesh                                # the nodes and triangles of the fields
+tpc = bx.tripcolor(mesh.points[:, 0], mesh.points[:, 1], mesh.triangles,
+                   r.field("re_psi")[-1], shading="gouraud", cmap="gray_r")
+bx.set(aspect="equal", title=f"Re ψ at t = {r.times[-1]:g}")
 fig.colorbar(tpc, ax=bx)
 fig.tight_layout()

@@ -57,7 +57,7 @@ for gamma in gammas:
 
 fig, ax = plt.subplots(figsize=(5, 3.5))
 for gamma, r in runs.items():
-    ax.plot(r.diagnostics["t"], r.diagnostics["max_abs_psi"], label=f"gamma = {gamma}")
+    ax.plot(r.times, r.diagnostics["max_abs_psi"], label=f"gamma = {gamma}")
 ax.set(xlabel="t", ylabel="max |psi|", title="the oscillon across gamma_c")
 ax.legend()
 fig.savefig(out / "scan.png", dpi=100)

@@ -38,6 +38,10 @@ class InlineFigure(Figure):
         return png_of(self)
 
 
+# matplotlib gives each Artist subclass its own ``set``, documented in its own Sphinx roles
+InlineFigure.set.__doc__ = "Set several properties at once, as ``matplotlib.figure.Figure.set``."
+
+
 class InlineImage:
     """Mixin: a notebook shows the object's ``image`` ((height, width, 3) uint8 RGB, row 0
     at the top) as a picture."""

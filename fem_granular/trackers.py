@@ -84,7 +84,7 @@ class Collect:
 
     def __init__(self, fn: Callable[[State], Any] | None = None) -> None:
         if fn is not None and not callable(fn):
-            raise TypeError(f"Collect: fn must be callable, f(state), not {fn!r}")
+            raise TypeError(f"Collect: fn must be callable, f(state), not a {type(fn).__name__}")
         self.fn = fn or (lambda state: point_fields(state.U, state.rho))
         self.times: list[float] = []
         self.values: list = []
@@ -94,7 +94,7 @@ class Collect:
         self.times.append(t)
 
     def array(self) -> np.ndarray:
-        """The values stacked into one array (the first axis is time)."""
+        """The values (numbers or arrays of one shape) as one array, time first."""
         return np.asarray(self.values)
 
 
@@ -111,7 +111,7 @@ class LivePlot(Collect):
     Parameters
     ----------
     fn : callable
-        ``fn(state) -> float`` drawn against time; default: max |ψ|.
+        ``fn(state) -> float`` drawn against time; default: ``max |ψ|``.
     label : str
         Its axis label.
     mesh : optional

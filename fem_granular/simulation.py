@@ -202,7 +202,7 @@ def ladder(case: Case) -> Ladder | None:
     return Ladder(t.dt, k_min, k_max)
 
 
-@dataclass
+@dataclass(repr=False)
 class Run(RunReading):
     """A finished (or stopped) run: its case, mesh, final state and diagnostics; and the
     read API of every run object (:class:`~fem_granular.runfolder.view.RunReading`:
@@ -248,6 +248,11 @@ class Run(RunReading):
             return MemoryRun(self.case, self.mesh.points, self.mesh.triangles, rows=rows,
                              frames=self.kept)
         return open_run(self.folder)
+
+    def __repr__(self) -> str:
+        # one line: the fields' repr (a notebook shows it) would be megabytes
+        return (f"<run {self.folder or 'in memory'}: {self.status} at t = {self.state.t:g}, "
+                f"{len(self.diagnostics.get('t', ()))} frames>")
 
     @property
     def psi(self) -> np.ndarray:

@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .runfolder.formats import point_fields
+from .runfolder.names import FIELDS
 from .state import State
 
 if TYPE_CHECKING:
@@ -128,8 +129,8 @@ class LivePlot(Collect):
         from .inline import InlineFigure
 
         super().__init__(fn or (lambda state: float(np.max(np.abs(state.psi)))))
-        if field not in ("re_psi", "im_psi", "abs_psi", "rho"):
-            raise ValueError(f"LivePlot: field {field!r}: give re_psi, im_psi, abs_psi or rho")
+        if field not in FIELDS:
+            raise ValueError(f"LivePlot: field {field!r}: give one of {', '.join(FIELDS)}")
         self.mesh, self.field = mesh, field
         self.figure: Figure = InlineFigure(figsize=(9.0 if mesh is not None else 5.0, 3.5),
                                            layout="constrained")

@@ -82,6 +82,9 @@ def test_the_same_frame_from_a_written_run_its_folder_and_memory(memory, tmp_pat
     assert [f.t for f in written.frames[::3]] == [0.0, 3.0, 6.0]
     np.testing.assert_array_equal(written.frames[-1].psi, written.psi)
     assert memory.frames[-1] is memory.kept[-1]          # in memory: the kept frame itself
+    # a notebook shows the repr of a run: one line, not the 250 kB of its arrays
+    assert repr(memory) == "<run in memory: completed at t = 6, 7 frames>"
+    assert repr(written) == f"<run {written.folder}: completed at t = 6, 7 frames>"
 
 
 @pytest.mark.parametrize("kind", ["run", "series", "view"])

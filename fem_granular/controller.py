@@ -24,7 +24,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
-from tqdm import tqdm
+import tqdm
 
 from .state import State, StepControl, on_grid
 from .stepper import Stepper
@@ -156,8 +156,9 @@ def _drive(steps: Iterator[tuple[State, str]], state: State, t_end: float,
     """The loop shared by both step kinds: trackers, progress bar, stops and blow-ups.
 
     ``steps`` yields each accepted state with a progress note, and raises BlowUp."""
-    bar = tqdm(total=t_end, initial=state.t, unit="t", disable=None if progress else True,
-               bar_format="{l_bar}{bar}| t={n:.4g}/{total:.4g} [{elapsed}<{remaining}{postfix}]")
+    bar = progress_bar(progress, total=t_end, initial=state.t, unit="t",
+                       bar_format="{l_bar}{bar}| t={n:.4g}/{total:.4g} "
+                                  "[{elapsed}<{remaining}{postfix}]")
     lines = _ProgressLines(state, t_end)
     status = "completed"
     with _caught_signals(catch_signals) as flag:
@@ -184,6 +185,24 @@ def _drive(steps: Iterator[tuple[State, str]], state: State, t_end: float,
             bar.close()
     _flush(trackers, state)
     return state, status
+
+
+def progress_bar(show: bool, **options) -> tqdm.tqdm:
+    """The progress bar of a long loop, with tqdm's ``options``: with ``show``,
+    ``tqdm.auto``'s, which is a widget in a Jupyter notebook, the console bar on a
+    terminal, and none where stderr is neither (a file, a batch job:
+    :class:`_ProgressLines` write there); without, none.
+
+    tqdm.auto picks its notebook class in a Jupyter kernel with ipywidgets (without them
+    it warns, and falls back to the console class), and that class shows with
+    ``disable=None``, where the console one asks for a TTY. It is imported only when a bar
+    is asked for (in a kernel its import is that warning), and looked up on each call, so
+    that a test can stand a fake class in."""
+    if not show:
+        return tqdm.tqdm(disable=True, **options)
+    from tqdm import auto
+
+    return auto.tqdm(disable=None, **options)
 
 
 class _ProgressLines:

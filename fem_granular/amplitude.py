@@ -378,14 +378,13 @@ def plot_phase_diagram(diagram: PhaseDiagram, path: str,
     oscillons
         ``(mu_eta, eps, label)`` of stable oscillons to mark.
     """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.colors import ListedColormap
-    from matplotlib.figure import Figure
     from matplotlib.patches import Patch
 
+    from .inline import InlineFigure
+
     mu, s, eps, kappa = diagram.mu, diagram.s, diagram.eps, diagram.kappa
-    fig = Figure(figsize=(10, 5.5))  # the Agg canvas, not pyplot: a notebook's backend stays
-    FigureCanvasAgg(fig)
+    fig = InlineFigure(figsize=(10, 5.5))  # the Agg canvas, not pyplot: a notebook's backend stays
     ax = fig.subplots()
     cmap = ListedColormap([_COLOURS[r] for r in REGIONS])
     ax.pcolormesh(s, eps, diagram.labels, cmap=cmap, vmin=-0.5, vmax=len(REGIONS) - 0.5,

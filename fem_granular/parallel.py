@@ -47,6 +47,7 @@ from . import provenance
 from .analysis import analysis_columns, analyze_run, lumped_mass, write_analysis
 from .case import load_case, parse_case
 from .checkpoint import list_checkpoints
+from .controller import progress_bar
 from .errors import InputError
 from .extras import needs
 from .runfolder import (
@@ -580,7 +581,6 @@ def _run_tasks(study: Study, study_id: str, todo: list[PlannedRun], shapes: dict
                log: Callable[[str], None]) -> str | None:
     with needs("study", _DASK_USER):
         from distributed import as_completed
-    from tqdm import tqdm
 
     if client is not None:
         check_versions(client)        # a client of the caller's cluster: checked as --scheduler
@@ -605,8 +605,7 @@ def _run_tasks(study: Study, study_id: str, todo: list[PlannedRun], shapes: dict
                                 f"{planned.fingerprint[:12]}-{time.time_ns()}", pure=False)
         by_key[fut.key] = planned
         futures.append(fut)
-    bar = tqdm(total=len(todo), unit="run", desc=study.name, disable=None if progress else True,
-               file=sys.stderr)
+    bar = progress_bar(progress, total=len(todo), unit="run", desc=study.name, file=sys.stderr)
     try:
         for fut in as_completed(futures):
             planned = by_key[fut.key]

@@ -14,11 +14,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from .destination import destination
 from .errors import InputError
+from .inline import InlineFigure
 from .runfolder import CSV, IMAGES, RunFolderError, checked_path, read_diagnostics
 from .runfolder.view import as_record
 
@@ -123,8 +123,7 @@ def diagnostics_figure(run_folder: object, *, title: str | None = None) -> Figur
     """
     table = _table(run_folder)
     t = table["t"]
-    fig = Figure(figsize=(9.0, 6.0), layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = InlineFigure(figsize=(9.0, 6.0), layout="constrained")
     axes = fig.subplots(2, 2, sharex=True)
     for ax, (name, columns) in zip(axes.flat, PANELS, strict=True):
         for col in columns:

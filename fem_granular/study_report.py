@@ -20,6 +20,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch, Rectangle
 
 from .analysis import CLASSES
+from .inline import InlineFigure
 from .render import color_limits, montage
 from .runfolder import open_run
 from .study import Study, point_labels, safe_label
@@ -47,7 +48,7 @@ def summary_figure(study: Study, rows: list[dict[str, Any]]) -> Figure:
     points = point_labels(study)
     labels = [c.label for c in study.containers]
     by_cell = {(r["container"], r["point"]): r for r in rows}
-    fig = Figure(figsize=(1.6 + 1.5 * len(labels), 1.3 + 0.75 * len(points)))
+    fig = InlineFigure(figsize=(1.6 + 1.5 * len(labels), 1.3 + 0.75 * len(points)))
     ax = fig.add_subplot()
     for i, point in enumerate(points):
         for j, label in enumerate(labels):

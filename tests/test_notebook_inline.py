@@ -66,3 +66,14 @@ def test_an_image_object_shows_as_its_own_pixels():
     np.testing.assert_array_equal(decoded, rgb)                  # PNG is lossless
     fig = InlineFigure(figsize=(2, 1))
     assert Image.open(io.BytesIO(fig._repr_png_())).size == (200, 100)
+
+
+def test_the_figures_returned_to_a_notebook_show_as_pictures(tmp_path):
+    # the plot functions return InlineFigure, which a notebook shows without pyplot
+    import fem_granular as fg
+    from fem_granular.plots import diagnostics_figure
+
+    r = fg.run(CASE, folder=tmp_path / "run")
+    fig = diagnostics_figure(r)
+    assert isinstance(fig, InlineFigure)
+    assert Image.open(io.BytesIO(fig._repr_png_())).size == (900, 600)

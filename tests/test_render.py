@@ -426,3 +426,15 @@ def test_configure_headless_choices(monkeypatch):
     monkeypatch.delenv(R.VTK_WINDOW_ENV)
     monkeypatch.setenv("DISPLAY", ":0")
     assert R.configure_headless() is None and R.VTK_WINDOW_ENV not in os.environ
+
+
+def test_a_rendered_picture_shows_in_a_notebook_as_its_own_pixels(pair_run):
+    # Jupyter asks an object for _repr_png_; the PNG (lossless) must be the picture itself
+    import io
+
+    from PIL import Image
+
+    pic = R.render_frame(pair_run, "re_psi", frame=0, size=120)
+    shown = np.asarray(Image.open(io.BytesIO(pic._repr_png_())).convert("RGB"))
+    np.testing.assert_array_equal(shown, pic.image)
+    assert "image" not in repr(pic)        # a notebook cell's text is not a pixel dump

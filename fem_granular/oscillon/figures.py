@@ -28,12 +28,9 @@ if TYPE_CHECKING:
 def _figure(width: float, height: float) -> Figure:
     """A figure on the Agg canvas (not pyplot, so a notebook's backend is left alone);
     matplotlib is imported here, on the first figure, not with the solver."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    from ..inline import InlineFigure
 
-    fig = Figure(figsize=(width, height))
-    FigureCanvasAgg(fig)
-    return fig
+    return InlineFigure(figsize=(width, height))
 
 
 def plot_profile(sol: OscillonSolution, path: str, tail: TailFit | None = None) -> None:

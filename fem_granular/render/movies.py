@@ -7,8 +7,8 @@ from pathlib import Path
 
 import imageio.v3 as iio
 import numpy as np
-from tqdm.auto import tqdm
 
+from ..controller import progress_bar
 from ..destination import destination
 from ..runfolder import IMAGES, select_frames
 from .pictures import RenderOptionError, _default_out, render_series
@@ -86,8 +86,7 @@ def make_movie(run_folder: str | Path, out: str | Path | None = None, field: str
 
     def encode(file: Path) -> None:
         writer = _MovieWriter(file, kind, fps)
-        bar = tqdm(total=len(ks), unit="frame", desc="movie",
-                   disable=None if progress else True)
+        bar = progress_bar(progress, total=len(ks), unit="frame", desc="movie")
         try:
             with bar:
                 for pic in pictures:

@@ -12,8 +12,8 @@ from pathlib import Path
 import imageio.v3 as iio
 import numpy as np
 import pyvista as pv
-from tqdm.auto import tqdm
 
+from ..controller import progress_bar
 from ..destination import Destination, destination
 from ..errors import InputError
 from ..runfolder import IMAGES, select_frames
@@ -234,8 +234,7 @@ def render_frames(run_folder: str | Path, field: str = "re_psi",
     dests = _frame_paths(series, field, ks, out)
     pictures = render_series(run_folder, field, ks, size=size, mesh=mesh, colorbar=colorbar,
                              time_label=time_label, clim=clim, cmap=cmap)
-    bar = tqdm(total=len(ks), unit="frame", desc="render",
-               disable=None if progress and len(ks) > 1 else True)
+    bar = progress_bar(progress and len(ks) > 1, total=len(ks), unit="frame", desc="render")
     with bar:
         for dest, pic in zip(dests, pictures, strict=True):
             _write_image(dest, pic.image)

@@ -8,6 +8,7 @@ image, and where each container is in it).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -18,6 +19,7 @@ import pyvista as pv
 from vtkmodules.vtkRenderingAnnotation import vtkScalarBarActor
 from vtkmodules.vtkRenderingCore import vtkTextActor
 
+from ..inline import InlineImage
 from .series import FrameSeries
 
 #: Background colour of every picture (8-bit RGB), outside the container and behind the
@@ -82,7 +84,7 @@ class Panel:
 
 
 @dataclass(frozen=True)
-class Picture:
+class Picture(InlineImage):
     """A rendered image and what is in it.
 
     Attributes
@@ -103,7 +105,7 @@ class Picture:
         The file written, if any.
     """
 
-    image: np.ndarray
+    image: np.ndarray = dataclasses.field(repr=False)  # a notebook shows it: _repr_png_
     field: str
     clim: tuple[float, float]
     cmap: str

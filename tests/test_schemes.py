@@ -11,9 +11,12 @@ import pytest
 from conftest import make_case
 
 from fem_granular.case import parse_case
+from fem_granular.controller import Tracker, integrate
 from fem_granular.errors import CaseError
-from fem_granular.schemes import ARS443, IMEX_EULER, SCHEMES
+from fem_granular.initial import eigenmode_shape
+from fem_granular.schemes import ARS443, IMEX_EULER, SCHEMES, Coefficients, Scheme
 from fem_granular.simulation import build
+from fem_granular.theory import growth_rate
 
 MULTISTEP = [name for name, s in SCHEMES.items() if s.tableau is None]
 
@@ -179,3 +182,57 @@ def test_factorizations_per_run_and_never_two_sets_held(name, count):
         held.append(len(st._lu))
     assert state.step == 10 and len(state.history) == st.scheme.levels
     assert st.factorizations == count and max(held) == 1
+
+
+# ------------------------------------------------- a new scheme is one class + one entry
+
+
+class ToySBDF2(Scheme):
+    """Fixed-step SBDF2, declared by its coefficients alone, as a new scheme would be."""
+
+    name, order, levels, variable_step, startup = "toy2", 2, 1, False, IMEX_EULER
+    fixed = Coefficients(3 / 2, (2.0, -1 / 2), (2.0, -1.0))
+
+
+def _mode_run(scheme: str, dt: float):
+    """A (3, 2) cosine mode of a 20 x 15 box at amplitude 1e-6 (linear), to t = 12: the final
+    state and its growth rate between t = 4 and 12 (by t = 4 the parasitic root of BDF2,
+    1/3 a step, has decayed below 1e-5 even at dt = 0.4), with the theory at the mesh's k_h."""
+    case = parse_case(make_case(
+        {"shape": "rectangle", "lx": 20.0, "ly": 15.0}, 1.0, dt=dt, t_end=12.0, scheme=scheme,
+        gamma=1.85, initial={"psi": "eigenmode", "mode": [3, 2], "amplitude": 1e-6,
+                             "rho": "uniform"}))
+    sim = build(case)
+    norms = {}
+
+    def record(s):
+        norms[round(s.t, 9)] = np.sqrt(sim.ops.m @ (s.u**2 + s.v**2))
+
+    integrate(sim.stepper, sim.state, sim.n_steps, [Tracker(round(4.0 / dt), record)])
+    rate = np.log(norms[12.0] / norms[4.0]) / 8.0
+    f = eigenmode_shape(case.container, (3, 2), sim.ops.points)
+    k_h = np.sqrt(f @ (sim.ops.K @ f) / (sim.ops.m @ (f * f)))
+    return sim.state, rate, float(growth_rate(k_h, case.model))
+
+
+def test_a_scheme_registered_as_one_class_is_checked_stepped_and_converges(monkeypatch):
+    monkeypatch.setitem(SCHEMES, ToySBDF2.name, ToySBDF2())
+    base = make_case({"shape": "disk", "radius": 5.0}, 1.0, dt=0.5, t_end=1.0,
+                     initial={"psi": "flat"})
+    assert parse_case({**base, "time": _time("toy2")}).time.scheme == "toy2"
+    with pytest.raises(CaseError, match="variable-step scheme"):   # from variable_step
+        parse_case({**base, "time": _time("toy2", tol=1e-3)})
+    assert SCHEMES["toy2"].angle == 90.0                            # BDF2: A-stable
+    # The stepper reads only the declared coefficients: SBDF2's, so SBDF2's states, bit
+    # for bit; and the growth rate of an exact mode converges at order 2 in dt. The order
+    # comes from successive differences (Richardson), because the rate also holds an
+    # O(h^2) part that dt does not change (the interpolated cosine is not exactly a
+    # discrete eigenvector: measured +6e-5 at h = 1), which the theory at k_h leaves in.
+    toy, _, _ = _mode_run("toy2", 0.4)
+    ref, _, _ = _mode_run("sbdf2", 0.4)
+    assert np.array_equal(toy.U, ref.U) and np.array_equal(toy.rho, ref.rho)
+    rates = [_mode_run("toy2", dt)[1] for dt in (0.4, 0.2, 0.1)]
+    order = np.log2((rates[0] - rates[1]) / (rates[1] - rates[2]))
+    assert 1.8 < order < 2.2, (rates, order)                    # measured 2.05
+    theory = _mode_run("toy2", 0.1)[2]
+    assert abs(rates[2] - theory) < 1e-4                        # the floor above, 3e-5 here

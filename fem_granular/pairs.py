@@ -87,7 +87,7 @@ from .oscillon.interaction import PHASES, phase_sign
 from .oscillon.radial import RadialProfile
 from .provenance import utc_now
 from .safe_read import read_regular_text
-from .simulation import build, run
+from .simulation import Run, Simulation, build, run
 from .state import State
 
 #: Fig. 2/4 parameters of the paper (gamma is a parameter of :func:`pair_case`).
@@ -458,6 +458,33 @@ def clean_until(track: PairTrack, skip: float = SKIP) -> float:
     return float(t[np.argmax(bad)]) if bad.any() else float(t[-1])
 
 
+def separation_tracker(sim: Simulation) -> SeparationTracker:
+    """A :class:`SeparationTracker` on the mesh of ``sim`` (a built pair case), with the
+    seed's own profile (:func:`fem_granular.initial.oscillon_profile` at the far field)
+    and the analysis' peak radius."""
+    c = sim.case
+    far = replace(c.model, mu=far_field_density(c.initial, c.model))
+    extent = c.initial.radial_extent
+    profile = RadialProfile.of(oscillon_profile(far, extent, c.initial.radial_h), extent)
+    edges = sim.mesh.points[sim.mesh.triangles[:, [0, 1]]]
+    edge = float(np.median(np.linalg.norm(edges[:, 1] - edges[:, 0], axis=1)))
+    peak_radius = max(FIT_RADIUS * 2 * np.pi / threshold(c.model).k_c, FIT_EDGES * edge)
+    return SeparationTracker(sim.mesh.points,
+                             lumped_mass(sim.mesh.points, sim.mesh.triangles), profile,
+                             peak_radius)
+
+
+def run_tracked(sim: Simulation, *trackers: tuple[float, Any]) -> tuple[Run, float]:
+    """Run the case of ``sim`` without writing, with ``trackers`` (``(every, f)``), and
+    check that the run had the nodes of ``sim`` (which the trackers hold); return the run
+    and its wall time in seconds."""
+    start = time.perf_counter()
+    result = run(sim.case, write=False, keep_frames=False, trackers=list(trackers))
+    wall = time.perf_counter() - start
+    if not np.array_equal(result.mesh.points, sim.mesh.points):
+        raise RuntimeError("the run meshed the case differently from build(); the tracker's "
+                           "nodes are not the run's")
+    return result, wall
 
 
 def measure_pair(d0: float, phase: str, *, every: float = 5.0, skip: float = SKIP,
@@ -478,21 +505,8 @@ def measure_pair(d0: float, phase: str, *, every: float = 5.0, skip: float = SKI
     """
     sim = build(pair_case(d0, phase, **case_options))
     c = sim.case
-    far = replace(c.model, mu=far_field_density(c.initial, c.model))
-    extent = c.initial.radial_extent
-    profile = RadialProfile.of(oscillon_profile(far, extent, c.initial.radial_h), extent)
-    edges = sim.mesh.points[sim.mesh.triangles[:, [0, 1]]]
-    edge = float(np.median(np.linalg.norm(edges[:, 1] - edges[:, 0], axis=1)))
-    peak_radius = max(FIT_RADIUS * 2 * np.pi / threshold(c.model).k_c, FIT_EDGES * edge)
-    tracker = SeparationTracker(sim.mesh.points,
-                                lumped_mass(sim.mesh.points, sim.mesh.triangles), profile,
-                                peak_radius)
-    start = time.perf_counter()
-    result = run(c, write=False, keep_frames=False, trackers=[(every, tracker)])
-    wall = time.perf_counter() - start
-    if not np.array_equal(result.mesh.points, sim.mesh.points):
-        raise RuntimeError("the run meshed the case differently from build(); the tracker's "
-                           "nodes are not the run's")
+    tracker = separation_tracker(sim)
+    result, wall = run_tracked(sim, (every, tracker))
     params = {"gamma": c.model.gamma, "h": c.mesh.h, "dt": c.time.dt, "t_end": c.time.t_end,
               "margin": case_options.get("margin", 30.0), "lx": c.container.lx,
               "ly": c.container.ly, "n_nodes": int(sim.ops.n_nodes), "every": every}

@@ -255,11 +255,14 @@ def nucleation_case(sigma: float, seed: int, *, gamma: float = 1.8, size: float 
 
 
 def nucleation_time(sigma: float, seed: int, *, every: float = 2.0,
+                    level: float = BORN_LEVEL,
                     **options: Any) -> tuple[float, float, float]:
-    """Run :func:`nucleation_case` until an oscillon grows (:class:`BornWatch`); return
-    (time, or nan if none by t_max; the largest smoothed |psi| seen; wall seconds)."""
+    """Run :func:`nucleation_case` until an oscillon grows (:class:`BornWatch` at
+    ``level``); return (time, or nan if none by t_max; the largest smoothed |psi| seen;
+    wall seconds). With ``level`` = :data:`~fem_granular.pairs.THIRD_LEVEL` it says how
+    often the noise alone, with no pair, would pass the pairs' third-structure test."""
     sim = build(nucleation_case(sigma, seed, **options))
     watch = BornWatch(disc_average(sim.mesh.points,
-                                   lumped_mass(sim.mesh.points, sim.mesh.triangles)))
+                                   lumped_mass(sim.mesh.points, sim.mesh.triangles)), level)
     _, wall = run_tracked(sim, (every, watch))
     return watch.t_event, watch.peak, wall

@@ -64,29 +64,37 @@ def _nucleation(args: argparse.Namespace) -> dict:
     runs = []
     for sigma in args.sigma:
         for stream in range(args.streams):
-            t, peak, wall = N.nucleation_time(sigma, SEED + stream, t_max=args.t_max,
+            t, peak, wall, status = N.nucleation_time(sigma, SEED + stream, t_max=args.t_max,
                                               h=args.h, dt=args.dt, size=args.size,
                                               level=args.level)
             runs.append({"sigma": sigma, "seed": SEED + stream,
                          "time": None if math.isnan(t) else t, "peak": peak,
+                         "status": status,
                          "wall_time": wall})
-            print(f"nucleation sigma={sigma:g} seed {SEED + stream}: t={t:g} "
+            print(f"nucleation sigma={sigma:g} seed {SEED + stream}: t={t:g} {status} "
                   f"peak {peak:.3f} {wall:.1f} s load {os.getloadavg()[0]:.2f}", flush=True)
     return {"size": args.size, "gamma": 1.8, "level": args.level, "persist": N.PERSIST,
             "runs": runs}
 
 
+def _key(block: dict) -> tuple:
+    """What makes two files' runs one block: the pair and band, or the nucleation level
+    and step."""
+    if "phase" in block:
+        return block["phase"], block["band"]
+    return block["level"], block["settings"]["dt"]
+
+
 def _merge(files: list[str]) -> dict:
     """The runs of ``files``: ``pairs``, one block per (phase, band), and ``nucleation``,
-    one block per level; the runs of later files with the same key join the first's,
+    one block per (level, dt); the runs of later files with the same key join the first's,
     their settings, CPU, load and date under ``more``."""
     out: dict = {"pairs": [], "nucleation": []}
     for name in files:
         with open(name) as fh:
             data = json.load(fh)
-        kind, key = (("pairs", ("phase", "band")) if "phase" in data
-                     else ("nucleation", ("level",)))
-        same = [b for b in out[kind] if all(b[k] == data[k] for k in key)]
+        kind = "pairs" if "phase" in data else "nucleation"
+        same = [b for b in out[kind] if _key(b) == _key(data)]
         if same:
             same[0]["runs"] += data["runs"]
             same[0].setdefault("more", []).append(

@@ -14,7 +14,9 @@ the run (StopIteration, the run's ``"stopped"`` status) at the first record wher
 * a third structure has grown: the smoothed :math:`|\bar\psi|` (the disc mean of
   :data:`SMOOTH_RADIUS`, :func:`disc_average`) farther than
   :data:`~fem_granular.pairs.OUTSIDE_RADIUS` from both centres above
-  :data:`~fem_granular.pairs.THIRD_LEVEL` for :data:`PERSIST` (``"third"``).
+  :data:`~fem_granular.pairs.THIRD_LEVEL` for :data:`PERSIST` (``"third"``);
+* the run blew up (ρ driven below zero, the solver's guard): ``"blew-up"``, at the time
+  of the last good state.
 
 With none of these by ``t_max`` the time is censored. Why the band is ±25 %: it lies
 inside the basin of the bound state for both phases (the nearest unstable rest distances
@@ -194,7 +196,9 @@ def unbinding_time(phase: str, sigma: float, seed: int, stream: int = 0, *,
                                 **options))
     watch = UnbindWatch(separation_tracker(sim), d_star, band)
     result, wall = run_tracked(sim, (every, watch))
-    if result.status not in ("completed", "stopped"):
+    if result.status == "blew-up":      # the noise drove rho below zero: an event too
+        watch.event, watch.t_event = "blew-up", result.state.t
+    elif result.status not in ("completed", "stopped"):
         raise RuntimeError(f"noisy pair run ended {result.status}: {result.message}")
     cols = watch.tracker.columns()
     d = cols["xf_right"] - cols["xf_left"]
@@ -256,13 +260,15 @@ def nucleation_case(sigma: float, seed: int, *, gamma: float = 1.8, size: float 
 
 def nucleation_time(sigma: float, seed: int, *, every: float = 2.0,
                     level: float = BORN_LEVEL,
-                    **options: Any) -> tuple[float, float, float]:
+                    **options: Any) -> tuple[float, float, float, str]:
     """Run :func:`nucleation_case` until an oscillon grows (:class:`BornWatch` at
     ``level``); return (time, or nan if none by t_max; the largest smoothed |psi| seen;
-    wall seconds). With ``level`` = :data:`~fem_granular.pairs.THIRD_LEVEL` it says how
-    often the noise alone, with no pair, would pass the pairs' third-structure test."""
+    wall seconds; the run's status: ``"stopped"`` for a grown oscillon, ``"completed"``
+    for none, ``"blew-up"`` when the noise drove ρ below zero, time nan). With
+    ``level`` = :data:`~fem_granular.pairs.THIRD_LEVEL` it says how often the noise
+    alone, with no pair, would pass the pairs' third-structure test."""
     sim = build(nucleation_case(sigma, seed, **options))
     watch = BornWatch(disc_average(sim.mesh.points,
                                    lumped_mass(sim.mesh.points, sim.mesh.triangles)), level)
-    _, wall = run_tracked(sim, (every, watch))
-    return watch.t_event, watch.peak, wall
+    result, wall = run_tracked(sim, (every, watch))
+    return watch.t_event, watch.peak, wall, result.status

@@ -87,7 +87,7 @@ from .oscillon.interaction import PHASES, phase_sign
 from .oscillon.radial import RadialProfile
 from .provenance import utc_now
 from .safe_read import read_regular_text
-from .simulation import Run, Simulation, build, run
+from .simulation import Run, RunBlewUp, Simulation, build, run
 from .state import State
 
 #: Fig. 2/4 parameters of the paper (gamma is a parameter of :func:`pair_case`).
@@ -477,9 +477,13 @@ def separation_tracker(sim: Simulation) -> SeparationTracker:
 def run_tracked(sim: Simulation, *trackers: tuple[float, Any]) -> tuple[Run, float]:
     """Run the case of ``sim`` without writing, with ``trackers`` (``(every, f)``), and
     check that the run had the nodes of ``sim`` (which the trackers hold); return the run
-    and its wall time in seconds."""
+    and its wall time in seconds. A run that blows up is returned too (status
+    ``"blew-up"``, its last good state), for the caller to flag."""
     start = time.perf_counter()
-    result = run(sim.case, write=False, keep_frames=False, trackers=list(trackers))
+    try:
+        result = run(sim.case, write=False, keep_frames=False, trackers=list(trackers))
+    except RunBlewUp as err:
+        result = err.run
     wall = time.perf_counter() - start
     if not np.array_equal(result.mesh.points, sim.mesh.points):
         raise RuntimeError("the run meshed the case differently from build(); the tracker's "

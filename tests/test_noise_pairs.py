@@ -71,3 +71,11 @@ def test_rate_censored_mle():
     assert k == pytest.approx(2 / 800) and err == pytest.approx(k / math.sqrt(2))
     k, bound, events, _ = N.rate([run(400, True)] * 2)
     assert (k, events) == (0.0, 0) and bound == pytest.approx(3 / 800)
+
+
+def test_a_blow_up_is_an_event_not_a_crash():
+    # sigma = 100 drives rho below zero in the first step (sigma = 20 only throws the
+    # cores out of the band); the run is an event at the last good state's time (the
+    # solver's guard), not an exception out of the harness
+    r = _run("opposite", 100.0, t_max=20.0)
+    assert (r.event, r.censored) == ("blew-up", False) and r.time < 20.0

@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fem_granular.errors import CaseError
 from fem_granular.lagrange import MAX_ORDER
-from fem_granular.shapes import ContainerSpec
-from fem_granular.shapes.base import fmt
-from fem_granular.validation import MISSING, Table, integer, real
+from fem_granular.validation import MISSING, Table, fmt, integer, real
+
+if TYPE_CHECKING:       # the shapes' meshing hooks import this module: no import back
+    from fem_granular.shapes import ContainerSpec
 
 __all__ = ["GRADING", "MAX_NODES", "MeshOptions", "check_resolution", "estimate",
            "estimated_nodes", "parse_mesh_options", "refuse_too_many", "sci", "transition"]

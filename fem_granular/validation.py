@@ -40,12 +40,16 @@ import numpy as np
 
 from .errors import CaseError, InputError
 
-__all__ = ["MISSING", "TOML_LIMIT", "Table", "as_float", "choice", "integer", "options",
+__all__ = ["MISSING", "TOML_LIMIT", "Table", "as_float", "choice", "fmt", "integer", "options",
            "parse_toml", "path_problem", "read_toml", "real", "show", "toml_string"]
 
 #: The default of a required key: :meth:`Table.get` fails when the key is absent.
 MISSING: Any = object()
 
+
+def fmt(x: float) -> str:
+    """A number as titles and messages show it (``%g``)."""
+    return f"{x:g}"
 
 def toml_string(text: str) -> str:
     """``text`` as a TOML basic string (quotes, backslashes and control characters escaped)."""

@@ -298,6 +298,18 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     return found
 
 
+#: The one cycle that an import inside a function still closes: the case parser reads the
+#: frame formats' registry (to check ``[output] format``), which loads the runfolder
+#: package, whose ``RunFolder.case()`` parses ``case.toml`` when asked. Any other cycle,
+#: at import time or later, fails :func:`test_no_function_level_cycle_but_the_known_one`.
+KNOWN_DEFERRED_CYCLES = [["fem_granular.case", "fem_granular.case_initial",
+                          "fem_granular.runfolder", "fem_granular.runfolder.run"]]
+
+
+def test_no_function_level_cycle_but_the_known_one():
+    assert _cycles(_module_graph(deferred=True)) == KNOWN_DEFERRED_CYCLES
+
+
 def test_the_cycle_finder_finds_a_cycle():
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
     assert _cycles({"a": {"b"}, "b": set()}) == []

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, NoReturn, Self
 import numpy as np
 
 from ..errors import CaseError
-from ..validation import Table
+from ..validation import Table, fmt  # noqa: F401  (fmt: the shapes' number format)
 
 if TYPE_CHECKING:  # the meshing layer imports shapes, not the other way round
     from ..mesh_sizes import MeshOptions
@@ -27,11 +27,6 @@ __all__ = ["REGISTRY", "Shape", "fmt"]
 
 #: Every shape class by its name, in the order the modules were imported.
 REGISTRY: dict[str, type[Shape]] = {}
-
-
-def fmt(x: float) -> str:
-    """A number as titles and messages show it (``%g``)."""
-    return f"{x:g}"
 
 
 @dataclasses.dataclass(frozen=True)

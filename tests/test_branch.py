@@ -9,6 +9,7 @@ import sys
 
 import numpy as np
 import pytest
+from matplotlib.figure import Figure
 
 import fem_granular as fg
 from fem_granular import branch as br
@@ -155,7 +156,7 @@ def test_outputs_and_the_figure(coarse_branch, tmp_path):
     data = json.loads(json.dumps(b.summary(), allow_nan=False))
     assert data["events"][0]["kind"] == "fold" and len(data["points"]) == len(b.points)
     fig = b.figure()
-    assert type(fig).__name__ == "Figure" and len(fig.axes) == 2
+    assert isinstance(fig, Figure) and len(fig.axes) == 2
     assert b.png().startswith(b"\x89PNG")
     dests = br.outputs(tmp_path / "out")
     assert not (tmp_path / "out").exists()            # made only when written

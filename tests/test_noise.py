@@ -233,13 +233,15 @@ def test_mode_variances_to_one_percent(h, dt, order, scheme):
 # ------------------------------------------------------------------ σ = 0 is today's code
 
 #: sha256 (first 32 hex digits) of re ψ and ρ of every frame of :func:`plain_case`, made
-#: by the code before ``[noise]`` existed, with numpy 2.4.6 and scipy 1.17.1.
-BEFORE = {("sbdf1", 1): "9cc1ac02038ee05a6df07df0636d3add",
-          ("sbdf2", 1): "fe6ed9e7b189b33ea44864e215016475",
-          ("sbdf3", 1): "ed83b498a9b480da5025a0e121ca2c95",
-          ("sbdf4", 2): "a7e4871c417ae34c037f62ef0cb87575",
-          ("ars443", 1): "da6b26370fa023a46bfcf9d2fbaa8803",
-          ("sbdf2", 3): "c7671792ac0588cfae64c743f4dbdc6b"}
+#: by the code before ``[noise]`` existed (commit cbcec39, run from a checkout of it), with
+#: numpy 2.4.6 and scipy 1.17.1. The density starts uniform, so that the initial state
+#: is the same in both codes (the discrete equilibrium of orders 2-4 came later).
+BEFORE = {("sbdf1", 1): "9347b9d07ef4a4f999f73db79fefa003",
+          ("sbdf2", 1): "59d6f3aaddd4231d5275ebecf22e1da4",
+          ("sbdf3", 1): "288acf6cde3c382ea93f28fd095de44d",
+          ("sbdf4", 2): "41d704918451664ebc4492f84423be6f",
+          ("ars443", 1): "7df012d0af8dba9ce66b010fc921d0be",
+          ("sbdf2", 3): "c49116a735320e71ebfd7a00d5e070dc"}
 
 
 def plain_case(scheme: str, order: int) -> dict:
@@ -247,7 +249,7 @@ def plain_case(scheme: str, order: int) -> dict:
                       "mu": 0.527},
             "container": {"shape": "rectangle", "lx": 12.0, "ly": 10.0},
             "mesh": {"h": 2.0, "order": order},
-            "initial": {"psi": "noise", "amplitude": 0.1, "seed": 3},
+            "initial": {"psi": "noise", "amplitude": 0.1, "seed": 3, "rho": "uniform"},
             "time": {"scheme": scheme, "dt": 0.25, "t_end": 2.0},
             "output": {"folder": "unused", "save_every": 1.0}}
 

@@ -30,7 +30,10 @@ def run_example(name: str, *argv: str) -> dict:
     old = sys.argv[:]
     sys.argv = [str(EXAMPLES / name), *argv]
     try:
-        return runpy.run_path(str(EXAMPLES / name), run_name="__main__")
+        out = runpy.run_path(str(EXAMPLES / name), run_name="__main__")
+        # what the gallery shows: sphinx-gallery scrapes the pyplot figures left open
+        assert plt.get_fignums(), f"{name} drew no figure for the gallery"
+        return out
     finally:
         sys.argv = old
         plt.close("all")

@@ -221,8 +221,11 @@ def check_resolution(spec: ContainerSpec, opts: MeshOptions) -> None:
         nodes of its elements: about ``order**2`` per vertex). A shape whose area is
         known only after meshing (a file) is not checked.
     """
-    if spec.area() is None:
-        return
+    try:
+        if spec.area() is None:
+            return
+    except OverflowError:      # sizes near the float range: the node check below refuses
+        pass
     width, what = spec.geometry.half_width()
     if opts.h > width:
         raise CaseError(

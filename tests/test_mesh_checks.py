@@ -287,3 +287,13 @@ def mesh_area(mesh) -> float:
     p = mesh.points[mesh.triangles]
     d1, d2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
     return 0.5 * float(np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]).sum())
+
+
+@pytest.mark.parametrize("container", [{"shape": "disk", "radius": 1.3407807929942597e154},
+                                       {"shape": "rectangle", "lx": 1e200, "ly": 1e200}])
+def test_a_container_whose_area_overflows_is_refused_as_too_many_nodes(container):
+    # r**2 of a radius near sqrt(max float) raises OverflowError in Python (the fuzz test
+    # of case files found it): the resolution check must refuse it as any too-large mesh
+    spec = parse_container(container, Path("."))
+    with pytest.raises(CaseError, match="would give about inf nodes"):
+        mesh_sizes.check_resolution(spec, MeshOptions(h=1.0))

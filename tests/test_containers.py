@@ -734,8 +734,10 @@ def wait_for(condition, timeout: float) -> bool:
 def test_the_child_does_not_outlive_a_killed_run(sig, tmp_path):
     """The review: a SIGTERM to run during .geo meshing (or a killed Dask worker) left
     gmsh running with no time limit. The CLI meshes a looping .geo (limit an hour) and is
-    killed while the child runs: the child is gone within 5 s (measured well under 1 s;
-    a SIGKILLed child that no process reaps stays a zombie, which runs nothing)."""
+    killed while the child runs: the child is gone within 30 s (measured well under 1 s on
+    an idle machine, but once over 5 s at load 20 with the suite on both cores; 30 s still
+    tells an exit from a child that runs to its hour; a SIGKILLed child that no process
+    reaps stays a zombie, which runs nothing)."""
     (tmp_path / "loop.geo").write_text(LOOP_GEO)
     write_case(tmp_path / "case.toml", "loop.geo")
     env = {**os.environ, meshing.CACHE_ENV: str(tmp_path / "cache")}
@@ -753,7 +755,7 @@ def test_the_child_does_not_outlive_a_killed_run(sig, tmp_path):
             alive = processes()
             return all(c not in alive or alive[c][1] == "Z" for c in children)
 
-        assert wait_for(gone, 5.0), processes()
+        assert wait_for(gone, 30.0), processes()
         assert run.returncode in (-sig, 128 + sig)
         assert b"Traceback" not in run.stderr.read()
         # no cache entry; after SIGTERM no temporary file either (SIGKILL allows no clean-up)

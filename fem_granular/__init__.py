@@ -11,9 +11,9 @@ command line start without loading gmsh, scipy and scikit-fem until a command ne
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
 
+from .lazy import lazy_names
 from .version import __version__
 
 if TYPE_CHECKING:
@@ -26,7 +26,7 @@ if TYPE_CHECKING:
     from .steady import SteadyState, SteadyStateError
     from .trackers import Collect, LivePlot, StopWhenSteady
 
-#: Where each public name is defined; :func:`__getattr__` imports it from there on first use.
+#: Where each public name is defined; ``__getattr__`` imports it from there on first use.
 #: A name that is its home's own name is that module, callable (``steady``).
 _HOMES = {
     "Case": "case", "load_case": "case", "with_overrides": "case",
@@ -45,14 +45,4 @@ __all__ = ["Case", "CaseError", "Collect", "InputError", "LivePlot", "MeshError"
            "load_case", "open_run", "resume", "run", "steady", "with_overrides"]
 
 
-def __getattr__(name: str) -> object:
-    if name not in _HOMES:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    home = importlib.import_module(f".{_HOMES[name]}", __name__)
-    value = home if name == _HOMES[name] else getattr(home, name)
-    globals()[name] = value  # later look-ups skip this function
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *__all__})
+__getattr__, __dir__ = lazy_names(__name__, _HOMES, __all__)

@@ -13,9 +13,11 @@ by importing in a fresh interpreter.
 * No import runs back up the layers (:data:`LAYERS`): every module of the package is in
   one layer and imports only from its own layer or those below it, at any depth of the
   file (a function-level import counts: it is the same dependency, only later).
-* No import cycle: importing any module never needs one that is still being imported
-  (the modules' import-time imports, with the packages each implies, form no cycle; an
-  import inside a function, which runs later, may go up a layer).
+* No import cycle, at import time or later: the modules' imports, with the packages each
+  implies (importing ``a.b`` runs ``a/__init__``) and an import inside a function (the same
+  dependency, only later), form no cycle. A package that imports names on first use
+  (:mod:`fem_granular.lazy`) is read through its ``_HOMES``: ``from .runfolder import
+  RunFolder`` imports ``runfolder.run``.
 * The run-folder package is layered: each of its modules imports only those before it
   in RUNFOLDER_LAYERS, and none of the package imports the simulation, the commands or
   the pictures at import time.
@@ -24,6 +26,8 @@ by importing in a fresh interpreter.
 from __future__ import annotations
 
 import ast
+import functools
+import importlib
 import subprocess
 import sys
 from pathlib import Path
@@ -42,13 +46,14 @@ PHYSICS = ("model.py", "pde.py", "theory.py", "initial.py", "amplitude.py", "ope
 #: below, never from one above (``docs/architecture.md``). A package name stands for all its
 #: modules. A new module must be placed here.
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("foundations", ("errors", "version", "model", "lagrange", "mass", "ordering", "schemes",
-                     "state", "safe_read", "extras", "amplitude", "inline")),
+    ("foundations", ("errors", "version", "lazy", "model", "lagrange", "mass", "ordering",
+                     "schemes", "state", "safe_read", "extras", "amplitude", "inline")),
     ("input", ("validation",)),
     ("geometry", ("shapes", "mesh_sizes", "geo_safety", "mesh_checks")),
     # the run folder's file primitives (names, atomic writes, frame formats), which the
-    # mesh cache and the case's [output] check use; the rest of runfolder/ is storage
-    ("files", ("runfolder.names", "runfolder.safe", "runfolder.formats",
+    # mesh cache and the case's [output] check use, and the package's __init__, which loads
+    # only them (the storage layer's names are imported on first use)
+    ("files", ("runfolder.__init__", "runfolder.names", "runfolder.safe", "runfolder.formats",
                "runfolder.selection")),
     ("mesh", ("triangulation", "gmsh_child", "meshing", "curved_meshing")),
     ("numerics", ("operators", "pde", "stepper", "controller", "diagnostics", "jacobian",
@@ -104,12 +109,36 @@ def _runtime_imports(path: Path, module: str | None = None, deferred: bool = Tru
             else:
                 source = node.module or ""
             found.add(source)
-            found.update(f"{source}.{alias.name}" for alias in node.names)
+            found.update(_resolved(f"{source}.{alias.name}") for alias in node.names)
         for child in ast.iter_child_nodes(node):
             visit(child)
 
     visit(ast.parse(path.read_text(), filename=str(path)))
     return found
+
+
+@functools.cache
+def _lazy_homes(init: Path) -> dict[str, str]:
+    """The ``_HOMES`` of a package's ``__init__.py`` (:mod:`fem_granular.lazy`): each name
+    it imports on first use -> its module, relative to the package; {} if none."""
+    if not init.is_file():
+        return {}
+    for node in ast.parse(init.read_text(), filename=str(init)).body:
+        if isinstance(node, ast.Assign) and any(
+                isinstance(t, ast.Name) and t.id == "_HOMES" for t in node.targets):
+            return ast.literal_eval(node.value)
+    return {}
+
+
+def _resolved(name: str) -> str:
+    """``package.name`` as the module that defines it when the package imports ``name`` on
+    first use (``fem_granular.runfolder.RunFolder`` -> ``fem_granular.runfolder.run.
+    RunFolder``); any other name as it is."""
+    package, _, attr = name.rpartition(".")
+    home = _lazy_homes(PACKAGE.parent.joinpath(*package.split("."), "__init__.py")).get(attr)
+    if home is None:
+        return name
+    return f"{package}.{home}" + ("" if home == attr else f".{attr}")
 
 
 def _imports(found: set[str], module: str) -> bool:
@@ -128,6 +157,16 @@ def test_import_reader_resolves_relative_and_type_checking_imports(tmp_path):
     assert "fem_granular.case" in found  # from 'from . import case' inside f
     assert "fem_granular.case.Case" not in found  # the TYPE_CHECKING block
     assert _imports(found, "matplotlib.pyplot")
+
+
+def test_import_reader_sees_the_module_behind_a_lazy_name(tmp_path):
+    # the runfolder package imports RunFolder on first use, from runfolder.run
+    (tmp_path / "x.py").write_text("from .runfolder import RunFolder, FRAMES\n"
+                                   "from . import open_run\n")
+    found = _runtime_imports(tmp_path / "x.py", "fem_granular.x")
+    assert "fem_granular.runfolder.run.RunFolder" in found
+    assert "fem_granular.runfolder.FRAMES" in found           # imported eagerly: as it is
+    assert "fem_granular.runfolder.view.open_run" in found    # the package root's lazy name
 
 
 @pytest.mark.parametrize("path", _physics_files(), ids=lambda p: _module_name(p))
@@ -176,18 +215,21 @@ def test_readers_of_fields_do_not_load_the_mesher(module):
 
 
 def _layer_of(module: str) -> int | None:
-    """The index in :data:`LAYERS` of ``fem_granular.<module>`` (None if not placed)."""
+    """The index in :data:`LAYERS` of ``fem_granular.<module>`` (None if not placed), by
+    the longest member that names it: ``x.__init__`` is the package ``x`` alone, ``x``
+    every module of it."""
     relative = module.removeprefix("fem_granular").removeprefix(".")
-    for index, (_, members) in enumerate(LAYERS):
-        if any(relative == m or (m and relative.startswith(m + ".")) for m in members):
-            return index
-    return None
+    places = [(len(m), index) for index, (_, members) in enumerate(LAYERS) for m in members
+              if (relative == m.removesuffix(".__init__") if m.endswith(".__init__") else
+                  relative == m or (m and relative.startswith(m + ".")))]
+    return max(places)[1] if places else None
 
 
 def _package_imports(path: Path) -> set[str]:
     """The package modules that ``path`` imports: each name resolved to the longest module
-    of the package it names, without the file's own parent packages (importing a
-    submodule runs them anyway: ``from . import x`` names the parent and ``x``)."""
+    of the package it names, with the packages that one implies (importing ``a.b.c`` runs
+    ``a/__init__`` and ``a/b/__init__``), without the file's own parent packages (importing
+    it runs them anyway: ``from . import x`` names the parent and ``x``)."""
     module = _module_name(path)
     modules = {_module_name(p) for p in PACKAGE.rglob("*.py")}
     parents = {".".join(module.split(".")[:i]) for i in range(1, module.count(".") + 1)}
@@ -195,11 +237,10 @@ def _package_imports(path: Path) -> set[str]:
         parents.add(module)
     found = set()
     for name in _runtime_imports(path):
-        while name and name not in modules:
-            name = name.rpartition(".")[0]
-        if name and name not in parents and name != module:
-            found.add(name)
-    return found
+        parts = name.split(".")
+        found.update(".".join(parts[:i]) for i in range(1, len(parts) + 1)
+                     if ".".join(parts[:i]) in modules)
+    return found - parents - {module}
 
 
 def test_every_module_is_in_one_layer():
@@ -231,6 +272,21 @@ def test_the_layer_check_sees_an_upward_import(tmp_path, monkeypatch):
     monkeypatch.setattr(sys.modules[__name__], "PACKAGE", package)
     assert _package_imports(package / "triangulation.py") == {"fem_granular.simulation"}
     assert _layer_of("fem_granular.simulation") > _layer_of("fem_granular.triangulation")
+
+
+def test_the_layer_check_sees_the_package_a_submodule_import_runs(tmp_path, monkeypatch):
+    # importing a file primitive of the run folder runs the package's __init__: that is an
+    # import of its own, placed in its own layer (files, below the case parser)
+    package = tmp_path / "fem_granular"
+    (package / "runfolder").mkdir(parents=True)
+    for name in ("__init__.py", "case.py", "runfolder/__init__.py", "runfolder/names.py"):
+        (package / name).write_text("")
+    (package / "case.py").write_text("from .runfolder.names import FRAMES\n")
+    monkeypatch.setattr(sys.modules[__name__], "PACKAGE", package)
+    assert _package_imports(package / "case.py") == {"fem_granular.runfolder",
+                                                     "fem_granular.runfolder.names"}
+    assert _layer_of("fem_granular.runfolder") < _layer_of("fem_granular.case")
+    assert _layer_of("fem_granular.runfolder.run") > _layer_of("fem_granular.case")
 
 
 def _shape_name_tests(path: Path) -> list[int]:
@@ -298,16 +354,15 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     return found
 
 
-#: The one cycle that an import inside a function still closes: the case parser reads the
-#: frame formats' registry (to check ``[output] format``), which loads the runfolder
-#: package, whose ``RunFolder.case()`` parses ``case.toml`` when asked. Any other cycle,
-#: at import time or later, fails :func:`test_no_function_level_cycle_but_the_known_one`.
-KNOWN_DEFERRED_CYCLES = [["fem_granular.case", "fem_granular.case_initial",
-                          "fem_granular.runfolder", "fem_granular.runfolder.run"]]
-
-
-def test_no_function_level_cycle_but_the_known_one():
-    assert _cycles(_module_graph(deferred=True)) == KNOWN_DEFERRED_CYCLES
+def test_no_function_level_cycle():
+    """Not even through an import inside a function: the case parser reads the frame
+    formats' registry (``[output] format``), which runs ``runfolder/__init__``; that loads
+    only the file primitives, so ``RunFolder.case()`` (``runfolder.run``, which parses
+    ``case.toml``) is not in the parser's imports."""
+    graph = _module_graph(deferred=True)
+    assert "fem_granular.case" in graph["fem_granular.runfolder.run"]   # read, not empty
+    assert "fem_granular.runfolder" in graph["fem_granular.case"]
+    assert _cycles(graph) == []
 
 
 def test_the_cycle_finder_finds_a_cycle():
@@ -318,7 +373,8 @@ def test_the_cycle_finder_finds_a_cycle():
 def test_no_import_cycles():
     graph = _module_graph(deferred=False)
     assert "fem_granular.runfolder" in graph["fem_granular.simulation"]   # read, not empty
-    assert "fem_granular.runfolder.run" in graph["fem_granular.runfolder"]
+    assert "fem_granular.runfolder.formats" in graph["fem_granular.runfolder"]
+    assert "fem_granular.runfolder.run" in graph["fem_granular.analysis.run"]  # a lazy name
     assert _cycles(graph) == []
 
 
@@ -373,3 +429,31 @@ MAX_MODULE_LINES = 700
 @pytest.mark.parametrize("path", sorted(PACKAGE.rglob("*.py")), ids=_module_name)
 def test_every_module_stays_small(path):
     assert len(path.read_text().splitlines()) <= MAX_MODULE_LINES
+
+
+def test_the_file_primitives_load_no_storage_module():
+    """The case parser and the mesh cache import the run folder's file primitives, which
+    run ``runfolder/__init__``: it loads those alone (the reader, ``runfolder.run``, whose
+    ``case()`` needs the parser, and the rest of the storage layer, are loaded on first
+    use), and the package's names are all there when asked."""
+    code = ("import sys, fem_granular.case, fem_granular.meshing\n"
+            "print(sorted(m for m in sys.modules if m.startswith('fem_granular.runfolder')))\n"
+            "import fem_granular.runfolder as rf\n"
+            "assert all(getattr(rf, name) is not None for name in rf.__all__)\n"
+            "assert rf.RunFolder.__module__ == 'fem_granular.runfolder.run'\n"
+            "assert set(dir(rf)) >= set(rf.__all__)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.split("\n")[0] == str(["fem_granular.runfolder", *(
+        f"fem_granular.runfolder.{m}" for m in ("formats", "names", "safe", "selection"))])
+
+
+@pytest.mark.parametrize("package", ["fem_granular", "fem_granular.runfolder"])
+def test_every_lazy_name_is_public_and_resolves(package):
+    module = importlib.import_module(package)
+    homes = _lazy_homes(PACKAGE.parent.joinpath(*package.split("."), "__init__.py"))
+    assert homes and set(homes) - set(module.__all__) <= {"folder", "table", "run", "view"}
+    for name in homes:
+        assert getattr(module, name) is not None
+    with pytest.raises(AttributeError, match="no attribute 'nonexistent'"):
+        module.nonexistent  # noqa: B018

@@ -33,6 +33,12 @@ The package, by role (each module imports only those above it):
   run;
 * :mod:`~.selection`: the grammar of ``--frames``.
 
+Importing any of its modules runs this file, which loads only the file primitives
+(names, safe, formats, selection: what the case parser and the mesh cache use) and gives
+the rest (folder, table, run, view) on first use (:mod:`fem_granular.lazy`): the case
+parser reads the formats' registry, and ``RunFolder.case()`` reads ``case.toml`` with the
+case parser, so loading the reader here would make a cycle.
+
 Every file of a run folder is read as untrusted (:mod:`fem_granular.safe_read`): never
 through a symlink, only a regular file (not a FIFO or a device), at most its size in
 :data:`LIMITS` (or its format's); a frame or ``mesh.h5`` is checked so before meshio or
@@ -40,21 +46,11 @@ h5py opens it, and an index may name only the run's own frames (``frames/frame_N
 and mesh.
 """
 
-from .folder import (
-    check_disk_space,
-    clear_run_folder,
-    is_run_folder,
-    open_log,
-    prepare_folder,
-    read_provenance,
-    read_status,
-    remove_scratch,
-    run_files,
-    run_files_are_real,
-    write_mesh,
-    write_provenance,
-    write_status,
-)
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from ..lazy import lazy_names
 from .formats import (
     FORMATS,
     MESH_H5,
@@ -91,7 +87,6 @@ from .names import (
     RunFolderError,
     checked_path,
 )
-from .run import MemoryRun, RunFolder, RunRecord, open_run
 from .safe import (
     RunLock,
     append_line,
@@ -104,7 +99,37 @@ from .safe import (
     write_with,
 )
 from .selection import select_frames
-from .table import CSV_COLUMNS, read_diagnostics, read_rows
+
+if TYPE_CHECKING:
+    from .folder import (
+        check_disk_space,
+        clear_run_folder,
+        is_run_folder,
+        open_log,
+        prepare_folder,
+        read_provenance,
+        read_status,
+        remove_scratch,
+        run_files,
+        run_files_are_real,
+        write_mesh,
+        write_provenance,
+        write_status,
+    )
+    from .run import MemoryRun, RunFolder, RunRecord, open_run
+    from .table import CSV_COLUMNS, read_diagnostics, read_rows
+
+#: The storage layer's names -> their modules, imported on first use (see above).
+_HOMES = {
+    "check_disk_space": "folder", "clear_run_folder": "folder", "is_run_folder": "folder",
+    "open_log": "folder", "prepare_folder": "folder", "read_provenance": "folder",
+    "read_status": "folder", "remove_scratch": "folder", "run_files": "folder",
+    "run_files_are_real": "folder", "write_mesh": "folder", "write_provenance": "folder",
+    "write_status": "folder", "MemoryRun": "run", "RunFolder": "run", "RunRecord": "run",
+    "open_run": "run", "CSV_COLUMNS": "table", "read_diagnostics": "table",
+    "read_rows": "table", "folder": "folder", "table": "table", "run": "run",
+    "view": "view",
+}
 
 
 def read_pvd(folder) -> list[tuple[float, str]]:
@@ -131,3 +156,6 @@ __all__ = [
     "select_frames", "write_file", "write_mesh", "write_provenance", "write_status",
     "write_with",
 ]
+
+
+__getattr__, __dir__ = lazy_names(__name__, _HOMES, __all__)

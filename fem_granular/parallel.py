@@ -65,7 +65,7 @@ from .runfolder import (
 from .safe_read import read_regular
 from .simulation import Run, RunBlewUp, resume, run
 from .stepper import THREADS_ENV
-from .study import PlannedRun, Study, ensemble, plan
+from .study import PlannedRun, Study, ensemble, parameters, plan
 from .triangulation import load_mesh
 from .validation import TOML_LIMIT
 
@@ -277,11 +277,7 @@ class StudyResult:
 
 def columns(study: Study) -> list[str]:
     """The header of ``results.csv``: the run, the study's parameters, the results."""
-    params = []
-    for point in study.points:
-        for section, keys in point.items():
-            params += [f"{section}.{k}" for k in keys if f"{section}.{k}" not in params]
-    return [*HEAD_COLUMNS, *params, *result_columns()]
+    return [*HEAD_COLUMNS, *parameters(study), *result_columns()]
 
 
 def _row(planned: PlannedRun, shape: str, result: dict[str, Any]) -> dict[str, Any]:

@@ -67,7 +67,8 @@ from .shapes import ContainerSpec, parse_container
 from .validation import Table, path_problem, read_toml
 
 __all__ = ["PlannedRun", "Study", "StudyContainer", "ensemble", "extent", "load_study",
-           "parse_study", "plan", "point_labels", "safe_label", "scale_container"]
+           "parameters", "parse_study", "plan", "point_labels", "safe_label",
+           "scale_container"]
 
 SCALES = ("area", "size", "none")
 FIELDS = ("re_psi", "im_psi", "abs_psi", "rho")
@@ -327,6 +328,15 @@ def _point_label(params: dict[str, Any]) -> str:
                     for k, v in params.items()) or "base"
 
 
+def parameters(study: Study) -> list[str]:
+    """The study's parameters by dotted key (``"model.gamma"``), in the order of its points
+    (each once): the parameter columns of ``results.csv`` and of the ensemble."""
+    keys: list[str] = []
+    for point in study.points:
+        keys += [k for k in _flat_point(point) if k not in keys]
+    return keys
+
+
 def point_labels(study: Study) -> list[str]:
     """The labels of the study's points, in order (``"model.gamma=1.84"``, ``"base"``)."""
     return [_point_label(_flat_point(p)) for p in study.points]
@@ -450,7 +460,7 @@ def ensemble(study: Study, rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """
     groups: dict[tuple, list[dict[str, Any]]] = {}
     for row in rows:
-        params = tuple((k, row.get(k)) for k in _parameters(study) if k != STREAM)
+        params = tuple((k, row.get(k)) for k in parameters(study) if k != STREAM)
         groups.setdefault((row.get("container"), params), []).append(row)
     out = []
     for (container, params), members in groups.items():
@@ -473,14 +483,6 @@ def ensemble(study: Study, rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                                             sorted(counts.items(), key=lambda kv: -kv[1]))
         out.append(entry)
     return out
-
-
-def _parameters(study: Study) -> list[str]:
-    """The study's parameters by dotted key, in the order of its points."""
-    keys: list[str] = []
-    for point in study.points:
-        keys += [k for k in _flat_point(point) if k not in keys]
-    return keys
 
 
 def _number(value: Any) -> float | None:

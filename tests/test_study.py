@@ -22,9 +22,23 @@ from conftest import FIG2_MODEL
 
 from fem_granular.cli import main
 from fem_granular.errors import CaseError
-from fem_granular.parallel import StudyError, read_results, run_study
+from fem_granular.parallel import (
+    HEAD_COLUMNS,
+    StudyError,
+    columns,
+    read_results,
+    result_columns,
+    run_study,
+)
 from fem_granular.shapes import ContainerSpec
-from fem_granular.study import extent, load_study, parse_study, plan, scale_container
+from fem_granular.study import (
+    extent,
+    load_study,
+    parameters,
+    parse_study,
+    plan,
+    scale_container,
+)
 
 distributed = pytest.importorskip("distributed")
 
@@ -175,6 +189,9 @@ def test_base_case_file_and_point_list(tmp_path):
     assert study.base.model.gamma == 1.8 and study.containers[0].spec.radius == 30.0
     runs = plan(study)
     assert [r.point for r in runs[:2]] == ["model.gamma=1.79", "model.gamma=1.81,mesh.h=1"]
+    # the parameter columns of results.csv and of the ensemble: each key once, as first met
+    assert parameters(study) == ["model.gamma", "mesh.h"]
+    assert columns(study) == [*HEAD_COLUMNS, "model.gamma", "mesh.h", *result_columns()]
 
 
 # ----------------------------------------------------------------------------- on Dask

@@ -203,14 +203,30 @@ def scale_container(spec: ContainerSpec, factor: float) -> ContainerSpec:
     return spec.scaled(factor)
 
 
-def _scaled(spec: ContainerSpec, scale: str, target: float) -> ContainerSpec:
-    if spec.area() is None:
+def _scaled(top: Table, container: StudyContainer, scale: str,
+            target: float) -> ContainerSpec:
+    """The container scaled to the study's ``area`` or ``size`` (``target``).
+
+    Raises
+    ------
+    CaseError
+        Its area or size is past the range of a double (a disk of radius 1e160: ``r**2``
+        raises OverflowError in Python) or rounds to 0 in it, so no finite factor scales it.
+    """
+    spec = container.spec
+    if scale == "none" or extent(spec) is None:
         return spec                     # a file: used at its own size (module docstring)
-    if scale == "area":
-        return scale_container(spec, math.sqrt(target / spec.area()))
-    if scale == "size":
-        return scale_container(spec, target / extent(spec))
-    return spec
+    try:
+        factor = (math.sqrt(target / spec.area()) if scale == "area"
+                  else target / extent(spec))
+    except (OverflowError, ZeroDivisionError):
+        factor = math.nan
+    if not 0 < factor < math.inf:
+        top.fail(f"[[container]] {container.label!r} ({spec.describe()}) cannot be scaled to "
+                 f"[study] {scale} = {target:g}: its {scale} is beyond the range of a "
+                 "double-precision number or rounds to 0 in it; give lengths between about "
+                 "1e-150 and 1e150.")
+    return scale_container(spec, factor)
 
 
 # ------------------------------------------------------------------------------ parsing
@@ -382,7 +398,7 @@ def parse_study(data: dict, name: str = "study", base_dir: Path | None = None,
         top.fail(f"[study] {scale} is needed: the base container is a file, whose "
                  f"{scale} is not known before meshing.")
     if target is not None:
-        containers = [StudyContainer(c.label, _scaled(c.spec, scale, target))
+        containers = [StudyContainer(c.label, _scaled(top, c, scale, target))
                       for c in containers]
     folder = study.data.get("folder", f"runs/studies/{name}")
     if not isinstance(folder, str) or not folder.strip():

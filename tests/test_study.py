@@ -8,6 +8,7 @@ bit where the claim is determinism, since nothing but the worker differs.
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -134,6 +135,36 @@ def test_equal_area_and_equal_size_scaling(tmp_path, spec):
                                              'scale = "size"\nsize = 50.0'))
     (c,) = load_study(path).containers
     assert extent(c.spec) == pytest.approx(50.0, rel=1e-12)
+
+
+HUGE_OR_TINY = {"overflow": {"shape": "disk", "radius": 1.4e154},  # r**2: OverflowError
+                "inf": {"shape": "rectangle", "lx": 1e200, "ly": 1e200},  # lx*ly = inf
+                "zero": {"shape": "disk", "radius": 1e-170}}  # pi*r**2 = 0.0
+
+
+@pytest.mark.parametrize("kind", HUGE_OR_TINY)
+def test_a_container_whose_area_a_double_cannot_hold_is_refused(tmp_path, capsys, kind):
+    """scale = "area" needs the container's area: past the range of a double (or 0 in it)
+    it is refused by name, never a traceback (OverflowError, ZeroDivisionError) nor a
+    container scaled to 0; ``fem-granular study`` exits 2 with one paragraph, before any
+    run (the command in this process: a subprocess costs 10 s of Dask imports)."""
+    path = write_study(tmp_path, containers=[SHAPES[0], HUGE_OR_TINY[kind]])
+    expected = "cannot be scaled to [study] area = 400: its area is beyond the range"
+    with pytest.raises(CaseError, match=re.escape(expected)):
+        load_study(path)
+    assert main(["study", str(path), "-q", "--no-report"]) == 2
+    err = capsys.readouterr().err
+    assert expected in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "tiny-out").exists()
+
+
+def test_a_huge_container_is_scaled_by_its_size(tmp_path):
+    # scale = "size" needs only the extent, which a double holds: no area is computed
+    path = write_study(tmp_path, containers=[SHAPES[0], HUGE_OR_TINY["overflow"]])
+    path.write_text(path.read_text().replace('scale = "area"\narea = 400.0',
+                                             'scale = "size"\nsize = 50.0'))
+    assert [extent(c.spec) for c in load_study(path).containers] == pytest.approx([50.0] * 2)
 
 
 def test_plan_is_every_combination_with_its_values(tmp_path):

@@ -58,6 +58,9 @@ def compare(a: Path, b: Path) -> list[str]:
 
 
 if __name__ == "__main__":
+    if len(sys.argv) != 3 or sys.argv[1] in ("-h", "--help"):
+        print(f"usage: python {sys.argv[0]} A B\n{__doc__}")
+        sys.exit(0 if sys.argv[1:2] in (["-h"], ["--help"]) else 2)
     found = compare(Path(sys.argv[1]), Path(sys.argv[2]))
     print("\n".join(found) or "the same frames, indices, meshes and diagnostics")
     sys.exit(1 if found else 0)

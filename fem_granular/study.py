@@ -67,7 +67,8 @@ from .shapes import ContainerSpec, parse_container
 from .validation import Table, path_problem, read_toml
 
 __all__ = ["PlannedRun", "Study", "StudyContainer", "ensemble", "extent", "load_study",
-           "parse_study", "plan", "point_labels", "safe_label", "scale_container"]
+           "parameters", "parse_study", "plan", "point_labels", "safe_label",
+           "scale_container"]
 
 SCALES = ("area", "size", "none")
 FIELDS = ("re_psi", "im_psi", "abs_psi", "rho")
@@ -202,14 +203,30 @@ def scale_container(spec: ContainerSpec, factor: float) -> ContainerSpec:
     return spec.scaled(factor)
 
 
-def _scaled(spec: ContainerSpec, scale: str, target: float) -> ContainerSpec:
-    if spec.area() is None:
+def _scaled(top: Table, container: StudyContainer, scale: str,
+            target: float) -> ContainerSpec:
+    """The container scaled to the study's ``area`` or ``size`` (``target``).
+
+    Raises
+    ------
+    CaseError
+        Its area or size is past the range of a double (a disk of radius 1e160: ``r**2``
+        raises OverflowError in Python) or rounds to 0 in it, so no finite factor scales it.
+    """
+    spec = container.spec
+    if scale == "none" or extent(spec) is None:
         return spec                     # a file: used at its own size (module docstring)
-    if scale == "area":
-        return scale_container(spec, math.sqrt(target / spec.area()))
-    if scale == "size":
-        return scale_container(spec, target / extent(spec))
-    return spec
+    try:
+        factor = (math.sqrt(target / spec.area()) if scale == "area"
+                  else target / extent(spec))
+    except (OverflowError, ZeroDivisionError):
+        factor = math.nan
+    if not 0 < factor < math.inf:
+        top.fail(f"[[container]] {container.label!r} ({spec.describe()}) cannot be scaled to "
+                 f"[study] {scale} = {target:g}: its {scale} is beyond the range of a "
+                 "double-precision number or rounds to 0 in it; give lengths between about "
+                 "1e-150 and 1e150.")
+    return scale_container(spec, factor)
 
 
 # ------------------------------------------------------------------------------ parsing
@@ -327,6 +344,15 @@ def _point_label(params: dict[str, Any]) -> str:
                     for k, v in params.items()) or "base"
 
 
+def parameters(study: Study) -> list[str]:
+    """The study's parameters by dotted key (``"model.gamma"``), in the order of its points
+    (each once): the parameter columns of ``results.csv`` and of the ensemble."""
+    keys: list[str] = []
+    for point in study.points:
+        keys += [k for k in _flat_point(point) if k not in keys]
+    return keys
+
+
 def point_labels(study: Study) -> list[str]:
     """The labels of the study's points, in order (``"model.gamma=1.84"``, ``"base"``)."""
     return [_point_label(_flat_point(p)) for p in study.points]
@@ -372,7 +398,7 @@ def parse_study(data: dict, name: str = "study", base_dir: Path | None = None,
         top.fail(f"[study] {scale} is needed: the base container is a file, whose "
                  f"{scale} is not known before meshing.")
     if target is not None:
-        containers = [StudyContainer(c.label, _scaled(c.spec, scale, target))
+        containers = [StudyContainer(c.label, _scaled(top, c, scale, target))
                       for c in containers]
     folder = study.data.get("folder", f"runs/studies/{name}")
     if not isinstance(folder, str) or not folder.strip():
@@ -450,7 +476,7 @@ def ensemble(study: Study, rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """
     groups: dict[tuple, list[dict[str, Any]]] = {}
     for row in rows:
-        params = tuple((k, row.get(k)) for k in _parameters(study) if k != STREAM)
+        params = tuple((k, row.get(k)) for k in parameters(study) if k != STREAM)
         groups.setdefault((row.get("container"), params), []).append(row)
     out = []
     for (container, params), members in groups.items():
@@ -473,14 +499,6 @@ def ensemble(study: Study, rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                                             sorted(counts.items(), key=lambda kv: -kv[1]))
         out.append(entry)
     return out
-
-
-def _parameters(study: Study) -> list[str]:
-    """The study's parameters by dotted key, in the order of its points."""
-    keys: list[str] = []
-    for point in study.points:
-        keys += [k for k in _flat_point(point) if k not in keys]
-    return keys
 
 
 def _number(value: Any) -> float | None:

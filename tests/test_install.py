@@ -20,11 +20,11 @@ from __future__ import annotations
 import importlib.metadata
 import os
 import re
+import resource
 import shutil
 import statistics
 import subprocess
 import sys
-import time
 import tomllib
 import zipfile
 from pathlib import Path
@@ -84,23 +84,25 @@ def test_every_export_resolves_on_first_use():
 
 
 def test_help_starts_in_under_a_second():
-    """The bar of the issue. The eager start took 1.6 to 2 s on this 2-core machine (gmsh,
-    scipy.sparse, scipy.interpolate, scikit-fem) and the lazy one 0.1 s (idle) to 0.4 s
-    (load 5), so 1 s fails if any of those returns to the start-up path and leaves room for
-    a loaded machine; the median of 3 (after a warm-up for the bytecode and file caches)
-    ignores one stall."""
+    """The bar of the issue, measured in CPU seconds of the child (user + system), which a
+    loaded machine does not inflate as it does wall time (1.6 s of wall at load 21 for the
+    same 0.13 s of CPU). The eager start cost 1.6 to 2 s on this 2-core machine (gmsh,
+    scipy.sparse, scipy.interpolate, scikit-fem) and the lazy one 0.13 s of CPU, so 0.6 s
+    fails if any of those returns to the start-up path; the median of 3 (after a warm-up
+    for the bytecode and file caches) ignores one stall."""
     script = Path(sys.executable).with_name("fem-granular")
     command = [str(script)] if script.exists() else [sys.executable, "-m", "fem_granular"]
 
-    def seconds() -> float:
-        start = time.perf_counter()
+    def cpu_seconds() -> float:
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         done = subprocess.run([*command, "--help"], capture_output=True, text=True, timeout=60)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
         assert done.returncode == 0 and "usage: fem-granular" in done.stdout, done.stderr
-        return time.perf_counter() - start
+        return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
-    seconds()
-    times = [seconds() for _ in range(3)]
-    assert statistics.median(times) < 1.0, times
+    cpu_seconds()
+    times = [cpu_seconds() for _ in range(3)]
+    assert statistics.median(times) < 0.6, times
 
 
 # ---- extras ------------------------------------------------------------------------------

@@ -334,9 +334,10 @@ def converge(system: System, X: np.ndarray, F: np.ndarray, tol: float, pin: bool
 
 
 def eigenvalues(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, k: int = 6,
-                sigma: float = 0.1, extra: int = 10) -> np.ndarray:
+                sigma: float = 0.1, extra: int = 10, vectors: bool = False):
     r"""The ``k`` leading eigenvalues of :math:`Jv = \lambda Mv` at :math:`(U, \rho)`,
-    mass mode removed, largest real part first.
+    mass mode removed, largest real part first (with ``vectors``, and their eigenvectors
+    as the columns of a complex (3N, k) array: ``(lam, V)``).
 
     Shift-invert about ``sigma`` on the zero-mass subspace (module docstring) finds the
     ``k + extra`` eigenvalues nearest σ; the ``k`` of largest real part among them are
@@ -353,10 +354,12 @@ def eigenvalues(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, k: int = 6
         return lu.solve(np.append(M @ y, 0.0))[:n]
 
     nev = min(k + extra, n - 2)
-    nu = spla.eigs(spla.LinearOperator((n, n), matvec=op, dtype=float), k=nev,
-                   which="LM", return_eigenvectors=False, tol=1e-12)
+    found = spla.eigs(spla.LinearOperator((n, n), matvec=op, dtype=float), k=nev,
+                      which="LM", return_eigenvectors=vectors, tol=1e-12)
+    nu, V = found if vectors else (found, None)
     lam = sigma + 1.0 / nu
-    return lam[np.lexsort((-lam.imag, -lam.real))][:k]
+    order = np.lexsort((-lam.imag, -lam.real))[:k]
+    return (lam[order], V[:, order]) if vectors else lam[order]
 
 
 def _center_node(pde: TsimringAranson) -> int:

@@ -57,7 +57,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("storage", ("runfolder", "checkpoint", "provenance", "gitinfo", "destination")),
     ("setup", ("initial",)),
     ("run", ("simulation", "steady", "branch", "analysis", "plots", "render")),
-    ("experiments", ("pairs", "noise_pairs", "study", "parallel", "study_report")),
+    ("experiments", ("pairs", "noise_pairs", "patterns", "study", "parallel", "study_report")),
     ("interface", ("cli", "examples", "__main__", "")),
 )
 

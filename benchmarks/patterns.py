@@ -1,0 +1,122 @@
+"""Rolls and squares continued over ε on the mesh, their spectra, and the figure of
+``docs/steady_patterns.md``.
+
+Each branch: Newton from the Eq. (A) seed (κ = 1/2 amplitude) at the first ε, continued in
+γ (``fem_granular.patterns.continue_pattern``, no eigenvalues during the walk), then at
+every point the 6 leading eigenvalues and the Neumann cosines that carry the leading
+eigenvectors (``fem_granular.steady.eigenvalues`` with ``vectors``, ``mode_content``).
+Results go into ``docs/data/patterns_PLAN.json`` (one entry per branch label); ``figure`` draws
+``docs/img/patterns_amplitude.png`` from it.
+
+    python benchmarks/patterns.py cell            # half-wavelength cells, h = 0.5 and 0.25
+    python benchmarks/patterns.py box             # 2 x 2 wavelengths, h = 1
+    python benchmarks/patterns.py check           # one edge at h = 0.7 (2 x 2 wavelengths)
+    python benchmarks/patterns.py figure
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from fem_granular import patterns as pt
+from fem_granular.branch import at_parameter
+from fem_granular.steady import eigenvalues
+
+DATA = Path(__file__).resolve().parents[1] / "docs" / "data"
+FIGURE = Path(__file__).resolve().parents[1] / "docs" / "img" / "patterns_amplitude.png"
+#: (label, kind, eta, cells in half-wavelengths, h, eps from, eps to, ds)
+PLANS = {
+    "cell": [(f"cell_{k}_{eta}_h{h}", k, eta, (1, 1), h, 0.004, 0.30, 0.05)
+             for k in pt.KINDS for eta in (2.78, 1.5) for h in (0.5, 0.35)],
+    "box": [(f"box4_{k}_{eta}_h1.0", k, eta, (4, 4), 1.0, 0.004, 0.30, 0.2)
+            for k in pt.KINDS for eta in (2.78, 1.5)],
+    "check": [(f"box4_{k}_2.78_h0.7", k, 2.78, (4, 4), 0.7, 0.004, 0.30, 0.2)
+              for k in pt.KINDS],
+}
+
+
+def branch_data(kind: str, eta: float, cells: tuple[int, int], h: float, eps0: float,
+                eps1: float, ds: float) -> dict:
+    """One branch: its rows, the 6 leading eigenvalues and the leading mode's content at
+    every point, the edges, and the CPU time."""
+    t0 = time.process_time()
+    b = pt.continue_pattern(kind, eta, eps0, eps1, cells=cells, h=h, eigs=0, ds=ds,
+                            max_steps=80)
+    pde = pt.build_pattern(kind, pt.params(eta, eps0), cells, h).pde
+    rows = b.rows()
+    for row, q in zip(rows, b.branch.points, strict=True):
+        at = at_parameter(pde, "gamma", q.parameter)
+        lam, V = eigenvalues(at, q.U, q.rho, 6, vectors=True)
+        row["lambda_re"] = [float(x) for x in lam.real]
+        row["lambda_im"] = [float(x) for x in lam.imag]
+        row["modes"] = [pt.mode_content(at, V[:, j], cells) for j in range(3)]
+        row["leading"] = float(lam[0].real)
+        row["state"] = pt.mode_content(at, q.U, cells, 4)
+    leading = np.array([r["leading"] for r in rows])
+    eps = np.array([r["eps"] for r in rows])
+    edges = [float(eps[i] + (eps[i + 1] - eps[i]) * leading[i] / (leading[i] - leading[i + 1]))
+             for i in range(len(eps) - 1) if np.sign(leading[i]) != np.sign(leading[i + 1])]
+    return {"kind": kind, "eta": eta, "cells": list(cells), "h": h, "nodes": pde.n_nodes,
+            "stopped": b.branch.stopped, "rows": rows, "edges": edges,
+            "cpu_s": time.process_time() - t0}
+
+
+def run(plan: str) -> None:
+    out = DATA / f"patterns_{plan}.json"     # one file per plan: plans can run in parallel
+    data = json.loads(out.read_text()) if out.exists() else {}
+    for label, *spec in PLANS[plan]:
+        got = branch_data(*spec)
+        data[label] = got
+        print(label, got["nodes"], len(got["rows"]), got["stopped"], "edges", got["edges"],
+              f"{got['cpu_s']:.0f} s", flush=True)
+        out.write_text(json.dumps(data, indent=1) + "\n")
+
+
+def figure() -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    data = {k: v for f in sorted(DATA.glob("patterns_*.json"))
+            for k, v in json.loads(f.read_text()).items()}
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.4), sharey=False)
+    for ax, eta in zip(axes, (2.78, 1.5), strict=True):
+        for kind, colour in (("rolls", "tab:blue"), ("squares", "tab:orange")):
+            box = data.get(f"box4_{kind}_{eta}_h1.0")
+            cell = data.get(f"cell_{kind}_{eta}_h0.5")
+            for got, marker, name in ((cell, "o", "cell"), (box, "s", "2x2 box")):
+                if got is None:
+                    continue
+                e = np.array([r["eps"] for r in got["rows"]])
+                A = np.array([r["A"] for r in got["rows"]])
+                st = np.array([r["leading"] for r in got["rows"]]) < 0
+                ax.plot(e[st], A[st], marker, color=colour, ms=5 if name == "cell" else 4,
+                        label=f"{kind}, {name}, stable")
+                ax.plot(e[~st], A[~st], marker, mfc="none", color=colour,
+                        ms=5 if name == "cell" else 4, label=f"{kind}, {name}, unstable")
+            rows = (cell or box)["rows"]
+            e = np.array([r["eps"] for r in rows])
+            ax.plot(e, [r["A_kappa2"] for r in rows], "--", color=colour, lw=1,
+                    label=f"{kind}, Eq. (A) κ = 2")
+            ax.plot(e, [r["A_kappa05"] for r in rows], ":", color=colour, lw=1.5,
+                    label=f"{kind}, Eq. (A) κ = 1/2")
+        p = pt.params(eta, 0.0)
+        ax.axvline(pt.uniform_onset(p), color="0.5", lw=0.8, ls="-.")
+        ax.set_title(f"μη = {p.mu * p.eta:.3g} (η = {eta}): A against ε", fontsize=10)
+        ax.set_xlabel("ε")
+        ax.set_ylabel("A (projection on cos k_c x')")
+    axes[1].legend(fontsize=6.5, loc="upper left", ncol=2)
+    fig.suptitle("filled: all leading eigenvalues < 0; open: unstable; dash-dot: k = 0 "
+                 "band edge of the flat state", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(FIGURE, dpi=90)
+
+
+if __name__ == "__main__":
+    for arg in sys.argv[1:]:
+        figure() if arg == "figure" else run(arg)

@@ -9,9 +9,10 @@ Results go into ``docs/data/patterns_PLAN.json`` (one entry per branch label); `
 ``docs/img/patterns_amplitude.png`` from it.
 
     python benchmarks/patterns.py cell            # half-wavelength cells, h = 0.5 and 0.25
-    python benchmarks/patterns.py box             # 2 x 2 wavelengths, h = 1
+    python benchmarks/patterns.py box_rolls_2.78  # 2 x 2 wavelengths, h = 1 (also
+                                                  # box_squares_2.78, box_rolls_1.5, ...)
     python benchmarks/patterns.py check           # one edge at h = 0.7 (2 x 2 wavelengths)
-    python benchmarks/patterns.py figure
+    python benchmarks/patterns.py figure tables   # the figure; the page's tables (Markdown)
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from __future__ import annotations
 import json
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -31,10 +33,10 @@ DATA = Path(__file__).resolve().parents[1] / "docs" / "data"
 FIGURE = Path(__file__).resolve().parents[1] / "docs" / "img" / "patterns_amplitude.png"
 #: (label, kind, eta, cells in half-wavelengths, h, eps from, eps to, ds)
 PLANS = {
-    "cell": [(f"cell_{k}_{eta}_h{h}", k, eta, (1, 1), h, 0.004, 0.30, 0.05)
+    "cell": [(f"cell_{k}_{eta}_h{h}", k, eta, (1, 1), h, 0.0005, 0.30, 0.05)
              for k in pt.KINDS for eta in (2.78, 1.5) for h in (0.5, 0.35)],
-    "box": [(f"box4_{k}_{eta}_h1.0", k, eta, (4, 4), 1.0, 0.004, 0.30, 0.2)
-            for k in pt.KINDS for eta in (2.78, 1.5)],
+    **{f"box_{k}_{eta}": [(f"box4_{k}_{eta}_h1.0", k, eta, (4, 4), 1.0, 0.004, 0.30, 0.2)]
+       for k in pt.KINDS for eta in (2.78, 1.5)},
     "check": [(f"box4_{k}_2.78_h0.7", k, 2.78, (4, 4), 0.7, 0.004, 0.30, 0.2)
               for k in pt.KINDS],
 }
@@ -55,12 +57,19 @@ def branch_data(kind: str, eta: float, cells: tuple[int, int], h: float, eps0: f
         row["lambda_re"] = [float(x) for x in lam.real]
         row["lambda_im"] = [float(x) for x in lam.imag]
         row["modes"] = [pt.mode_content(at, V[:, j], cells) for j in range(3)]
+        row["parity"] = [pt.swap_parity(at, V[:, j]) for j in range(6)]
         row["leading"] = float(lam[0].real)
         row["state"] = pt.mode_content(at, q.U, cells, 4)
-    leading = np.array([r["leading"] for r in rows])
-    eps = np.array([r["eps"] for r in rows])
-    edges = [float(eps[i] + (eps[i + 1] - eps[i]) * leading[i] / (leading[i] - leading[i + 1]))
-             for i in range(len(eps) - 1) if np.sign(leading[i]) != np.sign(leading[i + 1])]
+        print(f"  {row['eps']:.4f} A = {row['A']:.4f} lambda = {lam[0].real:+.5f}", flush=True)
+    points = [replace(q, eigenvalues=np.array([complex(r["lambda_re"][0], r["lambda_im"][0])]))
+              for q, r in zip(b.branch.points, rows, strict=True)]
+    edges = []
+    for a, c in zip(points, points[1:], strict=False):
+        if np.sign(a.eigenvalues[0].real) != np.sign(c.eigenvalues[0].real):
+            gamma, lam = pt.refine_edge(pde, a, c)
+            edges.append({"eps": pt.epsilon(replace(pde.params, gamma=gamma)),
+                          "gamma": gamma, "lambda": lam, "from": "stable" if
+                          a.eigenvalues[0].real < 0 else "unstable"})
     return {"kind": kind, "eta": eta, "cells": list(cells), "h": h, "nodes": pde.n_nodes,
             "stopped": b.branch.stopped, "rows": rows, "edges": edges,
             "cpu_s": time.process_time() - t0}
@@ -72,7 +81,8 @@ def run(plan: str) -> None:
     for label, *spec in PLANS[plan]:
         got = branch_data(*spec)
         data[label] = got
-        print(label, got["nodes"], len(got["rows"]), got["stopped"], "edges", got["edges"],
+        print(label, got["nodes"], len(got["rows"]), got["stopped"], "edges",
+              [round(e["eps"], 5) for e in got["edges"]],
               f"{got['cpu_s']:.0f} s", flush=True)
         out.write_text(json.dumps(data, indent=1) + "\n")
 
@@ -82,8 +92,7 @@ def figure() -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    data = {k: v for f in sorted(DATA.glob("patterns_*.json"))
-            for k, v in json.loads(f.read_text()).items()}
+    data = _load()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.4), sharey=False)
     for ax, eta in zip(axes, (2.78, 1.5), strict=True):
         for kind, colour in (("rolls", "tab:blue"), ("squares", "tab:orange")):
@@ -117,6 +126,55 @@ def figure() -> None:
     fig.savefig(FIGURE, dpi=90)
 
 
+def _load() -> dict:
+    return {k: v for f in sorted(DATA.glob("patterns_*.json"))
+            for k, v in json.loads(f.read_text()).items()}
+
+
+def _uniform(row: dict) -> str:
+    """The leading eigenvalue whose eigenvector is mostly the uniform mode, or '< 3rd'."""
+    for lam, modes in zip(row["lambda_re"], row["modes"], strict=False):
+        if modes[0][:2] == [0.0, 0.0]:
+            return f"{lam:+.5f}"
+    return "below the 3rd"
+
+
+def _odd(row: dict) -> str:
+    """The largest of the 6 leading eigenvalues odd under x' <-> y' (A - B), or '-'."""
+    odd = [lam for lam, par in zip(row["lambda_re"], row["parity"], strict=True) if par < -0.5]
+    return f"{max(odd):+.5f}" if odd else "–"
+
+
+def tables(targets=(0.002, 0.02, 0.05, 0.1, 0.145, 0.2, 0.3)) -> None:
+    """Print the Markdown tables of docs/steady_patterns.md from the data files (the
+    points nearest ``targets``; the h = 0.35 cells, which only check the mesh, in the
+    second table only)."""
+    data = _load()
+    print("| branch | nodes | ε | A | B | Eq. (A) κ = 2 | κ = 1/2 | max\\|ψ\\| | leading λ "
+          "| its mode | uniform-mode λ | odd (A − B) λ |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for label, got in data.items():
+        if got["h"] == 0.35:
+            continue
+        rows = got["rows"]
+        eps = np.array([r["eps"] for r in rows])
+        for t in targets:
+            r = rows[int(np.argmin(np.abs(eps - t)))]
+            if abs(r["eps"] - t) > 0.3 * t:
+                continue
+            mode = "({:g}, {:g})".format(*r["modes"][0][0][:2])
+            print(f"| {label} | {got['nodes']} | {r['eps']:.4f} | {r['A']:.4f} | {r['B']:.4f} "
+                  f"| {r['A_kappa2']:.4f} | {r['A_kappa05']:.4f} | {r['psi_max']:.3f} "
+                  f"| {r['leading']:+.5f} | {mode} | {_uniform(r)} | {_odd(r)} |")
+    print()
+    print("| branch | h | nodes | edges: ε (stable below / above) | CPU s |")
+    print("| --- | --- | --- | --- | --- |")
+    for label, got in data.items():
+        edges = "; ".join(f"{e['eps']:.5f} (stable {'below' if e['from'] == 'stable' else 'above'})"
+                          for e in got["edges"]) or "none"
+        print(f"| {label} | {got['h']} | {got['nodes']} | {edges} | {got['cpu_s']:.0f} |")
+
+
 if __name__ == "__main__":
     for arg in sys.argv[1:]:
-        figure() if arg == "figure" else run(arg)
+        {"figure": figure, "tables": tables}.get(arg, lambda a=arg: run(a))()

@@ -224,6 +224,62 @@ def continue_pattern(kind: str, eta: float, eps_start: float, eps_end: float, *,
     return out
 
 
+def swap_parity(pde: TsimringAranson, v: np.ndarray) -> float:
+    r""":math:`\langle \psi, S\psi\rangle / \langle\psi, \psi\rangle` (lumped mass) of the
+    ψ part of ``v`` under the exchange *S* of x' and y': +1 for a mode even under it (the
+    squares' symmetric mode), −1 for an odd one (A − B). The mesh must have the diagonal
+    reflection (a :func:`symmetric_mesh` of a square)."""
+    ops = pde.ops
+    xy = ops.points - ops.points.min(axis=0)
+    scale = 1e-7 * float(np.ptp(xy))
+    index = {tuple(np.round(q / scale).astype(np.int64)): i for i, q in enumerate(xy)}
+    swap = np.array([index[tuple(np.round(q[::-1] / scale).astype(np.int64))] for q in xy])
+    m = np.asarray(ops.m)
+    u, w = v[0:2 * pde.n_nodes:2], v[1:2 * pde.n_nodes:2]
+    inner = m @ (np.conj(u) * u[swap] + np.conj(w) * w[swap])
+    return float(inner.real / (m @ (np.abs(u) ** 2 + np.abs(w) ** 2)))
+
+
+def refine_edge(pde: TsimringAranson, a, b, tol: float = 1e-6, steps: int = 6,
+                sigma: float = 0.1) -> tuple[float, float]:
+    r"""The γ between two branch points ``a``, ``b``
+    (:class:`~fem_granular.branch.SteadyPoint`) where the leading eigenvalue's real part
+    is zero, by regula falsi (Illinois) on it: at each trial γ Newton's method starts from
+    the states interpolated linearly in γ, at the points' mass. ``pde`` is the branch's (at
+    any γ). Returns ``(gamma, leading real part there)``; stops when
+    :math:`|\mathrm{Re}\,\lambda| <` ``tol`` or after ``steps`` trials."""
+    from .branch import at_parameter
+    from .steady import eigenvalues, newton
+
+    def leading(g: float, U: np.ndarray, rho: np.ndarray) -> tuple[float, tuple]:
+        at = at_parameter(pde, "gamma", g)
+        U, rho, _, _ = newton(at, U, rho, mass0=a.mass, pin=False)
+        return float(eigenvalues(at, U, rho, 1, sigma)[0].real), (U, rho)
+
+    (ga, la, sa), (gb, lb, sb) = ((q.parameter, q.eigenvalues[0].real if q.eigenvalues.size
+                                   else np.nan, (q.U, q.rho)) for q in (a, b))
+    if not np.isfinite(la):
+        la, sa = leading(ga, *sa)
+    if not np.isfinite(lb):
+        lb, sb = leading(gb, *sb)
+    if np.sign(la) == np.sign(lb):
+        raise ValueError("the two points do not bracket a zero of the leading eigenvalue")
+    g, lam, side = ga, la, 0
+    for _ in range(steps):
+        g = gb + (ga - gb) * lb / (lb - la)
+        x = (g - ga) / (gb - ga)
+        lam, state = leading(g, *((1 - x) * u + x * v for u, v in zip(sa, sb, strict=True)))
+        if abs(lam) < tol:
+            break
+        if np.sign(lam) == np.sign(la):
+            ga, la, sa = g, lam, state
+            lb, side = (lb / 2, side) if side == -1 else (lb, -1)
+        else:
+            gb, lb, sb = g, lam, state
+            la, side = (la / 2, side) if side == 1 else (la, 1)
+    return float(g), float(lam)
+
+
 def mode_content(pde: TsimringAranson, v: np.ndarray, cells: tuple[int, int],
                  top: int = 2) -> list[tuple[float, float, float]]:
     r"""The ``top`` Neumann cosines :math:`\cos(m\pi x'/L_x)\cos(n\pi y'/L_y)` that carry
@@ -250,5 +306,5 @@ def mode_content(pde: TsimringAranson, v: np.ndarray, cells: tuple[int, int],
 
 
 __all__ = ["BASE", "KINDS", "PatternBranch", "amplitudes", "case", "continue_pattern",
-           "epsilon", "eq_a_amplitude", "mode_content", "params",
+           "epsilon", "eq_a_amplitude", "mode_content", "params", "refine_edge", "swap_parity",
            "symmetric_mesh", "build_pattern", "uniform_onset"]

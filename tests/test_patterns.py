@@ -8,6 +8,8 @@ the squares that hold above Eq. (A)'s band.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -71,17 +73,24 @@ def test_one_cell_rolls_near_onset_have_the_eq_a_amplitude(eta):
 @pytest.mark.slow
 def test_rolls_stability_edge_at_mu_eta_1465_is_kappa_half_eps_R():
     """Rolls at mu eta = 1.465 in the half-wavelength cell (which sees the cross-rolls, the
-    uniform mode and the diagonal (k_c, k_c) mode) turn stable at eps = 0.1320 (h = 0.5) and
-    0.1317 (h = 0.35) on the full branch (docs/steady_patterns.md); Eq. (A) with kappa = 1/2
-    puts it at eps_R = 0.1314, with kappa = 2 at 0.0329. Bound: within 2e-3 of 0.1317 at
-    h = 0.7 (the mesh moves it by 4e-4 between h = 0.5 and 0.35)."""
+    uniform mode and the diagonal (k_c, k_c) mode) turn stable at eps = 0.13177 (h = 0.5)
+    and 0.13153 (h = 0.35) on the full branch, edges refined to |Re lambda| < 1e-6
+    (docs/steady_patterns.md): e(h) = 0.1313 + 0.0019 h^2. Eq. (A) with kappa = 1/2 puts it
+    at eps_R = 0.13145, with kappa = 2 at 0.0329. Bound at h = 0.7: within 3e-4 of that fit
+    (0.1322; the fit's error, from two meshes, is of that size) and within 1.5e-3 of
+    kappa = 1/2's eps_R."""
     b = pt.continue_pattern("rolls", ETA_SQUARES, 0.11, 0.15, cells=(1, 1), h=0.7, eigs=4,
                             ds=0.05)
-    (edge,) = b.edges()
-    eps_R = float(rolls_stability_limit(0.527, ETA_SQUARES, DENSITY))
-    assert eps_R == pytest.approx(0.1314, abs=1e-4)
-    assert edge == pytest.approx(0.1317, abs=2e-3)
     assert b.leading[0] > 0 > b.leading[-1]
+    (i,) = [j for j in range(len(b.eps) - 1) if b.leading[j] > 0 > b.leading[j + 1]]
+    pde = pt.build_pattern("rolls", pt.params(ETA_SQUARES, 0.11), (1, 1), 0.7).pde
+    gamma, lam = pt.refine_edge(pde, b.branch.points[i], b.branch.points[i + 1])
+    assert abs(lam) < 1e-6
+    edge = pt.epsilon(dataclasses.replace(pde.params, gamma=gamma))
+    eps_R = float(rolls_stability_limit(0.527, ETA_SQUARES, DENSITY))
+    assert eps_R == pytest.approx(0.13145, abs=1e-5)
+    assert edge == pytest.approx(0.1313 + 0.0019 * 0.7**2, abs=3e-4)
+    assert edge == pytest.approx(eps_R, abs=1.5e-3)
 
 
 @pytest.mark.slow
@@ -89,14 +98,20 @@ def test_rolls_stability_edge_at_mu_eta_1465_is_kappa_half_eps_R():
 def test_squares_hold_above_the_kappa_half_band(eps):
     """Squares at mu eta = 1.465 are stable in the cell at eps = 0.18, 0.20, 0.25, where
     Eq. (A) with kappa = 1/2 has them unstable to A - B (eps* = 0.161): the runs that held
-    seeded squares for t = 2000 there saw a stable state, not a slow transient."""
+    seeded squares for t = 2000 there saw a stable state, not a slow transient. Measured at
+    h = 0.5: leading -0.0017, -0.0013, -0.0003 (an even mode, mostly uniform; the squares'
+    edge is at eps = 0.263), the odd A - B mode at -0.0058, -0.0052, -0.0041. Bounds: the
+    leading real part negative, the odd one below -0.003."""
     p = pt.params(ETA_SQUARES, eps)
     sim = pt.build_pattern("squares", p, (1, 1), 0.7)
-    s = steady.solve(sim.pde, sim.state.U, sim.state.rho, eigs=4, pin=False)
-    A, B = pt.amplitudes(sim.pde, s.U)
+    U, rho, _, _ = steady.newton(sim.pde, sim.state.U, sim.state.rho, pin=False)
+    lam, V = steady.eigenvalues(sim.pde, U, rho, 4, vectors=True)
+    A, B = pt.amplitudes(sim.pde, U)
     assert A == pytest.approx(B, rel=1e-9)
-    assert s.eigenvalues[0].real < -5e-4
-
+    assert lam[0].real < 0
+    parity = [pt.swap_parity(sim.pde, V[:, j]) for j in range(4)]
+    assert parity[0] > 0.99
+    assert max(lam[j].real for j in range(4) if parity[j] < -0.99) < -3e-3
 
 def test_eigenvectors_solve_the_restricted_problem_and_name_their_modes():
     """``steady.eigenvalues(..., vectors=True)``: the same eigenvalues, and each column v

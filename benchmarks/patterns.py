@@ -11,7 +11,8 @@ Results go into ``docs/data/patterns_PLAN.json`` (one entry per branch label); `
     python benchmarks/patterns.py cell            # half-wavelength cells, h = 0.5 and 0.25
     python benchmarks/patterns.py box_rolls_2.78  # 2 x 2 wavelengths, h = 1 (also
                                                   # box_squares_2.78, box_rolls_1.5, ...)
-    python benchmarks/patterns.py check           # one edge at h = 0.7 (2 x 2 wavelengths)
+    python benchmarks/patterns.py sample_squares_2.78 sample_rolls_2.78   # 2 x 2, sampled
+    python benchmarks/patterns.py check_squares_onset check_squares_025 check_rolls_0145
     python benchmarks/patterns.py figure tables   # the figure; the page's tables (Markdown)
 """
 
@@ -37,9 +38,59 @@ PLANS = {
              for k in pt.KINDS for eta in (2.78, 1.5) for h in (0.5, 0.35)],
     **{f"box_{k}_{eta}": [(f"box4_{k}_{eta}_h1.0", k, eta, (4, 4), 1.0, 0.004, 0.30, 0.2)]
        for k in pt.KINDS for eta in (2.78, 1.5)},
-    "check": [(f"box4_{k}_2.78_h0.7", k, 2.78, (4, 4), 0.7, 0.004, 0.30, 0.2)
-              for k in pt.KINDS],
+    "sample_rolls_2.78": [("box4s_rolls_2.78_h1.0", "rolls", 2.78, (4, 4), 1.0,
+                           (0.02, 0.05, 0.1, 0.145, 0.2, 0.3))],
+    "sample_squares_2.78": [("box4s_squares_2.78_h1.0", "squares", 2.78, (4, 4), 1.0,
+                             (0.002, 0.02, 0.05, 0.1, 0.145, 0.18, 0.2, 0.25))],
+    # the box's closest calls at a second h
+    "check_squares_onset": [("box4s_squares_2.78_h0.7a", "squares", 2.78, (4, 4), 0.7,
+                             (0.002,))],
+    "check_squares_025": [("box4s_squares_2.78_h0.7b", "squares", 2.78, (4, 4), 0.7,
+                           (0.25,))],
+    "check_rolls_0145": [("box4s_rolls_2.78_h0.7", "rolls", 2.78, (4, 4), 0.7, (0.145,))],
 }
+
+
+def _spectrum(row: dict, pde, U: np.ndarray, rho: np.ndarray, cells: tuple[int, int]) -> None:
+    """Add the 6 leading eigenvalues, their modes and parities and the state's content."""
+    lam, V = eigenvalues(pde, U, rho, 6, vectors=True)
+    row["lambda_re"] = [float(x) for x in lam.real]
+    row["lambda_im"] = [float(x) for x in lam.imag]
+    row["modes"] = [pt.mode_content(pde, V[:, j], cells) for j in range(3)]
+    row["parity"] = [pt.swap_parity(pde, V[:, j]) for j in range(6)]
+    row["leading"] = float(lam[0].real)
+    row["state"] = pt.mode_content(pde, U, cells, 4)
+    print(f"  {row['eps']:.4f} A = {row['A']:.4f} lambda = {lam[0].real:+.5f}", flush=True)
+
+
+def sample_data(kind: str, eta: float, cells: tuple[int, int], h: float,
+                eps_list: tuple[float, ...]) -> dict:
+    """Newton from the seed and the spectrum at each ε of ``eps_list`` (no continuation:
+    in a box of whole cells on the symmetric mesh the seed's steady state is the cell's,
+    repeated by reflection, and Newton reaches it in a few steps)."""
+    from fem_granular.amplitude import PRINTED
+    from fem_granular.steady import newton, state_numbers
+
+    t0, rows = time.process_time(), []
+    for eps in eps_list:
+        p = pt.params(eta, eps)
+        sim = pt.build_pattern(kind, p, cells, h)
+        U, rho, _, _ = newton(sim.pde, sim.state.U, sim.state.rho, pin=False)
+        A, B = pt.amplitudes(sim.pde, U)
+        row = {"kind": kind, "mu_eta": p.mu * p.eta, "cells": "x".join(map(str, cells)),
+               "h": h, "eps": eps, "A": A, "B": B,
+               "psi_max": state_numbers(sim.pde, U, rho)[0],
+               "A_kappa2": pt.eq_a_amplitude(kind, p, PRINTED),
+               "A_kappa05": pt.eq_a_amplitude(kind, p)}
+        _spectrum(row, sim.pde, U, rho, cells)
+        rows.append(row)
+    return {"kind": kind, "eta": eta, "cells": list(cells), "h": h, "nodes": sim.pde.n_nodes,
+            "stopped": "samples", "rows": rows, "edges": [],
+            "cpu_s": time.process_time() - t0}
+
+
+#: the plans that continue a branch (the others sample ε)
+BOXES = tuple(f"box_{k}_{eta}" for k in pt.KINDS for eta in (2.78, 1.5))
 
 
 def branch_data(kind: str, eta: float, cells: tuple[int, int], h: float, eps0: float,
@@ -52,15 +103,7 @@ def branch_data(kind: str, eta: float, cells: tuple[int, int], h: float, eps0: f
     pde = pt.build_pattern(kind, pt.params(eta, eps0), cells, h).pde
     rows = b.rows()
     for row, q in zip(rows, b.branch.points, strict=True):
-        at = at_parameter(pde, "gamma", q.parameter)
-        lam, V = eigenvalues(at, q.U, q.rho, 6, vectors=True)
-        row["lambda_re"] = [float(x) for x in lam.real]
-        row["lambda_im"] = [float(x) for x in lam.imag]
-        row["modes"] = [pt.mode_content(at, V[:, j], cells) for j in range(3)]
-        row["parity"] = [pt.swap_parity(at, V[:, j]) for j in range(6)]
-        row["leading"] = float(lam[0].real)
-        row["state"] = pt.mode_content(at, q.U, cells, 4)
-        print(f"  {row['eps']:.4f} A = {row['A']:.4f} lambda = {lam[0].real:+.5f}", flush=True)
+        _spectrum(row, at_parameter(pde, "gamma", q.parameter), q.U, q.rho, cells)
     points = [replace(q, eigenvalues=np.array([complex(r["lambda_re"][0], r["lambda_im"][0])]))
               for q, r in zip(b.branch.points, rows, strict=True)]
     edges = []
@@ -79,7 +122,7 @@ def run(plan: str) -> None:
     out = DATA / f"patterns_{plan}.json"     # one file per plan: plans can run in parallel
     data = json.loads(out.read_text()) if out.exists() else {}
     for label, *spec in PLANS[plan]:
-        got = branch_data(*spec)
+        got = (branch_data if plan in ("cell", *BOXES) else sample_data)(*spec)
         data[label] = got
         print(label, got["nodes"], len(got["rows"]), got["stopped"], "edges",
               [round(e["eps"], 5) for e in got["edges"]],
@@ -96,7 +139,7 @@ def figure() -> None:
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.4), sharey=False)
     for ax, eta in zip(axes, (2.78, 1.5), strict=True):
         for kind, colour in (("rolls", "tab:blue"), ("squares", "tab:orange")):
-            box = data.get(f"box4_{kind}_{eta}_h1.0")
+            box = data.get(f"box4_{kind}_{eta}_h1.0") or data.get(f"box4s_{kind}_{eta}_h1.0")
             cell = data.get(f"cell_{kind}_{eta}_h0.5")
             for got, marker, name in ((cell, "o", "cell"), (box, "s", "2x2 box")):
                 if got is None:
@@ -116,7 +159,7 @@ def figure() -> None:
                     label=f"{kind}, Eq. (A) κ = 1/2")
         p = pt.params(eta, 0.0)
         ax.axvline(pt.uniform_onset(p), color="0.5", lw=0.8, ls="-.")
-        ax.set_title(f"μη = {p.mu * p.eta:.3g} (η = {eta}): A against ε", fontsize=10)
+        ax.set_title(f"μη = {p.mu * p.eta:.4g} (η = {eta}): A against ε", fontsize=10)
         ax.set_xlabel("ε")
         ax.set_ylabel("A (projection on cos k_c x')")
     axes[1].legend(fontsize=6.5, loc="upper left", ncol=2)
@@ -147,14 +190,14 @@ def _odd(row: dict) -> str:
 
 def tables(targets=(0.002, 0.02, 0.05, 0.1, 0.145, 0.2, 0.3)) -> None:
     """Print the Markdown tables of docs/steady_patterns.md from the data files (the
-    points nearest ``targets``; the h = 0.35 cells, which only check the mesh, in the
+    points nearest ``targets``; the h = 0.35 and 0.7 runs, which only check the mesh, in the
     second table only)."""
     data = _load()
     print("| branch | nodes | ε | A | B | Eq. (A) κ = 2 | κ = 1/2 | max\\|ψ\\| | leading λ "
-          "| its mode | uniform-mode λ | odd (A − B) λ |")
+          "| its mode | uniform-mode λ | largest odd λ (x′ ↔ y′) |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for label, got in data.items():
-        if got["h"] == 0.35:
+        if got["h"] in (0.35, 0.7):
             continue
         rows = got["rows"]
         eps = np.array([r["eps"] for r in rows])
@@ -171,7 +214,8 @@ def tables(targets=(0.002, 0.02, 0.05, 0.1, 0.145, 0.2, 0.3)) -> None:
     print("| --- | --- | --- | --- | --- |")
     for label, got in data.items():
         edges = "; ".join(f"{e['eps']:.5f} (stable {'below' if e['from'] == 'stable' else 'above'})"
-                          for e in got["edges"]) or "none"
+                          for e in got["edges"]) or (
+            "sampled at fixed ε: not located" if got["stopped"] == "samples" else "none")
         print(f"| {label} | {got['h']} | {got['nodes']} | {edges} | {got['cpu_s']:.0f} |")
 
 

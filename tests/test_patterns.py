@@ -100,7 +100,7 @@ def test_squares_hold_above_the_kappa_half_band(eps):
     Eq. (A) with kappa = 1/2 has them unstable to A - B (eps* = 0.161): the runs that held
     seeded squares for t = 2000 there saw a stable state, not a slow transient. Measured at
     h = 0.5: leading -0.0017, -0.0013, -0.0003 (an even mode, mostly uniform; the squares'
-    edge is at eps = 0.263), the odd A - B mode at -0.0058, -0.0052, -0.0041. Bounds: the
+    edge is at eps = 0.26), the odd A - B mode at -0.0058, -0.0052, -0.0041. Bounds: the
     leading real part negative, the odd one below -0.003."""
     p = pt.params(ETA_SQUARES, eps)
     sim = pt.build_pattern("squares", p, (1, 1), 0.7)

@@ -62,8 +62,10 @@ def uniform_onset(p: ModelParams) -> float:
 
     :math:`\lambda_+(0) = -(1 + \mu) + \sqrt{\gamma^2 - \omega^2}` (``docs/model.md`` §4)
     vanishes at :math:`\gamma_0(0) = \sqrt{(1 + \mu)^2 + \omega^2}`; in ε,
-    :math:`\varepsilon_0 = \gamma_c(\gamma_0(0) - \gamma_c)/(1 + \mu + k_c^2)`. It does not
-    depend on η (nor on b, but through k_c and γ_c)."""
+    :math:`\varepsilon_0 = \gamma_c(\gamma_0(0) - \gamma_c)/(1 + \mu + k_c^2)`, and
+    :math:`\gamma_0(0)^2 = \gamma_c^2 + (1 + b^2)k_c^4` in the finite-k case (the neutral
+    curve is a parabola in :math:`k^2` about :math:`k_c^2`, which also puts
+    :math:`|k| = \sqrt2 k_c` neutral there). η does not enter."""
     th = threshold(p)
     g0 = float(np.hypot(1 + p.mu, p.omega))
     return th.gamma_c * (g0 - th.gamma_c) / (1 + p.mu + th.k_c**2)
@@ -91,6 +93,7 @@ def case(kind: str, p: ModelParams, cells: tuple[int, int] = (1, 1), h: float = 
         "container": {"shape": "rectangle", "lx": cells[0] * half, "ly": cells[1] * half},
         "mesh": {"h": h},
         "initial": {"psi": kind, "amplitude": float(amp), "noise": 0.0},
+        # a case needs them; nothing is stepped and nothing is written
         "time": {"dt": 0.5, "t_end": 0.5},
         "output": {"folder": "runs/patterns_unused", "save_every": 0.5},
     }

@@ -10,6 +10,8 @@ their branch, and their figures. One module per role:
 * :mod:`~fem_granular.oscillon.continuation`: pseudo-arclength continuation in
   :math:`\gamma` (Fig. 3), folds, stability changes, Fig. 1's stable dots and the
   convergence study;
+* :mod:`~fem_granular.oscillon.folds`: the folds traced over a second parameter (the
+  mean density), by the extended system :math:`F = 0, J\phi = 0, \ell^T\phi = 1`;
 * :mod:`~fem_granular.oscillon.modes`: azimuthal modes :math:`\cos m\theta`;
 * :mod:`~fem_granular.oscillon.interaction`: the interaction law of two oscillons from the
   tail and the translation mode (:func:`interaction_law`); its 2D measurement is
@@ -34,6 +36,7 @@ from .continuation import (
     stable_points,
 )
 from .figures import plot_branch, plot_profile, write_csv
+from .folds import FoldCurve, FoldPoint, fig3_mu, fixed_eta_mu, fold_curve
 from .interaction import InteractionLaw, interaction_law
 from .radial import (
     FAR_FIELD,
@@ -59,6 +62,8 @@ __all__ = [
     "BranchPoint",
     "ConvergenceError",
     "Fold",
+    "FoldCurve",
+    "FoldPoint",
     "InteractionLaw",
     "OscillonSolution",
     "RadialSpace",
@@ -66,7 +71,10 @@ __all__ = [
     "TailFit",
     "continue_branch",
     "convergence_study",
+    "fig3_mu",
     "fig3_params",
+    "fixed_eta_mu",
+    "fold_curve",
     "initial_guess",
     "interaction_law",
     "linearisation",

@@ -1,0 +1,153 @@
+"""The oscillon's folds gamma_c1 and gamma_c2 traced over the mean density: tables and
+docs/img/folds_curves.png for docs/steady_folds.md.
+
+    python docs/make_folds.py          # radial curves (about 2 min of CPU) and the figure
+    python docs/make_folds.py --2d     # also the 2D spot checks (P1, h = 3 and 2: ~1.5 min)
+
+The 2D folds are written to docs/data/folds_2d.json and read back by the plain run, so the
+figure can be redrawn without them. Results are printed as Markdown tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from dataclasses import replace
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")       # the machine is shared
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+import fem_granular as fg  # noqa: E402
+from fem_granular import oscillon as osc  # noqa: E402
+from fem_granular.case import load_case, with_overrides  # noqa: E402
+from fem_granular.oscillon import folds as fo  # noqa: E402
+from fem_granular.oscillon.figures import _figure  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+FIGURE = ROOT / "docs" / "img" / "folds_curves.png"
+DATA = ROOT / "docs" / "data" / "folds_2d.json"
+MU0 = 0.527
+#: The far-field curves: up and down from MU0 (they stop where no fold is found).
+UP, DOWN = np.arange(MU0, 0.5621, 0.005), np.arange(MU0, 0.4669, -0.005)
+#: The 2D spot checks (the fixed-mass disk of cases/oscillon_disk.toml, R = 40).
+SPOT_MU, SPOT_H = (0.517, 0.537), (3.0, 2.0)
+
+
+def fixed_eta(gamma: float) -> osc.radial.ModelParams:
+    return replace(osc.FIG2, gamma=gamma)
+
+
+def traced(start: osc.OscillonSolution, params_of, family) -> dict[str, list[dict]]:
+    """gamma_c1 and gamma_c2 of the branch through ``start``, traced up and down in mu."""
+    branch = osc.continue_branch(start, params_of, max_folds=0, eigen=False,
+                                 gamma_range=(1.7, 1.9))
+    out = {}
+    for label, fold in zip(("gamma_c1", "gamma_c2"), branch.bounding_folds(), strict=True):
+        if fold is None:
+            continue
+        rows = []
+        for values in (DOWN, UP):
+            curve = fo.fold_curve(fold, family, values)
+            print(f"  {label} {values[0]:g} -> {values[-1]:g}: {curve.stopped}", flush=True)
+            rows += curve.table()[1:] if rows else curve.table()[::-1]
+        out[label] = sorted(rows, key=lambda r: r["mu"])
+    return out
+
+
+def radial_curves() -> dict[str, dict]:
+    far = osc.radial_space(80.0, 0.1)
+    fig3 = osc.solve(osc.fig3_params(1.8), space=far)
+    fig2 = osc.solve(osc.FIG2, space=far)
+    disk = osc.solve(osc.FIG2, R=40.0, h=0.1, mode=osc.FIXED_MASS)
+    return {"fig3 (eta = 5/gamma), far field, R = 80": traced(fig3, osc.fig3_params, fo.fig3_mu),
+            "eta = 2.78, far field, R = 80": traced(fig2, fixed_eta, fo.fixed_eta_mu()),
+            "eta = 2.78, fixed mass, R = 40": traced(disk, fixed_eta, fo.fixed_eta_mu())}
+
+
+def spot_checks(curve: list[dict]) -> list[dict]:
+    """The 2D fold (P1 disk R = 40, branch.py) at SPOT_MU and SPOT_H against the radial one."""
+    rows = []
+    for mu in SPOT_MU:
+        radial = next(r["gamma"] for r in curve if abs(r["mu"] - mu) < 1e-9)
+        for h in SPOT_H:
+            case = with_overrides(load_case(ROOT / "cases" / "oscillon_disk.toml"),
+                                  mesh={"h": h}, model={"mu": mu, "gamma": radial + 0.003})
+            t = time.process_time()
+            b = fg.continue_branch(case, "gamma", radial - 0.01, ds=0.1, eigs=0)
+            g2d = b.folds[0].parameter
+            rows.append({"mu": mu, "h": h, "nodes": int(b.points[0].rho.size),
+                         "gamma_2d": g2d, "gamma_radial": radial, "difference": radial - g2d,
+                         "per_h2": (radial - g2d) / h**2, "cpu_s": time.process_time() - t})
+            print(f"  2D mu = {mu}, h = {h}: {rows[-1]}", flush=True)
+    return rows
+
+
+def figure(curves: dict[str, dict], spots: list[dict]) -> None:
+    fig = _figure(7.5, 4.6)
+    ax, bx = fig.subplots(1, 2)
+    for (label, c), color in zip(curves.items(), ("k", "tab:blue", "tab:green"), strict=True):
+        for key, ls in (("gamma_c1", "-"), ("gamma_c2", "--")):
+            if key in c:
+                rows = c[key]
+                ax.plot([r["mu_eta"] for r in rows], [r["gamma"] for r in rows], ls,
+                        color=color, label=f"{key.replace('gamma_', 'γ_')}: {label}", lw=1.2)
+        rows = c["gamma_c1"]
+        ax.plot([r["mu_eta"] for r in rows], [r["gamma_c"] for r in rows], ":", color=color,
+                lw=0.8)
+    ax.set_xlabel(r"$\mu\eta$")
+    ax.set_ylabel(r"$\gamma$ at the fold (dotted: $\gamma_c$ of the far field)")
+    ax.legend(fontsize=6)
+    ax.set_title(r"(a) the oscillon exists between $\gamma_{c1}$ and $\gamma_{c2}$", fontsize=8)
+    for h, marker in zip(SPOT_H, ("s", "o"), strict=True):
+        pts = [s for s in spots if s["h"] == h]
+        bx.plot([s["mu"] for s in pts], [s["per_h2"] for s in pts], marker, ms=5,
+                label=f"2D P1, h = {h:g}")
+    bx.axhline(2.7e-4, color="0.5", lw=0.8, label=r"2.7e-4 (at $\mu$ = 0.527, h $\to$ 0)")
+    bx.set_xlim(0.51, 0.545)
+    bx.set_ylim(0.0, 4.5e-4)
+    bx.set_xlabel(r"$\mu$ ($\eta$ = 2.78, fixed-mass disk R = 40)")
+    bx.set_ylabel(r"(radial $\gamma_{c1}$ $-$ 2D fold) / h$^2$")
+    bx.legend(fontsize=7)
+    bx.set_title("(b) 2D spot checks of the traced lower fold", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(FIGURE, dpi=90)
+
+
+def table(curves: dict[str, dict]) -> None:
+    for label, c in curves.items():
+        print(f"\n{label}\n\n| mu | mu eta (c1) | gamma_c1 | mu eta (c2) | gamma_c2 | "
+              "m at c2 | gamma_c |\n| --- | --- | --- | --- | --- | --- | --- |")
+        c2 = {round(r["mu"], 6): r for r in c.get("gamma_c2", [])}
+        for r in c["gamma_c1"]:
+            q = c2.get(round(r["mu"], 6))
+            upper = (f"{q['mu_eta']:.4f} | {q['gamma']:.8f} | {q['mass_deficit']:.1f}" if q
+                     else "– | – | –")
+            print(f"| {r['mu']:.3f} | {r['mu_eta']:.4f} | {r['gamma']:.8f} | {upper} | "
+                  f"{r['gamma_c']:.5f} |")
+        for key, rows in c.items():
+            mu, g = np.array([r["mu"] for r in rows]), np.array([r["gamma"] for r in rows])
+            print(f"{key}: d gamma / d mu = {np.round(np.gradient(g, mu), 4).tolist()}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--2d", dest="two_d", action="store_true", help="run the 2D checks")
+    args = parser.parse_args()
+    t = time.process_time()
+    curves = radial_curves()
+    print(f"radial curves: {time.process_time() - t:.0f} s CPU")
+    table(curves)
+    if args.two_d:
+        spots = spot_checks(curves["eta = 2.78, fixed mass, R = 40"]["gamma_c1"])
+        DATA.write_text(json.dumps(spots, indent=1) + "\n")
+    spots = json.loads(DATA.read_text()) if DATA.exists() else []
+    figure(curves, spots)
+
+
+if __name__ == "__main__":
+    main()

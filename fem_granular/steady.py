@@ -39,6 +39,7 @@ import sys
 import types
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
@@ -48,6 +49,9 @@ from .errors import InputError
 from .jacobian import jacobian, residual
 from .operators import LagrangeOperators
 from .pde import TsimringAranson
+
+if TYPE_CHECKING:
+    from .simulation import Simulation
 
 #: Pivots of the bordered LU below this times the largest are reported as (near) singular.
 TINY_PIVOT = 1e-13
@@ -78,6 +82,9 @@ class SteadyState:
     eigenvalues
         The leading eigenvalues (largest real part first, mass mode removed), or an empty
         array if none were asked for.
+    eigenvectors
+        Their eigenvectors as columns over the unknowns ``(U, rho)`` (complex), if asked
+        for (``vectors=True``), else None.
     """
 
     U: np.ndarray
@@ -88,6 +95,7 @@ class SteadyState:
     psi_abs_center: float
     mass: float
     eigenvalues: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=complex))
+    eigenvectors: np.ndarray | None = None
 
     @property
     def psi(self) -> np.ndarray:
@@ -334,9 +342,10 @@ def converge(system: System, X: np.ndarray, F: np.ndarray, tol: float, pin: bool
 
 
 def eigenvalues(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, k: int = 6,
-                sigma: float = 0.1, extra: int = 10) -> np.ndarray:
+                sigma: float = 0.1, extra: int = 10, vectors: bool = False):
     r"""The ``k`` leading eigenvalues of :math:`Jv = \lambda Mv` at :math:`(U, \rho)`,
-    mass mode removed, largest real part first.
+    mass mode removed, largest real part first; with ``vectors``, ``(eigenvalues, V)``,
+    the eigenvectors the columns of ``V`` (complex, over the unknowns ``(U, rho)``).
 
     Shift-invert about ``sigma`` on the zero-mass subspace (module docstring) finds the
     ``k + extra`` eigenvalues nearest σ; the ``k`` of largest real part among them are
@@ -353,10 +362,12 @@ def eigenvalues(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, k: int = 6
         return lu.solve(np.append(M @ y, 0.0))[:n]
 
     nev = min(k + extra, n - 2)
-    nu = spla.eigs(spla.LinearOperator((n, n), matvec=op, dtype=float), k=nev,
-                   which="LM", return_eigenvectors=False, tol=1e-12)
+    found = spla.eigs(spla.LinearOperator((n, n), matvec=op, dtype=float), k=nev,
+                      which="LM", return_eigenvectors=vectors, tol=1e-12)
+    nu, V = found if vectors else (found, None)
     lam = sigma + 1.0 / nu
-    return lam[np.lexsort((-lam.imag, -lam.real))][:k]
+    keep = np.lexsort((-lam.imag, -lam.real))[:k]
+    return (lam[keep], V[:, keep]) if vectors else lam[keep]
 
 
 def _center_node(pde: TsimringAranson) -> int:
@@ -367,13 +378,17 @@ def _center_node(pde: TsimringAranson) -> int:
 
 def solve(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, *, eigs: int = 6,
           tol: float = 1e-10, max_iter: int = 50, tau0: float | None = None,
-          sigma: float = 0.1, pin: bool = True) -> SteadyState:
+          sigma: float = 0.1, pin: bool = True, vectors: bool = False) -> SteadyState:
     """Newton from ``(U, rho)`` at its own mass (:func:`newton`), then the ``eigs``
-    leading eigenvalues (:func:`eigenvalues`; 0 for none)."""
+    leading eigenvalues (:func:`eigenvalues`; 0 for none), with ``vectors`` their
+    eigenvectors too."""
     U, rho, res, its = newton(pde, np.asarray(U, float), np.asarray(rho, float), tol=tol,
                               max_iter=max_iter, tau0=tau0, pin=pin)
-    lam = eigenvalues(pde, U, rho, eigs, sigma) if eigs else np.zeros(0, dtype=complex)
-    return SteadyState(U, rho, res, its, *state_numbers(pde, U, rho), lam)
+    lam, V = np.zeros(0, dtype=complex), None
+    if eigs:
+        found = eigenvalues(pde, U, rho, eigs, sigma, vectors=vectors)
+        lam, V = found if vectors else (found, None)
+    return SteadyState(U, rho, res, its, *state_numbers(pde, U, rho), lam, V)
 
 
 def state_numbers(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray
@@ -388,7 +403,15 @@ def start_from(source, frame: str | int = "last") -> tuple[TsimringAranson, np.n
                                                            np.ndarray]:
     """The model and start ``(pde, U, rho)`` of a run folder's frame, a built
     :class:`~fem_granular.simulation.Simulation`, or a case (path, dict or
-    :class:`~fem_granular.case.Case`, built for its initial state).
+    :class:`~fem_granular.case.Case`, built for its initial state): the model of
+    :func:`start_simulation`."""
+    sim, U, rho = start_simulation(source, frame)
+    return sim.pde, U, rho
+
+
+def start_simulation(source, frame: str | int = "last") -> tuple[Simulation, np.ndarray,
+                                                                 np.ndarray]:
+    """The built simulation and start ``(sim, U, rho)`` of a source as :func:`start_from`.
 
     A run folder is rebuilt from its ``case.toml`` and ``mesh.msh`` (the solver's node
     order), and the frame's points must be those nodes; a run file that is a symlink or of
@@ -397,15 +420,14 @@ def start_from(source, frame: str | int = "last") -> tuple[TsimringAranson, np.n
     from .simulation import Simulation, build
 
     if isinstance(source, Simulation):
-        return source.pde, source.state.U, source.state.rho
+        return source, source.state.U, source.state.rho
     if isinstance(source, str | Path) and Path(source).is_dir():
         return _from_run(Path(source), frame)
     sim = build(source)
-    return sim.pde, sim.state.U, sim.state.rho
+    return sim, sim.state.U, sim.state.rho
 
 
-def _from_run(folder: Path, frame: str | int) -> tuple[TsimringAranson, np.ndarray,
-                                                       np.ndarray]:
+def _from_run(folder: Path, frame: str | int) -> tuple[Simulation, np.ndarray, np.ndarray]:
     from .runfolder import MESH, RunFolderError, open_run, run_files_are_real, select_frames
     from .simulation import build
     from .triangulation import load_curved_mesh, load_mesh
@@ -428,7 +450,7 @@ def _from_run(folder: Path, frame: str | int) -> tuple[TsimringAranson, np.ndarr
                              "of this run's mesh.")
     U = np.empty(2 * sim.pde.n_nodes)
     U[0::2], U[1::2] = fr.psi.real, fr.psi.imag
-    return sim.pde, U, np.asarray(fr.rho, dtype=float)
+    return sim, U, np.asarray(fr.rho, dtype=float)
 
 
 def steady(source, frame: str | int = "last", eigs: int = 6, tol: float = 1e-10, *,

@@ -43,7 +43,8 @@ def _cmd_steady(args: argparse.Namespace) -> int:
     for re_, im in lam:
         print(f"  lambda = {re_:+.6e} {im:+.6e}i")
     if folder is not None:
-        print(f"{folder}: frame 0 the steady state, frames 1..{len(lam)} its eigenvectors")
+        modes = f", frames 1..{len(lam)} its eigenvectors" if lam else ""
+        print(f"{folder}: frame 0 the steady state{modes}")
     return 0
 
 

@@ -88,21 +88,29 @@ def spot_checks(curve: list[dict]) -> list[dict]:
 
 
 def figure(curves: dict[str, dict], spots: list[dict]) -> None:
-    fig = _figure(7.5, 4.6)
-    ax, bx = fig.subplots(1, 2)
+    """(a) gamma_c1, gamma_c2 in the (gamma, mu eta) plane; (b) the window's distance below
+    the threshold, gamma_c - gamma, where the curves separate; (c) the 2D spot checks."""
+    fig = _figure(11, 4.4)
+    ax, cx, bx = fig.subplots(1, 3)
     for (label, c), color in zip(curves.items(), ("k", "tab:blue", "tab:green"), strict=True):
         for key, ls in (("gamma_c1", "-"), ("gamma_c2", "--")):
             if key in c:
                 rows = c[key]
-                ax.plot([r["mu_eta"] for r in rows], [r["gamma"] for r in rows], ls,
-                        color=color, label=f"{key.replace('gamma_', 'γ_')}: {label}", lw=1.2)
+                x = [r["mu_eta"] for r in rows]
+                name = f"{key.replace('gamma_', 'γ_')}: {label}"
+                ax.plot(x, [r["gamma"] for r in rows], ls, color=color, lw=1.2, label=name)
+                cx.plot(x, [r["gamma_c"] - r["gamma"] for r in rows], ls, color=color, lw=1.2)
         rows = c["gamma_c1"]
         ax.plot([r["mu_eta"] for r in rows], [r["gamma_c"] for r in rows], ":", color=color,
                 lw=0.8)
     ax.set_xlabel(r"$\mu\eta$")
     ax.set_ylabel(r"$\gamma$ at the fold (dotted: $\gamma_c$ of the far field)")
     ax.legend(fontsize=6)
-    ax.set_title(r"(a) the oscillon exists between $\gamma_{c1}$ and $\gamma_{c2}$", fontsize=8)
+    ax.set_title(r"(a) the folds in the ($\gamma$, $\mu\eta$) plane", fontsize=8)
+    cx.set_xlabel(r"$\mu\eta$")
+    cx.set_ylabel(r"$\gamma_c - \gamma$ at the fold")
+    cx.set_ylim(bottom=0.0)
+    cx.set_title(r"(b) below threshold: the oscillon lives between the curves", fontsize=8)
     for h, marker in zip(SPOT_H, ("s", "o"), strict=True):
         pts = [s for s in spots if s["h"] == h]
         bx.plot([s["mu"] for s in pts], [s["per_h2"] for s in pts], marker, ms=5,
@@ -113,7 +121,7 @@ def figure(curves: dict[str, dict], spots: list[dict]) -> None:
     bx.set_xlabel(r"$\mu$ ($\eta$ = 2.78, fixed-mass disk R = 40)")
     bx.set_ylabel(r"(radial $\gamma_{c1}$ $-$ 2D fold) / h$^2$")
     bx.legend(fontsize=7)
-    bx.set_title("(b) 2D spot checks of the traced lower fold", fontsize=8)
+    bx.set_title("(c) 2D spot checks of the traced lower fold", fontsize=8)
     fig.tight_layout()
     fig.savefig(FIGURE, dpi=90)
 

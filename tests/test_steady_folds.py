@@ -50,26 +50,38 @@ def test_extended_jacobian_matches_finite_differences():
     assert np.abs(A - fd).max() < 1e-5 * np.abs(A).max()
 
 
-def test_the_traced_folds_are_the_one_parameter_folds(curves):
-    """At mu = 0.537 the one-parameter continuation in gamma (started 5e-4 inside each
-    traced fold, on the oscillon there) turns where the two-parameter curves put the fold
-    (1e-8: both solve F = 0 with a singular J to ~1e-10), and the slaved Jacobian's
-    eigenvalue, which vanishes exactly at a far-field fold, is below 1e-7 at every traced
-    point."""
-    for curve, inside in zip(curves, (5e-4, -5e-4), strict=True):
-        q = curve.points[-1]
-        start = osc.solve(fo.fig3_mu(q.gamma + inside, 0.537), space=q.solution.space,
-                          guess=q.solution.X, tau0=None)
-        lo, hi = sorted((q.gamma - 0.2 * inside, q.gamma + 1.4 * inside))
-        branch = osc.continue_branch(start, lambda g: fo.fig3_mu(g, 0.537), ds=0.05,
-                                     ds_max=1.0, max_folds=0, eigen=False,
-                                     gamma_range=(lo, hi))
-        nearest = min(branch.folds, key=lambda f: abs(f.gamma - q.gamma))
-        assert nearest.gamma == pytest.approx(q.gamma, abs=1e-8)
+def _one_parameter_fold(curve, inside: float) -> None:
+    """At mu = 0.537 the one-parameter continuation in gamma, started ``inside`` the
+    traced fold on the oscillon there, turns where the curve puts the fold (1e-8: both
+    solve F = 0 with a singular J to ~1e-10; measured 1e-11 to 1e-14)."""
+    q = curve.points[-1]
+    start = osc.solve(fo.fig3_mu(q.gamma + inside, 0.537), space=q.solution.space,
+                      guess=q.solution.X, tau0=None)
+    lo, hi = sorted((q.gamma - 0.2 * inside, q.gamma + 1.4 * inside))
+    branch = osc.continue_branch(start, lambda g: fo.fig3_mu(g, 0.537), ds=0.05, ds_max=1.0,
+                                 max_folds=0, eigen=False, gamma_range=(lo, hi))
+    nearest = min(branch.folds, key=lambda f: abs(f.gamma - q.gamma))
+    assert nearest.gamma == pytest.approx(q.gamma, abs=1e-8)
+
+
+def test_the_traced_folds_are_folds(curves):
+    """Every traced point solves the extended system (residual < 1e-10) at the values
+    asked for, and the slaved Jacobian's eigenvalue, which vanishes exactly at a far-field
+    fold, is below 1e-7 there (measured 2e-13); gamma_c1 at mu = 0.537 is where the
+    one-parameter continuation turns (gamma_c2's check is slow: the widening state needs
+    many steps)."""
+    for curve in curves:
         assert curve.stopped == "reached" and [p.value for p in curve.points] == list(MUS)
         for p in curve.points:
             assert p.residual < 1e-10
             assert abs(osc.slaved_stability(p.solution).real) < 1e-7
+    _one_parameter_fold(curves[0], 5e-4)
+
+
+@pytest.mark.slow
+def test_gamma_c2_is_the_one_parameter_fold(curves):
+    """As above for gamma_c2 at mu = 0.537 (started 5e-4 below it)."""
+    _one_parameter_fold(curves[1], -5e-4)
 
 
 def test_gamma_c2_increases_with_the_mean_density(curves):

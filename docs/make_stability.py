@@ -5,7 +5,7 @@
 
 Analysis (:mod:`fem_granular.imex_stability`): the amplification factor of the linearised
 schemes about the flat state and about the radial Fig. 2 oscillon (axisymmetric, P1 on a
-radial grid of h = 1 in the disk R = 40 of ``cases/oscillon_disk.toml``, far field at μ:
+radial grid of h = 1 in the disk R = 40 of ``cases/oscillon_disk_p1.toml``, far field at μ:
 the state that case is seeded with, a steady state of the full dynamics), the
 largest stable dt against the shift s, which term moves that limit when made implicit, and
 the effect of an Eyre-type density stabiliser. Dense matrices, single-threaded: 2.7 min of
@@ -149,8 +149,8 @@ def figure(res: dict, runs: dict | None) -> None:
 
 
 def disk_case(scheme: str, shift: float, dt: float, h: float = 1.0, steps: int = 100) -> dict:
-    """``cases/oscillon_disk.toml`` (the radial oscillon in a disk R = 40) at a coarse h."""
-    case = tomllib.loads((ROOT / "cases" / "oscillon_disk.toml").read_text())
+    """``cases/oscillon_disk_p1.toml`` (the radial oscillon in a disk R = 40, P1) at a coarse h."""
+    case = tomllib.loads((ROOT / "cases" / "oscillon_disk_p1.toml").read_text())
     case["mesh"]["h"] = h
     case["time"].update(scheme=scheme, dt=dt, shift=shift, t_end=steps * dt)
     case["output"]["save_every"] = steps * dt

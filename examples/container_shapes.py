@@ -36,7 +36,8 @@ CONTAINERS = {
     "hexagon": {"shape": "polygon", "vertices": [
         [hexagon * np.cos(a), hexagon * np.sin(a)] for a in np.arange(6) * np.pi / 3]},
 }
-base = fg.load_case(example_path("oscillon_disk"))
+# P1: the linear theory below expands in the eigenmodes of the lumped P1 mass
+base = fg.load_case(example_path("oscillon_disk_p1"))
 gamma = threshold(base.model).gamma_c + 0.02
 print(f"gamma = {gamma:.4f} (gamma_c + 0.02), k_c = {threshold(base.model).k_c:.4f}")
 

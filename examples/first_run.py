@@ -21,7 +21,8 @@ from fem_granular.examples import example_path
 from fem_granular.initial import eigenmode_wavenumber
 from fem_granular.theory import growth_rate, neutral_gamma
 
-base = fg.load_case(example_path("oscillon_disk"))
+# the Fig. 2 parameters on P1 elements (the test bounds the rate by the P1 error of k^2)
+base = fg.load_case(example_path("oscillon_disk_p1"))
 MODE = (3, 2)
 flat = fg.with_overrides(base, container={"shape": "rectangle", "lx": 40.0, "ly": 30.0},
                          initial={"psi": "eigenmode", "mode": list(MODE),

@@ -39,8 +39,7 @@ case = fg.with_overrides(fg.load_case(example_path("oscillon_disk")), initial={
     "rho": "equilibrium"})
 if args.quick:
     case = fg.with_overrides(case, container={"shape": "disk", "radius": 15.0},
-                             mesh={"h": 1.0}, time={"t_end": 20.0},
-                             output={"save_every": 1.0})
+                             time={"t_end": 20.0}, output={"save_every": 1.0})
 gamma_c = threshold(case.model).gamma_c
 print(f"gamma_c = {gamma_c:.4f}")
 

@@ -5,7 +5,7 @@ A steady state and its stability
 :func:`fem_granular.steady` finds the steady state nearest a starting state by Newton's
 method on the mesh itself (the whole residual of ψ and ρ with its exact Jacobian, the mass
 held), and the leading eigenvalues of its linearisation. Here it starts from the case's
-own seed, the radial oscillon of Fig. 2 placed in the disk of radius 40, on a coarse mesh
+own seed, the radial oscillon of Fig. 2 placed in the disk of radius 40, on a coarse P1 mesh
 (h = 2). In a closed disk the oscillon's mass deficit lifts the far-field density, so the
 steady state is the disk's fixed-mass oscillon, which the radial solver gives
 independently (:data:`fem_granular.oscillon.FIXED_MASS`): \|ψ(0)\| agrees to O(h²), and
@@ -26,7 +26,8 @@ from fem_granular.examples import example_path
 from fem_granular.oscillon.modes import mode_spectrum
 
 H = 2.0
-case = fg.with_overrides(fg.load_case(example_path("oscillon_disk")), mesh={"h": H})
+# P1 (oscillon_disk_p1): its O(h^2) error is what the comparison below shows
+case = fg.with_overrides(fg.load_case(example_path("oscillon_disk_p1")), mesh={"h": H})
 s = fg.steady(case, eigs=6)
 print(f"Newton: {s.iterations} steps, residual {s.residual:.1e}; |psi(0)| = "
       f"{s.psi_abs_center:.4f}")

@@ -27,7 +27,7 @@ GAMMA_FOLD_R40 = 1.7991253
 
 
 def _disk(h: float, **sections):
-    case = load_case("cases/oscillon_disk.toml")
+    case = load_case("cases/oscillon_disk_p1.toml")    # P1 unless a test asks for an order
     return with_overrides(case, mesh={"h": h, **sections.pop("mesh", {})}, **sections)
 
 

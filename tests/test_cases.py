@@ -74,20 +74,23 @@ def test_large_case_builds_and_steps_at_its_own_h(path):
 
 @pytest.mark.slow
 def test_fig2_case_relaxes_between_its_two_radial_oscillons():
-    """cases/oscillon_disk.toml checked by numbers, not only that it runs (about 20 s).
+    """cases/oscillon_disk.toml (P3, h = 2) checked by numbers, not only that it runs
+    (about 10 s).
 
     The seed is the radial oscillon with its far field at density mu, |psi(0)| = 0.54142
     at R = 40 (docs/oscillons.md, section 2). The disk conserves its mass, so the state
     must relax towards the radial oscillon of this disk at fixed mass, |psi(0)| = 0.50273:
-    |psi(0)| (the maximum, for one oscillon at the centre) must fall monotonically once
-    the seed has adjusted to the 2D P1 mesh (h = 0.5) and stay strictly between the two
-    radial values, and the mass must be conserved to round-off. The adjustment takes the
-    first few saved frames: the core drops by 3e-3 in the first 10 time units and recovers
-    by 2e-4 by t = 30 (the frames are 10 apart), far above the slow relaxation's 1e-6 scale,
-    so the monotone part starts at t = 30."""
+    |psi(0)| (the nodal maximum, for one oscillon at the centre) must fall monotonically
+    once the seed has adjusted to the 2D mesh and stay strictly between the two radial
+    values, and the mass must be conserved to round-off. The seed's nodal maximum is
+    1.2e-3 below 0.54142 at P3 h = 2 (no dof at the centre; 6e-4 at P1 h = 0.5), inside
+    the bound 2e-3. The adjustment takes the first few saved frames: the core drops by
+    2e-3 in the first 10 time units and recovers by 1e-4 by t = 20 (the frames are 10
+    apart), far above the slow relaxation's 1e-6 scale, so the monotone part starts at
+    t = 30 (measured: each later frame 2.4e-4 to 3.4e-4 below the one before)."""
     r = run_case("oscillon_disk")
     psi0 = r.diagnostics["max_abs_psi"]
-    assert abs(psi0[0] - 0.54142) < 2e-3             # the seed, interpolated to P1
+    assert abs(psi0[0] - 0.54142) < 2e-3             # the seed, at the dofs
     later = psi0[3:]
     assert np.all(np.diff(later) <= 1e-6), later      # relaxing, never rebounding
     assert 0.50273 < later[-1] < 0.54142 - 1e-3       # moved, but not past the fixed-mass one

@@ -2,8 +2,8 @@
 
 The variables the tool reads are fuzzed with hypothesis through the real CLI
 (``fem_granular.cli.main``, in this process) on tiny runs: the shipped
-``cases/oscillon_disk.toml`` shrunk to a disk of radius 4 at h = 1 for one step, and the
-shipped ``meshes/guitar.geo`` at h = 4 for the .geo path.
+``cases/oscillon_disk_p1.toml`` (P1, the cheapest build) shrunk to a disk of radius 4 at
+h = 1 for one step, and the shipped ``meshes/guitar.geo`` at h = 4 for the .geo path.
 
 - ``FEM_GRANULAR_MESH_CACHE``: a file, a FIFO, a folder below a file, ``/proc``, ``/dev/null``,
   names longer than the kernel takes, ``~`` forms, relative paths and random text;
@@ -82,7 +82,7 @@ def run(capsys, test: str, tmp_path: Path, monkeypatch, geo: bool = False) -> in
         (here / "case.toml").write_text(to_toml(GEO_CASE))
         argv = ["run", "case.toml", "-q"]
     else:
-        argv = ["run", str(ROOT / "cases" / "oscillon_disk.toml"), "-o", "run", "-q", *DISK_ARGS]
+        argv = ["run", str(ROOT / "cases" / "oscillon_disk_p1.toml"), "-o", "run", "-q", *DISK_ARGS]
     return cli(test, argv, capsys)
 
 

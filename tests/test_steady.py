@@ -28,7 +28,7 @@ LAMBDA_M2_R40 = -2.08902e-3
 
 
 def _disk(h: float, **sections):
-    case = load_case("cases/oscillon_disk.toml")
+    case = load_case("cases/oscillon_disk_p1.toml")    # P1: the bounds below are its O(h^2)
     return with_overrides(case, mesh={"h": h, **sections.pop("mesh", {})}, **sections)
 
 

@@ -594,6 +594,7 @@ def compose(walls: dict, series: dict, rows: dict, summary: dict, limit: tuple[f
     w("")
     w(NOTES["rs"])
     w(kept("seeded"))
+    w(kept("orders"))
 
     # ------------------------------------------------------------------ gallery
     w("## The cases\n")

@@ -1,11 +1,10 @@
 """Every shipped case file is valid, builds, and takes its first steps cleanly.
 
-Cases with more than :data:`NODE_LIMIT` nodes (the large boxes of the bound-state claims,
-up to 94k nodes; building one takes 10-20 s on the shared machine) are
-built at a coarser h that gives about that many nodes (but at most lambda_c / 12) in the
-default suite, which checks
-the same file, container, seed and step code; at their own h they are built in the slow
-suite (``-m slow``: about 90 s for all of them).
+Cases with more than :data:`NODE_LIMIT` unknowns (the large boxes of the bound-state
+claims, up to 94k; building one takes 10-20 s on the shared machine) are built at a coarser
+h that gives about that many (but a dof spacing h/p of at most lambda_c / 12 at order p)
+in the default suite, which checks the same file, container, order, seed and step code; at
+their own h they are built in the slow suite (``-m slow``: about 90 s for all of them).
 """
 
 import dataclasses
@@ -21,21 +20,34 @@ from fem_granular.simulation import build
 from fem_granular.theory import threshold
 
 CASES = sorted((Path(__file__).resolve().parents[1] / "cases").glob("*.toml"))
-#: Above this estimated node count a case is built coarser in the default suite.
+#: Above this estimated number of unknowns a case is built coarser in the default suite.
 NODE_LIMIT = 10_000
-#: ... but never coarser than this fraction of the critical wavelength 2 pi / k_c (1.7 at
-#: Fig. 2, where the oscillon core's half-width is 5.4; the worm's 0.74 is its own h: at
-#: h = 1.07 its narrow seed drives rho negative within the first steps).
+#: ... but its dof spacing h/p (order p) never coarser than this fraction of the critical
+#: wavelength 2 pi / k_c (1.7 at Fig. 2, where the oscillon core's half-width is 5.4; the
+#: worm's 0.74 is its own h: at h = 1.07 its narrow seed drives rho negative within the
+#: first steps).
 COARSEST = 1 / 12
 
 
 def _nodes(case) -> float:
-    """Nodes of a uniform triangulation of the container: 2 A / (sqrt(3) h^2)."""
-    return 2 * case.container.area() / (math.sqrt(3) * case.mesh.h**2)
+    """Unknowns of a uniform triangulation of the container at order p: p^2 times its
+    2 A / (sqrt(3) h^2) vertices (P3 at h = 3 on the 160 x 160 box: 29,600 against 30,385)."""
+    return case.mesh.order**2 * 2 * case.container.area() / (math.sqrt(3) * case.mesh.h**2)
 
 
 def _large(path: Path) -> bool:
     return _nodes(load_case(path)) > NODE_LIMIT
+
+
+def coarse(case):
+    """``case`` at about :data:`NODE_LIMIT` unknowns, its dof spacing at most
+    ``COARSEST`` lambda_c, never finer than its own h."""
+    k_c = threshold(case.model).k_c
+    h = min(case.mesh.h * math.sqrt(_nodes(case) / NODE_LIMIT),
+            case.mesh.order * COARSEST * 2 * math.pi / k_c if k_c > 0 else math.inf)
+    if h <= case.mesh.h:
+        return case
+    return dataclasses.replace(case, mesh=dataclasses.replace(case.mesh, h=h))
 
 
 def _build_and_step(case) -> None:
@@ -55,14 +67,8 @@ def test_cases_are_shipped():
 
 @pytest.mark.parametrize("path", CASES, ids=[p.stem for p in CASES])
 def test_case_builds_and_steps(path):
-    case = load_case(path)
     assert "Tsimring" in path.read_text() or "noise" in path.stem   # the paper reference
-    k_c = threshold(case.model).k_c
-    h = min(case.mesh.h * math.sqrt(_nodes(case) / NODE_LIMIT),
-            COARSEST * 2 * math.pi / k_c if k_c > 0 else math.inf)
-    if h > case.mesh.h:
-        case = dataclasses.replace(case, mesh=dataclasses.replace(case.mesh, h=h))
-    _build_and_step(case)
+    _build_and_step(coarse(load_case(path)))
 
 
 @pytest.mark.slow

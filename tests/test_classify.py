@@ -30,7 +30,6 @@ is large) and checks the class, and for oscillons on flat the count, of its fina
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import re
@@ -41,7 +40,7 @@ import pytest
 import test_analysis
 from matplotlib.colors import to_hex
 from test_analysis import CELL, FIG2, Frame
-from test_cases import CASES, COARSEST, NODE_LIMIT, _nodes
+from test_cases import CASES, coarse
 
 import fem_granular as fg
 from fem_granular import analysis as A
@@ -311,23 +310,13 @@ def test_every_case_states_its_expected_class(path):
     assert (count is not None) == (cls == "localized")    # a chain's length is not a claim
 
 
-def _coarse(case):
-    """The case at the h of tests/test_cases.py: about NODE_LIMIT nodes, at most
-    lambda_c / 12, never finer than its own."""
-    k_c = threshold(case.model).k_c
-    h = min(case.mesh.h * math.sqrt(_nodes(case) / NODE_LIMIT), COARSEST * 2 * math.pi / k_c)
-    if h <= case.mesh.h:
-        return case
-    return dataclasses.replace(case, mesh=dataclasses.replace(case.mesh, h=h))
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("path", CASES, ids=[p.stem for p in CASES])
 def test_shipped_case_ends_in_its_expected_class(path):
     """The final frame of the whole run (to its t_end, in memory): its class, and for
     oscillons on flat their number."""
     cls, count = _expected(path)
-    case = _coarse(load_case(path))
+    case = coarse(load_case(path))  # the h of tests/test_cases.py
     result = fg.run(case, write=False)
     assert result.status == "completed"
     r = A.analyze_frame(result.mesh.points, result.mesh.triangles, result.state.psi,

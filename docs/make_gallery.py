@@ -510,8 +510,10 @@ def compose(walls: dict, series: dict, rows: dict, summary: dict, limit: tuple[f
         w("")
     hp = [(fr["t"], pair_distance(fr["items"]), fr["max_abs_psi"]) for fr in PH]
     coarse = {fr["t"]: (pair_distance(fr["items"]), fr["max_abs_psi"]) for fr in P}
-    w("**Resolution** (`fig4a_pair_L160_h05`, the same run at h = 0.5 instead of 0.7):\n")
-    w("| t | d (h = 0.7) | d (h = 0.5) | max\\|ψ\\| (h = 0.7) | max\\|ψ\\| (h = 0.5) |")
+    w("**Resolution** (`fig4a_pair_L160_h05`, the same run on P1 at h = 0.5, against the "
+      "shipped P3 at h = 3):\n")
+    w("| t | d (P3, h = 3) | d (P1, h = 0.5) | max\\|ψ\\| (P3, h = 3) "
+      "| max\\|ψ\\| (P1, h = 0.5) |")
     w("| --- | --- | --- | --- | --- |")
     for t, d, a in hp[:: max(1, (len(hp) - 1) // 5)]:
         if t in coarse:
@@ -680,9 +682,12 @@ NOTES = {
         "bonds, and the far-field density relaxes over the box on a diffusive time "
         "L²/β ~ 10⁴.\n"),
     "resolution": (
-        "h = 0.7 against h = 0.5 changes the pair's distance by about 0.01 and max|ψ| by "
-        "about 1e-3 over t = 200, well below the effects measured here (a mesh size 0.7 "
-        "against a core half-width 5.4 and λ_c = 20.4).\n"),
+        "P3 at h = 3 against P1 at h = 0.5: the pair's distance agrees to about 0.01 over t = "
+        "200 and the peak of |ψ| to 1e-4 (0.55069 against 0.5508 at t = 200; the table's max|ψ| "
+        "is the largest dof value, which at P3 h = 3 lies 1.3e-3 below the peak), well below "
+        "the effects measured here (a dof spacing of 1 against a core half-width 5.4 and λ_c = "
+        "20.4); both are within 0.015 in d of P3 at h = 2 (section Element order and mesh "
+        "of the cases).\n"),
     "clusters": (
         "Both clusters keep every oscillon and their amplitudes; both expand from the seeded "
         "12 (refined 12.3-12.6 at t = 0) at a decreasing rate, the 1 + 4 state to a longer "

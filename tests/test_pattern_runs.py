@@ -131,7 +131,7 @@ def test_fig4b_triangle_cannot_survive_in_the_paper_box(tmp_path):
 
 @pytest.mark.slow
 def test_pair_in_a_large_box_stays_bound(tmp_path):
-    """cases/fig4a_pair_L160.toml to t = 400 (72 s wall, measured): far field
+    """cases/fig4a_pair_L160.toml (P3, h = 3) to t = 400 (about 100 s wall at load 15): far field
     0.527 + 2 x 24.1 / 160^2 = 0.5289 < 0.5310, so single oscillons exist there. The pair
     stays within 1.0 of the tail's first lobe 12.39 (the same reason as above), keeps
     opposite polarity, and its amplitude after the seed's transient (t >= 100) changes by

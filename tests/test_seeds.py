@@ -214,9 +214,9 @@ def _pair_distance(result: dict) -> float:
 def test_far_field_pair_holds_in_the_papers_box():
     """cases/fig4a_pair_farfield.toml to t = 400 (about 30 s): two oscillons of opposite
     polarity at the end, their distance within 1.0 of its value at t = 0 (a fifth of the
-    tail lobe's half-width; measured at P2 h = 1.5: 12.32 -> 12.63), and max|psi| within 5 % of
-    the radial oscillon's 0.5414 (measured 0.5467; with the mean held instead, cases/fig4a_pair.toml,
-    it falls by a quarter over the same time)."""
+    tail lobe's half-width; measured at P2 h = 1.5: 12.32 -> 12.63), and max|psi| within 5 %
+    of the radial oscillon's 0.5414 (measured 0.5467; with the mean held instead,
+    cases/fig4a_pair.toml, it falls by a quarter over the same time)."""
     case = with_overrides(load_case(example_path("fig4a_pair_farfield")),
                           time={"t_end": 400.0}, output={"save_every": 400.0})
     run = fg.run(case, write=False)

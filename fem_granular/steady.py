@@ -344,6 +344,18 @@ def eigenvalues(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, k: int = 6
     ``k + extra`` nearest include them (a complex pair far from the real axis may be
     nearer σ than a real eigenvalue of larger real part: raise ``extra`` to be sure).
     """
+    op = shift_invert(pde, U, rho, sigma)
+    nu = spla.eigs(op, k=min(k + extra, op.shape[0] - 2), which="LM",
+                   return_eigenvectors=False, tol=1e-12)
+    lam = sigma + 1.0 / nu
+    return lam[np.lexsort((-lam.imag, -lam.real))][:k]
+
+
+def shift_invert(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray,
+                 sigma: float) -> spla.LinearOperator:
+    r""":math:`(J - \sigma M)^{-1}M` on perturbations of zero mass, the bordered solve of
+    the module docstring: an eigenvector ν of it is one of :math:`Jv = \lambda Mv`,
+    λ = σ + 1/ν (:func:`eigenvalues`)."""
     system = System(pde, 1.0)
     M = system.M
     lu = _bordered(jacobian(pde, U, rho) - sigma * M, [system.border])
@@ -352,11 +364,7 @@ def eigenvalues(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, k: int = 6
     def op(y: np.ndarray) -> np.ndarray:
         return lu.solve(np.append(M @ y, 0.0))[:n]
 
-    nev = min(k + extra, n - 2)
-    nu = spla.eigs(spla.LinearOperator((n, n), matvec=op, dtype=float), k=nev,
-                   which="LM", return_eigenvectors=False, tol=1e-12)
-    lam = sigma + 1.0 / nu
-    return lam[np.lexsort((-lam.imag, -lam.real))][:k]
+    return spla.LinearOperator((n, n), matvec=op, dtype=float)
 
 
 def _center_node(pde: TsimringAranson) -> int:

@@ -56,7 +56,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("case", ("case_initial", "case")),
     ("storage", ("runfolder", "checkpoint", "provenance", "gitinfo", "destination")),
     ("setup", ("initial",)),
-    ("run", ("simulation", "steady", "branch", "analysis", "plots", "render")),
+    ("run", ("simulation", "steady", "branch", "bound_states", "analysis", "plots", "render")),
     ("experiments", ("pairs", "noise_pairs", "study", "parallel", "study_report")),
     ("interface", ("cli", "examples", "__main__", "")),
 )

@@ -1,0 +1,208 @@
+r"""Bound states of oscillons as steady states: pairs, clusters and lattices in a box.
+
+Helpers for Newton's method (:mod:`fem_granular.steady`) on states of several oscillons,
+and for reading their spectra (``docs/steady_pairs.md``):
+
+* :func:`crossed_rectangle`, a structured P1 mesh of a rectangle centred on the origin
+  (each square cell cut into four triangles by its centre), symmetric under
+  :math:`x \to -x`, :math:`y \to -y` and, for a square, the quarter turn, so that a state
+  seeded with one of these symmetries keeps it through Newton to round-off and its
+  eigenvectors have definite parities;
+* :func:`seed`, the model and seeded state of a case's oscillons (``[initial] psi =
+  "oscillons"``, the far field at ``rho_far``) on such a mesh;
+* :func:`relax`, Newton's method from such a seed (pseudo-transient steps first: the
+  bonds are slow modes); the mass is the seed's, so the far field of a state of n
+  oscillons in an area A comes out near :math:`\rho_{far} + 24 n/A`
+  (``docs/gallery.md``), and :func:`far_field` measures it;
+* :func:`spectrum`, the leading eigenvalues **with** their eigenvectors (the bordered
+  shift-invert of :func:`fem_granular.steady.eigenvalues`), and :func:`overlaps`, each
+  eigenvector's share along the translations :math:`\partial_x X`, :math:`\partial_y X`,
+  the rotation :math:`(x\partial_y - y\partial_x)X` and the pair's bond
+  :math:`\mathrm{sign}(x)\,\partial_x X` (the two oscillons moving apart), by which the
+  near-null modes are recognised;
+* :func:`peaks`, the sub-node |ψ| maxima near given positions (the analysis' refined
+  peaks), and :func:`parity`, an eigenvector's parity under a reflection.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import scipy.sparse.linalg as spla
+from scipy.spatial import cKDTree
+
+from .analysis import FIT_EDGES, FIT_RADIUS, refine_peak
+from .errors import InputError
+from .model import threshold
+from .pde import TsimringAranson
+from .simulation import build
+from .steady import System, _gradient, newton, shift_invert
+from .triangulation import Mesh2D, check_triangulation
+
+#: Nodes with |ψ| below this are the far field (as the analysis' far-field density).
+FAR_LEVEL = 0.005
+
+
+def crossed_rectangle(lx: float, ly: float, cell: float) -> Mesh2D:
+    r"""A rectangle :math:`[-l_x/2, l_x/2] \times [-l_y/2, l_y/2]` of square cells of side
+    about ``cell`` (a whole, even number of them along each side), each cut into four
+    triangles by its centre.
+
+    The node set and the triangles are mapped onto themselves by both reflections (and by
+    the quarter turn when :math:`l_x = l_y`). Node density :math:`2/\mathrm{cell}^2`
+    (a gmsh mesh of size h has about :math:`1.15/h^2`), edges ``cell`` and
+    :math:`\mathrm{cell}/\sqrt 2`.
+    """
+    if not (lx > 0 and ly > 0 and cell > 0):
+        raise InputError(f"crossed_rectangle: lx = {lx!r}, ly = {ly!r}, cell = {cell!r}; all "
+                         "three must be positive lengths.")
+    nx, ny = (2 * max(1, round(side / (2 * cell))) for side in (lx, ly))
+    xs, ys = np.linspace(-lx / 2, lx / 2, nx + 1), np.linspace(-ly / 2, ly / 2, ny + 1)
+    corners = np.column_stack([g.ravel() for g in np.meshgrid(xs, ys, indexing="ij")])
+    cx, cy = 0.5 * (xs[1:] + xs[:-1]), 0.5 * (ys[1:] + ys[:-1])
+    centres = np.column_stack([g.ravel() for g in np.meshgrid(cx, cy, indexing="ij")])
+    i, j = (g.ravel() for g in np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij"))
+    a, b = i * (ny + 1) + j, (i + 1) * (ny + 1) + j          # the cell's lower corners
+    c = (nx + 1) * (ny + 1) + i * ny + j                      # its centre
+    triangles = np.concatenate([np.column_stack(t) for t in
+                                ((a, b, c), (b, b + 1, c), (b + 1, a + 1, c), (a + 1, a, c))])
+    return check_triangulation(np.vstack([corners, centres]), triangles,
+                               f"crossed {lx:g} x {ly:g} rectangle")
+
+
+def seed(model: dict, lx: float, ly: float, oscillons: Sequence[dict], cell: float,
+         rho_far: float | None = None) -> tuple[TsimringAranson, np.ndarray, np.ndarray]:
+    """The model and the seeded ``(pde, U, rho)`` of radial oscillons (each a dict
+    ``x, y, polarity`` as in ``[initial] oscillons``) in the centred ``lx`` by ``ly``
+    rectangle meshed by :func:`crossed_rectangle`, the density at zero flux with the far
+    field ``rho_far`` (default ``model["mu"]``)."""
+    initial = {"psi": "oscillons", "rho": "far-field", "oscillons": list(oscillons)}
+    if rho_far is not None:
+        initial["rho_far"] = rho_far
+    case = {"model": dict(model), "container": {"shape": "rectangle", "lx": lx, "ly": ly},
+            "mesh": {"h": cell}, "initial": initial,
+            "time": {"scheme": "sbdf2", "dt": 0.5, "t_end": 1.0, "shift": 1.0},
+            "output": {"folder": "runs/bound_state", "save_every": 1.0}}
+    sim = build(case, mesh=crossed_rectangle(lx, ly, cell))
+    return sim.pde, sim.state.U, sim.state.rho
+
+
+def far_field(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray) -> float:
+    r"""The far-field density: the mass-weighted mean of :math:`\rho e^{\eta|\psi|^2}`
+    (the zero-flux :math:`\rho_0`) over the nodes where :math:`|\psi| <` :data:`FAR_LEVEL`."""
+    q = U[0::2] ** 2 + U[1::2] ** 2
+    far = q < FAR_LEVEL ** 2
+    if not far.any():
+        raise InputError("far_field: no node has |psi| below "
+                         f"{FAR_LEVEL}: the state fills the box, so it has no far field.")
+    w = pde.ops.m[far]
+    return float(w @ (rho[far] * np.exp(pde.params.eta * q[far])) / w.sum())
+
+
+def relax(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, *, tol: float = 1e-10,
+          tau0: float = 10.0, max_iter: int = 60) -> tuple[np.ndarray, np.ndarray, float, int]:
+    """The steady state near a seeded bound state, at its mass: Newton's method
+    (:func:`fem_granular.steady.newton`) with pseudo-transient steps first (``tau0``) and
+    the translations not pinned.
+
+    A bound state has a slow mode in each bond (the pair law's stiffness, ~1e-3), along
+    which a seed is wrong by a fraction of a unit to a few units. Damped Newton from the
+    seed stalls (pinned or not: a straight step along a bond leaves the curved orbit of
+    the oscillons' positions); the pseudo-transient steps follow the dynamics along it
+    while τ grows (8-15 factorisations, ``docs/steady_pairs.md``). A state that is
+    unstable in a bond is still found when the seed is near it (Newton's method at large τ
+    does not care about the sign). Returns ``(U, rho, residual, iterations)``.
+    """
+    return newton(pde, U, rho, tol=tol, max_iter=max_iter, tau0=tau0, pin=False)
+
+
+def generators(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray,
+               names: Sequence[str] = ("dx", "dy", "rotation", "bond")
+               ) -> dict[str, np.ndarray]:
+    r"""The fields :math:`\partial_x X`, :math:`\partial_y X`, :math:`(x\partial_y -
+    y\partial_x)X` and :math:`\mathrm{sign}(x)\partial_x X` (``"dx"``, ``"dy"``,
+    ``"rotation"``, ``"bond"``) of the state, unknowns ordered as ``(U, rho)``: those
+    ``names``."""
+    n = pde.n_nodes
+    fields = (U[0::2], U[1::2], rho)
+    grads = []
+    for axis in (0, 1):
+        T = np.empty(3 * n)
+        T[0:2 * n:2], T[1:2 * n:2], T[2 * n:] = (_gradient(pde, f, axis) for f in fields)
+        grads.append(T)
+    x, y = pde.ops.points[:, 0], pde.ops.points[:, 1]
+    xu, yu = np.concatenate([np.repeat(x, 2), x]), np.concatenate([np.repeat(y, 2), y])
+    made = {"dx": grads[0], "dy": grads[1]}
+    if "rotation" in names or "bond" in names:
+        made |= {"rotation": xu * grads[1] - yu * grads[0], "bond": np.sign(xu) * grads[0]}
+    return {name: made[name] for name in names}
+
+
+def spectrum(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, k: int = 8,
+             sigma: float = 0.1, extra: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    r"""The ``k`` leading eigenvalues (largest real part first) and their eigenvectors
+    (columns, unknowns ``(U, rho)``, unit in the mass norm) of :math:`Jv = \lambda Mv`,
+    mass mode removed: the shift-invert of :func:`fem_granular.steady.eigenvalues`
+    about ``sigma`` on perturbations of zero mass."""
+    nu, V = spla.eigs(shift_invert(pde, U, rho, sigma), k=min(k + extra, 3 * pde.n_nodes - 2),
+                      which="LM", tol=1e-12)
+    lam = sigma + 1.0 / nu
+    order = np.lexsort((-lam.imag, -lam.real))[:k]
+    V, M = V[:, order], System(pde, 1.0).M
+    return lam[order], V / np.sqrt(np.real(np.sum(V.conj() * (M @ V), axis=0)))
+
+
+def overlaps(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray,
+             V: np.ndarray) -> dict[str, np.ndarray]:
+    r"""For each eigenvector (column of ``V``, unit in the mass norm), :math:`|\langle g,
+    v\rangle_M| / \|g\|_M` for each generator g of :func:`generators`: 1 for a vector
+    along g, 0 for one orthogonal to it."""
+    M = System(pde, 1.0).M
+    out = {}
+    for name, g in generators(pde, U, rho).items():
+        Mg = M @ g
+        out[name] = np.abs(Mg @ V) / np.sqrt(g @ Mg)
+    return out
+
+
+def mirror(points: np.ndarray, axis: int) -> np.ndarray:
+    """The index of each node's mirror image under the reflection of coordinate ``axis``;
+    :class:`InputError` if the mesh is not symmetric."""
+    image = points.copy()
+    image[:, axis] *= -1.0
+    dist, index = cKDTree(points).query(image)
+    if dist.max() > 1e-9 * np.abs(points).max():
+        raise InputError(f"mirror: the mesh is not symmetric under x{axis} -> -x{axis} "
+                         f"(a node's image is {dist.max():.2g} from the nearest node).")
+    return index
+
+
+def parity(points: np.ndarray, v: np.ndarray, axis: int, psi_sign: int = 1) -> float:
+    r"""The parity :math:`\langle Sv, v\rangle / \langle v, v\rangle` of a vector ``v``
+    (unknowns ``(U, rho)``) under the reflection S of coordinate ``axis``, ψ multiplied by
+    ``psi_sign`` (−1 for the symmetry :math:`\psi \to -\psi` of an opposite pair): +1 even,
+    −1 odd (nodal inner product)."""
+    n = points.shape[0]
+    im = mirror(points, axis)
+    Sv = np.empty_like(v)
+    Sv[0:2 * n:2], Sv[1:2 * n:2] = psi_sign * v[0:2 * n:2][im], psi_sign * v[1:2 * n:2][im]
+    Sv[2 * n:] = v[2 * n:][im]
+    return float(np.real(np.vdot(v, Sv)) / np.real(np.vdot(v, v)))
+
+
+def peaks(pde: TsimringAranson, U: np.ndarray, near: Sequence[tuple[float, float]],
+          radius: float = 5.0) -> np.ndarray:
+    r"""The sub-node maxima of :math:`|\psi|` (the vertex of the analysis' paraboloid,
+    :func:`fem_granular.analysis.refine_peak`, fit radius as ``analyze_frame``'s) of the
+    largest node within ``radius`` of each position ``near``: (len(near), 2)."""
+    pts = pde.ops.points
+    tree = cKDTree(pts)
+    absu = np.hypot(U[0::2], U[1::2])
+    edge = np.sqrt(2.0 * pde.ops.m.sum() / pts.shape[0])
+    fit = max(FIT_RADIUS * 2 * np.pi / threshold(pde.params).k_c, FIT_EDGES * edge)
+    out = []
+    for xy in near:
+        ball = np.asarray(tree.query_ball_point(xy, radius))
+        out.append(refine_peak(pts, absu, int(ball[np.argmax(absu[ball])]), fit, tree=tree))
+    return np.asarray(out)

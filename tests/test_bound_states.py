@@ -1,0 +1,98 @@
+"""Bound states of oscillons as steady states (fem_granular.bound_states): the symmetric
+mesh, a small pair solved by Newton's method with its symmetry kept, the eigenvectors and
+the recognition of the near-null modes; slow: the verdicts of docs/steady_pairs.md."""
+
+import numpy as np
+import pytest
+
+from fem_granular import bound_states as bs
+from fem_granular import steady as st
+from fem_granular.errors import InputError
+from fem_granular.jacobian import jacobian
+
+FIG2 = {"gamma": 1.8, "omega": 1.0, "b": 2.0, "alpha": 1.0, "eta": 2.78, "mu": 0.527}
+
+
+def _pair(d: float, sign: int, margin: float, cell: float):
+    return bs.seed(FIG2, d + 2 * margin, 2 * margin,
+                   [{"x": -d / 2, "y": 0.0, "polarity": 1},
+                    {"x": d / 2, "y": 0.0, "polarity": sign}], cell)
+
+
+@pytest.fixture(scope="module")
+def small_pair():
+    """An opposite pair 12 apart, walls 14 away, cell 2 (a coarse mesh: the verdicts are
+    the slow tests' business), solved."""
+    pde, U0, rho0 = _pair(12.0, -1, 14.0, 2.0)
+    U, rho, res, its = bs.relax(pde, U0, rho0)
+    return pde, U0, rho0, U, rho, res, its
+
+
+def test_crossed_rectangle_is_symmetric():
+    mesh = bs.crossed_rectangle(10.0, 6.0, 1.0)
+    assert mesh.points.shape[0] == 11 * 7 + 10 * 6          # corners and cell centres
+    assert np.allclose(mesh.points.min(axis=0), (-5, -3)) and np.allclose(
+        mesh.points.max(axis=0), (5, 3))
+    for axis in (0, 1):     # a permutation of the nodes
+        assert sorted(bs.mirror(mesh.points, axis)) == list(range(mesh.points.shape[0]))
+    square = bs.crossed_rectangle(8.0, 8.0, 1.0).points
+    turned = square[:, ::-1] * (1, -1)
+    assert np.max(np.min(np.linalg.norm(turned[:, None] - square[None], axis=2), axis=1)) < 1e-12
+
+
+def test_crossed_rectangle_refuses_bad_sizes_and_mirror_an_asymmetric_mesh():
+    with pytest.raises(InputError, match="positive lengths"):
+        bs.crossed_rectangle(10.0, -1.0, 1.0)
+    pts = np.array([[0.0, 0.0], [1.0, 0.0], [0.3, 1.0]])
+    with pytest.raises(InputError, match="not symmetric"):
+        bs.mirror(pts, 0)
+
+
+def test_small_pair_converges_and_keeps_its_symmetry(small_pair):
+    pde, U0, rho0, U, rho, res, its = small_pair
+    assert res < 1e-10 and its <= 20
+    pts, n = pde.ops.points, pde.n_nodes
+    # psi(-x, y) = -psi(x, y), psi(x, -y) = psi(x, y): kept to round-off, not to the mesh
+    for axis, sign in ((0, -1), (1, 1)):
+        im = bs.mirror(pts, axis)
+        assert np.max(np.abs(sign * U0[0::2][im] - U0[0::2])) < 1e-12      # the seed has it
+        assert np.max(np.abs(sign * U[0::2][im] - U[0::2])) < 1e-10
+        assert np.max(np.abs(sign * U[1::2][im] - U[1::2])) < 1e-10
+        assert np.max(np.abs(rho[im] - rho)) < 1e-10
+    assert pde.ops.m @ rho == pytest.approx(pde.ops.m @ rho0, rel=1e-12)   # the seed's mass
+    pk = bs.peaks(pde, U, [(-6.0, 0.0), (6.0, 0.0)])
+    assert np.allclose(pk[:, 1], 0.0, atol=1e-8) and pk[0, 0] == pytest.approx(-pk[1, 0])
+    assert 0.5 < bs.far_field(pde, U, rho) < 0.56
+    assert n == bs.crossed_rectangle(40.0, 28.0, 2.0).points.shape[0]
+
+
+def test_eigenvectors_solve_the_pencil_and_the_translations_are_recognised(small_pair):
+    pde, _, _, U, rho, _, _ = small_pair
+    lam, V = bs.spectrum(pde, U, rho, 6)
+    assert np.allclose(lam, st.eigenvalues(pde, U, rho, 6), rtol=0, atol=1e-9)
+    M, J = st.System(pde, 1.0).M, jacobian(pde, U, rho)
+    for j in range(V.shape[1]):
+        v = V[:, j]
+        assert np.real(np.vdot(v, M @ v)) == pytest.approx(1.0)
+        # the residual of J v = lam M v, restricted to zero mass (the mass mode removed)
+        assert np.linalg.norm(J @ v - lam[j] * (M @ v)) < 1e-6 * np.linalg.norm(J @ v)
+    ov = bs.overlaps(pde, U, rho, V)
+    pts = pde.ops.points
+    parity = np.array([[bs.parity(pts, V[:, j], 0, -1), bs.parity(pts, V[:, j], 1)]
+                       for j in range(V.shape[1])])
+    assert np.allclose(np.abs(parity), 1.0, atol=1e-8)      # the mesh is symmetric
+    # the y translation: odd in y, even under the pair's x symmetry, along dy
+    ty = int(np.argmax(ov["dy"]))
+    assert ov["dy"][ty] > 0.9 and np.allclose(parity[ty], (1, -1))
+    assert abs(lam[ty]) < 1e-3
+
+
+def test_generators_and_overlaps_of_a_known_field():
+    pde, U, rho = _pair(12.0, -1, 14.0, 2.0)
+    g = bs.generators(pde, U, rho)
+    M = st.System(pde, 1.0).M
+    v = g["dx"] / np.sqrt(g["dx"] @ M @ g["dx"])
+    ov = bs.overlaps(pde, U, rho, v[:, None])
+    assert ov["dx"][0] == pytest.approx(1.0)
+    assert ov["dy"][0] < 1e-12      # odd in y against even: orthogonal on the symmetric mesh
+    assert set(bs.generators(pde, U, rho, ("dx",))) == {"dx"}

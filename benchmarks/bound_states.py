@@ -61,7 +61,12 @@ def main() -> None:
     ap.add_argument("-o", "--out", type=Path, required=True)
     ap.add_argument("--profile", type=Path)
     ap.add_argument("--tau0", type=float, default=10.0,
-                    help="the first pseudo-transient step (large: nearer plain Newton)")
+                    help="the first pseudo-transient step (large: nearer plain Newton; 0: "
+                    "plain damped Newton)")
+    ap.add_argument("--seed-gamma", type=float,
+                    help="seed the oscillons of this drive (none exist at the lattice's)")
+    ap.add_argument("--settle", type=float, default=0.0,
+                    help="run the seed for this time before Newton's method")
     ap.add_argument("--scale", type=float, default=1.0,
                     help="the seed's density times this (its mass, which Newton keeps)")
     a = ap.parse_args()
@@ -70,8 +75,8 @@ def main() -> None:
     model, lx, ly, osc, signs = layout(a.kind, a.d, a.margin, a.n)
     t0 = time.process_time()
     pde, U0, rho0 = bs.seed(model, lx, ly, [{"x": x, "y": y, "polarity": p} for x, y, p in osc],
-                            a.cell)
-    U, rho, res, its = bs.relax(pde, U0, rho0 * a.scale, tau0=a.tau0)
+                            a.cell, seed_gamma=a.seed_gamma, settle=a.settle)
+    U, rho, res, its = bs.relax(pde, U0, rho0 * a.scale, tau0=a.tau0 or None)
     t1 = time.process_time()
     lam, V = bs.spectrum(pde, U, rho, a.eigs)
     t2 = time.process_time()
@@ -84,6 +89,7 @@ def main() -> None:
         "ly": ly, "model": model, "nodes": int(pde.n_nodes), "residual": res,
         "iterations": its, "cpu_newton": t1 - t0, "cpu_eigs": t2 - t1,
         "seed_scale": a.scale, "tau0": a.tau0,
+        "seed_gamma": a.seed_gamma, "settle": a.settle,
         "far_field": bs.far_field(pde, U, rho) if (absu < bs.FAR_LEVEL).any() else None,
         "mass": float(pde.ops.m @ rho), "max_abs_psi": float(absu.max()),
         "seeds": [list(o) for o in osc], "peaks": pk.tolist(),
@@ -107,7 +113,7 @@ def main() -> None:
         print(f"{v.real:+.4e} {v.imag:+.2e} " + " ".join(f"{k}={ov[k][j]:.3f}" for k in ov)
               + f" parity={out['parity'][j]}")
     if a.profile:
-        np.savez(a.profile.with_suffix(".npz"), points=pts, U=U, rho=rho, V=V, lam=lam)
+        np.savez(a.profile.with_suffix(".npz"), points=pts, U=U, rho=rho, V=V, lam=lam, U0=U0)
 
 
 if __name__ == "__main__":

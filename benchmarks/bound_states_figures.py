@@ -4,8 +4,8 @@
 
 DIR holds the ``--profile`` files of benchmarks/bound_states.py: ``like.npz`` (the like
 pair), and any of ``opposite.npz``, ``triangle.npz``, ``four.npz``, ``lattice.npz``.
-Writes docs/img/pairs_like_mode.png (|psi| of the like pair and of its leading
-eigenvector along the x axis) and docs/img/pairs_states.png (|psi| of each state and of
+Writes docs/img/pairs_like_mode.png (|psi| along the x axis of the like seed and of the
+state Newton's method finds from it) and docs/img/pairs_states.png (|psi| of each state and of
 its leading eigenvector); an existing figure is replaced (they are made only here).
 """
 
@@ -27,19 +27,16 @@ def _abs_psi(U: np.ndarray) -> np.ndarray:
 
 
 def like_mode(data) -> Figure:
-    """|psi| of the state and of the leading eigenvector on the nodes of the x axis."""
-    pts, U, V, lam = data["points"], data["U"], data["V"], data["lam"]
-    n = pts.shape[0]
+    """|psi| of the seed and of the state Newton's method finds from it, on the nodes of
+    the x axis."""
+    pts = data["points"]
     axis = np.abs(pts[:, 1]) < 1e-9
     order = np.argsort(pts[axis, 0])
     x = pts[axis, 0][order]
-    fig = Figure(figsize=(6.4, 3.2), dpi=100)
+    fig = Figure(figsize=(6.4, 3.0), dpi=100)
     ax = fig.add_subplot()
-    ax.plot(x, _abs_psi(U)[axis][order], "k-", label="|ψ| of the steady like pair")
-    v = V[:2 * n, 0]
-    mode = _abs_psi(v)[axis][order]
-    ax.plot(x, mode / mode.max() * 0.5, "C3-",
-            label=f"|ψ| of the leading eigenvector (λ = {lam[0].real:.2e}), scaled")
+    ax.plot(x, _abs_psi(data["U0"])[axis][order], "C0--", label="the seed: a like pair 23.4 apart")
+    ax.plot(x, _abs_psi(data["U"])[axis][order], "k-", label="the steady state found")
     ax.set_xlabel("x (y = 0)")
     ax.set_ylabel("|ψ|")
     ax.legend(fontsize=8, loc="upper right")

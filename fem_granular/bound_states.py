@@ -27,6 +27,7 @@ and for reading their spectra (``docs/steady_pairs.md``):
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 import scipy.sparse.linalg as spla
@@ -38,6 +39,7 @@ from .model import threshold
 from .pde import TsimringAranson
 from .simulation import build
 from .steady import System, _gradient, newton, shift_invert
+from .stepper import IMEXStepper
 from .triangulation import Mesh2D, check_triangulation
 
 #: Nodes with |ψ| below this are the far field (as the analysis' far-field density).
@@ -72,20 +74,37 @@ def crossed_rectangle(lx: float, ly: float, cell: float) -> Mesh2D:
 
 
 def seed(model: dict, lx: float, ly: float, oscillons: Sequence[dict], cell: float,
-         rho_far: float | None = None) -> tuple[TsimringAranson, np.ndarray, np.ndarray]:
+         rho_far: float | None = None, seed_gamma: float | None = None, settle: float = 0.0
+         ) -> tuple[TsimringAranson, np.ndarray, np.ndarray]:
     """The model and the seeded ``(pde, U, rho)`` of radial oscillons (each a dict
     ``x, y, polarity`` as in ``[initial] oscillons``) in the centred ``lx`` by ``ly``
     rectangle meshed by :func:`crossed_rectangle`, the density at zero flux with the far
-    field ``rho_far`` (default ``model["mu"]``)."""
+    field ``rho_far`` (default ``model["mu"]``).
+
+    With ``seed_gamma`` the oscillons are those of that drive (where the model's has none,
+    above the existence window), the model's drive that of ``pde``. With ``settle`` > 0
+    the seed is first run for that time (SBDF2, dt = 0.5, shift 1, the pair runs' scheme;
+    the symmetric mesh keeps the symmetry), so that the cores relax before Newton's
+    method: a superposition of radial oscillons 12 apart is far from any steady state
+    (its max|ψ| is 0.73 for the 1 + 3 state against 0.56 after t = 200).
+    """
     initial = {"psi": "oscillons", "rho": "far-field", "oscillons": list(oscillons)}
     if rho_far is not None:
         initial["rho_far"] = rho_far
-    case = {"model": dict(model), "container": {"shape": "rectangle", "lx": lx, "ly": ly},
+    case = {"model": {**model, "gamma": model["gamma"] if seed_gamma is None else seed_gamma},
+            "container": {"shape": "rectangle", "lx": lx, "ly": ly},
             "mesh": {"h": cell}, "initial": initial,
-            "time": {"scheme": "sbdf2", "dt": 0.5, "t_end": 1.0, "shift": 1.0},
-            "output": {"folder": "runs/bound_state", "save_every": 1.0}}
+            "time": {"scheme": "sbdf2", "dt": 0.5, "t_end": max(settle, 0.5), "shift": 1.0},
+            "output": {"folder": "runs/bound_state", "save_every": max(settle, 0.5)}}
     sim = build(case, mesh=crossed_rectangle(lx, ly, cell))
-    return sim.pde, sim.state.U, sim.state.rho
+    pde = sim.pde if seed_gamma is None else TsimringAranson(
+        replace(sim.pde.params, gamma=model["gamma"]), sim.pde.ops, shift=sim.pde.shift)
+    state = sim.state
+    if settle > 0:
+        stepper = IMEXStepper(pde, "sbdf2", 0.5)
+        for _ in range(sim.n_steps):
+            state = stepper.step(state)
+    return pde, state.U, state.rho
 
 
 def far_field(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray) -> float:
@@ -101,7 +120,8 @@ def far_field(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray) -> float:
 
 
 def relax(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, *, tol: float = 1e-10,
-          tau0: float = 10.0, max_iter: int = 60) -> tuple[np.ndarray, np.ndarray, float, int]:
+          tau0: float | None = 10.0, max_iter: int = 60
+          ) -> tuple[np.ndarray, np.ndarray, float, int]:
     """The steady state near a seeded bound state, at its mass: Newton's method
     (:func:`fem_granular.steady.newton`) with pseudo-transient steps first (``tau0``) and
     the translations not pinned.

@@ -87,8 +87,8 @@ def test_eigenvectors_solve_the_pencil_and_the_translations_are_recognised(small
     assert abs(lam[ty]) < 1e-3
 
 
-def test_generators_and_overlaps_of_a_known_field():
-    pde, U, rho = _pair(12.0, -1, 14.0, 2.0)
+def test_generators_and_overlaps_of_a_known_field(small_pair):
+    pde, U, rho = small_pair[:3]
     g = bs.generators(pde, U, rho)
     M = st.System(pde, 1.0).M
     v = g["dx"] / np.sqrt(g["dx"] @ M @ g["dx"])
@@ -96,3 +96,70 @@ def test_generators_and_overlaps_of_a_known_field():
     assert ov["dx"][0] == pytest.approx(1.0)
     assert ov["dy"][0] < 1e-12      # odd in y against even: orthogonal on the symmetric mesh
     assert set(bs.generators(pde, U, rho, ("dx",))) == {"dx"}
+
+
+def _verdict(pde, U, rho, k: int = 8):
+    """The leading eigenvalues, the indices of the three near-null modes (translations and
+    rotation, recognised by overlap) and the largest of the others."""
+    lam, V = bs.spectrum(pde, U, rho, k)
+    ov = bs.overlaps(pde, U, rho, V)
+    null = [int(np.argmax(ov[g])) for g in ("dx", "dy", "rotation")]
+    assert min(ov[g][j] for g, j in zip(("dx", "dy", "rotation"), null, strict=True)) > 0.95
+    rest = np.delete(lam.real, null)
+    return lam, V, ov, null, rest.max()
+
+
+@pytest.mark.slow
+def test_opposite_pair_is_a_stable_steady_state():
+    """docs/steady_pairs.md section 2 (cell 1, walls 20 away): d = 11.764 between the |psi|
+    maxima, far field 0.52899; the near-null modes are the walls' (|lambda| < 1e-4), every
+    other leading eigenvalue is below -1e-4."""
+    pde, U0, rho0 = _pair(12.0, -1, 20.0, 1.0)
+    U, rho, res, _ = bs.relax(pde, U0, rho0)
+    assert res < 1e-10
+    pk = bs.peaks(pde, U, [(-6.0, 0.0), (6.0, 0.0)])
+    assert pk[1, 0] - pk[0, 0] == pytest.approx(11.764, abs=0.01)
+    assert bs.far_field(pde, U, rho) == pytest.approx(0.52899, abs=2e-5)
+    lam, _, _, null, largest = _verdict(pde, U, rho)
+    assert np.all(np.abs(lam[null]) < 1e-4) and largest < -1e-4
+
+
+@pytest.mark.slow
+def test_opposite_pair_at_the_next_lobe_has_the_laws_bond_stiffness():
+    """Section 2: seeded at 32.72, the steady pair is 32.09 apart (maxima) and its bond mode
+    (overlap 0.985) has lambda = -1.87e-4, the law's d(ddot)/dd = -1.36e-4 within 40 %."""
+    pde, U0, rho0 = _pair(32.7, -1, 20.0, 1.0)
+    U, rho, res, _ = bs.relax(pde, U0, rho0)
+    pk = bs.peaks(pde, U, [(-16.35, 0.0), (16.35, 0.0)])
+    assert res < 1e-10 and pk[1, 0] - pk[0, 0] == pytest.approx(32.09, abs=0.02)
+    lam, _, ov, _, largest = _verdict(pde, U, rho)
+    bond = int(np.argmax(ov["bond"]))
+    assert ov["bond"][bond] > 0.95 and largest < 0
+    assert lam[bond].real == pytest.approx(-1.36e-4, rel=0.4)
+
+
+@pytest.mark.slow
+def test_like_seed_relaxes_to_a_stable_chain():
+    """Section 3: from a like pair 23.4 apart, Newton's method (pseudo-transient start,
+    tau0 = 1e4) ends on a + - + chain: a third oscillon at the midpoint, as high as the outer two, and
+    stable."""
+    pde, U0, rho0 = _pair(23.4, 1, 20.0, 1.0)
+    U, rho, res, _ = bs.relax(pde, U0, rho0, tau0=1e4)   # at tau0 = 10: 60 steps, 0.029
+    psi, pts = U[0::2] + 1j * U[1::2], pde.ops.points
+    mid = int(np.argmin(np.sum(pts ** 2, axis=1)))
+    outer = int(np.argmin(np.sum((pts - bs.peaks(pde, U, [(11.7, 0.0)])[0]) ** 2, axis=1)))
+    assert res < 1e-10 and abs(psi[mid]) > 0.5 and np.hypot(U0[0::2], U0[1::2])[mid] < 0.2
+    assert (psi[mid] * psi[outer].conjugate()).real < 0      # opposite phase
+    _, _, _, _, largest = _verdict(pde, U, rho)
+    assert largest < -1e-4
+
+
+def test_settling_the_seed_keeps_its_symmetry_and_mass(small_pair):
+    pde, U0, rho0 = small_pair[:3]
+    _, U, rho = bs.seed(FIG2, 40.0, 28.0, [{"x": -6.0, "y": 0.0, "polarity": 1},
+                                           {"x": 6.0, "y": 0.0, "polarity": -1}], 2.0,
+                        settle=2.0)
+    assert np.max(np.abs(U - U0)) > 1e-3            # it moved (4 steps of SBDF2)
+    im = bs.mirror(pde.ops.points, 0)
+    assert np.max(np.abs(-U[0::2][im] - U[0::2])) < 1e-10
+    assert pde.ops.m @ rho == pytest.approx(pde.ops.m @ rho0, rel=1e-10)

@@ -5,7 +5,8 @@
 KIND is ``opposite`` or ``like`` (a pair at distance ``--d``, centred on the box's axes),
 ``triangle`` (1 + 3), ``four`` (1 + 4) or ``lattice`` (a checkerboard of ``--n`` by
 ``--n`` cells of side ``--d`` at the Fig. 4d parameters, walls through the outer
-oscillons). Seeds the radial oscillons (far field at mu) on the symmetric crossed mesh
+oscillons, the mean density mu: it fills the box). Seeds the radial oscillons (far field
+at mu) on the symmetric crossed mesh
 (``fem_granular.bound_states``), solves by Newton's method (pseudo-transient start) at the
 seed's mass (``--scale S``: the seed's density times S), and writes the state's
 numbers, its leading eigenvalues with each eigenvector's overlaps and parities, and the
@@ -75,7 +76,8 @@ def main() -> None:
     model, lx, ly, osc, signs = layout(a.kind, a.d, a.margin, a.n)
     t0 = time.process_time()
     pde, U0, rho0 = bs.seed(model, lx, ly, [{"x": x, "y": y, "polarity": p} for x, y, p in osc],
-                            a.cell, seed_gamma=a.seed_gamma, settle=a.settle)
+                            a.cell, rho_far="mean" if a.kind == "lattice" else None,
+                            seed_gamma=a.seed_gamma, settle=a.settle)
     U, rho, res, its = bs.relax(pde, U0, rho0 * a.scale, tau0=a.tau0 or None)
     t1 = time.process_time()
     lam, V = bs.spectrum(pde, U, rho, a.eigs)

@@ -74,12 +74,13 @@ def crossed_rectangle(lx: float, ly: float, cell: float) -> Mesh2D:
 
 
 def seed(model: dict, lx: float, ly: float, oscillons: Sequence[dict], cell: float,
-         rho_far: float | None = None, seed_gamma: float | None = None, settle: float = 0.0
+         rho_far: float | str | None = None, seed_gamma: float | None = None, settle: float = 0.0
          ) -> tuple[TsimringAranson, np.ndarray, np.ndarray]:
     """The model and the seeded ``(pde, U, rho)`` of radial oscillons (each a dict
     ``x, y, polarity`` as in ``[initial] oscillons``) in the centred ``lx`` by ``ly``
     rectangle meshed by :func:`crossed_rectangle`, the density at zero flux with the far
-    field ``rho_far`` (default ``model["mu"]``).
+    field ``rho_far`` (default ``model["mu"]``), or, if ``rho_far`` is ``"mean"``, with
+    the mean ``model["mu"]`` (a state that fills the box has no far field).
 
     With ``seed_gamma`` the oscillons are those of that drive (where the model's has none,
     above the existence window), the model's drive that of ``pde``. With ``settle`` > 0
@@ -88,8 +89,9 @@ def seed(model: dict, lx: float, ly: float, oscillons: Sequence[dict], cell: flo
     method: a superposition of radial oscillons 12 apart is far from any steady state
     (its max|ψ| is 0.73 for the 1 + 3 state against 0.56 after t = 200).
     """
-    initial = {"psi": "oscillons", "rho": "far-field", "oscillons": list(oscillons)}
-    if rho_far is not None:
+    initial = {"psi": "oscillons", "rho": "equilibrium" if rho_far == "mean" else "far-field",
+               "oscillons": list(oscillons)}
+    if rho_far not in (None, "mean"):
         initial["rho_far"] = rho_far
     case = {"model": {**model, "gamma": model["gamma"] if seed_gamma is None else seed_gamma},
             "container": {"shape": "rectangle", "lx": lx, "ly": ly},

@@ -141,8 +141,8 @@ def test_opposite_pair_at_the_next_lobe_has_the_laws_bond_stiffness():
 @pytest.mark.slow
 def test_like_seed_relaxes_to_a_stable_chain():
     """Section 3: from a like pair 23.4 apart, Newton's method (pseudo-transient start,
-    tau0 = 1e4) ends on a + - + chain: a third oscillon at the midpoint, as high as the outer two, and
-    stable."""
+    tau0 = 1e4) ends on a + - + chain: a third oscillon at the midpoint, as high as the
+    outer two, and stable."""
     pde, U0, rho0 = _pair(23.4, 1, 20.0, 1.0)
     U, rho, res, _ = bs.relax(pde, U0, rho0, tau0=1e4)   # at tau0 = 10: 60 steps, 0.029
     psi, pts = U[0::2] + 1j * U[1::2], pde.ops.points
@@ -163,3 +163,34 @@ def test_settling_the_seed_keeps_its_symmetry_and_mass(small_pair):
     im = bs.mirror(pde.ops.points, 0)
     assert np.max(np.abs(-U[0::2][im] - U[0::2])) < 1e-10
     assert pde.ops.m @ rho == pytest.approx(pde.ops.m @ rho0, rel=1e-10)
+
+
+def _cluster(n_outer: int, bond: float = 12.0, margin: float = 20.0):
+    """One positive oscillon at the centre and ``n_outer`` negative ones ``bond`` from it
+    (the seeds of cases/fig4b_triangle.toml and cases/four_coordinated.toml)."""
+    angles = np.pi / 2 + 2 * np.pi / n_outer * np.arange(n_outer)
+    return [(0.0, 0.0, 1)] + [(bond * np.cos(a), bond * np.sin(a), -1) for a in angles]
+
+
+def _settled_cluster(n_outer: int):
+    osc = _cluster(n_outer)
+    side = 2 * (12.0 + 20.0)
+    pde, U0, rho0 = bs.seed(FIG2, side, side, [{"x": x, "y": y, "polarity": p}
+                                               for x, y, p in osc], 1.0, settle=200.0)
+    U, rho, res, _ = bs.relax(pde, U0, rho0, tau0=1e4)
+    assert res < 1e-10
+    pk = bs.peaks(pde, U, [(x, y) for x, y, _ in osc])
+    return pde, U, rho, np.linalg.norm(pk[1:] - pk[0], axis=1)
+
+
+@pytest.mark.slow
+def test_triangle_is_a_steady_state_with_an_unstable_interstitial_doublet():
+    """Section 4: the 1 + 3 state, settled for t = 200 and solved, has bonds 13.49 and
+    13.52 (twice) and two eigenvalues +9.3e-4 and +9.2e-4 whose eigenvectors are not
+    translations or rotations (overlaps < 0.5)."""
+    pde, U, rho, bonds = _settled_cluster(3)
+    assert np.allclose(np.sort(bonds), (13.49, 13.52, 13.52), atol=0.02)
+    lam, V = bs.spectrum(pde, U, rho, 8)
+    ov = bs.overlaps(pde, U, rho, V)
+    assert np.all(lam[:2].real > 5e-4) and lam[2].real < 1e-4
+    assert max(ov[g][j] for g in ("dx", "dy", "rotation") for j in (0, 1)) < 0.5

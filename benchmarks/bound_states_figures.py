@@ -18,7 +18,8 @@ import numpy as np
 from matplotlib.figure import Figure
 
 IMG = Path(__file__).resolve().parent.parent / "docs" / "img"
-STATES = ("opposite", "like", "triangle", "four", "lattice")
+STATES = {"opposite": "opposite pair", "like": "from the like pair", "triangle": "1 + 3",
+          "four": "from the 1 + 4", "lattice": "lattice"}
 
 
 def _abs_psi(U: np.ndarray) -> np.ndarray:
@@ -46,11 +47,11 @@ def like_mode(data) -> Figure:
 
 def states(found: dict) -> Figure:
     """|psi| of each state (top) and of its leading eigenvector (bottom)."""
-    fig = Figure(figsize=(2.4 * len(found), 4.6), dpi=80)
+    fig = Figure(figsize=(2.0 * len(found), 4.0), dpi=55)
     for k, (name, data) in enumerate(found.items()):
         pts, U, V, lam = data["points"], data["U"], data["V"], data["lam"]
         n = pts.shape[0]
-        for row, (field, title) in enumerate(((_abs_psi(U), f"{name}: |ψ|"),
+        for row, (field, title) in enumerate(((_abs_psi(U), STATES[name]),
                                               (_abs_psi(V[:2 * n, 0]),
                                                f"λ₁ = {lam[0].real:.1e}"))):
             ax = fig.add_subplot(2, len(found), row * len(found) + k + 1)

@@ -194,3 +194,42 @@ def test_triangle_is_a_steady_state_with_an_unstable_interstitial_doublet():
     ov = bs.overlaps(pde, U, rho, V)
     assert np.all(lam[:2].real > 5e-4) and lam[2].real < 1e-4
     assert max(ov[g][j] for g in ("dx", "dy", "rotation") for j in (0, 1)) < 0.5
+
+
+@pytest.mark.slow
+def test_fig4d_lattice_is_an_unstable_steady_state():
+    """Section 5: the 5 x 5 checkerboard of spacing 12 at the Fig. 4d values, walls through
+    the outer row, mean density 0.52: a steady state, every spot 0.4825, its 8 leading
+    eigenvalues positive, the largest 2.30e-3."""
+    model = {"gamma": 1.84, "omega": 1.0, "b": 2.0, "alpha": 1.0, "eta": 2.72, "mu": 0.52}
+    c = (np.arange(5) - 2) * 12.0
+    osc = [{"x": x, "y": y, "polarity": (-1) ** (i + j)}
+           for i, x in enumerate(c) for j, y in enumerate(c)]
+    pde, U0, rho0 = bs.seed(model, 48.0, 48.0, osc, 1.0, rho_far="mean", seed_gamma=1.8,
+                            settle=100.0)
+    assert pde.params.gamma == 1.84 and pde.ops.m @ rho0 == pytest.approx(0.52 * 48 ** 2)
+    U, rho, res, _ = bs.relax(pde, U0, rho0, tau0=1e4)
+    assert res < 1e-10
+    absu = np.hypot(U[0::2], U[1::2])
+    spots = [int(np.argmin(np.sum((pde.ops.points - (o["x"], o["y"])) ** 2, axis=1)))
+             for o in osc]
+    assert np.allclose(absu[spots], 0.4825, atol=5e-4)
+    lam = st.eigenvalues(pde, U, rho, 8)
+    assert np.all(lam.real > 1e-3) and lam[0].real == pytest.approx(2.30e-3, rel=0.05)
+
+
+@pytest.mark.slow
+def test_four_coordinated_state_relaxes_to_a_stable_target():
+    """Section 4: from the 1 + 4 state settled for t = 200, Newton's method (tau0 = 1e4)
+    ends on a target: the centre (|psi| 0.593) inside a ring of radius about 12 whose |psi|
+    differs by 1 % between the axis and the diagonal; stable past the translations."""
+    pde, U, rho, _ = _settled_cluster(4)
+    absu, pts = np.hypot(U[0::2], U[1::2]), pde.ops.points
+
+    def at(x, y):
+        return absu[int(np.argmin(np.sum((pts - (x, y)) ** 2, axis=1)))]
+
+    assert at(0, 0) == pytest.approx(0.593, abs=2e-3)
+    assert at(8.5, 8.5) == pytest.approx(at(12, 0), rel=0.02) and at(12, 0) > 0.45
+    lam = st.eigenvalues(pde, U, rho, 8)
+    assert np.all(np.abs(lam[:2]) < 1e-5) and np.all(lam[2:].real < -5e-4)

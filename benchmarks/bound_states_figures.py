@@ -19,7 +19,7 @@ from matplotlib.figure import Figure
 
 IMG = Path(__file__).resolve().parent.parent / "docs" / "img"
 STATES = {"opposite": "opposite pair", "like": "from the like pair", "triangle": "1 + 3",
-          "four": "from the 1 + 4", "lattice": "lattice"}
+          "four": "1 + 4", "lattice": "lattice"}
 
 
 def _abs_psi(U: np.ndarray) -> np.ndarray:

@@ -9,7 +9,8 @@ and for reading their spectra (``docs/steady_pairs.md``):
   seeded with one of these symmetries keeps it through Newton to round-off and its
   eigenvectors have definite parities;
 * :func:`seed`, the model and seeded state of a case's oscillons (``[initial] psi =
-  "oscillons"``, the far field at ``rho_far``) on such a mesh;
+  "oscillons"``, the far field at ``rho_far`` or the mean at μ) on such a mesh,
+  optionally run for a while first (``settle``) so that the cores relax;
 * :func:`relax`, Newton's method from such a seed (pseudo-transient steps first: the
   bonds are slow modes); the mass is the seed's, so the far field of a state of n
   oscillons in an area A comes out near :math:`\rho_{far} + 24 n/A`

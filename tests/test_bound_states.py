@@ -172,12 +172,12 @@ def _cluster(n_outer: int, bond: float = 12.0, margin: float = 20.0):
     return [(0.0, 0.0, 1)] + [(bond * np.cos(a), bond * np.sin(a), -1) for a in angles]
 
 
-def _settled_cluster(n_outer: int):
+def _settled_cluster(n_outer: int, tau0: float | None = 1e4):
     osc = _cluster(n_outer)
     side = 2 * (12.0 + 20.0)
     pde, U0, rho0 = bs.seed(FIG2, side, side, [{"x": x, "y": y, "polarity": p}
                                                for x, y, p in osc], 1.0, settle=200.0)
-    U, rho, res, _ = bs.relax(pde, U0, rho0, tau0=1e4)
+    U, rho, res, _ = bs.relax(pde, U0, rho0, tau0=tau0)
     assert res < 1e-10
     pk = bs.peaks(pde, U, [(x, y) for x, y, _ in osc])
     return pde, U, rho, np.linalg.norm(pk[1:] - pk[0], axis=1)
@@ -216,6 +216,20 @@ def test_fig4d_lattice_is_an_unstable_steady_state():
     assert np.allclose(absu[spots], 0.4825, atol=5e-4)
     lam = st.eigenvalues(pde, U, rho, 8)
     assert np.all(lam.real > 1e-3) and lam[0].real == pytest.approx(2.30e-3, rel=0.05)
+
+
+@pytest.mark.slow
+def test_four_coordinated_state_is_a_steady_state_with_four_unstable_modes():
+    """Section 4: from the 1 + 4 state settled for t = 200, damped Newton finds the 1 + 4
+    state (bonds 13.096, the square's symmetry), with four positive eigenvalues (the
+    largest 2.95e-3) that are not translations or rotations."""
+    pde, U, rho, bonds = _settled_cluster(4, tau0=None)
+    assert np.allclose(bonds, 13.096, atol=0.01)
+    lam, V = bs.spectrum(pde, U, rho, 8)
+    ov = bs.overlaps(pde, U, rho, V)
+    assert np.all(lam[:4].real > 1e-3) and np.all(lam[4:].real < 1e-4)
+    assert lam[0].real == pytest.approx(2.95e-3, rel=0.05)
+    assert max(ov[g][j] for g in ("dx", "dy", "rotation") for j in range(4)) < 0.5
 
 
 @pytest.mark.slow

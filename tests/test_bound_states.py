@@ -247,3 +247,17 @@ def test_four_coordinated_state_relaxes_to_a_stable_target():
     assert at(8.5, 8.5) == pytest.approx(at(12, 0), rel=0.02) and at(12, 0) > 0.45
     lam = st.eigenvalues(pde, U, rho, 8)
     assert np.all(np.abs(lam[:2]) < 1e-5) and np.all(lam[2:].real < -5e-4)
+
+
+@pytest.mark.slow
+def test_like_pair_at_the_laws_fourth_rest_distance_is_stable():
+    """Section 3: seeded at 42.0, a steady like pair about 41.0 apart (maxima), stable,
+    with its bond mode (overlap 0.996) at -7.7e-5."""
+    pde, U0, rho0 = _pair(42.0, 1, 20.0, 1.0)
+    U, rho, res, _ = bs.relax(pde, U0, rho0)
+    pk = bs.peaks(pde, U, [(-21.0, 0.0), (21.0, 0.0)])
+    assert res < 1e-10 and pk[1, 0] - pk[0, 0] == pytest.approx(41.0, abs=0.05)
+    lam, _, ov, _, largest = _verdict(pde, U, rho)
+    bond = int(np.argmax(ov["bond"]))
+    assert ov["bond"][bond] > 0.95 and largest < 0
+    assert lam[bond].real == pytest.approx(-7.7e-5, rel=0.1)

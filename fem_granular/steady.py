@@ -347,12 +347,26 @@ def eigenvalues(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, k: int = 6
     mass mode removed, largest real part first (with ``vectors``, and their eigenvectors
     as the columns of a complex (3N, k) array: ``(lam, V)``).
 
-    Shift-invert about ``sigma`` on the zero-mass subspace (module docstring) finds the
+    Shift-invert about ``sigma`` on the zero-mass subspace (:func:`shift_invert`) finds the
     ``k + extra`` eigenvalues nearest σ; the ``k`` of largest real part among them are
     returned. They are the leading ones if σ lies above the spectrum's real parts and the
     ``k + extra`` nearest include them (a complex pair far from the real axis may be
     nearer σ than a real eigenvalue of larger real part: raise ``extra`` to be sure).
     """
+    op = shift_invert(pde, U, rho, sigma)
+    found = spla.eigs(op, k=min(k + extra, op.shape[0] - 2), which="LM",
+                      return_eigenvectors=vectors, tol=1e-12)
+    nu, V = found if vectors else (found, None)
+    lam = sigma + 1.0 / nu
+    order = np.lexsort((-lam.imag, -lam.real))[:k]
+    return (lam[order], V[:, order]) if vectors else lam[order]
+
+
+def shift_invert(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray,
+                 sigma: float) -> spla.LinearOperator:
+    r""":math:`(J - \sigma M)^{-1}M` on perturbations of zero mass, the bordered solve of
+    the module docstring: an eigenvector ν of it is one of :math:`Jv = \lambda Mv`,
+    λ = σ + 1/ν (:func:`eigenvalues`)."""
     system = System(pde, 1.0)
     M = system.M
     lu = _bordered(jacobian(pde, U, rho) - sigma * M, [system.border])
@@ -361,13 +375,7 @@ def eigenvalues(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, k: int = 6
     def op(y: np.ndarray) -> np.ndarray:
         return lu.solve(np.append(M @ y, 0.0))[:n]
 
-    nev = min(k + extra, n - 2)
-    found = spla.eigs(spla.LinearOperator((n, n), matvec=op, dtype=float), k=nev,
-                      which="LM", return_eigenvectors=vectors, tol=1e-12)
-    nu, V = found if vectors else (found, None)
-    lam = sigma + 1.0 / nu
-    order = np.lexsort((-lam.imag, -lam.real))[:k]
-    return (lam[order], V[:, order]) if vectors else lam[order]
+    return spla.LinearOperator((n, n), matvec=op, dtype=float)
 
 
 def _center_node(pde: TsimringAranson) -> int:

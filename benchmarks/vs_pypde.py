@@ -5,6 +5,9 @@ Run from the project root (py-pde and numba: ``pip install -e '.[bench]'``)::
     python benchmarks/vs_pypde.py --quick          # ~10-15 minutes: threshold 1e-3 only
     python benchmarks/vs_pypde.py                  # full: 1e-3, 1e-4, 1e-5; a few hours
     python benchmarks/vs_pypde.py --json out.json  # also write every measured run
+    python benchmarks/vs_pypde.py --matched-only --thresholds 1e-4 --orders 2 3 4
+                                                   # one threshold of the full run's matched
+                                                   # view, no fixed-unknowns view
 
 Two views
 ---------
@@ -760,14 +763,14 @@ def cheapest(results) -> Result | None:
     return min((r for r in results if r is not None), key=lambda r: r.cpu_per, default=None)
 
 
-def supported_orders() -> tuple[int, ...]:
-    """The element orders of :data:`OUR_ORDERS` the installed fem-granular accepts (``[mesh]
-    order``; 1 needs no key). A rejected order is said and skipped."""
+def supported_orders(orders: tuple[int, ...] = OUR_ORDERS) -> tuple[int, ...]:
+    """The element ``orders`` the installed fem-granular accepts (``[mesh] order``; 1 needs
+    no key). A rejected order is said and skipped."""
     from fem_granular.case import parse_case
     from fem_granular.errors import CaseError
 
     ok = []
-    for order in OUR_ORDERS:
+    for order in orders:
         try:
             if order != 1:
                 parse_case(our_case("mode", N1, 1.0, 1.0, 1.0, None, order=order))
@@ -881,11 +884,14 @@ def matched_row(pde, task: str, ref: dict, thr: float, mode: str, reps: int,
     return row
 
 
-def matched_accuracy(pde, task: str, ref: dict, mode: str, reps: int) -> list[dict]:
-    """The matched-accuracy view of ``task`` for each threshold of ``mode``, and the
-    spectral code's converged value against the references."""
-    orders = supported_orders()
-    rows = [matched_row(pde, task, ref, thr, mode, reps, orders) for thr in THRESHOLDS[mode]]
+def matched_accuracy(pde, task: str, ref: dict, mode: str, reps: int,
+                     thresholds: tuple[float, ...],
+                     orders: tuple[int, ...] = OUR_ORDERS) -> list[dict]:
+    """The matched-accuracy view of ``task`` for each of ``thresholds`` (on the grids of
+    ``mode``, fem-granular at the element ``orders``), and the spectral code's converged
+    value against the references."""
+    orders = supported_orders(orders)
+    rows = [matched_row(pde, task, ref, thr, mode, reps, orders) for thr in thresholds]
     n, dt, shift = SPECTRAL_CONVERGED[task]
     conv = record(run_spectral(task, n, "etdrk4", dt, shift), ref["value"])
     say(f"  spectral converged value (n = {n}, ETDRK4 dt = {dt:g}, shift {shift:g}): "
@@ -923,9 +929,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reps", type=int, default=None, help="repetitions at 129^2 (3; quick 1)")
     ap.add_argument("--tasks", nargs="+", default=["mode", "oscillon"],
                     choices=["mode", "oscillon"])
-    ap.add_argument("--json", help="write every run and the summary to this file")
+    ap.add_argument("--thresholds", type=float, nargs="+", default=None, metavar="T",
+                    help="the matched-accuracy view's thresholds (default: 1e-3 with --quick, "
+                    "else 1e-3 1e-4 1e-5); the grids, tolerances and reference follow --quick")
+    ap.add_argument("--orders", type=int, nargs="+", default=list(OUR_ORDERS),
+                    help="fem-granular's element orders searched in the matched-accuracy view "
+                    "(default: 1 2 3 4)")
+    ap.add_argument("--matched-only", action="store_true",
+                    help="skip the fixed-unknowns view (129^2, and 513^2 in the full run)")
+    ap.add_argument("--json", help="write every run and the summary to this file (after each "
+                    "task, so that an interrupted run keeps the tasks it finished)")
     args = ap.parse_args(argv)
+    args.orders = tuple(args.orders)
     reps = args.reps or (1 if args.quick else 3)
+    mode = "quick" if args.quick else "full"
+    thresholds = tuple(args.thresholds or THRESHOLDS[mode])
     pde = _import_pde()
     import numba
     import scipy
@@ -942,51 +960,66 @@ def main(argv: list[str] | None = None) -> int:
         f"FEM_GRANULAR_THREADS = {os.environ['FEM_GRANULAR_THREADS']})")
     say(f"kernel check: numba rhs vs py-pde operators (numpy), relative max difference "
         f"{check_kernel(pde):.1e}")
-    mode = "quick" if args.quick else "full"
+    say(f"matched-accuracy thresholds {', '.join(f'{t:g}' for t in thresholds)} on the {mode} "
+        f"grids, fem-granular orders {' '.join(map(str, args.orders))}; fixed-unknowns view "
+        f"{'skipped' if args.matched_only else 'included'}")
     summary, matched = [], []
     for task in args.tasks:
         p = params(task)
         say(f"\n## task {task}: gamma = {p.gamma:.6g}, t = 0..{T_END[task]:g}")
         ref = reference(task, *((N1, N2) if args.quick else (N2, N3)))
-        # ---- 129^2
-        n, thr = N1, THR_LO
-        say(f"  n = {n} (129^2 unknowns per field), threshold {thr:g}")
-        ours = fem_best(task, n, thr, ref["value"], reps)
-        extra_rows = []
-        if not args.quick:
-            tols = [1e-3] if task == "oscillon" else [1e-7]
-            ad = search([ours_candidate(task, n, 0.5, tol=t) for t in tols], ref["value"],
-                        thr, 1, "fem-granular adaptive")
-            if ad is not None and ours is not None and ad.cpu_per < ours.cpu_per:
-                ours = ad
-            if task == "mode":
-                row = search([ours_candidate(task, n, dt, shift=MU) for dt in
-                              (0.5, 0.25, 0.2, 0.125)], ref["value"], thr, reps,
-                             "fem-granular shift=mu (supplementary)")
-                extra_rows.append(row)
-        if args.quick:
-            eul = rk = None
-            theirs = pypde_best(pde, task, n, thr, ref["value"], reps, mode)
-        else:
-            eul, rk = pypde_searches(pde, task, n, thr, ref["value"], reps, mode)
-            theirs = cheapest([eul, rk])
-        if not args.quick and task == "oscillon":
-            say("  screening (t = 0..10, not searched):")
-            for kind, par in (("rk-adaptive", 1e-4), ("scipy-bdf", 1e-4)):
-                record(pypde_candidate(pde, task, n, kind, par, T_SCREEN).make()[1])
-        summary.append(_row(task, n, thr, ours, theirs, extra_rows))
-        if not args.quick:
-            _fixed_fine(pde, task, ref, ours, eul, rk, summary)
-        matched.extend(matched_accuracy(pde, task, ref, mode, reps))
+        if not args.matched_only:
+            _fixed_view(pde, task, ref, mode, reps, summary)
+        matched.extend(matched_accuracy(pde, task, ref, mode, reps, thresholds, args.orders))
+        if args.json:
+            _write_json(args.json, summary, matched)
     say(f"\nload average at end {os.getloadavg()}; total wall "
         f"{(time.perf_counter() - t_start) / 60:.1f} min")
-    _print_summary(summary)
+    if summary:
+        _print_summary(summary)
     _print_matched(matched)
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump({"runs": [asdict(r) for r in LOG], "summary": summary,
-                       "matched": matched}, fh, indent=1, default=str)
     return 0
+
+
+def _write_json(path: str, summary: list[dict], matched: list[dict]) -> None:
+    """Every run so far, the fixed-unknowns summary and the matched-accuracy rows."""
+    with open(path, "w") as fh:
+        json.dump({"runs": [asdict(r) for r in LOG], "summary": summary, "matched": matched},
+                  fh, indent=1, default=str)
+
+
+def _fixed_view(pde, task: str, ref: dict, mode: str, reps: int, summary: list[dict]) -> None:
+    """The fixed-unknowns view of ``task``: 129^2 at 1e-3, and in the full run 513^2."""
+    quick = mode == "quick"
+    # ---- 129^2
+    n, thr = N1, THR_LO
+    say(f"  n = {n} (129^2 unknowns per field), threshold {thr:g}")
+    ours = fem_best(task, n, thr, ref["value"], reps)
+    extra_rows = []
+    if not quick:
+        tols = [1e-3] if task == "oscillon" else [1e-7]
+        ad = search([ours_candidate(task, n, 0.5, tol=t) for t in tols], ref["value"],
+                    thr, 1, "fem-granular adaptive")
+        if ad is not None and ours is not None and ad.cpu_per < ours.cpu_per:
+            ours = ad
+        if task == "mode":
+            row = search([ours_candidate(task, n, dt, shift=MU) for dt in
+                          (0.5, 0.25, 0.2, 0.125)], ref["value"], thr, reps,
+                         "fem-granular shift=mu (supplementary)")
+            extra_rows.append(row)
+    if quick:
+        eul = rk = None
+        theirs = pypde_best(pde, task, n, thr, ref["value"], reps, mode)
+    else:
+        eul, rk = pypde_searches(pde, task, n, thr, ref["value"], reps, mode)
+        theirs = cheapest([eul, rk])
+    if not quick and task == "oscillon":
+        say("  screening (t = 0..10, not searched):")
+        for kind, par in (("rk-adaptive", 1e-4), ("scipy-bdf", 1e-4)):
+            record(pypde_candidate(pde, task, n, kind, par, T_SCREEN).make()[1])
+    summary.append(_row(task, n, thr, ours, theirs, extra_rows))
+    if not quick:
+        _fixed_fine(pde, task, ref, ours, eul, rk, summary)
 
 
 def _fixed_fine(pde, task: str, ref: dict, ours: Result | None, eul: Result | None,

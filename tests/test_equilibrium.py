@@ -76,3 +76,31 @@ def test_too_coarse_a_mesh_has_no_positive_discrete_equilibrium():
     assert sim.state.rho.min() > 0
     with pytest.raises(BlowUp, match="rho fell"):
         integrate(sim.stepper, sim.state, 1)
+
+
+def test_the_discrete_equilibrium_is_factorized_in_a_fill_reducing_order():
+    """The zero-flux system has the (symmetric) pattern of K, so minimum degree on
+    :math:`A^T + A` fills far less than SuperLU's default COLAMD, whose factor was a large
+    part of the peak memory of building a disk at orders 2-4 (772 -> 652 MiB at 1e5 P2
+    dofs). On this P2 disk (6,019 dofs) the factor
+    holds 0.65x COLAMD's entries (measured; the bound 0.8 fails on the old default, ratio
+    1), and the density agrees with COLAMD's to round-off."""
+    from scipy.sparse.linalg import splu
+
+    factors = []
+
+    def spy(A, **options):
+        lu = splu(A, **options)
+        factors.append((A, lu))
+        return lu
+
+    case = with_overrides(load_case(ROOT / "cases/oscillon_disk.toml"),
+                          container={"radius": 20.0}, mesh={"h": 1.0, "order": 2})
+    with mock.patch("fem_granular.initial.splu", spy):
+        sim = fg.build(case)
+    (A, lu), = factors
+    colamd = splu(A, permc_spec="COLAMD")
+    assert lu.nnz < 0.8 * colamd.nnz, (lu.nnz, colamd.nnz)
+    b = np.zeros(A.shape[0])
+    b[np.argmin(np.abs(sim.state.psi))] = 1.0
+    np.testing.assert_allclose(lu.solve(b), colamd.solve(b), rtol=1e-9, atol=1e-12)

@@ -142,8 +142,8 @@ def _run_one(args: argparse.Namespace) -> None:
     try:
         run["mem_limit_gib"] = limit_memory(args.mem_limit)
         _one(int(args.one[0]), args.one[1], args.steps, args.warmup, run)
-    except MemoryError as exc:
-        run["error"] = f"MemoryError after {list(run.get('stages', {}))}: {exc}"
+    except (MemoryError, SystemError) as exc:   # SuperLU's "malloc fails" is a SystemError
+        run["error"] = (f"{type(exc).__name__} after {list(run.get('stages', {}))}: {exc}")
     run["peak_final_mib"] = peak_rss_mb()
     run["load_end"] = os.getloadavg()[0]
     print(json.dumps(run))

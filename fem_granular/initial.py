@@ -82,14 +82,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 import scipy.sparse as sp
 from scipy.interpolate import LinearNDInterpolator, NearestNDInterpolator
+from scipy.sparse.linalg import splu
 
 from .errors import CaseError
 from .model import ModelParams, boltzmann_density, threshold
 from .operators import LagrangeOperators, Operators
-from .ordering import COMPARE_UP_TO, nested_dissection
 from .runfolder import RunFolderError, read_frame_file
 from .shapes import ContainerSpec
-from .stepper import factorize
 from .theory import unstable_phase
 
 if TYPE_CHECKING:  # only annotations: the physics does not import the case parser
@@ -224,11 +223,9 @@ def discrete_equilibrium(q: np.ndarray, p: ModelParams, ops: LagrangeOperators,
     unit = sp.csr_matrix(([1.0], ([k], [k])), shape=A.shape)
     b = np.zeros(ops.n_nodes)
     b[k] = 1.0
-    # ordered as the step matrices are (the pattern is K's): SuperLU's default COLAMD
-    # filled so much more that this factor set the build's peak memory on large meshes
-    large = ops.n_nodes > COMPARE_UP_TO
-    order = nested_dissection(ops.points, ops.K) if large else None
-    rho = factorize(sp.diags(keep) @ A + unit, order).solve(b)
+    # the pattern is K's (symmetric): minimum degree on A^T + A fills 1.8x less than
+    # SuperLU's default COLAMD at 3e4 P2 dofs; at 1e5 the build's peak fell 772 -> 652 MiB
+    rho = splu(sp.csc_matrix(sp.diags(keep) @ A + unit), permc_spec="MMD_AT_PLUS_A").solve(b)
     return rho * (mass / ops.integral(rho))
 
 

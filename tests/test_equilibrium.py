@@ -21,7 +21,6 @@ from unittest import mock
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
 
 import fem_granular as fg
 from fem_granular.case import load_case, with_overrides
@@ -80,37 +79,28 @@ def test_too_coarse_a_mesh_has_no_positive_discrete_equilibrium():
 
 
 def test_the_discrete_equilibrium_is_factorized_in_a_fill_reducing_order():
-    """The zero-flux system has the pattern of K, so it is factorized in the order of the
-    step matrices: SuperLU's minimum degree on A^T + A, nested dissection above
-    ``COMPARE_UP_TO`` dofs. SuperLU's default COLAMD filled so much more that its factor
-    set the peak memory of building a large disk at orders 2-4. On this P2 disk (6,019
-    dofs) minimum degree holds 0.65x COLAMD's entries (measured; the bound 0.8 fails on the
-    old default, ratio 1), and the density is COLAMD's to round-off in both orders."""
+    """The zero-flux system has the (symmetric) pattern of K, so minimum degree on
+    :math:`A^T + A` fills far less than SuperLU's default COLAMD, whose factor was a large
+    part of the peak memory of building a disk at orders 2-4 (772 -> 652 MiB at 1e5 P2
+    dofs). On this P2 disk (6,019 dofs) the factor
+    holds 0.65x COLAMD's entries (measured; the bound 0.8 fails on the old default, ratio
+    1), and the density agrees with COLAMD's to round-off."""
     from scipy.sparse.linalg import splu
-
-    from fem_granular import initial
 
     factors = []
 
-    def spy(A, perm=None):
-        lu = initial_factorize(A, perm)
-        factors.append((sp.csc_matrix(A), lu))
+    def spy(A, **options):
+        lu = splu(A, **options)
+        factors.append((A, lu))
         return lu
 
-    initial_factorize = initial.factorize
     case = with_overrides(load_case(ROOT / "cases/oscillon_disk.toml"),
                           container={"radius": 20.0}, mesh={"h": 1.0, "order": 2})
-    with mock.patch.object(initial, "factorize", spy):
+    with mock.patch("fem_granular.initial.splu", spy):
         sim = fg.build(case)
-        with mock.patch.object(initial, "COMPARE_UP_TO", 0):   # the large-mesh order
-            q = np.abs(sim.state.psi) ** 2
-            nested = discrete_equilibrium(q, sim.pde.params, sim.ops, 1.0)
-    (A, lu), (_, lu_nested) = factors
-    assert lu_nested.perm is not None
+    (A, lu), = factors
     colamd = splu(A, permc_spec="COLAMD")
     assert lu.nnz < 0.8 * colamd.nnz, (lu.nnz, colamd.nnz)
     b = np.zeros(A.shape[0])
-    b[np.argmin(q)] = 1.0
-    x = colamd.solve(b)
-    np.testing.assert_allclose(lu.solve(b), x, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(nested, x / sim.ops.integral(x), rtol=1e-9, atol=1e-12)
+    b[np.argmin(np.abs(sim.state.psi))] = 1.0
+    np.testing.assert_allclose(lu.solve(b), colamd.solve(b), rtol=1e-9, atol=1e-12)

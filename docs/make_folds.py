@@ -34,7 +34,7 @@ DATA = ROOT / "docs" / "data" / "folds_2d.json"
 MU0 = 0.527
 #: The far-field curves: up and down from MU0 (they stop where no fold is found).
 UP, DOWN = np.arange(MU0, 0.5621, 0.005), np.arange(MU0, 0.4669, -0.005)
-#: The 2D spot checks (the fixed-mass disk of cases/oscillon_disk.toml, R = 40).
+#: The 2D spot checks (the fixed-mass disk of cases/oscillon_disk_p1.toml, R = 40, P1).
 SPOT_MU, SPOT_H = (0.517, 0.537), (3.0, 2.0)
 
 
@@ -75,7 +75,7 @@ def spot_checks(curve: list[dict]) -> list[dict]:
     for mu in SPOT_MU:
         radial = next(r["gamma"] for r in curve if abs(r["mu"] - mu) < 1e-9)
         for h in SPOT_H:
-            case = with_overrides(load_case(ROOT / "cases" / "oscillon_disk.toml"),
+            case = with_overrides(load_case(ROOT / "cases" / "oscillon_disk_p1.toml"),
                                   mesh={"h": h}, model={"mu": mu, "gamma": radial + 0.003})
             t = time.process_time()
             b = fg.continue_branch(case, "gamma", radial - 0.01, ds=0.1, eigs=0)

@@ -126,7 +126,7 @@ def test_2d_folds_at_two_points_of_the_traced_curve():
     for mu in (0.517, 0.537):
         errors = []
         for h in (3.0, 2.0):
-            case = with_overrides(load_case("cases/oscillon_disk.toml"), mesh={"h": h},
+            case = with_overrides(load_case("cases/oscillon_disk_p1.toml"), mesh={"h": h},
                                   model={"mu": mu, "gamma": radial[mu] + 0.003})
             b = fg.continue_branch(case, "gamma", radial[mu] - 0.01, ds=0.1, eigs=0)
             assert b.stopped == "turned back" and len(b.folds) == 1

@@ -28,7 +28,7 @@ K = 2
 @pytest.fixture(scope="module")
 def case_file(tmp_path_factory):
     """The Fig. 2 oscillon disk (R = 40) at h = 3 (709 nodes) as a case file."""
-    case = with_overrides(load_case("cases/oscillon_disk.toml"), mesh={"h": 3.0})
+    case = with_overrides(load_case("cases/oscillon_disk_p1.toml"), mesh={"h": 3.0})
     path = tmp_path_factory.mktemp("steady_frames") / "disk.toml"
     path.write_text(case_to_toml(case))
     return path

@@ -1,6 +1,7 @@
 """Shared fixtures: a private mesh cache, and the Fig. 2 parameters as a case dictionary."""
 
 import copy
+import signal
 
 import pytest
 
@@ -15,6 +16,18 @@ def _mesh_cache(tmp_path_factory):
     mp.setenv("FEM_GRANULAR_MESH_CACHE", str(tmp_path_factory.mktemp("mesh-cache")))
     yield
     mp.undo()
+
+
+@pytest.fixture(autouse=True)
+def _default_sigint():
+    """Each test starts with Python's own SIGINT handler, as a script or a notebook does.
+    A suite started in the background by a non-interactive shell (``.ci/run &``) inherits
+    SIGINT ignored, and so do its pytest-xdist workers until some test (the Jupyter
+    kernel's) resets it, which made the test of the handler's restoration depend on the
+    worker that ran it."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
 
 
 def make_case(container: dict, h: float, *, dt: float, t_end: float, initial: dict,

@@ -60,7 +60,14 @@ def crossed_rectangle(lx: float, ly: float, cell: float) -> Mesh2D:
         raise InputError(f"crossed_rectangle: lx = {lx!r}, ly = {ly!r}, cell = {cell!r}; all "
                          "three must be positive lengths.")
     nx, ny = (2 * max(1, round(side / (2 * cell))) for side in (lx, ly))
-    xs, ys = np.linspace(-lx / 2, lx / 2, nx + 1), np.linspace(-ly / 2, ly / 2, ny + 1)
+    return crossed_grid(np.linspace(-lx / 2, lx / 2, nx + 1), np.linspace(-ly / 2, ly / 2, ny + 1),
+                        f"crossed {lx:g} x {ly:g} rectangle")
+
+
+def crossed_grid(xs: np.ndarray, ys: np.ndarray, name: str) -> Mesh2D:
+    """The cells of the grid lines ``xs`` x ``ys``, each cut into four triangles by its
+    centre: corners first (x major), then the centres; checked as ``name``."""
+    nx, ny = len(xs) - 1, len(ys) - 1
     corners = np.column_stack([g.ravel() for g in np.meshgrid(xs, ys, indexing="ij")])
     cx, cy = 0.5 * (xs[1:] + xs[:-1]), 0.5 * (ys[1:] + ys[:-1])
     centres = np.column_stack([g.ravel() for g in np.meshgrid(cx, cy, indexing="ij")])
@@ -69,8 +76,7 @@ def crossed_rectangle(lx: float, ly: float, cell: float) -> Mesh2D:
     c = (nx + 1) * (ny + 1) + i * ny + j                      # its centre
     triangles = np.concatenate([np.column_stack(t) for t in
                                 ((a, b, c), (b, b + 1, c), (b + 1, a + 1, c), (a + 1, a, c))])
-    return check_triangulation(np.vstack([corners, centres]), triangles,
-                               f"crossed {lx:g} x {ly:g} rectangle")
+    return check_triangulation(np.vstack([corners, centres]), triangles, name)
 
 
 def seed(model: dict, lx: float, ly: float, oscillons: Sequence[dict], cell: float,

@@ -32,11 +32,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .amplitude import DENSITY, fixed_points
+from .bound_states import crossed_grid
 from .branch import SteadyBranch, continue_branch
 from .model import ModelParams
 from .pde import TsimringAranson
 from .theory import supercriticality, threshold, unstable_phase
-from .triangulation import Mesh2D, check_triangulation
+from .triangulation import Mesh2D
 
 #: The two patterns, ``[initial] psi`` kinds.
 KINDS = ("rolls", "squares")
@@ -107,16 +108,8 @@ def symmetric_mesh(lx: float, ly: float, h: float) -> Mesh2D:
     true pitchfork on the mesh, not the imperfect one of an unstructured mesh, on which a
     continuation slides off the symmetric branch."""
     nx, ny = (max(1, int(np.ceil(s / h))) for s in (lx, ly))
-    x, y = np.linspace(0.0, lx, nx + 1), np.linspace(0.0, ly, ny + 1)
-    corners = np.array(np.meshgrid(x, y, indexing="ij")).reshape(2, -1).T
-    xc, yc = 0.5 * (x[1:] + x[:-1]), 0.5 * (y[1:] + y[:-1])
-    centres = np.array(np.meshgrid(xc, yc, indexing="ij")).reshape(2, -1).T
-    i, j = (a.ravel() for a in np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij"))
-    c00, c10 = i * (ny + 1) + j, (i + 1) * (ny + 1) + j
-    c01, c11, mid = c00 + 1, c10 + 1, corners.shape[0] + i * ny + j
-    tris = np.concatenate([np.stack(t, axis=1) for t in
-                           ((c00, c10, mid), (c10, c11, mid), (c11, c01, mid), (c01, c00, mid))])
-    return check_triangulation(np.vstack([corners, centres]), tris, "symmetric mesh")
+    return crossed_grid(np.linspace(0.0, lx, nx + 1), np.linspace(0.0, ly, ny + 1),
+                        "symmetric mesh")
 
 
 def amplitudes(pde: TsimringAranson, U: np.ndarray) -> tuple[float, float]:

@@ -174,11 +174,13 @@ def tracked(tmp_path_factory):
 
 
 def _saved_rows(folder: Path) -> list[dict]:
-    """``t`` and the row of analyze_frame on each saved frame of a run folder."""
+    """``t`` and the row of analyze_frame on each saved frame of a run folder (at the
+    case's element order: its max|psi| is the finite-element peak at orders 2-4)."""
     run = open_run(folder)
     case = run.case()
     return [{"t": fr.t, **A.analyze_frame(fr.points, fr.triangles, fr.psi, fr.rho,
-                                          case.container, case.model).row()}
+                                          case.container, case.model,
+                                          order=case.mesh.order).row()}
             for fr in run.frames()]
 
 

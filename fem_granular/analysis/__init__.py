@@ -30,7 +30,9 @@ Each measure is registered (:mod:`~fem_granular.analysis.registry`): :func:`anal
 runs them in order and returns a frozen :class:`FrameResult` (``row()``, ``columns()``,
 ``to_json()``), from which ``analysis.csv``, ``analysis.json``, the study's table and the
 CLI's line are made; :class:`AnalysisTracker` runs them live in :func:`fem_granular.run`.
-The package is split by concern: ``mesh`` (the grid sampler), ``peaks`` (oscillons),
+``max_abs_psi`` is the largest nodal :math:`|\psi|` at order 1 and the peak of the
+finite-element field at orders 2-4 (``elements``). The package is split by concern:
+``mesh`` (the grid sampler), ``elements`` (the finite-element peak), ``peaks`` (oscillons),
 ``spectrum`` (S(k), directions), ``envelope`` (areas, stripe coherence), ``classifier``,
 ``registry``, ``frame`` and ``measures`` (the built-in ones), ``run`` (run folders) and
 ``tracker``.

@@ -13,6 +13,7 @@ from ..model import ModelParams
 from ..shapes import ContainerSpec
 from ..theory import threshold, unstable_phase
 from .classifier import classify
+from .elements import fe_peak
 from .envelope import ENVELOPE_WIDTH, _local_mean_square
 from .mesh import GridSampler
 from .registry import CLASS_COLUMN, FrameResult, measures, merge
@@ -63,6 +64,15 @@ class FrameData:
         return np.abs(self.psi)
 
     @cached_property
+    def peak(self) -> float:
+        r"""The largest :math:`|\psi_h|`: nodal at order 1 (exact there), else the maximum
+        of each element's polynomial (:func:`~.elements.fe_peak`)."""
+        s = self.sampler
+        if s.elements is None:
+            return float(self.abs_psi.max())
+        return fe_peak(self.psi, s.elements, s.order)
+
+    @cached_property
     def edge(self) -> float:
         """The median edge length of the mesh."""
         s = self.sampler
@@ -92,13 +102,13 @@ class FrameData:
 
 def analyze_frame(points: np.ndarray, triangles: np.ndarray, psi: np.ndarray,
                   rho: np.ndarray, container: ContainerSpec, params: ModelParams, *,
-                  sampler: GridSampler | None = None) -> FrameResult:
+                  sampler: GridSampler | None = None, order: int = 1) -> FrameResult:
     r"""Run every registered measure on one state, and classify it.
 
     Parameters
     ----------
     points, triangles
-        The P1 mesh, (N, 2) and (E, 3).
+        The P1 mesh, (N, 2) and (E, 3), or the element lattice of an order-2-4 space.
     psi
         (N,) complex nodal :math:`\psi`.
     rho
@@ -110,6 +120,9 @@ def analyze_frame(points: np.ndarray, triangles: np.ndarray, psi: np.ndarray,
         :math:`\phi_u` the polarity.
     sampler
         The mesh's :class:`GridSampler`, to reuse over many frames (built if None).
+    order
+        The element order of the fields, when the sampler is built here (the sampler's
+        otherwise): at 2-4 ``max_abs_psi`` is the finite-element peak.
 
     Returns
     -------
@@ -117,7 +130,7 @@ def analyze_frame(points: np.ndarray, triangles: np.ndarray, psi: np.ndarray,
         JSON-ready (None for undefined values); keys in ``docs/analysis.md``: the class,
         ``container``, ``n_nodes``, ``k_c``, ``unstable_phase``, then each measure's part.
     """
-    s = sampler if sampler is not None else GridSampler.from_mesh(points, triangles)
+    s = sampler if sampler is not None else GridSampler.from_mesh(points, triangles, order)
     frame = FrameData(psi, rho, container, params, s)
     result: dict = {"container": container.describe(), "n_nodes": int(len(s.points)),
                     "k_c": frame.k_c, "unstable_phase": frame.phase}

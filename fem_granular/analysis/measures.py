@@ -32,7 +32,7 @@ from .registry import Measure, register
 def _amplitude(frame: FrameData, _: Mapping) -> dict:
     mass = frame.sampler.mass
     mean = (mass @ frame.psi) / mass.sum()
-    return {"max_abs_psi": float(frame.abs_psi.max()),
+    return {"max_abs_psi": frame.peak,
             "psi_variation": float(np.abs(frame.psi - mean).max())}
 
 

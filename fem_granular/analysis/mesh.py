@@ -1,5 +1,6 @@
-"""The mesh side of the analysis: the lumped mass, the edges, and the uniform grid sampled
-from the P1 fields (:class:`GridSampler`), built once per mesh."""
+"""The mesh side of the analysis: the lumped mass, the edges, the uniform grid sampled
+from the P1 fields and, at element orders 2-4, the elements (:class:`GridSampler`), built
+once per mesh."""
 
 from __future__ import annotations
 
@@ -11,6 +12,8 @@ import scipy.sparse as sp
 from matplotlib.tri import Triangulation
 from scipy import ndimage
 from scipy.interpolate import RegularGridInterpolator
+
+from .elements import lattice_elements
 
 #: The uniform grid has at most this many cells along the container's longer side.
 GRID_CELLS = 256
@@ -62,6 +65,11 @@ class GridSampler:
         (ny * nx, N) sparse interpolation matrix.
     extent
         (Lx, Ly) of the bounding box.
+    order
+        The element order of the fields (1: P1 on ``triangles``).
+    elements
+        At orders 2-4 the dofs of each element (:func:`~.elements.lattice_elements`, the
+        mesh being its lattice), for the finite-element peak; None at order 1.
     """
 
     points: np.ndarray
@@ -75,10 +83,14 @@ class GridSampler:
     window: np.ndarray
     interp: sp.csr_matrix
     extent: tuple[float, float]
+    order: int = 1
+    elements: np.ndarray | None = None
 
     @classmethod
-    def from_mesh(cls, points: np.ndarray, triangles: np.ndarray) -> GridSampler:
-        """Build the grid, its interpolation and its window for a P1 mesh."""
+    def from_mesh(cls, points: np.ndarray, triangles: np.ndarray, order: int = 1
+                  ) -> GridSampler:
+        """Build the grid, its interpolation and its window for a P1 mesh, or for the
+        element lattice of an order-2-4 space (``order``; its P1 reading of the fields)."""
         # contiguous whatever the input (a frame's (N, 3) points): a strided copy would sum
         # in another order, and the same mesh must give the same bits
         points = np.ascontiguousarray(np.asarray(points, dtype=float)[:, :2])
@@ -114,7 +126,8 @@ class GridSampler:
         taper = TAPER * dist.max()
         window = np.where(inside, np.sin(0.5 * np.pi * np.minimum(dist / taper, 1.0)) ** 2, 0.0)
         return cls(points, triangles, lumped_mass(points, triangles), edges, x, y, dx, inside,
-                   window, interp, (float(lx), float(ly)))
+                   window, interp, (float(lx), float(ly)), order,
+                   lattice_elements(triangles, order) if order > 1 else None)
 
     def sample(self, f: np.ndarray) -> np.ndarray:
         """The P1 interpolant of the nodal field ``f`` at the cell centres, (ny, nx), 0 outside."""

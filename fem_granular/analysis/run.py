@@ -53,12 +53,21 @@ def analysed_frames(folder: str | Path | RunFolder, frames: str | int | Sequence
     for k in select_frames(len(run), frames):
         fr = run.frame(k)
         if sampler is None:
-            sampler = GridSampler.from_mesh(fr.points, fr.triangles)
+            sampler = _sampler(fr, case.mesh.order, run.files[k])
         elif len(fr.points) != len(sampler.points):
             raise RunFolderError(f"{run.files[k]}: has {len(fr.points)} nodes, the first "
                                  f"frame analysed has {len(sampler.points)}; inconsistent run.")
         yield fr.t, analyze_frame(fr.points, fr.triangles, fr.psi, fr.rho, case.container,
                                   case.model, sampler=sampler), fr.psi, fr.rho, sampler
+
+
+def _sampler(frame, order: int, name) -> GridSampler:
+    """The sampler of a frame of a run of element ``order``."""
+    try:
+        return GridSampler.from_mesh(frame.points, frame.triangles, order)
+    except ValueError as err:
+        raise RunFolderError(f"{name}: {err}, which the case's [mesh] order = {order} "
+                             "needs; the frame is not this run's.") from None
 
 
 def analyze_run(folder: str | Path, frames: str | int | Sequence[int] = "all"

@@ -55,7 +55,8 @@ class AnalysisTracker:
     def _grid(self) -> GridSampler:
         if self._sampler is None:
             mesh = self._mesh if self._mesh is not None else _output_mesh(self.case)
-            self._sampler = GridSampler.from_mesh(mesh.points, mesh.triangles)
+            self._sampler = GridSampler.from_mesh(mesh.points, mesh.triangles,
+                                                  self.case.mesh.order)
         return self._sampler
 
     def __call__(self, t: float, state: State) -> None:

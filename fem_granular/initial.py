@@ -67,15 +67,16 @@ cancel the diffusion of the interpolated exponential), so the stepper would firs
 it is a fixed point of every IMEX scheme for that :math:`\psi`. Where the mesh does not
 resolve the density dip of the seed, the Galerkin null vector has negative nodal values
 (advection-diffusion at element Péclet numbers about 1 and above); then the nodal
-Boltzmann values are kept, positive, and the stepper's guard may stop the run in its
-first steps (``docs/numerics.md``): a finer mesh, not a different initial :math:`\rho`,
-is the remedy there. P1 keeps the nodal values: with lumped mass and the nodal drift
-they are its own (monotone) scheme's state to second order.
+Boltzmann values are kept, positive, the build logs a warning, and the stepper's guard
+may stop the run in its first steps (``docs/numerics.md``): a finer mesh, not a different
+initial :math:`\rho`, is the remedy there. P1 keeps the nodal values: with lumped mass
+and the nodal drift they are its own (monotone) scheme's state to second order.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import logging
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
@@ -90,6 +91,8 @@ from .operators import LagrangeOperators, Operators
 from .runfolder import RunFolderError, read_frame_file
 from .shapes import ContainerSpec
 from .theory import unstable_phase
+
+log = logging.getLogger("fem_granular")
 
 if TYPE_CHECKING:  # only annotations: the physics does not import the case parser
     from .case import Case, InitialSpec
@@ -142,12 +145,32 @@ def initial_psi(spec: InitialSpec, container: ContainerSpec, p: ModelParams,
         profile = oscillon_profile(far, spec.radial_extent, spec.radial_h)
         psi = np.zeros(n, dtype=complex)
         for o in spec.oscillons:
-            r = np.hypot(xy[:, 0] - o.x, xy[:, 1] - o.y)
+            r = _onto_extent(np.hypot(xy[:, 0] - o.x, xy[:, 1] - o.y), spec.radial_extent)
             psi += o.polarity * np.exp(1j * o.phase) * profile(r)[0]
         return psi
     if spec.psi in ("rolls", "squares"):
         return wave_seed(spec, p, xy)
     raise CaseError(f"[initial] psi: {spec.psi!r} is not implemented")
+
+
+#: A radius within this relative distance beyond the radial extent is on it (rounding).
+EXTENT_ROUNDING = 1e-9
+
+
+def _onto_extent(r: np.ndarray, extent: float) -> np.ndarray:
+    r"""``r``, those beyond ``extent`` by rounding only set to it.
+
+    The profile is 0 beyond its extent (the flat far field). A wall node of a disk of that
+    radius lies on it only to rounding: on the R = 40 disk 5-7 % of them sit up to 7e-15
+    beyond it, at every order and h. Read there, the seed had holes of one node
+    (:math:`\psi = 0` among wall values of 0.58 at gamma = 1.81, where the profile has not
+    decayed at r = 40); their :math:`
+abla q` grows as the dof spacing shrinks, and the
+    explicit drift of the first multistep step drove :math:`
+ho` from 0.30 to -0.018 at
+    the wall at P3 h = 1 (``docs/numerics.md``).
+    """
+    return np.where(r <= extent * (1.0 + EXTENT_ROUNDING), np.minimum(r, extent), r)
 
 
 def oscillon_profile(p: ModelParams, extent: float,
@@ -198,6 +221,13 @@ def equilibrium_rho(psi: np.ndarray, p: ModelParams, ops: Operators | LagrangeOp
         discrete = discrete_equilibrium(q, p, ops, ops.integral(rho))
         if discrete.min() > 0.0:
             return discrete
+        log.warning(
+            "[initial] rho: the mesh does not resolve the seed's density dip (nodal density "
+            "down to %.3g of its largest value): at [mesh] order = %d the discrete zero-flux "
+            "density of this psi has negative values (min %.3g), so the positive nodal ones "
+            "are kept and the density guard may stop the run in its first steps, at any "
+            "[time] dt; a smaller [mesh] h is the remedy (docs/numerics.md, positivity)",
+            rho.min() / rho.max(), ops.order, discrete.min())
     return rho
 
 

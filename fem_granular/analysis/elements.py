@@ -91,8 +91,8 @@ def lattice_elements(triangles: np.ndarray, order: int) -> np.ndarray:
     # the rest of the far edge i + j = p from the last triangle of each row i, the swap
     # read off the first one: its second corner is (1, 0) unless the element was turned
     swap = rows[:, 0, 1] != dofs[:, col[(1, 0)]]
-    for s, (_, b, c) in enumerate(sub):
-        if b[0] + b[1] == p or c[0] + c[1] == p:
+    for s, (a, b, c) in enumerate(sub):
+        if sum(a) == p - 1 and b == (a[0] + 1, a[1]):     # the row's last, upright one
             dofs[:, col[b]] = np.where(swap, rows[:, s, 2], rows[:, s, 1])
             dofs[:, col[c]] = np.where(swap, rows[:, s, 1], rows[:, s, 2])
     expect = dofs[:, [col[ij] for corners in sub for ij in corners]].reshape(rows.shape)

@@ -121,8 +121,10 @@ def _bordered(A: sp.spmatrix, borders: list[np.ndarray]) -> spla.SuperLU:
     :class:`SteadyStateError` if it is singular or has a pivot below :data:`TINY_PIVOT`
     times the largest."""
     B = _with_borders(A, borders)
-    try:   # symmetric mode keeps the dense border last instead of pivoting it up (fill)
-        lu = spla.splu(B, options={"SymmetricMode": True}, diag_pivot_thresh=0.1)
+    try:   # symmetric mode keeps the dense border last instead of pivoting it up (fill);
+        # the minimum degree of A + A^T fills a quarter of COLAMD's (docs/steady.md)
+        lu = spla.splu(B, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True},
+                       diag_pivot_thresh=0.1)
     except RuntimeError as err:   # "Factor is exactly singular"
         raise SteadyStateError(_singular(f"the factorisation failed ({err})")) from None
     pivots = np.abs(lu.U.diagonal())

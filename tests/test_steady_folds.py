@@ -50,15 +50,16 @@ def test_extended_jacobian_matches_finite_differences():
     assert np.abs(A - fd).max() < 1e-5 * np.abs(A).max()
 
 
-def _one_parameter_fold(curve, inside: float) -> None:
-    """At mu = 0.537 the one-parameter continuation in gamma, started ``inside`` the
-    traced fold on the oscillon there, turns where the curve puts the fold (1e-8: both
-    solve F = 0 with a singular J to ~1e-10; measured 1e-11 to 1e-14)."""
+def _one_parameter_fold(curve, inside: float, family=fo.fig3_mu) -> None:
+    """At the curve's last value (mu = 0.537, or an eta) the one-parameter continuation in
+    gamma, started ``inside`` the traced fold on the oscillon there, turns where the curve
+    puts the fold (1e-8: both solve F = 0 with a singular J to ~1e-10; measured 1e-11 to
+    1e-14)."""
     q = curve.points[-1]
-    start = osc.solve(fo.fig3_mu(q.gamma + inside, 0.537), space=q.solution.space,
+    start = osc.solve(family(q.gamma + inside, q.value), space=q.solution.space,
                       guess=q.solution.X, tau0=None)
     lo, hi = sorted((q.gamma - 0.2 * inside, q.gamma + 1.4 * inside))
-    branch = osc.continue_branch(start, lambda g: fo.fig3_mu(g, 0.537), ds=0.05, ds_max=1.0,
+    branch = osc.continue_branch(start, lambda g: family(g, q.value), ds=0.05, ds_max=1.0,
                                  max_folds=0, eigen=False, gamma_range=(lo, hi))
     nearest = min(branch.folds, key=lambda f: abs(f.gamma - q.gamma))
     assert nearest.gamma == pytest.approx(q.gamma, abs=1e-8)
@@ -96,6 +97,52 @@ def test_gamma_c2_increases_with_the_mean_density(curves):
         assert a.gamma < b.gamma < a.gamma_c
 
 
+def _fig2_folds(R: float, h: float):
+    """gamma_c1 and gamma_c2 of Fig. 2's oscillon (eta = 2.78, mu = 0.527, far field)."""
+    start = osc.solve(osc.FIG2, R=R, h=h)
+    return osc.continue_branch(start, lambda g: replace(osc.FIG2, gamma=g), max_folds=0,
+                               eigen=False, gamma_range=(1.7, 1.9)).bounding_folds()
+
+
+def test_the_folds_in_eta_at_fixed_mu(folds):
+    """gamma_c1 and gamma_c2 over eta at mu = 0.527 (R = 50, h = 0.4), from the Fig. 3
+    folds (whose eta = 5/gamma is a point of the fixed-mu family): both fall as eta rises
+    (d gamma_c1 / d eta = -0.032, d gamma_c2 / d eta = -0.024 here; -0.031 and -0.024 at
+    R = 80, h = 0.1, docs/steady_folds.md), every point solves the extended system, and
+    0.2 above the start the one-parameter continuation in gamma turns at the traced
+    gamma_c1."""
+    eta1, eta2 = (5.0 / f.gamma for f in folds)
+    up = fo.fold_curve(folds[0], fo.fixed_mu(), eta1 + np.array([0.0, 0.1, 0.2]), name="eta")
+    down = fo.fold_curve(folds[1], fo.fixed_mu(), eta2 - np.array([0.0, 0.05, 0.1]),
+                         name="eta")
+    for curve in (up, down):
+        assert curve.stopped == "reached" and len(curve.points) == 3
+        assert all(p.residual < 1e-10 for p in curve.points)
+        assert all(p.mu_eta == pytest.approx(0.527 * p.value) for p in curve.points)
+    assert np.all((-0.04 < up.slopes()) & (up.slopes() < -0.025))
+    assert np.all((-0.03 < down.slopes()) & (down.slopes() < -0.015))
+    _one_parameter_fold(up, 5e-4, fo.fixed_mu())
+
+
+@pytest.mark.slow
+def test_the_window_closes_at_the_threshold_as_mu_eta_falls():
+    """At the documented resolution (R = 80, h = 0.1) the traced curves in eta are those of
+    docs/steady_folds.md's table (1e-7; the same computation with coarser steps), and at
+    eta = 2.03 (mu eta = 1.07) gamma_c1 and gamma_c2 are within 2e-4 of the flat state's
+    gamma_c = 1.81300 and 1e-4 of each other (measured 1.2e-4, 5.8e-5 below it and 6.2e-5
+    apart): the window closes at the threshold."""
+    c1, c2 = _fig2_folds(80.0, 0.1)
+    etas = (2.78, 2.53, 2.28, 2.03)
+    lo, hi = (fo.fold_curve(f, fo.fixed_mu(), etas, name="eta") for f in (c1, c2))
+    assert lo.stopped == hi.stopped == "reached"
+    assert [p.gamma for p in lo.points] == pytest.approx(
+        [1.79731211, 1.80467200, 1.81033647, 1.81288434], abs=1e-7)
+    assert [p.gamma for p in hi.points] == pytest.approx(
+        [1.80405418, 1.80858708, 1.81120652, 1.81294640], abs=1e-7)
+    a, b = lo.points[-1], hi.points[-1]
+    assert 0.0 < a.gamma_c - a.gamma < 2e-4 and 0.0 < b.gamma - a.gamma < 1e-4
+
+
 def test_bad_input(folds):
     """A family that is not the fold's model, or values not monotone: ValueError."""
     with pytest.raises(ValueError, match="not the fold's model"):
@@ -106,6 +153,7 @@ def test_bad_input(folds):
 
 def test_exported():
     assert osc.fold_curve is fo.fold_curve and "fold_curve" in osc.__all__
+    assert osc.fixed_mu is fo.fixed_mu and "fixed_mu" in osc.__all__
 
 
 @pytest.mark.slow

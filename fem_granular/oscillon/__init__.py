@@ -11,7 +11,7 @@ their branch, and their figures. One module per role:
   :math:`\gamma` (Fig. 3), folds, stability changes, Fig. 1's stable dots and the
   convergence study;
 * :mod:`~fem_granular.oscillon.folds`: the folds traced over a second parameter (the
-  mean density), by the extended system :math:`F = 0, J\phi = 0, \ell^T\phi = 1`;
+  mean density, or η), by the extended system :math:`F = 0, J\phi = 0, \ell^T\phi = 1`;
 * :mod:`~fem_granular.oscillon.modes`: azimuthal modes :math:`\cos m\theta`;
 * :mod:`~fem_granular.oscillon.interaction`: the interaction law of two oscillons from the
   tail and the translation mode (:func:`interaction_law`); its 2D measurement is
@@ -36,7 +36,7 @@ from .continuation import (
     stable_points,
 )
 from .figures import plot_branch, plot_profile, write_csv
-from .folds import FoldCurve, FoldPoint, fig3_mu, fixed_eta_mu, fold_curve
+from .folds import FoldCurve, FoldPoint, fig3_mu, fixed_eta_mu, fixed_mu, fold_curve
 from .interaction import InteractionLaw, interaction_law
 from .radial import (
     FAR_FIELD,
@@ -74,6 +74,7 @@ __all__ = [
     "fig3_mu",
     "fig3_params",
     "fixed_eta_mu",
+    "fixed_mu",
     "fold_curve",
     "initial_guess",
     "interaction_law",

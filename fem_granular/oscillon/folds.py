@@ -1,6 +1,6 @@
 r"""Two-parameter continuation of the radial oscillon's folds: :math:`\gamma_{c1}` and
-:math:`\gamma_{c2}` as functions of a second parameter (the mean density :math:`\mu`, or
-:math:`\eta`).
+:math:`\gamma_{c2}` as functions of a second parameter (the mean density :math:`\mu` at fixed
+:math:`\eta`, :func:`fixed_eta_mu`, or :math:`\eta` at fixed :math:`\mu`, :func:`fixed_mu`).
 
 A fold of the branch in :math:`\gamma` (:mod:`fem_granular.oscillon.continuation`) is a
 regular solution of the extended system (Moore and Spence) in :math:`Z = (X, \phi,
@@ -60,10 +60,19 @@ def fixed_eta_mu(eta: float = FIG2.eta) -> ParamsOf:
     r"""Fig. 2's parameters at fixed :math:`\eta` (2.78 by default) with :math:`\gamma` and
     :math:`\mu` free: the family of ``cases/oscillon_disk.toml`` and of the 2D
     continuation, whose :math:`\beta` is fixed."""
-    def params_of(gamma: float, mu: float) -> ModelParams:
-        return replace(FIG2, gamma=gamma, beta=FIG2.alpha / eta, mu=mu)
+    return lambda gamma, mu: _fig2(gamma, eta, mu)
 
-    return params_of
+
+def fixed_mu(mu: float = FIG2.mu) -> ParamsOf:
+    r"""Fig. 2's parameters at fixed mean density :math:`\mu` (0.527 by default) with
+    :math:`\gamma` and :math:`\eta = \alpha/\beta` free (β follows η, α = 1 stays): the
+    family of Fig. 1's :math:`(\gamma, \mu\eta)` plane, ``params_of(gamma, eta)``."""
+    return lambda gamma, eta: _fig2(gamma, eta, mu)
+
+
+def _fig2(gamma: float, eta: float, mu: float) -> ModelParams:
+    """Fig. 2's parameters at this drive, η (through β = α/η) and mean density."""
+    return replace(FIG2, gamma=gamma, beta=FIG2.alpha / eta, mu=mu)
 
 
 @dataclass(frozen=True)

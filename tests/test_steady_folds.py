@@ -127,17 +127,18 @@ def test_the_folds_in_eta_at_fixed_mu(folds):
 @pytest.mark.slow
 def test_the_window_closes_at_the_threshold_as_mu_eta_falls():
     """At the documented resolution (R = 80, h = 0.1) the traced curves in eta are those of
-    docs/steady_folds.md's table (1e-7; the same computation with coarser steps), and at
+    docs/steady_folds.md's table (1e-7: the same computation; steps of 0.05 in eta, as
+    there: in steps of 0.25 the traced gamma_c2 is lost near eta = 2.27), and at
     eta = 2.03 (mu eta = 1.07) gamma_c1 and gamma_c2 are within 2e-4 of the flat state's
     gamma_c = 1.81300 and 1e-4 of each other (measured 1.2e-4, 5.8e-5 below it and 6.2e-5
     apart): the window closes at the threshold."""
     c1, c2 = _fig2_folds(80.0, 0.1)
-    etas = (2.78, 2.53, 2.28, 2.03)
+    etas = np.arange(2.78, 2.0299, -0.05)
     lo, hi = (fo.fold_curve(f, fo.fixed_mu(), etas, name="eta") for f in (c1, c2))
     assert lo.stopped == hi.stopped == "reached"
-    assert [p.gamma for p in lo.points] == pytest.approx(
+    assert [p.gamma for p in lo.points[::5]] == pytest.approx(
         [1.79731211, 1.80467200, 1.81033647, 1.81288434], abs=1e-7)
-    assert [p.gamma for p in hi.points] == pytest.approx(
+    assert [p.gamma for p in hi.points[::5]] == pytest.approx(
         [1.80405418, 1.80858708, 1.81120652, 1.81294640], abs=1e-7)
     a, b = lo.points[-1], hi.points[-1]
     assert 0.0 < a.gamma_c - a.gamma < 2e-4 and 0.0 < b.gamma - a.gamma < 1e-4

@@ -42,16 +42,20 @@ def _json(capsys, *argv: str) -> dict:
 
 
 def test_steady_and_continue_commands_at_orders_2_and_3(coarse_run, capsys):
-    """``fem-granular steady RUN --json`` on a P2/P3 run folder (its curved mesh.msh read
-    back): a steady state (residual < 1e-10) of the frame's mass;
-    ``fem-granular continue RUN --to 1.8005 --json`` lands on the target with every point
-    at that mass. (At h = 8 the state is a coarse oscillon: this checks the commands, not
-    the accuracy; the slow tests below do that. 1.3 and 3 CPU-s at P2 and P3.)"""
-    data = _json(capsys, "steady", str(coarse_run), "--eigs", "2", "--json")
+    """On a P2 and a P3 run folder (its curved mesh.msh, triangle6 or triangle10, read
+    back): ``fem-granular steady RUN --json`` finds a steady state (residual < 1e-10) of
+    the frame's mass, and ``fem-granular continue RUN --to 1.8005 --json`` lands on the
+    target with every point at that mass; P2 runs ``continue``, whose start is the same
+    Newton, and P3 ``steady`` (3 and 2.3 CPU-s; both commands at both orders took 10).
+    At h = 8 the state is a coarse
+    oscillon: this checks the commands, not the accuracy; the slow tests below do that."""
     sim, _, rho = st.start_simulation(coarse_run)
     mass = sim.ops.integral(rho)
-    assert data["residual"] < 1e-10 and len(data["eigenvalues"]) == 2
-    assert data["mass"] == pytest.approx(mass, rel=1e-12)
+    if sim.ops.order == 3:
+        data = _json(capsys, "steady", str(coarse_run), "--eigs", "2", "--json")
+        assert data["residual"] < 1e-10 and len(data["eigenvalues"]) == 2
+        assert data["mass"] == pytest.approx(mass, rel=1e-12)
+        return
     branch = _json(capsys, "continue", str(coarse_run), "--to", "1.8005", "--ds", "0.1",
                    "--eigs", "0", "-o", str(coarse_run.parent / "branch"), "--json")
     assert branch["stopped"] == "reached"
@@ -114,9 +118,14 @@ def test_eigenvalues_match_the_radial_modes_at_order_3(newton_states):
 
 @pytest.mark.slow
 def test_the_fold_in_gamma_matches_the_radial_fold_at_order_2():
-    """The continuation in gamma of the case at P2, h = 3, from its initial state down past
-    the lower fold: one fold, 6.3e-5 below the fixed-mass radial fold of the same disk
-    (P1 at the same h: 2.8e-3, tests/test_branch.py); accepted 0 to 1.2e-4. 23 CPU-s."""
-    b = fg.continue_branch(_case(2, 3.0), "gamma", 1.79, ds=0.1, eigs=0)
-    assert b.stopped == "turned back" and len(b.folds) == 1
-    assert 0.0 < GAMMA_FOLD_R40 - b.folds[0].parameter < 1.2e-4
+    """The continuation in gamma of the case at P2, h = 3 and 2, from its initial state
+    down past the lower fold: one fold, 6.26e-5 and 1.27e-5 below the fixed-mass radial
+    fold of the same disk (P1 at h = 3: 2.8e-3, tests/test_branch.py), a ratio of 4.9
+    (O(h^3) would be 3.4, h^4 5.1). Accepted: below the radial fold, by less than 3e-5 at
+    h = 2, and a ratio above 3.0. 23 and 59 CPU-s."""
+    below = {}
+    for h in (3.0, 2.0):
+        b = fg.continue_branch(_case(2, h), "gamma", 1.79, ds=0.1, eigs=0)
+        assert b.stopped == "turned back" and len(b.folds) == 1
+        below[h] = GAMMA_FOLD_R40 - b.folds[0].parameter
+    assert 0.0 < below[2.0] < 3e-5 and below[3.0] / below[2.0] > 3.0

@@ -10,8 +10,12 @@ at mu) on the symmetric crossed mesh
 (``fem_granular.bound_states``), solves by Newton's method (pseudo-transient start) at the
 seed's mass (``--scale S``: the seed's density times S), and writes the state's
 numbers, its leading eigenvalues with each eigenvector's overlaps and parities, and the
-CPU seconds to OUT.json (refused if it exists); ``--profile NPZ`` also keeps the state and
-the eigenvectors for the figures (benchmarks/bound_states_figures.py).
+CPU seconds to OUT.json (refused if it exists); ``--far RHO`` then moves the mass until
+the far field is RHO (``bs.at_far_field``, its first step ``--first`` of the mass);
+``--scan S1,S2,...`` first follows the fixed-mass family from the relaxed state
+through the masses S1, S2, ... times its own (each Newton from the previous one) and
+records the far field, d and max|psi| of each; ``--profile NPZ`` also keeps the state
+and the eigenvectors for the figures (benchmarks/bound_states_figures.py).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from fem_granular import bound_states as bs
+from fem_granular.steady import SteadyStateError, newton
 
 FIG2 = {"gamma": 1.8, "omega": 1.0, "b": 2.0, "alpha": 1.0, "eta": 2.78, "mu": 0.527}
 FIG4D = {"gamma": 1.84, "omega": 1.0, "b": 2.0, "alpha": 1.0, "eta": 2.72, "mu": 0.52}
@@ -51,6 +56,25 @@ def layout(kind: str, d: float, margin: float, n: int):
     raise SystemExit(f"unknown kind {kind!r}")
 
 
+def mass_scan(pde, U: np.ndarray, rho: np.ndarray, scales: list[float], near: list) -> list:
+    """The fixed-mass family through the masses ``scales`` times that of ``rho``, each by
+    Newton's method from the previous state: rows (scale, far field, d, max|psi|, steps)
+    for a pair (``near``, its two seeds); it stops at the first failure."""
+    mass, rows = float(pde.ops.m @ rho), []
+    for s in scales:
+        try:
+            U, rho, _, its = newton(pde, U, rho, mass0=mass * s, pin=False, max_iter=30)
+        except SteadyStateError as err:
+            rows.append({"scale": s, "failed": str(err)})
+            break
+        pk = bs.peaks(pde, U, near)
+        rows.append({"scale": s, "far_field": bs.far_field(pde, U, rho),
+                     "d": float(pk[1, 0] - pk[0, 0]),
+                     "max_abs_psi": float(np.hypot(U[0::2], U[1::2]).max()), "steps": its})
+        print(json.dumps(rows[-1]), flush=True)
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("kind")
@@ -70,6 +94,12 @@ def main() -> None:
                     help="run the seed for this time before Newton's method")
     ap.add_argument("--scale", type=float, default=1.0,
                     help="the seed's density times this (its mass, which Newton keeps)")
+    ap.add_argument("--far", type=float,
+                    help="then adjust the mass until the far field is this (bs.at_far_field)")
+    ap.add_argument("--first", type=float,
+                    help="with --far: the first change of the mass, a fraction of it (its "
+                    "sign picks the side of a fold)")
+    ap.add_argument("--scan", help="comma-separated mass factors (the fixed-mass family)")
     a = ap.parse_args()
     if a.out.exists():
         raise SystemExit(f"{a.out} exists; give a new file")
@@ -79,6 +109,12 @@ def main() -> None:
                             a.cell, rho_far="mean" if a.kind == "lattice" else None,
                             seed_gamma=a.seed_gamma, settle=a.settle)
     U, rho, res, its = bs.relax(pde, U0, rho0 * a.scale, tau0=a.tau0 or None)
+    mass_relaxed = float(pde.ops.m @ rho)
+    scan = mass_scan(pde, U, rho, [float(x) for x in a.scan.split(",")],
+                     [(x, y) for x, y, _ in osc]) if a.scan else None
+    if a.far is not None:
+        U, rho, _, more = bs.at_far_field(pde, U, rho, a.far, first=a.first)
+        its += more
     t1 = time.process_time()
     lam, V = bs.spectrum(pde, U, rho, a.eigs)
     t2 = time.process_time()
@@ -90,7 +126,8 @@ def main() -> None:
         "kind": a.kind, "d0": a.d, "cell": a.cell, "margin": a.margin, "n": a.n, "lx": lx,
         "ly": ly, "model": model, "nodes": int(pde.n_nodes), "residual": res,
         "iterations": its, "cpu_newton": t1 - t0, "cpu_eigs": t2 - t1,
-        "seed_scale": a.scale, "tau0": a.tau0,
+        "seed_scale": a.scale, "tau0": a.tau0, "far_target": a.far, "first": a.first,
+        "mass_relaxed": mass_relaxed, "scan": scan,
         "seed_gamma": a.seed_gamma, "settle": a.settle,
         "far_field": bs.far_field(pde, U, rho) if (absu < bs.FAR_LEVEL).any() else None,
         "mass": float(pde.ops.m @ rho), "max_abs_psi": float(absu.max()),

@@ -48,6 +48,12 @@ PLANS = {
     "check_squares_025": [("box4s_squares_2.78_h0.7b", "squares", 2.78, (4, 4), 0.7,
                            (0.25,))],
     "check_rolls_0145": [("box4s_rolls_2.78_h0.7", "rolls", 2.78, (4, 4), 0.7, (0.145,))],
+    # 3 x 3 wavelengths: the edges of the cell (rolls 0.1315, squares 0.0304 and 0.26)
+    # sampled, and refined where the samples bracket one
+    "sample3_rolls_2.78": [("box6s_rolls_2.78_h1.0", "rolls", 2.78, (6, 6), 1.0,
+                            (0.1, 0.12, 0.13, 0.14, 0.145, 0.2, 0.3))],
+    "sample3_squares_2.78": [("box6s_squares_2.78_h1.0", "squares", 2.78, (6, 6), 1.0,
+                              (0.02, 0.03, 0.04, 0.05, 0.2, 0.25, 0.27))],
 }
 
 
@@ -67,11 +73,15 @@ def sample_data(kind: str, eta: float, cells: tuple[int, int], h: float,
                 eps_list: tuple[float, ...]) -> dict:
     """Newton from the seed and the spectrum at each ε of ``eps_list`` (no continuation:
     in a box of whole cells on the symmetric mesh the seed's steady state is the cell's,
-    repeated by reflection, and Newton reaches it in a few steps)."""
+    repeated by reflection, and Newton reaches it in a few steps); where two neighbouring
+    samples bracket a sign change of the leading eigenvalue, the edge is refined
+    (``patterns.refine_edge``, the states interpolated between the samples)."""
+    from types import SimpleNamespace
+
     from fem_granular.amplitude import PRINTED
     from fem_granular.steady import newton, state_numbers
 
-    t0, rows = time.process_time(), []
+    t0, rows, points = time.process_time(), [], []
     for eps in eps_list:
         p = pt.params(eta, eps)
         sim = pt.build_pattern(kind, p, cells, h)
@@ -84,9 +94,26 @@ def sample_data(kind: str, eta: float, cells: tuple[int, int], h: float,
                "A_kappa05": pt.eq_a_amplitude(kind, p)}
         _spectrum(row, sim.pde, U, rho, cells)
         rows.append(row)
+        points.append(SimpleNamespace(parameter=p.gamma, U=U, rho=rho,
+                                      mass=float(sim.pde.mass_rho @ np.ones(U.size // 2) @ rho),
+                                      eigenvalues=np.array([row["leading"]])))
     return {"kind": kind, "eta": eta, "cells": list(cells), "h": h, "nodes": sim.pde.n_nodes,
-            "stopped": "samples", "rows": rows, "edges": [],
+            "stopped": "samples", "rows": rows, "edges": _edges(sim.pde, points),
             "cpu_s": time.process_time() - t0}
+
+
+def _edges(pde, points: list) -> list[dict]:
+    """The edges between neighbouring ``points`` (with ``parameter``, ``U``, ``rho``,
+    ``mass`` and the leading ``eigenvalues``) whose leading real parts differ in sign,
+    refined by ``patterns.refine_edge``."""
+    edges = []
+    for a, c in zip(points, points[1:], strict=False):
+        if np.sign(a.eigenvalues[0].real) != np.sign(c.eigenvalues[0].real):
+            gamma, lam = pt.refine_edge(pde, a, c)
+            edges.append({"eps": pt.epsilon(replace(pde.params, gamma=gamma)),
+                          "gamma": gamma, "lambda": lam, "from": "stable" if
+                          a.eigenvalues[0].real < 0 else "unstable"})
+    return edges
 
 
 #: the plans that continue a branch (the others sample ε)
@@ -106,13 +133,7 @@ def branch_data(kind: str, eta: float, cells: tuple[int, int], h: float, eps0: f
         _spectrum(row, at_parameter(pde, "gamma", q.parameter), q.U, q.rho, cells)
     points = [replace(q, eigenvalues=np.array([complex(r["lambda_re"][0], r["lambda_im"][0])]))
               for q, r in zip(b.branch.points, rows, strict=True)]
-    edges = []
-    for a, c in zip(points, points[1:], strict=False):
-        if np.sign(a.eigenvalues[0].real) != np.sign(c.eigenvalues[0].real):
-            gamma, lam = pt.refine_edge(pde, a, c)
-            edges.append({"eps": pt.epsilon(replace(pde.params, gamma=gamma)),
-                          "gamma": gamma, "lambda": lam, "from": "stable" if
-                          a.eigenvalues[0].real < 0 else "unstable"})
+    edges = _edges(pde, points)
     return {"kind": kind, "eta": eta, "cells": list(cells), "h": h, "nodes": pde.n_nodes,
             "stopped": b.branch.stopped, "rows": rows, "edges": edges,
             "cpu_s": time.process_time() - t0}

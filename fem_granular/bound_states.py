@@ -14,7 +14,9 @@ and for reading their spectra (``docs/steady_pairs.md``):
 * :func:`relax`, Newton's method from such a seed (pseudo-transient steps first: the
   bonds are slow modes); the mass is the seed's, so the far field of a state of n
   oscillons in an area A comes out near :math:`\rho_{far} + 24 n/A`
-  (``docs/gallery.md``), and :func:`far_field` measures it;
+  (``docs/gallery.md``), and :func:`far_field` measures it; :func:`at_far_field`
+  instead adjusts the mass until the far field is a given one (the open layer's
+  condition, which makes a bound state independent of the box);
 * :func:`spectrum`, the leading eigenvalues **with** their eigenvectors (the bordered
   shift-invert of :func:`fem_granular.steady.eigenvalues`), and :func:`overlaps`, each
   eigenvector's share along the translations :math:`\partial_x X`, :math:`\partial_y X`,
@@ -38,7 +40,7 @@ from .errors import InputError
 from .model import threshold
 from .pde import TsimringAranson
 from .simulation import build
-from .steady import System, _gradient, eigenvalues, newton
+from .steady import SteadyStateError, System, _gradient, eigenvalues, newton
 from .stepper import IMEXStepper
 from .triangulation import Mesh2D, check_triangulation
 
@@ -143,6 +145,47 @@ def relax(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, *, tol: float = 
     does not care about the sign). Returns ``(U, rho, residual, iterations)``.
     """
     return newton(pde, U, rho, tol=tol, max_iter=max_iter, tau0=tau0, pin=False)
+
+
+def at_far_field(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray, target: float, *,
+                 tol: float = 1e-10, far_tol: float = 1e-8, max_iter: int = 12,
+                 first: float | None = None, max_change: float = 0.005
+                 ) -> tuple[np.ndarray, np.ndarray, float, int]:
+    r"""The steady state near ``(U, rho)`` (itself steady, at its mass) whose
+    :func:`far_field` is ``target``: a secant iteration on the mass around Newton's method
+    (:func:`fem_granular.steady.newton` at each trial mass, started from the nearest state
+    found so far), to :math:`|\rho_{far} - \mathrm{target}| <` ``far_tol``.
+
+    At zero flux :math:`\rho = \rho_{far}e^{-\eta|\psi|^2}`, so fixing the far field
+    instead of the mass is the condition of an open layer, and a state of it changes with
+    the box only through the walls' images. The first trial moves the mass by the
+    fraction ``first`` of it, or by default by (target − far field) times the area, as if
+    the cores did not change; no step moves it by more than the fraction ``max_change``
+    (Newton's method from the previous state then converges in a few steps).
+
+    The far field of the fixed-mass family has extrema where the fixed-far-field family
+    folds (``docs/steady_pairs.md``): a target beyond such an extremum has no state on
+    this family, and the iteration then fails; of the two states on either side of one,
+    it finds the one the first step leads to (``first`` > 0: the more massive). Returns
+    ``(U, rho, mass, factorisations)``; raises
+    :class:`~fem_granular.steady.SteadyStateError` after ``max_iter`` masses.
+    """
+    masses, fars, steps = [float(pde.ops.m @ rho)], [far_field(pde, U, rho)], 0
+    step = (target - fars[0]) * float(pde.ops.m.sum()) if first is None else first * masses[0]
+    for _ in range(max_iter):
+        mass = masses[-1] + float(np.clip(step, -max_change * masses[-1],
+                                          max_change * masses[-1]))
+        U, rho, _, its = newton(pde, U, rho, mass0=mass, tol=tol, pin=False)
+        steps += its
+        masses.append(mass)
+        fars.append(far_field(pde, U, rho))
+        if abs(fars[-1] - target) < far_tol:
+            return U, rho, mass, steps
+        step = (target - fars[-1]) * (masses[-1] - masses[-2]) / (fars[-1] - fars[-2])
+    raise SteadyStateError(
+        f"at_far_field: the far field is {fars[-1]:.8f} after {max_iter} masses, not "
+        f"{target}; the target may lie beyond an extremum of the far field over the "
+        "fixed-mass family (no state of this kind has it), or the start is too far.")
 
 
 def generators(pde: TsimringAranson, U: np.ndarray, rho: np.ndarray,

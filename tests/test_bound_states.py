@@ -165,6 +165,23 @@ def test_settling_the_seed_keeps_its_symmetry_and_mass(small_pair):
     assert pde.ops.m @ rho == pytest.approx(pde.ops.m @ rho0, rel=1e-10)
 
 
+def test_at_far_field_reaches_the_target_and_refuses_one_with_no_state(small_pair):
+    """The secant on the mass puts the far field on the target (to its far_tol, 1e-8) with
+    the residual at Newton's tol, the symmetry kept; a far field 0.003 below the pair's
+    (below the family's minimum, docs/steady_pairs.md) has no pair, and is refused."""
+    pde, _, _, U, rho, _, _ = small_pair
+    far, mass = bs.far_field(pde, U, rho), pde.ops.m @ rho
+    U1, rho1, mass1, steps = bs.at_far_field(pde, U, rho, far + 5e-4)
+    assert abs(bs.far_field(pde, U1, rho1) - (far + 5e-4)) < 1e-8
+    assert pde.ops.m @ rho1 == pytest.approx(mass1, rel=1e-12) and mass1 > mass * 1.001
+    X = np.concatenate([U1, rho1, [0.0]])
+    assert st.System(pde, mass1).norm(st.System(pde, mass1).residual(X)) < 1e-10
+    im = bs.mirror(pde.ops.points, 0)
+    assert np.max(np.abs(-U1[0::2][im] - U1[0::2])) < 1e-10
+    with pytest.raises(st.SteadyStateError):
+        bs.at_far_field(pde, U, rho, far - 3e-3)
+
+
 def _cluster(n_outer: int, bond: float = 12.0, margin: float = 20.0):
     """One positive oscillon at the centre and ``n_outer`` negative ones ``bond`` from it
     (the seeds of cases/fig4b_triangle.toml and cases/four_coordinated.toml)."""

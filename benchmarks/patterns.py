@@ -53,7 +53,7 @@ PLANS = {
     "sample3_rolls_2.78": [("box6s_rolls_2.78_h1.0", "rolls", 2.78, (6, 6), 1.0,
                             (0.1, 0.12, 0.13, 0.14, 0.145, 0.2, 0.3))],
     "sample3_squares_2.78": [("box6s_squares_2.78_h1.0", "squares", 2.78, (6, 6), 1.0,
-                              (0.02, 0.03, 0.04, 0.05, 0.2, 0.25, 0.27))],
+                              (0.03, 0.04, 0.25, 0.27))],
 }
 
 
@@ -98,18 +98,18 @@ def sample_data(kind: str, eta: float, cells: tuple[int, int], h: float,
                                       mass=float(sim.pde.mass_rho @ np.ones(U.size // 2) @ rho),
                                       eigenvalues=np.array([row["leading"]])))
     return {"kind": kind, "eta": eta, "cells": list(cells), "h": h, "nodes": sim.pde.n_nodes,
-            "stopped": "samples", "rows": rows, "edges": _edges(sim.pde, points),
+            "stopped": "samples", "rows": rows, "edges": _edges(sim.pde, points, 3),
             "cpu_s": time.process_time() - t0}
 
 
-def _edges(pde, points: list) -> list[dict]:
+def _edges(pde, points: list, steps: int = 6) -> list[dict]:
     """The edges between neighbouring ``points`` (with ``parameter``, ``U``, ``rho``,
     ``mass`` and the leading ``eigenvalues``) whose leading real parts differ in sign,
-    refined by ``patterns.refine_edge``."""
+    refined by ``patterns.refine_edge`` (at most ``steps`` trials)."""
     edges = []
     for a, c in zip(points, points[1:], strict=False):
         if np.sign(a.eigenvalues[0].real) != np.sign(c.eigenvalues[0].real):
-            gamma, lam = pt.refine_edge(pde, a, c)
+            gamma, lam = pt.refine_edge(pde, a, c, steps=steps)
             edges.append({"eps": pt.epsilon(replace(pde.params, gamma=gamma)),
                           "gamma": gamma, "lambda": lam, "from": "stable" if
                           a.eigenvalues[0].real < 0 else "unstable"})

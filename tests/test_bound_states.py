@@ -278,3 +278,58 @@ def test_like_pair_at_the_laws_fourth_rest_distance_is_stable():
     bond = int(np.argmax(ov["bond"]))
     assert ov["bond"][bond] > 0.95 and largest < 0
     assert lam[bond].real == pytest.approx(-7.7e-5, rel=0.1)
+
+
+@pytest.mark.slow
+def test_opposite_pair_at_a_fixed_far_field_does_not_depend_on_the_box():
+    """Section 2.1 (cell 1): with the far field held at 0.530 (upper branch), walls 20 and
+    30 away give the same d = 11.917 to 0.005 (at the seeds' masses they differed by
+    0.07), and the pair is stable apart from the three near-null modes."""
+    found = []
+    for margin in (20.0, 30.0):
+        pde, U0, rho0 = _pair(12.0, -1, margin, 1.0)
+        U, rho, _, _ = bs.relax(pde, U0, rho0)
+        U, rho, _, _ = bs.at_far_field(pde, U, rho, 0.530, first=0.005)
+        assert bs.far_field(pde, U, rho) == pytest.approx(0.530, abs=1e-8)
+        pk = bs.peaks(pde, U, [(-6.0, 0.0), (6.0, 0.0)])
+        found.append(pk[1, 0] - pk[0, 0])
+    assert found[0] == pytest.approx(11.917, abs=0.005)
+    assert found[1] == pytest.approx(found[0], abs=0.005)
+    lam, _, _, null, largest = _verdict(pde, U, rho)
+    assert np.all(np.abs(lam[null]) < 1e-4) and largest < -5e-4
+
+
+@pytest.mark.slow
+def test_no_opposite_pair_has_the_far_field_mu():
+    """Section 2.1 (52 x 40, cell 1): the far field of the fixed-mass family has a minimum
+    near 0.52899, above mu = 0.527 (a fold of the pair at fixed far field); a far field of
+    0.5285 is refused."""
+    pde, U0, rho0 = _pair(12.0, -1, 20.0, 1.0)
+    U, rho, _, _ = bs.relax(pde, U0, rho0)
+    mass, fars = pde.ops.m @ rho, []
+    for s in (0.99, 0.9985, 1.008):
+        Us, rhos, _, _ = st.newton(pde, U, rho, mass0=mass * s, pin=False)
+        fars.append(bs.far_field(pde, Us, rhos))
+    assert fars[1] < min(fars[0], fars[2]) and fars[1] == pytest.approx(0.52899, abs=2e-5)
+    with pytest.raises(st.SteadyStateError):
+        bs.at_far_field(pde, U, rho, 0.5285)
+
+
+@pytest.mark.slow
+def test_like_seed_at_the_laws_unstable_distance_ends_on_two_wall_bound_pairs():
+    """Section 3: from a like pair 32.72 apart (walls 20 away) the oscillons run apart to
+    x = +-25.25 and an opposite-phase half oscillon grows on each wall, 11.1 from them;
+    nothing between them; stable up to the walls' modes (|lambda| < 1e-4)."""
+    pde, U0, rho0 = _pair(32.72, 1, 20.0, 1.0)
+    U, rho, res, _ = bs.relax(pde, U0, rho0)
+    pts, psi = pde.ops.points, U[0::2] + 1j * U[1::2]
+    on_axis = np.abs(pts[:, 1]) < 1e-9
+    inner = on_axis & (np.abs(pts[:, 0]) < 30)
+    top = pts[inner][np.argmax(np.abs(psi[inner]))]
+    wall = int(np.argmax(np.where(on_axis, pts[:, 0], -np.inf)))
+    assert res < 1e-10 and abs(abs(top[0]) - 25.25) < 0.6
+    assert abs(psi[wall]) > 0.45 and (psi[wall] * np.conj(psi[inner][np.argmax(
+        np.abs(psi[inner]))])).real < 0
+    assert np.abs(psi[np.abs(pts[:, 0]) < 15]).max() < 0.08
+    lam = bs.spectrum(pde, U, rho, 6)[0].real
+    assert lam[0] < 1e-4 and lam[2] < 0

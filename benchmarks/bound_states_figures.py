@@ -7,10 +7,11 @@ DIR holds the ``--profile`` files of benchmarks/bound_states.py: ``like.npz`` (t
 pair), and any of ``opposite.npz``, ``triangle.npz``, ``four.npz``, ``lattice.npz``.
 Writes docs/img/pairs_like_mode.png (|psi| along the x axis of the like seed and of the
 state Newton's method finds from it) and docs/img/pairs_states.png (|psi| of each state and of
-its leading eigenvector); from ``like327.npz`` (the like pair seeded at 32.72)
-docs/img/pairs_like327.png (Re psi of the state found, |psi| of its leading
-eigenvector). With ``--far``, DIR holds the ``-o`` files of opposite pairs run with
-``--scan`` (``scan_*.json``) or ``--far`` (``far_*.json``): their numbers go to
+its leading eigenvector); from ``like327.npz`` (the like pair seeded at 32.72) and
+``lattice_full.npz`` (the lattice in the full Fig. 4d box) docs/img/pairs_like327.png and
+pairs_lattice_full.png (Re psi of the state found, |psi| of its leading eigenvector).
+With ``--far``, DIR holds the ``-o`` files of opposite pairs run with ``--scan``
+(``scan_*.json``) or ``--far`` (``far_*.json``): their numbers go to
 docs/data/pairs_far_field.json and docs/img/pairs_far_field.png draws the far field
 against the mass, and d against the far field. An existing figure is replaced (they are
 made only here).
@@ -27,6 +28,9 @@ from matplotlib.figure import Figure
 
 IMG = Path(__file__).resolve().parent.parent / "docs" / "img"
 DATA = IMG.parent / "data" / "pairs_far_field.json"
+#: the states drawn alone (field_and_mode): file stem, title
+SINGLE = {"like327": "from the like pair at 32.72",
+          "lattice_full": "the 9 x 9 lattice in the Fig. 4d box"}
 #: the numbers of a run kept in DATA
 KEPT = ("cell", "margin", "lx", "ly", "nodes", "residual", "iterations", "cpu_newton",
         "cpu_eigs", "far_target", "first", "mass_relaxed", "mass", "far_field", "d",
@@ -139,9 +143,10 @@ def main() -> None:
         like_mode(found["like"]).savefig(IMG / "pairs_like_mode.png")
     if found:
         states(found).savefig(IMG / "pairs_states.png")
-    if (folder / "like327.npz").exists():
-        field_and_mode(np.load(folder / "like327.npz"), "from the like pair at 32.72").savefig(
-            IMG / "pairs_like327.png")
+    for name, title in SINGLE.items():
+        if (folder / f"{name}.npz").exists():
+            field_and_mode(np.load(folder / f"{name}.npz"), title).savefig(
+                IMG / f"pairs_{name}.png")
 
 
 if __name__ == "__main__":

@@ -109,10 +109,12 @@ def _edges(pde, points: list, steps: int = 6) -> list[dict]:
     edges = []
     for a, c in zip(points, points[1:], strict=False):
         if np.sign(a.eigenvalues[0].real) != np.sign(c.eigenvalues[0].real):
-            gamma, lam = pt.refine_edge(pde, a, c, steps=steps)
-            edges.append({"eps": pt.epsilon(replace(pde.params, gamma=gamma)),
-                          "gamma": gamma, "lambda": lam, "from": "stable" if
-                          a.eigenvalues[0].real < 0 else "unstable"})
+            e = pt.refine_edge(pde, a, c, steps=steps)
+            edges.append({"eps": pt.epsilon(replace(pde.params, gamma=e.gamma)),
+                          "gamma": e.gamma, "lambda": e.lam, "converged": e.converged,
+                          "eps_bracket": [pt.epsilon(replace(pde.params, gamma=g))
+                                          for g in e.bracket],
+                          "from": "stable" if a.eigenvalues[0].real < 0 else "unstable"})
     return edges
 
 
@@ -146,7 +148,9 @@ def run(plan: str) -> None:
         got = (branch_data if plan in ("cell", *BOXES) else sample_data)(*spec)
         data[label] = got
         print(label, got["nodes"], len(got["rows"]), got["stopped"], "edges",
-              [round(e["eps"], 5) for e in got["edges"]],
+              [round(e["eps"], 5) if e["converged"] else
+               "in [{:.5f}, {:.5f}] (not converged)".format(*e["eps_bracket"])
+               for e in got["edges"]],
               f"{got['cpu_s']:.0f} s", flush=True)
         out.write_text(json.dumps(data, indent=1) + "\n")
 
@@ -209,6 +213,15 @@ def _odd(row: dict) -> str:
     return f"{max(odd):+.5f}" if odd else "–"
 
 
+def _edge(e: dict) -> str:
+    """An edge for the table; one whose refinement stopped before |Re λ| < 1e-6 (the
+    tolerance of ``refine_edge``) is printed as the last trial with its eigenvalue."""
+    side = "below" if e["from"] == "stable" else "above"
+    if abs(e["lambda"]) < 1e-6:
+        return f"{e['eps']:.5f} (stable {side})"
+    return f"≈ {e['eps']:.5f}, not converged (λ = {e['lambda']:+.1e} there; stable {side})"
+
+
 def tables(targets=(0.002, 0.02, 0.05, 0.1, 0.145, 0.2, 0.3)) -> None:
     """Print the Markdown tables of docs/steady_patterns.md from the data files (the
     points nearest ``targets``; the h = 0.35 and 0.7 runs, which only check the mesh, in the
@@ -234,8 +247,7 @@ def tables(targets=(0.002, 0.02, 0.05, 0.1, 0.145, 0.2, 0.3)) -> None:
     print("| branch | h | nodes | edges: ε (stable below / above) | CPU s |")
     print("| --- | --- | --- | --- | --- |")
     for label, got in data.items():
-        edges = "; ".join(f"{e['eps']:.5f} (stable {'below' if e['from'] == 'stable' else 'above'})"
-                          for e in got["edges"]) or (
+        edges = "; ".join(_edge(e) for e in got["edges"]) or (
             "sampled at fixed ε: not located" if got["stopped"] == "samples" else "none")
         print(f"| {label} | {got['h']} | {got['nodes']} | {edges} | {got['cpu_s']:.0f} |")
 

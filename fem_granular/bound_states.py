@@ -263,7 +263,11 @@ def peaks(pde: TsimringAranson, U: np.ndarray, near: Sequence[tuple[float, float
           radius: float = 5.0) -> np.ndarray:
     r"""The sub-node maxima of :math:`|\psi|` (the vertex of the analysis' paraboloid,
     :func:`fem_granular.analysis.refine_peak`, fit radius as ``analyze_frame``'s) of the
-    largest node within ``radius`` of each position ``near``: (len(near), 2)."""
+    largest node within ``radius`` of each position ``near``: (len(near), 2).
+
+    Raises ``ValueError`` when that node is not a local maximum but the rim of the disk
+    (a node within two mesh spacings outside it is larger): the peak then lies outside, and
+    the rim's position would be reported as if it were one."""
     pts = pde.ops.points
     tree = cKDTree(pts)
     absu = np.hypot(U[0::2], U[1::2])
@@ -272,5 +276,12 @@ def peaks(pde: TsimringAranson, U: np.ndarray, near: Sequence[tuple[float, float
     out = []
     for xy in near:
         ball = np.asarray(tree.query_ball_point(xy, radius))
-        out.append(refine_peak(pts, absu, int(ball[np.argmax(absu[ball])]), fit, tree=tree))
+        best = int(ball[np.argmax(absu[ball])])
+        wider = np.asarray(tree.query_ball_point(pts[best], 2.0 * edge))
+        if absu[wider].max() > absu[best]:
+            raise ValueError(
+                f"no maximum of |psi| within {radius:g} of ({xy[0]:g}, {xy[1]:g}): the "
+                f"largest value there is on the rim, at ({pts[best][0]:.4g}, "
+                f"{pts[best][1]:.4g}), and |psi| keeps rising outside")
+        out.append(refine_peak(pts, absu, best, fit, tree=tree))
     return np.asarray(out)

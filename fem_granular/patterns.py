@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -236,14 +237,26 @@ def swap_parity(pde: TsimringAranson, v: np.ndarray) -> float:
     return float(inner.real / (m @ (np.abs(u) ** 2 + np.abs(w) ** 2)))
 
 
+class Edge(NamedTuple):
+    r"""A stability edge from :func:`refine_edge`: the last trial γ, the leading real part
+    there, the bracket ``(lo, hi)`` of γ that still holds the zero, and whether
+    :math:`|\mathrm{Re}\,\lambda|` fell below the tolerance (if not, ``gamma`` is only
+    the best trial inside the bracket)."""
+
+    gamma: float
+    lam: float
+    bracket: tuple[float, float]
+    converged: bool
+
+
 def refine_edge(pde: TsimringAranson, a, b, tol: float = 1e-6, steps: int = 6,
-                sigma: float = 0.1) -> tuple[float, float]:
+                sigma: float = 0.1) -> Edge:
     r"""The γ between two branch points ``a``, ``b``
     (:class:`~fem_granular.branch.SteadyPoint`) where the leading eigenvalue's real part
     is zero, by regula falsi (Illinois) on it: at each trial γ Newton's method starts from
     the states interpolated linearly in γ, at the points' mass. ``pde`` is the branch's (at
-    any γ). Returns ``(gamma, leading real part there)``; stops when
-    :math:`|\mathrm{Re}\,\lambda| <` ``tol`` or after ``steps`` trials."""
+    any γ). Returns an :class:`Edge`; stops when :math:`|\mathrm{Re}\,\lambda| <` ``tol``
+    (``converged``) or after ``steps`` trials (not ``converged``: the caller must say so)."""
     from .branch import at_parameter
     from .steady import eigenvalues, newton
 
@@ -273,7 +286,8 @@ def refine_edge(pde: TsimringAranson, a, b, tol: float = 1e-6, steps: int = 6,
         else:
             gb, lb, sb = g, lam, state
             la, side = (la / 2, side) if side == 1 else (la, 1)
-    return float(g), float(lam)
+    return Edge(float(g), float(lam), (float(min(ga, gb)), float(max(ga, gb))),
+                bool(abs(lam) < tol))
 
 
 def mode_content(pde: TsimringAranson, v: np.ndarray, cells: tuple[int, int],
@@ -302,5 +316,5 @@ def mode_content(pde: TsimringAranson, v: np.ndarray, cells: tuple[int, int],
 
 
 __all__ = ["BASE", "KINDS", "PatternBranch", "amplitudes", "case", "continue_pattern",
-           "epsilon", "eq_a_amplitude", "mode_content", "params", "refine_edge", "swap_parity",
-           "symmetric_mesh", "build_pattern", "uniform_onset"]
+           "epsilon", "eq_a_amplitude", "mode_content", "params", "Edge", "refine_edge",
+           "swap_parity", "symmetric_mesh", "build_pattern", "uniform_onset"]

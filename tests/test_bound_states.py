@@ -66,6 +66,16 @@ def test_small_pair_converges_and_keeps_its_symmetry(small_pair):
     assert n == bs.crossed_rectangle(40.0, 28.0, 2.0).points.shape[0]
 
 
+def test_peaks_refuses_a_disk_that_holds_no_maximum(small_pair):
+    """Between the opposite pair |psi| vanishes (psi(-x) = -psi(x)) and rises towards both
+    oscillons: a disk of radius 2 at the midpoint has its largest value on its rim, which
+    ``peaks`` returned as a peak before; the disks at the oscillons still give theirs."""
+    pde, _, _, U, _, _, _ = small_pair
+    with pytest.raises(ValueError, match="on the rim"):
+        bs.peaks(pde, U, [(0.0, 0.0)], radius=2.0)
+    assert bs.peaks(pde, U, [(6.0, 0.0)]).shape == (1, 2)
+
+
 def test_eigenvectors_solve_the_pencil_and_the_translations_are_recognised(small_pair):
     pde, _, _, U, rho, _, _ = small_pair
     lam, V = bs.spectrum(pde, U, rho, 6)

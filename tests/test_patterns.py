@@ -84,8 +84,9 @@ def test_rolls_stability_edge_at_mu_eta_1465_is_kappa_half_eps_R():
     assert b.leading[0] > 0 > b.leading[-1]
     (i,) = [j for j in range(len(b.eps) - 1) if b.leading[j] > 0 > b.leading[j + 1]]
     pde = pt.build_pattern("rolls", pt.params(ETA_SQUARES, 0.11), (1, 1), 0.7).pde
-    gamma, lam = pt.refine_edge(pde, b.branch.points[i], b.branch.points[i + 1])
-    assert abs(lam) < 1e-6
+    gamma, lam, (lo, hi), converged = pt.refine_edge(pde, b.branch.points[i],
+                                                     b.branch.points[i + 1])
+    assert converged and abs(lam) < 1e-6 and lo <= gamma <= hi
     edge = pt.epsilon(dataclasses.replace(pde.params, gamma=gamma))
     eps_R = float(rolls_stability_limit(0.527, ETA_SQUARES, DENSITY))
     assert eps_R == pytest.approx(0.13145, abs=1e-5)

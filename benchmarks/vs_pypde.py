@@ -183,10 +183,11 @@ OUR_ORDERS = (1, 2, 3, 4)
 #: nodes; py-pde (n+1)^2 cells) searched per tool, coarse to fine
 THRESHOLDS = {"quick": (1e-3,), "full": (1e-3, 1e-4, 1e-5)}
 GRIDS = {"quick": {"fem-granular": (64, 96, 128, 192), "py-pde": (64, 96, 128),
-                   "spectral": (16, 24, 32, 48, 64), "fem-granular P2-P4": (8, 12, 16, 24, 32)},
+                   "spectral": (16, 24, 32, 48, 64),
+                   "fem-granular P2-P4": (8, 12, 14, 16, 20, 24, 32)},
          "full": {"fem-granular": (64, 96, 128, 192, 256, 384, 512),
                   "py-pde": (64, 96, 128, 192, 256), "spectral": (16, 24, 32, 48, 64, 96, 128),
-                  "fem-granular P2-P4": (8, 12, 16, 24, 32, 48, 64, 96)}}
+                  "fem-granular P2-P4": (8, 12, 14, 16, 20, 24, 32, 48, 64, 96)}}
 #: the spectral code's steps (each divides both t_end) and shifts, and its explicit
 #: evaluations per step (the cost order of the search)
 SPECTRAL_DTS = (4.0, 2.5, 2.0, 1.25, 1.0, 0.8, 0.625, 0.5, 0.4, 0.25, 0.2, 0.125, 0.1, 0.0625)
@@ -676,11 +677,18 @@ def first_run(cand: Candidate, ref: float):
     return rerun, r, None
 
 
-def search(candidates, ref: float, thr: float, reps: int, label: str) -> Result | None:
+def search(candidates, ref: float, thr: float, reps: int, label: str,
+           limit: float = math.inf) -> Result | None:
     """Try candidates cheap to dear; the first within ``thr``, repeated (median of
-    ``reps``). A candidate already run is not run again."""
+    ``reps``). A candidate already run is not run again. A failing candidate that already
+    cost ``limit`` CPU-s per unit time or more ends the search: the later ones are dearer
+    (the cheapest passing setting found elsewhere, cf. :func:`over_grids`)."""
     for cand in candidates:
         rerun, r, best = first_run(cand, ref)
+        if not (r.ok and r.err <= thr) and r.ok and r.cpu_per >= limit:
+            say(f"  -> {label}: stopped at {r.setting}, dearer ({r.cpu_per:.4g}) than the "
+                f"best so far ({limit:.4g})")
+            return None
         if r.ok and r.err <= thr:
             if best is None:
                 if rerun is None and reps > 1:
@@ -780,15 +788,61 @@ def supported_orders(orders: tuple[int, ...] = OUR_ORDERS) -> tuple[int, ...]:
     return tuple(ok)
 
 
-def fem_best(task: str, n: int, thr: float, ref: float, reps: int, order: int = 1):
+def fem_best(task: str, n: int, thr: float, ref: float, reps: int, order: int = 1,
+             limit: float = math.inf):
     """fem-granular's cheapest passing (scheme, shift, dt) on the structured mesh n: each
     scheme of :data:`OUR_SCHEMES` at each shift of :data:`OUR_SHIFTS` searched over its
-    steps, cheap to dear."""
+    steps, cheap to dear, each ladder stopped once a failing step costs more than the
+    cheapest passing setting so far (this grid's, or ``limit``)."""
     label = f"fem-granular {'' if order == 1 else f'P{order} '}n={n}"
-    return cheapest(search([ours_candidate(task, n, dt, scheme=sc, order=order, shift=s)
-                            for dt in our_dts(task, sc)], ref, thr, reps,
-                           f"{label} {sc} s={s:g}")
-                    for sc in OUR_SCHEMES for s in OUR_SHIFTS[task])
+    best = None
+    for sc in OUR_SCHEMES:
+        for s in OUR_SHIFTS[task]:
+            bound = min(limit, best.cpu_per if best else math.inf)
+            r = search([ours_candidate(task, n, dt, scheme=sc, order=order, shift=s)
+                        for dt in our_dts(task, sc)], ref, thr, reps, f"{label} {sc} s={s:g}",
+                       bound)
+            best = cheapest([best, r])
+    return best
+
+
+#: fem-granular's probe of a grid's spatial error (SBDF4 at dt = 0.25, s = 1: time error
+#: ~5e-7 on the mode task, 2e-7 on the oscillon, numerics.md); a grid whose probe misses
+#: 0.9 of the threshold is not searched
+FEM_PROBE = dict(scheme="sbdf4", dt=0.25)
+
+
+#: a safe lower bound for a step's cost, as a fraction of the least cost per unknown per
+#: step that any fem-granular run of the task has had so far (SBDF2 against SBDF4, whose
+#: steps combine four history levels; start-up and factorizations amortized)
+STEP_COST_FACTOR = 0.5
+
+
+def fem_probe(task: str, n: int, order: int, ref: float) -> Result:
+    """The grid's probe run (:data:`FEM_PROBE`; run once, then from the cache)."""
+    return first_run(ours_candidate(task, n, FEM_PROBE["dt"], scheme=FEM_PROBE["scheme"],
+                                    order=order), ref)[1]
+
+
+def fem_probe_skip(task: str, n: int, order: int, thr: float, ref: float) -> str | None:
+    """Why the grid (n, order) cannot pass ``thr`` (its accurate probe misses 0.9 thr), or
+    None. A probe that did not finish (the density guard on a coarse high-order mesh)
+    says nothing about the space error, and the grid is searched."""
+    probe = fem_probe(task, n, order, ref)
+    if probe.ok and probe.err > 0.9 * thr:
+        return f"probe (SBDF4 dt = 0.25) error {probe.err:.2e}"
+    return None
+
+
+def fem_floor(task: str, n: int, order: int) -> float:
+    """A lower bound on the CPU-s per unit time of the grid (n, order): its (order n + 1)^2
+    unknowns at :data:`STEP_COST_FACTOR` of the least cost per unknown per step measured
+    so far on the task, at the largest dt searched (0 before any run)."""
+    per = [r.cpu / (r.steps * (r.n * (r.extra.get("order") or 1) + 1) ** 2) for r in LOG
+           if r.tool == "fem-granular" and r.task == task and r.ok and r.steps
+           and not r.extra.get("timed")]
+    largest = max(max(our_dts(task, sc)) for sc in OUR_SCHEMES)
+    return STEP_COST_FACTOR * min(per, default=0.0) * (order * n + 1) ** 2 / largest
 
 
 def pypde_searches(pde, task: str, n: int, thr: float, ref: float, reps: int, mode: str):
@@ -801,12 +855,29 @@ def pypde_searches(pde, task: str, n: int, thr: float, ref: float, reps: int, mo
     return eul, rk
 
 
-def pypde_best(pde, task: str, n: int, thr: float, ref: float, reps: int, mode: str):
+def pypde_best(pde, task: str, n: int, thr: float, ref: float, reps: int, mode: str,
+               limit: float = math.inf):
     """py-pde's first passing setting on (n+1)^2 cells, cheap to dear: adaptive Euler, which
     runs at its stability limit at every tolerance (2 evaluations a step), loose to tight,
     then RK4 (4 a step, at a limit 1.4x larger) at 0.98, 0.9, 0.75 of its limit."""
     return search(_euler_candidates(pde, task, n, mode) + _rk4_candidates(pde, task, n, mode),
-                  ref, thr, reps, f"py-pde {n + 1}^2")
+                  ref, thr, reps, f"py-pde {n + 1}^2", limit)
+
+
+def pypde_skip(task: str, n: int, thr: float) -> str | None:
+    """Why py-pde's (n+1)^2 grid cannot pass ``thr``, or None: its spatial error, estimated
+    as the least error any py-pde run reached on a coarser grid of this task scaled by h^2
+    (second order; that least error is mostly spatial, the RK4 runs' time error being
+    negligible), misses the threshold."""
+    coarser = [(r.err, r.n) for r in LOG if r.tool == "py-pde" and r.task == task
+               and r.n < n and r.ok and not r.estimated and r.t_sim == T_END[task]]
+    if not coarser:
+        return None
+    err, m = min(coarser)
+    est = err * ((m + 1) / (n + 1)) ** 2
+    if est > thr:
+        return f"py-pde spatial error about {est:.1e} ({err:.1e} on {m + 1}^2, scaled by h^2)"
+    return None
 
 
 def _euler_candidates(pde, task: str, n: int, mode: str) -> list[Candidate]:
@@ -826,32 +897,43 @@ def spectral_settings() -> list[tuple[str, float, float]]:
         for sc in SPECTRAL_STAGES for dt in SPECTRAL_DTS for sh in SPECTRAL_SHIFTS)]
 
 
-def spectral_best(task: str, n: int, thr: float, ref: float, reps: int) -> Result | None:
-    """The spectral code's cheapest passing (scheme, dt, shift) on the (n+1)^2 grid. The
-    grid's own error is probed first (ETDRK4 at dt = 0.25, shift mu: time error ~1e-8); a
-    grid whose probe misses 0.9 thr is not searched."""
-    probe = first_run(spectral_candidate(task, n, "etdrk4", 0.25, MU), ref)[1]
-    if not probe.err <= 0.9 * thr:
-        say(f"  -> spectral n={n}: not searched, probe error {probe.err:.2e}")
-        return None
+def spectral_best(task: str, n: int, thr: float, ref: float, reps: int,
+                  limit: float = math.inf) -> Result | None:
+    """The spectral code's cheapest passing (scheme, dt, shift) on the (n+1)^2 grid."""
     return search([spectral_candidate(task, n, *c) for c in spectral_settings()], ref, thr,
-                  reps, f"spectral n={n}")
+                  reps, f"spectral n={n}", limit)
 
 
-def over_grids(grids, best_at, skip=lambda n: None) -> Result | None:
-    """The cheapest of ``best_at(n)`` over the grids, coarse to fine: once a grid has
-    passed, the first grid that is dearer than the best so far (or fails) ends the search.
-    ``skip(n)`` returns a reason to skip a grid without running it."""
+def spectral_skip(task: str, n: int, thr: float, ref: float) -> str | None:
+    """Why the spectral (n+1)^2 grid cannot pass ``thr``, or None: its probe (ETDRK4 at
+    dt = 0.25, shift mu: time error ~1e-8) misses 0.9 thr."""
+    probe = first_run(spectral_candidate(task, n, "etdrk4", 0.25, MU), ref)[1]
+    return None if probe.err <= 0.9 * thr else f"spectral probe error {probe.err:.2e}"
+
+
+def over_grids(grids, best_at, skip=lambda n: None, limit: float = math.inf,
+               floor=None) -> Result | None:
+    """The cheapest of ``best_at(n, bound)`` over the grids, coarse to fine, ``bound`` the
+    cheapest passing cost so far (``limit``, or found here), which ends a grid's searches.
+    ``skip(n)`` returns a reason to skip a grid without searching it (its spatial error
+    cannot pass). With ``floor(n)``, a lower bound on the grid's cost, the first grid whose
+    floor reaches the bound ends the search; without it, the first grid that is dearer
+    than the bound (or passes nothing below it) does: finer grids cost more per step."""
     best = None
     for n in grids:
+        bound = min(limit, best.cpu_per if best else math.inf)
+        if floor is not None and floor(n) >= bound:
+            say(f"  grid n={n} and finer not searched: at least {floor(n):.4g} CPU-s per "
+                f"unit time, the best so far {bound:.4g}")
+            break
         reason = skip(n)
         if reason:
             say(f"  grid n={n} skipped: {reason}")
             continue
-        r = best_at(n)
-        if best is not None and (r is None or r.cpu_per >= best.cpu_per):
+        r = best_at(n, bound)
+        if floor is None and math.isfinite(bound) and (r is None or r.cpu_per >= bound):
             break
-        best = r if r is not None and (best is None or r.cpu_per < best.cpu_per) else best
+        best = cheapest([best, r])
     return best
 
 
@@ -872,12 +954,21 @@ def matched_row(pde, task: str, ref: dict, thr: float, mode: str, reps: int,
             return f"P1 spatial error about {est:.1e} (h^2 from the reference runs)"
         return None
 
-    ours = cheapest(over_grids(GRIDS[mode]["fem-granular" if o == 1 else "fem-granular P2-P4"],
-                               lambda n, o=o: fem_best(task, n, thr, value, reps, o),
-                               lambda n, o=o: fem_skip(n, o)) for o in orders)
+    ours = None
+    # P1 last (the dearest at every threshold so far); each order's grids bounded by the
+    # cheapest earlier order, and by a lower bound on each grid's cost
+    for o in sorted(orders, key=lambda o: (o == 1, o)):
+        ours = cheapest([ours, over_grids(
+            GRIDS[mode]["fem-granular" if o == 1 else "fem-granular P2-P4"],
+            lambda n, lim, o=o: fem_best(task, n, thr, value, reps, o, lim),
+            lambda n, o=o: fem_skip(n, o) or (o > 1 and fem_probe_skip(task, n, o, thr, value)),
+            ours.cpu_per if ours else math.inf, lambda n, o=o: fem_floor(task, n, o))])
     theirs = over_grids(GRIDS[mode]["py-pde"],
-                        lambda n: pypde_best(pde, task, n, thr, value, reps, mode))
-    spec = over_grids(GRIDS[mode]["spectral"], lambda n: spectral_best(task, n, thr, value, reps))
+                        lambda n, lim: pypde_best(pde, task, n, thr, value, reps, mode, lim),
+                        lambda n: pypde_skip(task, n, thr))
+    spec = over_grids(GRIDS[mode]["spectral"],
+                      lambda n, lim: spectral_best(task, n, thr, value, reps, lim),
+                      lambda n: spectral_skip(task, n, thr, value))
     row = dict(task=task, threshold=thr, ours=_d(task, ours), pypde=_d(task, theirs),
                spectral=_d(task, spec), load=os.getloadavg())
     _print_matched([row])

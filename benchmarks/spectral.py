@@ -126,14 +126,62 @@ def matrix_function(j: int, h: float, trace_half: np.ndarray, b: np.ndarray,
         integrand = phi(j, z) * w / ((z - xp[near][:, None]) * (z - xm[near][:, None]))
         divided[near] = integrand.mean(axis=1)
     scale, coupling = (0.5 * (fp + fm)).real, (h * divided).real
-    block = coupling * b + scale * np.eye(2)[:, :, None, None]
+    block = coupling * b + scale * np.eye(2).reshape(2, 2, *(1,) * scale.ndim)
     return ModeOperator(block, phi(j, h * diffusion).real)
+
+
+class ExponentialSteps:
+    r"""Cox-Matthews ETD2RK and ETDRK4 steps for :math:`\dot y = A y + N(y)`, A acting mode
+    by mode as a real 2x2 block on (u, v) and a factor on rho. A subclass gives the
+    attributes ``trace_half``, ``b`` and ``diffusion`` of :func:`matrix_function` (per
+    mode), an empty dict ``_functions`` and ``explicit(y)``, N in its mode coordinates
+    (this module's cosine coefficients; fem-granular's discrete eigenbasis in
+    ``benchmarks/exponential.py``)."""
+
+    trace_half: np.ndarray
+    b: np.ndarray
+    diffusion: np.ndarray
+    _functions: dict
+
+    def explicit(self, y: np.ndarray) -> np.ndarray:
+        """N(y) in the mode coordinates (the subclass's)."""
+        raise NotImplementedError
+
+    def function(self, j: int, h: float) -> ModeOperator:
+        r""":math:`\varphi_j(hA)` (cached)."""
+        key = (j, h)
+        if key not in self._functions:
+            self._functions[key] = matrix_function(j, h, self.trace_half, self.b,
+                                                   self.diffusion)
+        return self._functions[key]
+
+    def etd2(self, y: np.ndarray, h: float) -> np.ndarray:
+        """One Cox-Matthews ETD2RK step."""
+        e, p1, p2 = (self.function(j, h) for j in (0, 1, 2))
+        n0 = self.explicit(y)
+        a = e(y) + h * p1(n0)
+        return a + h * p2(self.explicit(a) - n0)
+
+    def etdrk4(self, y: np.ndarray, h: float) -> np.ndarray:
+        """One Cox-Matthews ETDRK4 step, in phi form: with N at y, a, b, c,
+        y' = e^{hL} y + h[phi1 N_y + phi2 (-3 N_y + 2 N_a + 2 N_b - N_c)
+        + 4 phi3 (N_y - N_a - N_b + N_c)], all at hL; the stages use e^{hL/2}, phi1(hL/2)."""
+        e2, q1 = self.function(0, h / 2), self.function(1, h / 2)
+        e, p1, p2, p3 = (self.function(j, h) for j in range(4))
+        n0 = self.explicit(y)
+        ey = e2(y)
+        a = ey + 0.5 * h * q1(n0)
+        na = self.explicit(a)
+        nb = self.explicit(ey + 0.5 * h * q1(na))
+        nc = self.explicit(e2(a) + 0.5 * h * q1(2.0 * nb - n0))
+        return e(y) + h * (p1(n0) + p2(2.0 * (na + nb) - 3.0 * n0 - nc)
+                           + 4.0 * p3(n0 - na - nb + nc))
 
 
 # ------------------------------------------------------------------------- the solver
 
 
-class Spectral:
+class Spectral(ExponentialSteps):
     """The model on the (n+1)^2-node cosine grid of the square of side ``length``.
 
     Parameters
@@ -240,14 +288,6 @@ class Spectral:
             self._solvers[key] = ModeOperator(inv, 1.0 / (c0 - dt * self.diffusion))
         return self._solvers[key]
 
-    def function(self, j: int, h: float) -> ModeOperator:
-        r""":math:`\varphi_j(hL)` (cached)."""
-        key = (j, h)
-        if key not in self._functions:
-            self._functions[key] = matrix_function(j, h, self.trace_half, self.b,
-                                                   self.diffusion)
-        return self._functions[key]
-
     # -- time stepping
 
     def imex_stage_step(self, tab: Tableau, dt: float, y: np.ndarray) -> np.ndarray:
@@ -285,28 +325,6 @@ class Spectral:
             hist_y = ([y] + hist_y)[: sc.levels + 1]
             if step + 1 < steps:
                 hist_f = ([self.explicit(y)] + hist_f)[: sc.levels + 1]
-
-    def etd2(self, y: np.ndarray, h: float) -> np.ndarray:
-        """One Cox-Matthews ETD2RK step."""
-        e, p1, p2 = (self.function(j, h) for j in (0, 1, 2))
-        n0 = self.explicit(y)
-        a = e(y) + h * p1(n0)
-        return a + h * p2(self.explicit(a) - n0)
-
-    def etdrk4(self, y: np.ndarray, h: float) -> np.ndarray:
-        """One Cox-Matthews ETDRK4 step, in phi form: with N at y, a, b, c,
-        y' = e^{hL} y + h[phi1 N_y + phi2 (-3 N_y + 2 N_a + 2 N_b - N_c)
-        + 4 phi3 (N_y - N_a - N_b + N_c)], all at hL; the stages use e^{hL/2}, phi1(hL/2)."""
-        e2, q1 = self.function(0, h / 2), self.function(1, h / 2)
-        e, p1, p2, p3 = (self.function(j, h) for j in range(4))
-        n0 = self.explicit(y)
-        ey = e2(y)
-        a = ey + 0.5 * h * q1(n0)
-        na = self.explicit(a)
-        nb = self.explicit(ey + 0.5 * h * q1(na))
-        nc = self.explicit(e2(a) + 0.5 * h * q1(2.0 * nb - n0))
-        return e(y) + h * (p1(n0) + p2(2.0 * (na + nb) - 3.0 * n0 - nc)
-                           + 4.0 * p3(n0 - na - nb + nc))
 
     def steps(self, scheme: str, y: np.ndarray, dt: float, steps: int):
         """The states after each of ``steps`` steps of ``scheme`` from ``y`` (a generator)."""

@@ -14,19 +14,27 @@ Two views
 Matched accuracy (what a user cares about)
     For each task and threshold (1e-3; the full run also 1e-4 and 1e-5, where reachable)
     each tool at its cheapest passing resolution and setting: fem-granular over the
-    structured mesh n (``GRIDS``: P1 on n = 64-512; orders 2-4 on n = 8-96, whose
-    (p n + 1)^2 nodes the tables print), the element order (``OUR_ORDERS``, 1-4; an
-    order the installed package rejects is skipped), the scheme and dt; py-pde over its
+    structured mesh n (``GRIDS``: P1 on n = 64-512; orders 2-4 on n = 8-96, 14 and 20
+    among them, whose (p n + 1)^2 nodes the tables print), the element order
+    (``OUR_ORDERS``, 1-4; an order the installed package rejects is skipped), the scheme
+    and dt; py-pde over its
     grid, solver and tolerance or dt; the spectral code over its grid n, scheme, dt (up to
-    4) and shift (0.5 to 2, and mu). Grids are searched coarse to fine; once one has
-    passed, the first dearer (or failing) grid ends the search. On each grid the settings
-    are tried cheap to dear and the first passing one is kept, as below. P1 grids whose
-    spatial error (h^2 from the reference runs) already misses 0.9 of the threshold are
-    skipped, and so are spectral grids whose accurate probe (ETDRK4, dt = 0.25, shift mu)
-    does. The spectral code's converged value (``SPECTRAL_CONVERGED``) is printed
-    against the references. Each threshold ends with exactly the lines ``ratio py-pde /
-    fem-granular: CPU Nx`` and ``ratio spectral / fem-granular: CPU Nx`` (CPU seconds per
-    unit simulated time; the tables give wall time too), with the date and load.
+    4) and shift (0.5 to 2, and mu). Grids are searched coarse to fine, and on each grid
+    the settings cheap to dear, the first passing one kept, as below; the cheapest
+    passing cost so far (over the grids, and over the orders: P2-P4 first, P1 last) is a
+    bound: a failing setting that already costs more ends its ladder. Grids that cannot
+    pass are skipped without a search: P1 grids whose spatial error (h^2 from the
+    reference runs) misses 0.9 of the threshold, P2-P4 grids whose accurate probe (SBDF4,
+    dt = 0.25) does, py-pde grids where the least error of a coarser grid scaled by h^2
+    misses the threshold, spectral grids whose probe (ETDRK4, dt = 0.25, shift mu)
+    misses 0.9 of it. The grid search ends at the first fem-granular grid whose lower
+    bound (its unknowns at half the least cost per unknown and step measured, at the
+    largest dt) reaches the bound, and for py-pde and the spectral code at the first grid
+    dearer than it (or passing nothing below it). The spectral code's converged value
+    (``SPECTRAL_CONVERGED``) is printed against the references. Each threshold ends with
+    exactly the lines ``ratio py-pde / fem-granular: CPU Nx`` and ``ratio spectral /
+    fem-granular: CPU Nx`` (CPU seconds per unit simulated time; the tables give wall
+    time too), with the date and load.
 Fixed unknowns (the earlier view, kept)
     fem-granular and py-pde at 129^2 (threshold 1e-3) and, in the full run, 513^2 (1e-4)
     unknowns per field, below. A setting searched in both views is run once.

@@ -920,23 +920,26 @@ def spectral_skip(task: str, n: int, thr: float, ref: float) -> str | None:
 
 
 def over_grids(grids, best_at, skip=lambda n: None, limit: float = math.inf,
-               floor=None) -> Result | None:
+               floor=None, why: list | None = None) -> Result | None:
     """The cheapest of ``best_at(n, bound)`` over the grids, coarse to fine, ``bound`` the
     cheapest passing cost so far (``limit``, or found here), which ends a grid's searches.
     ``skip(n)`` returns a reason to skip a grid without searching it (its spatial error
     cannot pass). With ``floor(n)``, a lower bound on the grid's cost, the first grid whose
     floor reaches the bound ends the search; without it, the first grid that is dearer
-    than the bound (or passes nothing below it) does: finer grids cost more per step."""
-    best = None
+    than the bound (or passes nothing below it) does: finer grids cost more per step.
+    The reasons of the skips and the stop are appended to ``why``."""
+    best, why = None, [] if why is None else why
     for n in grids:
         bound = min(limit, best.cpu_per if best else math.inf)
         if floor is not None and floor(n) >= bound:
-            say(f"  grid n={n} and finer not searched: at least {floor(n):.4g} CPU-s per "
-                f"unit time, the best so far {bound:.4g}")
+            why.append(f"grid n={n} and finer not searched: at least {floor(n):.4g} CPU-s "
+                       f"per unit time, the best so far {bound:.4g}")
+            say(f"  {why[-1]}")
             break
         reason = skip(n)
         if reason:
-            say(f"  grid n={n} skipped: {reason}")
+            why.append(f"grid n={n} skipped: {reason}")
+            say(f"  {why[-1]}")
             continue
         r = best_at(n, bound)
         if floor is None and math.isfinite(bound) and (r is None or r.cpu_per >= bound):
@@ -962,7 +965,7 @@ def matched_row(pde, task: str, ref: dict, thr: float, mode: str, reps: int,
             return f"P1 spatial error about {est:.1e} (h^2 from the reference runs)"
         return None
 
-    ours = None
+    ours, why = None, {"ours": [], "pypde": [], "spectral": []}
     # P1 last (the dearest at every threshold so far); each order's grids bounded by the
     # cheapest earlier order, and by a lower bound on each grid's cost
     for o in sorted(orders, key=lambda o: (o == 1, o)):
@@ -970,15 +973,18 @@ def matched_row(pde, task: str, ref: dict, thr: float, mode: str, reps: int,
             GRIDS[mode]["fem-granular" if o == 1 else "fem-granular P2-P4"],
             lambda n, lim, o=o: fem_best(task, n, thr, value, reps, o, lim),
             lambda n, o=o: fem_skip(n, o) or (o > 1 and fem_probe_skip(task, n, o, thr, value)),
-            ours.cpu_per if ours else math.inf, lambda n, o=o: fem_floor(task, n, o))])
+            ours.cpu_per if ours else math.inf, lambda n, o=o: fem_floor(task, n, o),
+            why["ours"])])
     theirs = over_grids(GRIDS[mode]["py-pde"],
                         lambda n, lim: pypde_best(pde, task, n, thr, value, reps, mode, lim),
-                        lambda n: pypde_skip(task, n, thr))
+                        lambda n: pypde_skip(task, n, thr), why=why["pypde"])
     spec = over_grids(GRIDS[mode]["spectral"],
                       lambda n, lim: spectral_best(task, n, thr, value, reps, lim),
-                      lambda n: spectral_skip(task, n, thr, value))
+                      lambda n: spectral_skip(task, n, thr, value), why=why["spectral"])
     row = dict(task=task, threshold=thr, ours=_d(task, ours), pypde=_d(task, theirs),
-               spectral=_d(task, spec), load=os.getloadavg())
+               spectral=_d(task, spec), load=os.getloadavg(),
+               why={tool: (w[-1] if w else "no setting passed on any grid searched")
+                    for tool, w in why.items()})
     _print_matched([row])
     return row
 
@@ -1010,15 +1016,16 @@ def _print_matched(rows: list[dict]) -> None:
         for tool in ("ours", "pypde", "spectral"):
             r, name = row[tool], TOOL_NAMES[tool]
             if r is None:
-                say(f"| {name} | - | none passed | | | | | |")
+                say(f"| {name} | - | none passed ({row['why'][tool]}) | | | | | |")
                 continue
             say(f"| {name} | {r.get('side', r['n']) + 1}^2 | {r['setting']} | {r['err']:.2e} "
                 f"| {r['mass']:.1e} | {r['cpu_per']:.4g} | {r['wall_per']:.4g} | {r['reps']} |")
         o = row["ours"]
         for tool in ("pypde", "spectral"):
             t = row[tool]
+            none = "ours" if not o else tool
             ratio = (f"{t['cpu_per'] / o['cpu_per']:.2f}x" if o and t else
-                     f"n/a ({'fem-granular' if not o else TOOL_NAMES[tool]} reached no setting)")
+                     f"n/a ({TOOL_NAMES[none]} reached no setting: {row['why'][none]})")
             say(f"ratio {TOOL_NAMES[tool]} / fem-granular: CPU {ratio}")
 
 

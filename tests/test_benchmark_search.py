@@ -129,3 +129,19 @@ def test_exponential_is_exact_on_the_linear_problem(scheme):
     mode_err, expm_err = exponential.linear_check(scheme=scheme)
     assert mode_err < 1e-11
     assert expm_err < 1e-11
+
+
+def test_a_threshold_no_tool_reached_says_why(capsys):
+    """Each threshold ends with both ratio lines; where a tool reached no setting the line
+    says which and why (the last skip or stop of its grid search)."""
+    ours = dict(setting="P3 SBDF4 s=1 dt=1", n=16, side=48, err=5e-6, mass=0.0,
+                cpu_per=0.004, wall_per=0.01, reps=1)
+    row = dict(task="mode", threshold=1e-5, ours=ours, pypde=None,
+               spectral=dict(ours, side=32, cpu_per=0.001), load=(5.0, 5.0, 5.0),
+               why={"ours": "", "pypde": "grid n=256 skipped: py-pde spatial error about "
+                    "3.1e-05", "spectral": ""})
+    vp._print_matched([row])
+    out = capsys.readouterr().out
+    assert ("ratio py-pde / fem-granular: CPU n/a (py-pde reached no setting: grid n=256 "
+            "skipped: py-pde spatial error about 3.1e-05)") in out
+    assert "ratio spectral / fem-granular: CPU 0.25x" in out

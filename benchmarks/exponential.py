@@ -25,8 +25,8 @@ is that of this prototype; the cost a scalable rational version would have is bo
 below by the measured time of one complex 2N solve times the poles and stages
 (:func:`pole_solve_time`), printed beside it.
 
-    python benchmarks/exponential.py                       # the default grids, ~10 CPU-min
-    python benchmarks/exponential.py --task oscillon --grid 2 24
+    python benchmarks/exponential.py                    # both tasks, about 15 CPU-minutes
+    python benchmarks/exponential.py --task mode --grid 2 20 --shifts 0.527
 
 Each line: scheme, shift, dt, the error of |psi(0)| at the final time against the
 benchmark's published reference (``vs_pypde.REFERENCE``), the mass drift, and CPU seconds
@@ -52,14 +52,17 @@ from scipy.sparse.linalg import splu
 
 import fem_granular as fg
 
-#: the grids compared per task, (order, n): those the matched-accuracy search chose
-#: for 1e-3 and 1e-4 (docs/performance.md), where the time error dominates
-GRIDS = {"mode": ((2, 20), (3, 16)), "oscillon": ((2, 24),)}
+#: the grid compared per task, (order, n): 49^2 nodes, whose space error is below 1e-4
+#: (P2 on 20 x 20 squares has 6.9e-4 on the mode task, measured here), so that the time
+#: error decides both thresholds; P2 on 24 x 24 is the oscillon's 1e-3 and 1e-4 choice
+GRIDS = {"mode": ((3, 16),), "oscillon": ((2, 24),)}
 #: the steps tried, large to small (each divides the task's t_end)
 DTS = {"mode": (25.0, 20.0, 10.0, 5.0, 4.0, 2.5, 2.0, 1.25, 1.0, 0.5, 0.25),
        "oscillon": (40.0, 25.0, 20.0, 10.0, 8.0, 5.0, 4.0, 2.5, 2.0, 1.0, 0.5)}
 SCHEMES = ("etd2", "etdrk4")
-SHIFTS = (vp.MU, 1.0, 2.0)
+#: the implicit shifts per task: the growth task's mu (its explicit remainder vanishes in
+#: the linear regime) and 1; the oscillon's 1 and 2 (SBDF2's best, benchmarks/shifts.py)
+SHIFTS = {"mode": (vp.MU, 1.0), "oscillon": (1.0, 2.0)}
 THRESHOLDS = (1e-3, 1e-4)
 
 
@@ -211,12 +214,12 @@ def linear_check(order: int = 2, n: int = 6, scheme: str = "etd2", dt: float = 2
     return mode_err, float(expm_err)
 
 
-def sweep(task: str, order: int, n: int) -> list[vp.Result]:
+def sweep(task: str, order: int, n: int, shifts: tuple[float, ...]) -> list[vp.Result]:
     """Every (scheme, shift, dt) of the exponential integrator on one grid; each shift
     needs its own blocks, the eigendecomposition is shared."""
     ref = vp.REFERENCE[task]
     results, basis = [], None
-    for shift in SHIFTS:
+    for shift in shifts:
         sim = simulation(task, n, order, shift)
         modal = ModalFEM(sim.pde)
         if basis is None:
@@ -255,6 +258,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--task", choices=sorted(GRIDS), nargs="+", default=sorted(GRIDS))
     ap.add_argument("--grid", type=int, nargs=2, metavar=("ORDER", "N"), default=None,
                     help="one grid (element order, squares per side) instead of GRIDS")
+    ap.add_argument("--shifts", type=float, nargs="+", default=None,
+                    help="the implicit shifts swept (default: SHIFTS of the task)")
     args = ap.parse_args(argv)
     vp.say(f"# exponential integrator (eigenbasis ETD2RK/ETDRK4) against SBDF; "
            f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {vp._cpu_model()}, "
@@ -266,7 +271,7 @@ def main(argv: list[str] | None = None) -> int:
     for task in args.task:
         for order, n in ([tuple(args.grid)] if args.grid else GRIDS[task]):
             vp.say(f"\n## {task}, P{order} on {n}x{n} squares")
-            verdict(task, order, n, sweep(task, order, n))
+            verdict(task, order, n, sweep(task, order, n, args.shifts or SHIFTS[task]))
     return 0
 
 

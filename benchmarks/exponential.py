@@ -25,7 +25,7 @@ is that of this prototype; the cost a scalable rational version would have is bo
 below by the measured time of one complex 2N solve times the poles and stages
 (:func:`pole_solve_time`), printed beside it.
 
-    python benchmarks/exponential.py                    # both tasks, about 15 CPU-minutes
+    python benchmarks/exponential.py                    # both tasks, 10-20 CPU-minutes
     python benchmarks/exponential.py --task mode --grid 2 20 --shifts 0.527
 
 Each line: scheme, shift, dt, the error of |psi(0)| at the final time against the

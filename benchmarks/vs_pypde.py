@@ -233,6 +233,9 @@ K_MODE = math.hypot(MODE[0] * math.pi / L, MODE[1] * math.pi / L)
 #: reference (from 129^2 and 257^2) differs from the full one by 9e-7; 1e-6 covers both.
 REFERENCE = {"mode": 0.202028990, "oscillon": 0.544040445}
 REFERENCE_ERROR = 1e-6
+#: the space corrections in them (absolute; Richardson from n = 256 and 512): what the
+#: matched-accuracy view's P1 skip scales, with ``--published-reference``
+REFERENCE_SPACE = {"mode": -5.07e-6, "oscillon": -2.945e-5}
 
 
 # ------------------------------------------------------------------------------ results
@@ -758,6 +761,14 @@ def reference(task: str, coarse: int, fine: int) -> dict:
     return info
 
 
+def published_reference(task: str) -> dict:
+    """The published reference of ``task`` as :func:`reference` gives it, for the
+    matched-accuracy view (value, and the space correction at n = 512 that the P1 skip
+    scales)."""
+    say(f"  reference for {task}: the published value {REFERENCE[task]:.9f} (not computed)")
+    return dict(task=task, value=REFERENCE[task], c_space=REFERENCE_SPACE[task], fine=N3)
+
+
 def time_error_128(task: str, dt: float, shift: float, f0_128: float,
                    scheme: str = "sbdf2") -> float:
     """fem-granular's time error at (scheme, dt, shift) on the n = 128 mesh (run if not in
@@ -968,7 +979,7 @@ def matched_row(pde, task: str, ref: dict, thr: float, mode: str, reps: int,
     ours, why = None, {"ours": [], "pypde": [], "spectral": []}
     # P1 last (the dearest at every threshold so far); each order's grids bounded by the
     # cheapest earlier order, and by a lower bound on each grid's cost
-    for o in sorted(orders, key=lambda o: (o == 1, o)):
+    for o in sorted(orders, key=lambda o: o == 1):        # as given, P1 last
         ours = cheapest([ours, over_grids(
             GRIDS[mode]["fem-granular" if o == 1 else "fem-granular P2-P4"],
             lambda n, lim, o=o: fem_best(task, n, thr, value, reps, o, lim),
@@ -1041,11 +1052,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--orders", type=int, nargs="+", default=list(OUR_ORDERS),
                     help="fem-granular's element orders searched in the matched-accuracy view "
                     "(default: 1 2 3 4)")
+    ap.add_argument("--published-reference", action="store_true",
+                    help="use the published references (REFERENCE) instead of computing them "
+                    "(about 90 CPU-s a task); the matched-accuracy view only")
     ap.add_argument("--matched-only", action="store_true",
                     help="skip the fixed-unknowns view (129^2, and 513^2 in the full run)")
     ap.add_argument("--json", help="write every run and the summary to this file (after each "
                     "task, so that an interrupted run keeps the tasks it finished)")
     args = ap.parse_args(argv)
+    if args.published_reference and not args.matched_only:
+        ap.error("--published-reference needs --matched-only (the fixed-unknowns view uses "
+                 "the reference runs themselves)")
     args.orders = tuple(args.orders)
     reps = args.reps or (1 if args.quick else 3)
     mode = "quick" if args.quick else "full"
@@ -1073,7 +1090,8 @@ def main(argv: list[str] | None = None) -> int:
     for task in args.tasks:
         p = params(task)
         say(f"\n## task {task}: gamma = {p.gamma:.6g}, t = 0..{T_END[task]:g}")
-        ref = reference(task, *((N1, N2) if args.quick else (N2, N3)))
+        ref = (published_reference(task) if args.published_reference else
+               reference(task, *((N1, N2) if args.quick else (N2, N3))))
         if not args.matched_only:
             _fixed_view(pde, task, ref, mode, reps, summary)
         matched.extend(matched_accuracy(pde, task, ref, mode, reps, thresholds, args.orders))

@@ -885,11 +885,15 @@ def pypde_best(pde, task: str, n: int, thr: float, ref: float, reps: int, mode: 
 
 def pypde_skip(task: str, n: int, thr: float) -> str | None:
     """Why py-pde's (n+1)^2 grid cannot pass ``thr``, or None: its spatial error, estimated
-    as the least error any py-pde run reached on a coarser grid of this task scaled by h^2
-    (second order; that least error is mostly spatial, the RK4 runs' time error being
-    negligible), misses the threshold."""
-    coarser = [(r.err, r.n) for r in LOG if r.tool == "py-pde" and r.task == task
-               and r.n < n and r.ok and not r.estimated and r.t_sim == T_END[task]]
+    from a coarser grid of this task scaled by h^2 (second order), misses the threshold.
+    The coarser grid's error is that of its RK4 runs (their time error is negligible),
+    or without one the least error of any run there (which a cancellation of space and
+    time errors can make too small: the adaptive Euler tol 1e-9 run on 65^2 has 1.1e-5 on
+    the mode task, RK4 there 4.4e-4)."""
+    runs = [r for r in LOG if r.tool == "py-pde" and r.task == task and r.n < n and r.ok
+            and not r.estimated and r.t_sim == T_END[task]]
+    rk4 = [r for r in runs if r.extra.get("kind") == "rk-fixed"]
+    coarser = [(r.err, r.n) for r in (rk4 or runs)]
     if not coarser:
         return None
     err, m = min(coarser)

@@ -119,6 +119,19 @@ def test_pypde_skip_scales_the_coarser_grids_error_by_h2():
     assert vp.pypde_skip("oscillon", 128, 1e-4) is None        # another task: no estimate
 
 
+def test_pypde_skip_trusts_rk4_over_a_cancellation():
+    """The mode task's 65^2 grid: adaptive Euler at tol 1e-9 reaches 1.1e-5 by a
+    cancellation of its space and time errors, RK4 (no time error to speak of) 4.4e-4.
+    The estimate for a finer grid uses RK4's: 97^2 is skipped at 1e-5 (2.0e-4 predicted),
+    where the Euler run alone would have predicted 4.9e-6 and searched it."""
+    vp.LOG.append(vp.Result("py-pde", "mode", 64, "euler", vp.T_END["mode"], 1.0, 1.0,
+                            err=1.1e-5, extra={"kind": "euler-adaptive"}))
+    assert vp.pypde_skip("mode", 96, 1e-5) is None
+    vp.LOG.append(vp.Result("py-pde", "mode", 64, "rk4", vp.T_END["mode"], 1.0, 1.0,
+                            err=4.37e-4, extra={"kind": "rk-fixed"}))
+    assert "2.0e-04" in vp.pypde_skip("mode", 96, 1e-5)
+
+
 @pytest.mark.parametrize("scheme", exponential.SCHEMES)
 def test_exponential_is_exact_on_the_linear_problem(scheme):
     """Explicit terms zero, P2 on 6 x 6 squares (169 nodes), dt = 2.5 to t = 100: an exact

@@ -1058,7 +1058,7 @@ def main(argv: list[str] | None = None) -> int:
                     "(default: 1 2 3 4)")
     ap.add_argument("--published-reference", action="store_true",
                     help="use the published references (REFERENCE) instead of computing them "
-                    "(about 90 CPU-s a task); the matched-accuracy view only")
+                    "(about 100 CPU-s a task); the matched-accuracy view only")
     ap.add_argument("--matched-only", action="store_true",
                     help="skip the fixed-unknowns view (129^2, and 513^2 in the full run)")
     ap.add_argument("--json", help="write every run and the summary to this file (after each "

@@ -14,19 +14,27 @@ Two views
 Matched accuracy (what a user cares about)
     For each task and threshold (1e-3; the full run also 1e-4 and 1e-5, where reachable)
     each tool at its cheapest passing resolution and setting: fem-granular over the
-    structured mesh n (``GRIDS``: P1 on n = 64-512; orders 2-4 on n = 8-96, whose
-    (p n + 1)^2 nodes the tables print), the element order (``OUR_ORDERS``, 1-4; an
-    order the installed package rejects is skipped), the scheme and dt; py-pde over its
+    structured mesh n (``GRIDS``: P1 on n = 64-512; orders 2-4 on n = 8-96, 14 and 20
+    among them, whose (p n + 1)^2 nodes the tables print), the element order
+    (``OUR_ORDERS``, 1-4; an order the installed package rejects is skipped), the scheme
+    and dt; py-pde over its
     grid, solver and tolerance or dt; the spectral code over its grid n, scheme, dt (up to
-    4) and shift (0.5 to 2, and mu). Grids are searched coarse to fine; once one has
-    passed, the first dearer (or failing) grid ends the search. On each grid the settings
-    are tried cheap to dear and the first passing one is kept, as below. P1 grids whose
-    spatial error (h^2 from the reference runs) already misses 0.9 of the threshold are
-    skipped, and so are spectral grids whose accurate probe (ETDRK4, dt = 0.25, shift mu)
-    does. The spectral code's converged value (``SPECTRAL_CONVERGED``) is printed
-    against the references. Each threshold ends with exactly the lines ``ratio py-pde /
-    fem-granular: CPU Nx`` and ``ratio spectral / fem-granular: CPU Nx`` (CPU seconds per
-    unit simulated time; the tables give wall time too), with the date and load.
+    4) and shift (0.5 to 2, and mu). Grids are searched coarse to fine, and on each grid
+    the settings cheap to dear, the first passing one kept, as below; the cheapest
+    passing cost so far (over the grids, and over the orders: P2-P4 first, P1 last) is a
+    bound: a failing setting that already costs more ends its ladder. Grids that cannot
+    pass are skipped without a search: P1 grids whose spatial error (h^2 from the
+    reference runs) misses 0.9 of the threshold, P2-P4 grids whose accurate probe (SBDF4,
+    dt = 0.25) does, py-pde grids where the least error of a coarser grid scaled by h^2
+    misses the threshold, spectral grids whose probe (ETDRK4, dt = 0.25, shift mu)
+    misses 0.9 of it. The grid search ends at the first fem-granular grid whose lower
+    bound (its unknowns at half the least cost per unknown and step measured, at the
+    largest dt) reaches the bound, and for py-pde and the spectral code at the first grid
+    dearer than it (or passing nothing below it). The spectral code's converged value
+    (``SPECTRAL_CONVERGED``) is printed against the references. Each threshold ends with
+    exactly the lines ``ratio py-pde / fem-granular: CPU Nx`` and ``ratio spectral /
+    fem-granular: CPU Nx`` (CPU seconds per unit simulated time; the tables give wall
+    time too), with the date and load.
 Fixed unknowns (the earlier view, kept)
     fem-granular and py-pde at 129^2 (threshold 1e-3) and, in the full run, 513^2 (1e-4)
     unknowns per field, below. A setting searched in both views is run once.
@@ -183,10 +191,11 @@ OUR_ORDERS = (1, 2, 3, 4)
 #: nodes; py-pde (n+1)^2 cells) searched per tool, coarse to fine
 THRESHOLDS = {"quick": (1e-3,), "full": (1e-3, 1e-4, 1e-5)}
 GRIDS = {"quick": {"fem-granular": (64, 96, 128, 192), "py-pde": (64, 96, 128),
-                   "spectral": (16, 24, 32, 48, 64), "fem-granular P2-P4": (8, 12, 16, 24, 32)},
+                   "spectral": (16, 24, 32, 48, 64),
+                   "fem-granular P2-P4": (8, 12, 14, 16, 20, 24, 32)},
          "full": {"fem-granular": (64, 96, 128, 192, 256, 384, 512),
                   "py-pde": (64, 96, 128, 192, 256), "spectral": (16, 24, 32, 48, 64, 96, 128),
-                  "fem-granular P2-P4": (8, 12, 16, 24, 32, 48, 64, 96)}}
+                  "fem-granular P2-P4": (8, 12, 14, 16, 20, 24, 32, 48, 64, 96)}}
 #: the spectral code's steps (each divides both t_end) and shifts, and its explicit
 #: evaluations per step (the cost order of the search)
 SPECTRAL_DTS = (4.0, 2.5, 2.0, 1.25, 1.0, 0.8, 0.625, 0.5, 0.4, 0.25, 0.2, 0.125, 0.1, 0.0625)
@@ -224,6 +233,9 @@ K_MODE = math.hypot(MODE[0] * math.pi / L, MODE[1] * math.pi / L)
 #: reference (from 129^2 and 257^2) differs from the full one by 9e-7; 1e-6 covers both.
 REFERENCE = {"mode": 0.202028990, "oscillon": 0.544040445}
 REFERENCE_ERROR = 1e-6
+#: the space corrections in them (absolute; Richardson from n = 256 and 512): what the
+#: matched-accuracy view's P1 skip scales, with ``--published-reference``
+REFERENCE_SPACE = {"mode": -5.07e-6, "oscillon": -2.945e-5}
 
 
 # ------------------------------------------------------------------------------ results
@@ -676,11 +688,18 @@ def first_run(cand: Candidate, ref: float):
     return rerun, r, None
 
 
-def search(candidates, ref: float, thr: float, reps: int, label: str) -> Result | None:
+def search(candidates, ref: float, thr: float, reps: int, label: str,
+           limit: float = math.inf) -> Result | None:
     """Try candidates cheap to dear; the first within ``thr``, repeated (median of
-    ``reps``). A candidate already run is not run again."""
+    ``reps``). A candidate already run is not run again. A failing candidate that already
+    cost ``limit`` CPU-s per unit time or more ends the search: the later ones are dearer
+    (the cheapest passing setting found elsewhere, cf. :func:`over_grids`)."""
     for cand in candidates:
         rerun, r, best = first_run(cand, ref)
+        if not (r.ok and r.err <= thr) and r.ok and r.cpu_per >= limit:
+            say(f"  -> {label}: stopped at {r.setting}, dearer ({r.cpu_per:.4g}) than the "
+                f"best so far ({limit:.4g})")
+            return None
         if r.ok and r.err <= thr:
             if best is None:
                 if rerun is None and reps > 1:
@@ -742,6 +761,14 @@ def reference(task: str, coarse: int, fine: int) -> dict:
     return info
 
 
+def published_reference(task: str) -> dict:
+    """The published reference of ``task`` as :func:`reference` gives it, for the
+    matched-accuracy view (value, and the space correction at n = 512 that the P1 skip
+    scales)."""
+    say(f"  reference for {task}: the published value {REFERENCE[task]:.9f} (not computed)")
+    return dict(task=task, value=REFERENCE[task], c_space=REFERENCE_SPACE[task], fine=N3)
+
+
 def time_error_128(task: str, dt: float, shift: float, f0_128: float,
                    scheme: str = "sbdf2") -> float:
     """fem-granular's time error at (scheme, dt, shift) on the n = 128 mesh (run if not in
@@ -780,15 +807,61 @@ def supported_orders(orders: tuple[int, ...] = OUR_ORDERS) -> tuple[int, ...]:
     return tuple(ok)
 
 
-def fem_best(task: str, n: int, thr: float, ref: float, reps: int, order: int = 1):
+def fem_best(task: str, n: int, thr: float, ref: float, reps: int, order: int = 1,
+             limit: float = math.inf):
     """fem-granular's cheapest passing (scheme, shift, dt) on the structured mesh n: each
     scheme of :data:`OUR_SCHEMES` at each shift of :data:`OUR_SHIFTS` searched over its
-    steps, cheap to dear."""
+    steps, cheap to dear, each ladder stopped once a failing step costs more than the
+    cheapest passing setting so far (this grid's, or ``limit``)."""
     label = f"fem-granular {'' if order == 1 else f'P{order} '}n={n}"
-    return cheapest(search([ours_candidate(task, n, dt, scheme=sc, order=order, shift=s)
-                            for dt in our_dts(task, sc)], ref, thr, reps,
-                           f"{label} {sc} s={s:g}")
-                    for sc in OUR_SCHEMES for s in OUR_SHIFTS[task])
+    best = None
+    for sc in OUR_SCHEMES:
+        for s in OUR_SHIFTS[task]:
+            bound = min(limit, best.cpu_per if best else math.inf)
+            r = search([ours_candidate(task, n, dt, scheme=sc, order=order, shift=s)
+                        for dt in our_dts(task, sc)], ref, thr, reps, f"{label} {sc} s={s:g}",
+                       bound)
+            best = cheapest([best, r])
+    return best
+
+
+#: fem-granular's probe of a grid's spatial error (SBDF4 at dt = 0.25, s = 1: time error
+#: ~5e-7 on the mode task, 2e-7 on the oscillon, numerics.md); a grid whose probe misses
+#: 0.9 of the threshold is not searched
+FEM_PROBE = dict(scheme="sbdf4", dt=0.25)
+
+
+#: a safe lower bound for a step's cost, as a fraction of the least cost per unknown per
+#: step that any fem-granular run of the task has had so far (SBDF2 against SBDF4, whose
+#: steps combine four history levels; start-up and factorizations amortized)
+STEP_COST_FACTOR = 0.5
+
+
+def fem_probe(task: str, n: int, order: int, ref: float) -> Result:
+    """The grid's probe run (:data:`FEM_PROBE`; run once, then from the cache)."""
+    return first_run(ours_candidate(task, n, FEM_PROBE["dt"], scheme=FEM_PROBE["scheme"],
+                                    order=order), ref)[1]
+
+
+def fem_probe_skip(task: str, n: int, order: int, thr: float, ref: float) -> str | None:
+    """Why the grid (n, order) cannot pass ``thr`` (its accurate probe misses 0.9 thr), or
+    None. A probe that did not finish (the density guard on a coarse high-order mesh)
+    says nothing about the space error, and the grid is searched."""
+    probe = fem_probe(task, n, order, ref)
+    if probe.ok and probe.err > 0.9 * thr:
+        return f"probe (SBDF4 dt = 0.25) error {probe.err:.2e}"
+    return None
+
+
+def fem_floor(task: str, n: int, order: int) -> float:
+    """A lower bound on the CPU-s per unit time of the grid (n, order): its (order n + 1)^2
+    unknowns at :data:`STEP_COST_FACTOR` of the least cost per unknown per step measured
+    so far on the task, at the largest dt searched (0 before any run)."""
+    per = [r.cpu / (r.steps * (r.n * (r.extra.get("order") or 1) + 1) ** 2) for r in LOG
+           if r.tool == "fem-granular" and r.task == task and r.ok and r.steps
+           and not r.extra.get("timed")]
+    largest = max(max(our_dts(task, sc)) for sc in OUR_SCHEMES)
+    return STEP_COST_FACTOR * min(per, default=0.0) * (order * n + 1) ** 2 / largest
 
 
 def pypde_searches(pde, task: str, n: int, thr: float, ref: float, reps: int, mode: str):
@@ -801,12 +874,33 @@ def pypde_searches(pde, task: str, n: int, thr: float, ref: float, reps: int, mo
     return eul, rk
 
 
-def pypde_best(pde, task: str, n: int, thr: float, ref: float, reps: int, mode: str):
+def pypde_best(pde, task: str, n: int, thr: float, ref: float, reps: int, mode: str,
+               limit: float = math.inf):
     """py-pde's first passing setting on (n+1)^2 cells, cheap to dear: adaptive Euler, which
     runs at its stability limit at every tolerance (2 evaluations a step), loose to tight,
     then RK4 (4 a step, at a limit 1.4x larger) at 0.98, 0.9, 0.75 of its limit."""
     return search(_euler_candidates(pde, task, n, mode) + _rk4_candidates(pde, task, n, mode),
-                  ref, thr, reps, f"py-pde {n + 1}^2")
+                  ref, thr, reps, f"py-pde {n + 1}^2", limit)
+
+
+def pypde_skip(task: str, n: int, thr: float) -> str | None:
+    """Why py-pde's (n+1)^2 grid cannot pass ``thr``, or None: its spatial error, estimated
+    from a coarser grid of this task scaled by h^2 (second order), misses the threshold.
+    The coarser grid's error is that of its RK4 runs (their time error is negligible),
+    or without one the least error of any run there (which a cancellation of space and
+    time errors can make too small: the adaptive Euler tol 1e-9 run on 65^2 has 1.1e-5 on
+    the mode task, RK4 there 4.4e-4)."""
+    runs = [r for r in LOG if r.tool == "py-pde" and r.task == task and r.n < n and r.ok
+            and not r.estimated and r.t_sim == T_END[task]]
+    rk4 = [r for r in runs if r.extra.get("kind") == "rk-fixed"]
+    coarser = [(r.err, r.n) for r in (rk4 or runs)]
+    if not coarser:
+        return None
+    err, m = min(coarser)
+    est = err * ((m + 1) / (n + 1)) ** 2
+    if est > thr:
+        return f"py-pde spatial error about {est:.1e} ({err:.1e} on {m + 1}^2, scaled by h^2)"
+    return None
 
 
 def _euler_candidates(pde, task: str, n: int, mode: str) -> list[Candidate]:
@@ -826,32 +920,46 @@ def spectral_settings() -> list[tuple[str, float, float]]:
         for sc in SPECTRAL_STAGES for dt in SPECTRAL_DTS for sh in SPECTRAL_SHIFTS)]
 
 
-def spectral_best(task: str, n: int, thr: float, ref: float, reps: int) -> Result | None:
-    """The spectral code's cheapest passing (scheme, dt, shift) on the (n+1)^2 grid. The
-    grid's own error is probed first (ETDRK4 at dt = 0.25, shift mu: time error ~1e-8); a
-    grid whose probe misses 0.9 thr is not searched."""
-    probe = first_run(spectral_candidate(task, n, "etdrk4", 0.25, MU), ref)[1]
-    if not probe.err <= 0.9 * thr:
-        say(f"  -> spectral n={n}: not searched, probe error {probe.err:.2e}")
-        return None
+def spectral_best(task: str, n: int, thr: float, ref: float, reps: int,
+                  limit: float = math.inf) -> Result | None:
+    """The spectral code's cheapest passing (scheme, dt, shift) on the (n+1)^2 grid."""
     return search([spectral_candidate(task, n, *c) for c in spectral_settings()], ref, thr,
-                  reps, f"spectral n={n}")
+                  reps, f"spectral n={n}", limit)
 
 
-def over_grids(grids, best_at, skip=lambda n: None) -> Result | None:
-    """The cheapest of ``best_at(n)`` over the grids, coarse to fine: once a grid has
-    passed, the first grid that is dearer than the best so far (or fails) ends the search.
-    ``skip(n)`` returns a reason to skip a grid without running it."""
-    best = None
+def spectral_skip(task: str, n: int, thr: float, ref: float) -> str | None:
+    """Why the spectral (n+1)^2 grid cannot pass ``thr``, or None: its probe (ETDRK4 at
+    dt = 0.25, shift mu: time error ~1e-8) misses 0.9 thr."""
+    probe = first_run(spectral_candidate(task, n, "etdrk4", 0.25, MU), ref)[1]
+    return None if probe.err <= 0.9 * thr else f"spectral probe error {probe.err:.2e}"
+
+
+def over_grids(grids, best_at, skip=lambda n: None, limit: float = math.inf,
+               floor=None, why: list | None = None) -> Result | None:
+    """The cheapest of ``best_at(n, bound)`` over the grids, coarse to fine, ``bound`` the
+    cheapest passing cost so far (``limit``, or found here), which ends a grid's searches.
+    ``skip(n)`` returns a reason to skip a grid without searching it (its spatial error
+    cannot pass). With ``floor(n)``, a lower bound on the grid's cost, the first grid whose
+    floor reaches the bound ends the search; without it, the first grid that is dearer
+    than the bound (or passes nothing below it) does: finer grids cost more per step.
+    The reasons of the skips and the stop are appended to ``why``."""
+    best, why = None, [] if why is None else why
     for n in grids:
+        bound = min(limit, best.cpu_per if best else math.inf)
+        if floor is not None and floor(n) >= bound:
+            why.append(f"grid n={n} and finer not searched: at least {floor(n):.4g} CPU-s "
+                       f"per unit time, the best so far {bound:.4g}")
+            say(f"  {why[-1]}")
+            break
         reason = skip(n)
         if reason:
-            say(f"  grid n={n} skipped: {reason}")
+            why.append(f"grid n={n} skipped: {reason}")
+            say(f"  {why[-1]}")
             continue
-        r = best_at(n)
-        if best is not None and (r is None or r.cpu_per >= best.cpu_per):
+        r = best_at(n, bound)
+        if floor is None and math.isfinite(bound) and (r is None or r.cpu_per >= bound):
             break
-        best = r if r is not None and (best is None or r.cpu_per < best.cpu_per) else best
+        best = cheapest([best, r])
     return best
 
 
@@ -872,14 +980,26 @@ def matched_row(pde, task: str, ref: dict, thr: float, mode: str, reps: int,
             return f"P1 spatial error about {est:.1e} (h^2 from the reference runs)"
         return None
 
-    ours = cheapest(over_grids(GRIDS[mode]["fem-granular" if o == 1 else "fem-granular P2-P4"],
-                               lambda n, o=o: fem_best(task, n, thr, value, reps, o),
-                               lambda n, o=o: fem_skip(n, o)) for o in orders)
+    ours, why = None, {"ours": [], "pypde": [], "spectral": []}
+    # P1 last (the dearest at every threshold so far); each order's grids bounded by the
+    # cheapest earlier order, and by a lower bound on each grid's cost
+    for o in sorted(orders, key=lambda o: o == 1):        # as given, P1 last
+        ours = cheapest([ours, over_grids(
+            GRIDS[mode]["fem-granular" if o == 1 else "fem-granular P2-P4"],
+            lambda n, lim, o=o: fem_best(task, n, thr, value, reps, o, lim),
+            lambda n, o=o: fem_skip(n, o) or (o > 1 and fem_probe_skip(task, n, o, thr, value)),
+            ours.cpu_per if ours else math.inf, lambda n, o=o: fem_floor(task, n, o),
+            why["ours"])])
     theirs = over_grids(GRIDS[mode]["py-pde"],
-                        lambda n: pypde_best(pde, task, n, thr, value, reps, mode))
-    spec = over_grids(GRIDS[mode]["spectral"], lambda n: spectral_best(task, n, thr, value, reps))
+                        lambda n, lim: pypde_best(pde, task, n, thr, value, reps, mode, lim),
+                        lambda n: pypde_skip(task, n, thr), why=why["pypde"])
+    spec = over_grids(GRIDS[mode]["spectral"],
+                      lambda n, lim: spectral_best(task, n, thr, value, reps, lim),
+                      lambda n: spectral_skip(task, n, thr, value), why=why["spectral"])
     row = dict(task=task, threshold=thr, ours=_d(task, ours), pypde=_d(task, theirs),
-               spectral=_d(task, spec), load=os.getloadavg())
+               spectral=_d(task, spec), load=os.getloadavg(),
+               why={tool: (w[-1] if w else "no setting passed on any grid searched")
+                    for tool, w in why.items()})
     _print_matched([row])
     return row
 
@@ -911,15 +1031,16 @@ def _print_matched(rows: list[dict]) -> None:
         for tool in ("ours", "pypde", "spectral"):
             r, name = row[tool], TOOL_NAMES[tool]
             if r is None:
-                say(f"| {name} | - | none passed | | | | | |")
+                say(f"| {name} | - | none passed ({row['why'][tool]}) | | | | | |")
                 continue
             say(f"| {name} | {r.get('side', r['n']) + 1}^2 | {r['setting']} | {r['err']:.2e} "
                 f"| {r['mass']:.1e} | {r['cpu_per']:.4g} | {r['wall_per']:.4g} | {r['reps']} |")
         o = row["ours"]
         for tool in ("pypde", "spectral"):
             t = row[tool]
+            none = "ours" if not o else tool
             ratio = (f"{t['cpu_per'] / o['cpu_per']:.2f}x" if o and t else
-                     f"n/a ({'fem-granular' if not o else TOOL_NAMES[tool]} reached no setting)")
+                     f"n/a ({TOOL_NAMES[none]} reached no setting: {row['why'][none]})")
             say(f"ratio {TOOL_NAMES[tool]} / fem-granular: CPU {ratio}")
 
 
@@ -935,11 +1056,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--orders", type=int, nargs="+", default=list(OUR_ORDERS),
                     help="fem-granular's element orders searched in the matched-accuracy view "
                     "(default: 1 2 3 4)")
+    ap.add_argument("--published-reference", action="store_true",
+                    help="use the published references (REFERENCE) instead of computing them "
+                    "(about 100 CPU-s a task); the matched-accuracy view only")
     ap.add_argument("--matched-only", action="store_true",
                     help="skip the fixed-unknowns view (129^2, and 513^2 in the full run)")
     ap.add_argument("--json", help="write every run and the summary to this file (after each "
                     "task, so that an interrupted run keeps the tasks it finished)")
     args = ap.parse_args(argv)
+    if args.published_reference and not args.matched_only:
+        ap.error("--published-reference needs --matched-only (the fixed-unknowns view uses "
+                 "the reference runs themselves)")
     args.orders = tuple(args.orders)
     reps = args.reps or (1 if args.quick else 3)
     mode = "quick" if args.quick else "full"
@@ -967,7 +1094,8 @@ def main(argv: list[str] | None = None) -> int:
     for task in args.tasks:
         p = params(task)
         say(f"\n## task {task}: gamma = {p.gamma:.6g}, t = 0..{T_END[task]:g}")
-        ref = reference(task, *((N1, N2) if args.quick else (N2, N3)))
+        ref = (published_reference(task) if args.published_reference else
+               reference(task, *((N1, N2) if args.quick else (N2, N3))))
         if not args.matched_only:
             _fixed_view(pde, task, ref, mode, reps, summary)
         matched.extend(matched_accuracy(pde, task, ref, mode, reps, thresholds, args.orders))

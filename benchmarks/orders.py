@@ -63,8 +63,10 @@ def held_mib(sim) -> dict[str, float]:
     counted once, under the first name). The SuperLU factors expose no byte count: their
     entries times a value and a row index (complex psi where it applies)."""
     items = [(f"ops.{f.name}", getattr(sim.ops, f.name)) for f in dataclasses.fields(sim.ops)]
-    items += [(f"pde.{name}", mass.M if hasattr(mass, "M") else mass.m) for name, mass in
-              (("mass_psi", sim.pde.mass_psi), ("mass_rho", sim.pde.mass_rho))]
+    for name in ("mass_rho", "mass_psi"):
+        mass = getattr(sim.pde, name)
+        mass = getattr(mass, "nodes", mass)     # a PairMass applies the nodes' mass
+        items.append((f"pde.{name}", mass.M if hasattr(mass, "M") else mass.m))
     items += [("stepper L_psi", sim.stepper._L_psi), ("stepper L_rho", sim.stepper._L_rho),
               ("output mesh points", sim.mesh.points),
               ("output mesh triangles", sim.mesh.triangles)]

@@ -8,6 +8,12 @@ elements use the lumped mass (a vector: each of the four is a pointwise operatio
 the arithmetic the stepper always did); elements of order 2 and above use the consistent
 mass matrix (row-sum lumping gives P2 vertices zero mass), factorized once, when a solve is
 first asked for.
+
+The ψ unknowns are interleaved node pairs :math:`(u_0, v_0, u_1, v_1, \dots)`, whose mass
+is :math:`M \otimes I_2`. :class:`PairMass` applies it as :math:`M` on the (N, 2) array of
+the pairs instead of storing the 2N×2N matrix: the same products, summed in the same order
+(the stored ``kron(M, I2)`` also held an explicit zero beside every entry: 4x the entries
+of M), nothing stored beyond M, and its solves share the factor of the nodes' mass.
 """
 
 from __future__ import annotations
@@ -16,7 +22,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
-__all__ = ["ConsistentMass", "LumpedMass", "Mass"]
+__all__ = ["ConsistentMass", "LumpedMass", "Mass", "PairMass"]
 
 
 class LumpedMass:
@@ -28,7 +34,7 @@ class LumpedMass:
         self.m = np.asarray(m, dtype=float)
 
     def __matmul__(self, x: np.ndarray) -> np.ndarray:
-        return self.m * x
+        return (self.m * x.T).T           # a vector, or each column of an (N, k) array
 
     def scaled(self, c: complex) -> sp.spmatrix:
         """The sparse matrix :math:`cM`."""
@@ -70,4 +76,35 @@ class ConsistentMass:
         return self._lu.solve(x)
 
 
-Mass = LumpedMass | ConsistentMass
+class PairMass:
+    r"""The consistent mass :math:`M \otimes I_2` of interleaved node pairs, applied as the
+    nodes' mass :math:`M` on their (N, 2) array (module docstring); nothing 2N×2N is
+    stored."""
+
+    diagonal = False
+
+    def __init__(self, nodes: ConsistentMass) -> None:
+        self.nodes = nodes
+
+    def __matmul__(self, x: np.ndarray) -> np.ndarray:
+        return (self.nodes @ _pairs(x)).ravel()
+
+    def scaled(self, c: complex) -> sp.spmatrix:
+        r"""The sparse 2N×2N matrix :math:`cM \otimes I_2` (made on each call)."""
+        return sp.kron(self.nodes.scaled(c), sp.identity(2), format="csr")
+
+    def scaled_times(self, c: float, x: np.ndarray) -> np.ndarray:
+        r""":math:`(cM \otimes I_2)x`."""
+        return c * (self @ x)
+
+    def solve(self, x: np.ndarray) -> np.ndarray:
+        r""":math:`(M \otimes I_2)^{-1}x`, by the nodes' factor on both columns."""
+        return self.nodes.solve(_pairs(x)).ravel()
+
+
+def _pairs(x: np.ndarray) -> np.ndarray:
+    """The (N, 2) array of the node pairs of an interleaved 2N vector."""
+    return np.reshape(x, (-1, 2))
+
+
+Mass = LumpedMass | ConsistentMass | PairMass

@@ -48,7 +48,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .mass import ConsistentMass, LumpedMass
+from .mass import ConsistentMass, LumpedMass, PairMass
 from .model import ModelParams, psi_linear_blocks
 from .operators import LagrangeOperators, Operators
 
@@ -84,7 +84,7 @@ class TsimringAranson:
         self.shift = float(shift)
         if isinstance(ops, LagrangeOperators):
             self.mass_rho = ConsistentMass(ops.M)
-            self.mass_psi = ConsistentMass(sp.kron(ops.M, sp.identity(2)))
+            self.mass_psi = PairMass(self.mass_rho)
             self._terms = self._lagrange_terms
         else:
             self.mass_rho = LumpedMass(ops.m)

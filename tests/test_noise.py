@@ -235,13 +235,16 @@ def test_mode_variances_to_one_percent(h, dt, order, scheme):
 #: sha256 (first 32 hex digits) of re ψ and ρ of every frame of :func:`plain_case`, made
 #: by the code before ``[noise]`` existed (commit cbcec39, run from a checkout of it), with
 #: numpy 2.4.6 and scipy 1.17.1. The density starts uniform, so that the initial state
-#: is the same in both codes (the discrete equilibrium of orders 2-4 came later).
+#: is the same in both codes (the discrete equilibrium of orders 2-4 came later). Since
+#: re-recorded where the arithmetic changed at round-off, not the scheme: ("sbdf2", 3) when
+#: the ψ mass stopped storing kron(M, I2) (the start-up's matrix sums in another order;
+#: the frames moved by 1.2e-15 relative).
 BEFORE = {("sbdf1", 1): "9347b9d07ef4a4f999f73db79fefa003",
           ("sbdf2", 1): "59d6f3aaddd4231d5275ebecf22e1da4",
           ("sbdf3", 1): "288acf6cde3c382ea93f28fd095de44d",
           ("sbdf4", 2): "41d704918451664ebc4492f84423be6f",
           ("ars443", 1): "7df012d0af8dba9ce66b010fc921d0be",
-          ("sbdf2", 3): "c49116a735320e71ebfd7a00d5e070dc"}
+          ("sbdf2", 3): "e60b7ea9b6fb6bb8e8800e680c12532b"}
 
 
 def plain_case(scheme: str, order: int) -> dict:

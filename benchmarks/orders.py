@@ -67,7 +67,7 @@ def held_mib(sim) -> dict[str, float]:
         mass = getattr(sim.pde, name)
         mass = getattr(mass, "nodes", mass)     # a PairMass applies the nodes' mass
         items.append((f"pde.{name}", mass.M if hasattr(mass, "M") else mass.m))
-    items += [("stepper L_psi", sim.stepper._L_psi), ("stepper L_rho", sim.stepper._L_rho),
+    items += [("stepper L_rho", sim.stepper._L_rho),
               ("output mesh points", sim.mesh.points),
               ("output mesh triangles", sim.mesh.triangles)]
     if sim.geometry is not None:

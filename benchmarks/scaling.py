@@ -230,7 +230,7 @@ def measure_one(target: float, steps: int, warmup: int, startup_max: float,
     # no public accessor: after prepare() this returns the cached SBDF2 factors
     lu_psi, lu_rho = stepper._factors(co.c0, stepper.dt)
     record["lu_nnz_psi"], record["lu_nnz_rho"] = int(lu_psi.nnz), int(lu_rho.nnz)
-    record["matrix_nnz_psi"] = int(stepper._L_psi.nnz)
+    record["matrix_nnz_psi"] = int(stepper.pde.linear_psi().nnz)
     record["stage"] = "initial"
     psi, rho = timed(record, "initial", "initial state", initial_fields, case, ops)
     record["setup"] = sum(record["times"][k] for k, _ in STAGES)

@@ -162,7 +162,7 @@ def build_matrices(target: float, folder: Path) -> dict:
     stepper, pde, state = sim.stepper, sim.pde, sim.state
     c0, dt = stepper.scheme.fixed.c0, stepper.dt
     # the stepper's own expressions (IMEXStepper._factors); its operators are private
-    A_psi = (sp.diags(c0 * pde.mass_psi.m) - dt * stepper._L_psi).tocsr()
+    A_psi = (sp.diags(c0 * pde.mass_psi.m) - dt * stepper.pde.linear_psi()).tocsr()
     A_rho = (sp.diags(c0 * pde.ops.m) - dt * stepper._L_rho).tocsr()
     F_psi, F_rho = pde.explicit(state.U, state.rho)
     b_psi = pde.mass_psi.m * (c0 * state.U) + dt * F_psi

@@ -102,6 +102,15 @@ class TsimringAranson:
         B0, B2 = self.psi_blocks()
         return (sp.kron(self.mass_rho.scaled(1.0), B0) + sp.kron(self.ops.K, B2)).tocsr()
 
+    def linear_psi_times(self, U: np.ndarray) -> np.ndarray:
+        r""":math:`L_\psi U` without the 2N×2N matrix: :math:`L_\psi = M \otimes B_0 + K
+        \otimes B_2` acts on the (N, 2) array X of the node pairs as
+        :math:`M X B_0^T + K X B_2^T`, two passes over the N×N matrices instead of one
+        over the stored 2N×2N one of 4x their entries each (the same sums to round-off)."""
+        B0, B2 = self.psi_blocks()
+        X = np.reshape(U, (-1, 2))
+        return ((self.mass_rho @ X) @ B0.T + (self.ops.K @ X) @ B2.T).ravel()
+
     def check(self, U: np.ndarray, rho: np.ndarray) -> str | None:
         """Why the fields are not an acceptable state (not finite, :math:`|\\psi|` beyond
         :data:`PSI_MAX`, :math:`\\rho` below :math:`-` :data:`RHO_NEGATIVE_TOL`

@@ -12,7 +12,10 @@ with the scheme's coefficients and the history levels kept in the state. Until t
 is full (the first ``levels`` steps) a step is taken by the scheme's one-step start-up
 method (IMEX Euler for SBDF2, ARS(4,4,3) for SBDF3 and SBDF4). SBDF2's one start-up system
 is not factorized: it is solved by iterative refinement preconditioned with the SBDF2
-factors, run to round-off; ARS(4,4,3)'s matrix is factorized for the start-up and freed
+factors, run to round-off, its products matrix-free (nothing 2N×2N is formed: the ψ
+operator :math:`L_\psi` is applied to the (N, 2) array of node pairs by
+:meth:`~fem_granular.pde.TsimringAranson.linear_psi_times` and assembled only to factorize
+the real form, b = 0); ARS(4,4,3)'s matrix is factorized for the start-up and freed
 before the scheme's own is made (:meth:`IMEXStepper._one_step`), so the peak memory is
 that of one set of factors in both cases. The matrices are factorized once per (c0, dt)
 (SuperLU, in the nested-dissection order of :mod:`fem_granular.ordering` where that fills
@@ -37,13 +40,14 @@ they are combinations of such solves).
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from functools import cache, partial
 from typing import Protocol
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.linalg import LinearOperator, splu
+from scipy.sparse.linalg import splu
 from threadpoolctl import ThreadpoolController
 
 from .errors import InputError
@@ -208,7 +212,6 @@ class IMEXStepper:
         self.noise = noise
         self.scheme = SCHEMES[scheme]
         self.dt = float(dt)
-        self._L_psi = pde.linear_psi()
         self._blocks = pde.psi_blocks()
         self._L_rho = pde.linear_rho()
         self._lu: dict[tuple[float, float], tuple] = {}
@@ -254,7 +257,9 @@ class IMEXStepper:
         C_m, C_k = c0 * np.eye(2) - dt * B0, -dt * B2
         if ComplexPsiLU.applies(C_m, C_k):
             return ComplexPsiLU(self.pde.mass_rho, self.pde.ops.K, C_m, C_k, self._perm)
-        return factorize(self.pde.mass_psi.scaled(c0) - dt * self._L_psi, self._perm2)
+        # L_psi assembled for this only (b = 0): the steps apply it matrix-free
+        return factorize(self.pde.mass_psi.scaled(c0) - dt * self.pde.linear_psi(),
+                         self._perm2)
 
     def _solvers(self, c0: float, dt_n: float) -> tuple:
         r"""The solves of :math:`(c_0 m - \Delta t_n L) y = r` for ψ and ρ.
@@ -275,8 +280,14 @@ class IMEXStepper:
             lu_psi, lu_rho = self._factors(c0, dt_n)
             return lu_psi.solve, lu_rho.solve
         lu_psi, lu_rho = self._factors(own, dt_n)
-        return (partial(_refine, _pencil(self.pde.mass_psi, c0, dt_n, self._L_psi), lu_psi),
-                partial(_refine, _pencil(self.pde.mass_rho, c0, dt_n, self._L_rho), lu_rho))
+        return self._refined(c0, dt_n, lu_psi, lu_rho)
+
+    def _refined(self, c0: float, dt_n: float, lu_psi, lu_rho) -> tuple:
+        r"""The solves of :math:`(c_0 m - \Delta t_n L) y = r` by :func:`_refine` with the
+        factors of a nearby matrix, the products matrix-free (:func:`_pencil`)."""
+        pde = self.pde
+        return (partial(_refine, _pencil(pde.mass_psi, c0, dt_n, pde.linear_psi_times), lu_psi),
+                partial(_refine, _pencil(pde.mass_rho, c0, dt_n, self._L_rho.dot), lu_rho))
 
     def prepare(self) -> None:
         """Factorize for the base step up front (otherwise done when first needed)."""
@@ -333,7 +344,9 @@ class IMEXStepper:
 
         Its stages solve :math:`(\gamma^{-1} m - \Delta t_n L) Y_i = r_i`. For a one-step scheme
         that is the factorized matrix (:math:`c_0 = \gamma^{-1}`). A start-up of one stage
-        (IMEX Euler, SBDF2's) is solved by :func:`_refine`, preconditioned with the
+        (IMEX Euler, SBDF2's) is solved by :func:`_refine` with matrix-free products
+        (:meth:`_refined`; an assembled 2N×2N matrix held 92 M entries at 10^6 P2 dofs),
+        preconditioned with the
         scheme's own factors of :math:`c_0 m - \Delta t_n L`: the error contracts by
         :math:`|c_0 - \gamma^{-1}| / |c_0 - \Delta t_n\lambda| \le 1/2` on the modes :math:`\lambda`
         of the pencil :math:`(L, m)` (the dt check keeps :math:`\Delta t_n\,\mathrm{Re}\,\lambda \le
@@ -352,10 +365,7 @@ class IMEXStepper:
             if start_up and len(state.history) + 1 == self.scheme.levels:
                 self._lu.pop((scale, dt_n))           # the last start-up step: free its factors
         else:
-            lu_psi, lu_rho = self._factors(self.scheme.fixed.c0, dt_n)
-            A_psi = pde.mass_psi.scaled(scale) - dt_n * self._L_psi
-            A_rho = pde.mass_rho.scaled(scale) - dt_n * self._L_rho
-            solves = (partial(_refine, A_psi, lu_psi), partial(_refine, A_rho, lu_rho))
+            solves = self._refined(scale, dt_n, *self._factors(self.scheme.fixed.c0, dt_n))
         Y = [(state.U, state.rho)]
         F = [pde.explicit(state.U, state.rho)]
         LY: list[tuple[np.ndarray, np.ndarray]] = []
@@ -374,7 +384,7 @@ class IMEXStepper:
             Y.append(self._both(solves[0], (rhs_psi,), solves[1], (rhs_rho,)))
             if i + 1 < len(rk.explicit):                 # the last stage is y^{n+1}
                 F.append(pde.explicit(*Y[-1]))
-                LY.append((self._L_psi @ Y[-1][0], self._L_rho @ Y[-1][1]))
+                LY.append((pde.linear_psi_times(Y[-1][0]), self._L_rho @ Y[-1][1]))
         return (*Y[-1], *F[0])
 
     def check(self, state: State) -> str | None:
@@ -412,23 +422,24 @@ class IMEXStepper:
              F_rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Time derivatives :math:`M^{-1}(L y + F)` of both fields, from given explicit terms."""
         pde = self.pde
-        return (pde.mass_psi.solve(self._L_psi @ U + F_psi),
+        return (pde.mass_psi.solve(pde.linear_psi_times(U) + F_psi),
                 pde.mass_rho.solve(self._L_rho @ rho + F_rho))
 
 
-def _pencil(mass: Mass, c0: float, dt_n: float, L: sp.spmatrix) -> LinearOperator:
-    r""":math:`x \mapsto c_0 M x - \Delta t_n L x`: nothing assembled."""
-    return LinearOperator(L.shape, matvec=lambda x: mass.scaled_times(c0, x) - dt_n * (L @ x),
-                          dtype=float)
+def _pencil(mass: Mass, c0: float, dt_n: float,
+            L: Callable[[np.ndarray], np.ndarray]) -> Callable[[np.ndarray], np.ndarray]:
+    r""":math:`x \mapsto c_0 M x - \Delta t_n L x`, ``L`` a product: nothing assembled."""
+    return lambda x: mass.scaled_times(c0, x) - dt_n * L(x)
 
 
-def _refine(A: sp.spmatrix | LinearOperator, lu, b: np.ndarray) -> np.ndarray:
-    """Solve ``A x = b`` by iterative refinement with the factors ``lu`` of a nearby matrix,
-    until the residual stops falling (round-off), at most :data:`STARTUP_ITERATIONS` times."""
+def _refine(A: Callable[[np.ndarray], np.ndarray], lu, b: np.ndarray) -> np.ndarray:
+    """Solve ``A(x) = b`` (``A`` a product) by iterative refinement with the factors ``lu``
+    of a nearby matrix, until the residual stops falling (round-off), at most
+    :data:`STARTUP_ITERATIONS` times."""
     x = lu.solve(b)
     best = np.inf
     for _ in range(STARTUP_ITERATIONS):
-        r = b - A @ x
+        r = b - A(x)
         size = float(np.abs(r).max())
         if size == 0.0 or size >= best:
             break

@@ -140,7 +140,7 @@ def test_step_ratio_two_is_solved_with_the_own_factors_to_round_off():
     1 + dt |lambda_max| / c0 < 100 here)."""
     case = make_case({"shape": "disk", "radius": 6.0}, 1.0, dt=0.25, t_end=1.0, initial=SEED)
     st = build(case).stepper
-    A = sp.diags(5 / 3 * st.pde.mass_psi.m) - 0.5 * st._L_psi
+    A = sp.diags(5 / 3 * st.pde.mass_psi.m) - 0.5 * st.pde.linear_psi()
     b = np.random.default_rng(3).standard_normal(A.shape[0])
     solve_psi, _ = st._solvers(5 / 3, 0.5)
     x = solve_psi(b)

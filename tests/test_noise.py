@@ -238,13 +238,16 @@ def test_mode_variances_to_one_percent(h, dt, order, scheme):
 #: is the same in both codes (the discrete equilibrium of orders 2-4 came later). Since
 #: re-recorded where the arithmetic changed at round-off, not the scheme: ("sbdf2", 3) when
 #: the ψ mass stopped storing kron(M, I2) (the start-up's matrix sums in another order;
-#: the frames moved by 1.2e-15 relative).
+#: the frames moved by 1.2e-15 relative); all but SBDF1's when L_psi became matrix-free
+#: (its products, in the start-up and the Runge-Kutta stages, sum in another order; on
+#: the disk oscillon the frames moved by 1.3e-15 relative at P1 SBDF2, 1.4e-14 at P3
+#: ARS(4,4,3), whose four stages a step each take such a product).
 BEFORE = {("sbdf1", 1): "9347b9d07ef4a4f999f73db79fefa003",
-          ("sbdf2", 1): "59d6f3aaddd4231d5275ebecf22e1da4",
-          ("sbdf3", 1): "288acf6cde3c382ea93f28fd095de44d",
-          ("sbdf4", 2): "41d704918451664ebc4492f84423be6f",
-          ("ars443", 1): "7df012d0af8dba9ce66b010fc921d0be",
-          ("sbdf2", 3): "e60b7ea9b6fb6bb8e8800e680c12532b"}
+          ("sbdf2", 1): "2cbbd89e6874493cdab6e7c797fd5729",
+          ("sbdf3", 1): "54374c99d166150c81bd15ac5a7886aa",
+          ("sbdf4", 2): "a9c5928ec19b056275a0916e0f906900",
+          ("ars443", 1): "e5ffaefbe8105d51fef9637486aee63f",
+          ("sbdf2", 3): "3bc4c222e34f656ef7840a13b974ab6c"}
 
 
 def plain_case(scheme: str, order: int) -> dict:

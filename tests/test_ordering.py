@@ -36,7 +36,7 @@ def test_it_fills_less_than_superlu_and_solves_the_same(disk):
     """Measured on this 12k-node disk: about 8 % fewer entries in the psi factors; the test
     asks only for fewer. The solutions agree to round-off (1e-13 relative allows ~500 eps)."""
     st, pde = disk.stepper, disk.pde
-    A = sp.diags(1.5 * pde.mass_psi.m) - st.dt * st._L_psi
+    A = sp.diags(1.5 * pde.mass_psi.m) - st.dt * st.pde.linear_psi()
     ours = factorize(A, st._perm2)
     theirs = factorize(A)
     assert ours.nnz < theirs.nnz

@@ -77,6 +77,11 @@ class Operators:
     def n_nodes(self) -> int:
         return self.points.shape[0]
 
+    @property
+    def order(self) -> int:
+        """The element order: 1."""
+        return 1
+
     def drift(self, rho: np.ndarray, q: np.ndarray) -> np.ndarray:
         r"""Weak drift vector :math:`d_i = (\rho\nabla q, \nabla\phi_i)` (exact for P1 data)."""
         w = self.area * (self.A @ rho)

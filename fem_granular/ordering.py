@@ -26,6 +26,14 @@ benchmarks/vs_pypde.py the 5-point pattern fills to 1.14 M entries in this order
 0.66 M in SuperLU's. :func:`fill_reducing_order` therefore keeps nested dissection only
 where it fills less. The test is a trial LU of the scalar N x N matrix, which predicts the
 ψ factors: 2.56 M against 4.52 M there.
+
+For Lagrange elements of order 2-4 it loses everywhere it was measured: their many dofs
+per edge and cell widen the separators (every dof of the cells on one side of the cut
+enters). The ρ factor on the Fig. 2 disk (2026-12-24), this order against
+``MMD_AT_PLUS_A``: 13.5 M against 11.7 M entries at 10^5 P2 dofs, 50.4 M against 42.9 M
+at 3·10^5 P2 (the solve 109 against 77 ms), 19.7 M against 10.7 M at 10^5 P3 and
+25.9 M against 10.6 M at 10^5 P4; the complex ψ factor follows (13.5 M against 11.7 M at
+10^5 P2). So at those orders SuperLU's own order is taken without a trial.
 """
 
 from __future__ import annotations
@@ -100,13 +108,14 @@ def nested_dissection(points: np.ndarray, adjacency: sp.spmatrix, leaf: int = LE
 
 
 def fill_reducing_order(points: np.ndarray, trial: sp.spmatrix,
-                        factorize) -> np.ndarray | None:
+                        factorize, order: int = 1) -> np.ndarray | None:
     """The node order for the LU of the step matrices: nested dissection, or None for
     SuperLU's own (``MMD_AT_PLUS_A``) where that fills less.
 
-    Up to :data:`COMPARE_UP_TO` nodes the two are compared on a trial LU of
-    ``trial``. Above that, nested dissection is taken without a trial, because it has
-    won on every mesh measured there and a trial would cost about 10 % of the setup.
+    At element orders 2 and above SuperLU's own, without a trial (module docstring). At
+    P1, up to :data:`COMPARE_UP_TO` nodes the two are compared on a trial LU of
+    ``trial``; above that, nested dissection is taken without a trial, because it has
+    won on every P1 mesh measured there and a trial would cost about 10 % of the setup.
 
     Parameters
     ----------
@@ -116,7 +125,11 @@ def fill_reducing_order(points: np.ndarray, trial: sp.spmatrix,
         A matrix with the sparsity of the step matrices: the mass plus the stiffness.
     factorize
         ``fem_granular.stepper.factorize(A, perm=None)``.
+    order
+        The element order of the dofs.
     """
+    if order > 1:
+        return None
     perm = nested_dissection(points, trial)
     if len(points) > COMPARE_UP_TO:
         return perm

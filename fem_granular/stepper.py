@@ -219,7 +219,7 @@ class IMEXStepper:
         self.factored: list[tuple[float, float]] = []
         ops = pde.ops
         self._perm = fill_reducing_order(ops.points, pde.mass_rho.scaled(1.0) + ops.K,
-                                         factorize)
+                                         factorize, ops.order)
         #: What factorizes and in which order (recorded in a run's provenance).
         self.solver = {"factorization": "SuperLU (scipy.sparse.linalg.splu); psi as one "
                        "complex N x N system where b != 0",

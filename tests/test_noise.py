@@ -241,11 +241,13 @@ def test_mode_variances_to_one_percent(h, dt, order, scheme):
 #: the frames moved by 1.2e-15 relative); all but SBDF1's when L_psi became matrix-free
 #: (its products, in the start-up and the Runge-Kutta stages, sum in another order; on
 #: the disk oscillon the frames moved by 1.3e-15 relative at P1 SBDF2, 1.4e-14 at P3
-#: ARS(4,4,3), whose four stages a step each take such a product).
+#: ARS(4,4,3), whose four stages a step each take such a product); ("sbdf4", 2) when
+#: orders 2-4 took SuperLU's order without a trial (this mesh had nested dissection; the
+#: fields after 8 steps moved by 3.5e-15 relative).
 BEFORE = {("sbdf1", 1): "9347b9d07ef4a4f999f73db79fefa003",
           ("sbdf2", 1): "2cbbd89e6874493cdab6e7c797fd5729",
           ("sbdf3", 1): "54374c99d166150c81bd15ac5a7886aa",
-          ("sbdf4", 2): "a9c5928ec19b056275a0916e0f906900",
+          ("sbdf4", 2): "b1efda478af665524adc891a0af829b0",
           ("ars443", 1): "e5ffaefbe8105d51fef9637486aee63f",
           ("sbdf2", 3): "3bc4c222e34f656ef7840a13b974ab6c"}
 

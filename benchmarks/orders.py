@@ -59,9 +59,10 @@ def _nbytes(x) -> int:
 
 
 def held_mib(sim) -> dict[str, float]:
-    """What a built and stepped simulation holds, MiB per item (arrays shared between items
-    counted once, under the first name). The SuperLU factors expose no byte count: their
-    entries times a value and a row index (complex psi where it applies)."""
+    """What a built and stepped simulation holds, MiB per item (arrays shared between items,
+    or views of the same memory, counted once, under the first name). The SuperLU factors
+    expose no byte count: their entries times a value and a row index (complex psi where
+    it applies)."""
     items = [(f"ops.{f.name}", getattr(sim.ops, f.name)) for f in dataclasses.fields(sim.ops)]
     for name in ("mass_rho", "mass_psi"):
         mass = getattr(sim.pde, name)
@@ -76,7 +77,9 @@ def held_mib(sim) -> dict[str, float]:
     for name, x in items:
         parts = [getattr(x, a, None) for a in ("data", "indices", "indptr")] if hasattr(
             x, "nnz") else [x]
-        key = tuple(id(p) for p in parts)
+        # by address: a matrix made from another may hold views of its arrays
+        key = tuple((p.__array_interface__["data"][0], p.nbytes) for p in parts
+                    if hasattr(p, "__array_interface__"))
         if key in seen:
             continue
         seen.add(key)

@@ -147,7 +147,8 @@ def _run_one(args: argparse.Namespace) -> None:
     try:
         run["mem_limit_gib"] = limit_memory(args.mem_limit)
         _one(int(args.one[0]), args.one[1], args.steps, args.warmup, run)
-    except (MemoryError, SystemError) as exc:   # SuperLU's "malloc fails" is a SystemError
+    # SuperLU's "malloc fails" is a SystemError or (SUPERLU_MALLOC) a RuntimeError
+    except (MemoryError, SystemError, RuntimeError) as exc:
         run["error"] = (f"{type(exc).__name__} after {list(run.get('stages', {}))}: {exc}")
     run["peak_final_mib"] = peak_rss_mb()
     run["load_end"] = os.getloadavg()[0]

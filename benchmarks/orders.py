@@ -59,13 +59,16 @@ def _nbytes(x) -> int:
 
 
 def held_mib(sim) -> dict[str, float]:
-    """What a built and stepped simulation holds, MiB per item (arrays shared between items
-    counted once, under the first name). The SuperLU factors expose no byte count: their
-    entries times a value and a row index (complex psi where it applies)."""
+    """What a built and stepped simulation holds, MiB per item (arrays shared between items,
+    or views of the same memory, counted once, under the first name). The SuperLU factors
+    expose no byte count: their entries times a value and a row index (complex psi where
+    it applies)."""
     items = [(f"ops.{f.name}", getattr(sim.ops, f.name)) for f in dataclasses.fields(sim.ops)]
-    items += [(f"pde.{name}", mass.M if hasattr(mass, "M") else mass.m) for name, mass in
-              (("mass_psi", sim.pde.mass_psi), ("mass_rho", sim.pde.mass_rho))]
-    items += [("stepper L_psi", sim.stepper._L_psi), ("stepper L_rho", sim.stepper._L_rho),
+    for name in ("mass_rho", "mass_psi"):
+        mass = getattr(sim.pde, name)
+        mass = getattr(mass, "nodes", mass)     # a PairMass applies the nodes' mass
+        items.append((f"pde.{name}", mass.M if hasattr(mass, "M") else mass.m))
+    items += [("stepper L_rho", sim.stepper._L_rho),
               ("output mesh points", sim.mesh.points),
               ("output mesh triangles", sim.mesh.triangles)]
     if sim.geometry is not None:
@@ -74,7 +77,9 @@ def held_mib(sim) -> dict[str, float]:
     for name, x in items:
         parts = [getattr(x, a, None) for a in ("data", "indices", "indptr")] if hasattr(
             x, "nnz") else [x]
-        key = tuple(id(p) for p in parts)
+        # by address: a matrix made from another may hold views of its arrays
+        key = tuple((p.__array_interface__["data"][0], p.nbytes) for p in parts
+                    if hasattr(p, "__array_interface__"))
         if key in seen:
             continue
         seen.add(key)
@@ -142,7 +147,8 @@ def _run_one(args: argparse.Namespace) -> None:
     try:
         run["mem_limit_gib"] = limit_memory(args.mem_limit)
         _one(int(args.one[0]), args.one[1], args.steps, args.warmup, run)
-    except (MemoryError, SystemError) as exc:   # SuperLU's "malloc fails" is a SystemError
+    # SuperLU's "malloc fails" is a SystemError or (SUPERLU_MALLOC) a RuntimeError
+    except (MemoryError, SystemError, RuntimeError) as exc:
         run["error"] = (f"{type(exc).__name__} after {list(run.get('stages', {}))}: {exc}")
     run["peak_final_mib"] = peak_rss_mb()
     run["load_end"] = os.getloadavg()[0]

@@ -48,7 +48,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .mass import ConsistentMass, LumpedMass
+from .mass import ConsistentMass, LumpedMass, PairMass
 from .model import ModelParams, psi_linear_blocks
 from .operators import LagrangeOperators, Operators
 
@@ -84,7 +84,7 @@ class TsimringAranson:
         self.shift = float(shift)
         if isinstance(ops, LagrangeOperators):
             self.mass_rho = ConsistentMass(ops.M)
-            self.mass_psi = ConsistentMass(sp.kron(ops.M, sp.identity(2)))
+            self.mass_psi = PairMass(self.mass_rho)
             self._terms = self._lagrange_terms
         else:
             self.mass_rho = LumpedMass(ops.m)
@@ -101,6 +101,15 @@ class TsimringAranson:
         lumped mass and the stiffness."""
         B0, B2 = self.psi_blocks()
         return (sp.kron(self.mass_rho.scaled(1.0), B0) + sp.kron(self.ops.K, B2)).tocsr()
+
+    def linear_psi_times(self, U: np.ndarray) -> np.ndarray:
+        r""":math:`L_\psi U` without the 2N×2N matrix: :math:`L_\psi = M \otimes B_0 + K
+        \otimes B_2` acts on the (N, 2) array X of the node pairs as
+        :math:`M X B_0^T + K X B_2^T`, two passes over the N×N matrices instead of one
+        over the stored 2N×2N one of 4x their entries each (the same sums to round-off)."""
+        B0, B2 = self.psi_blocks()
+        X = np.reshape(U, (-1, 2))
+        return ((self.mass_rho @ X) @ B0.T + (self.ops.K @ X) @ B2.T).ravel()
 
     def check(self, U: np.ndarray, rho: np.ndarray) -> str | None:
         """Why the fields are not an acceptable state (not finite, :math:`|\\psi|` beyond

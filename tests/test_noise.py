@@ -232,24 +232,13 @@ def test_mode_variances_to_one_percent(h, dt, order, scheme):
 
 # ------------------------------------------------------------------ σ = 0 is today's code
 
-#: sha256 (first 32 hex digits) of re ψ and ρ of every frame of :func:`plain_case`, made
-#: by the code before ``[noise]`` existed (commit cbcec39, run from a checkout of it), with
-#: numpy 2.4.6 and scipy 1.17.1. The density starts uniform, so that the initial state
-#: is the same in both codes (the discrete equilibrium of orders 2-4 came later). Since
-#: re-recorded where the arithmetic changed at round-off, not the scheme: ("sbdf2", 3) when
-#: the ψ mass stopped storing kron(M, I2) (the start-up's matrix sums in another order;
-#: the frames moved by 1.2e-15 relative); all but SBDF1's when L_psi became matrix-free
-#: (its products, in the start-up and the Runge-Kutta stages, sum in another order; on
-#: the disk oscillon the frames moved by 1.3e-15 relative at P1 SBDF2, 1.4e-14 at P3
-#: ARS(4,4,3), whose four stages a step each take such a product); ("sbdf4", 2) when
-#: orders 2-4 took SuperLU's order without a trial (this mesh had nested dissection; the
-#: fields after 8 steps moved by 3.5e-15 relative).
-BEFORE = {("sbdf1", 1): "9347b9d07ef4a4f999f73db79fefa003",
-          ("sbdf2", 1): "2cbbd89e6874493cdab6e7c797fd5729",
-          ("sbdf3", 1): "54374c99d166150c81bd15ac5a7886aa",
-          ("sbdf4", 2): "b1efda478af665524adc891a0af829b0",
-          ("ars443", 1): "e5ffaefbe8105d51fef9637486aee63f",
-          ("sbdf2", 3): "3bc4c222e34f656ef7840a13b974ab6c"}
+#: The schemes and orders checked. sha256 digests pinned to the code before ``[noise]``
+#: existed were asserted here too; five of the six were re-recorded when the ψ mass, the
+#: matrix-free L_psi and the ordering moved results at round-off, so they had come to
+#: check only what the code printed last, and they were dropped. What is checked is what
+#: the noise must guarantee: σ = 0 runs the same arithmetic as a case without ``[noise]``.
+SCHEMES_ORDERS = (("ars443", 1), ("sbdf1", 1), ("sbdf2", 1), ("sbdf2", 3), ("sbdf3", 1),
+                  ("sbdf4", 2))
 
 
 def plain_case(scheme: str, order: int) -> dict:
@@ -270,7 +259,7 @@ def frames_digest(run) -> str:
     return h.hexdigest()[:32]
 
 
-@pytest.mark.parametrize("scheme,order", sorted(BEFORE))
+@pytest.mark.parametrize("scheme,order", SCHEMES_ORDERS)
 def test_zero_noise_is_bit_identical_to_the_code_without_noise(scheme, order):
     plain = fg.run(plain_case(scheme, order), write=False)
     zero = fg.run({**plain_case(scheme, order), "noise": {"psi": 0.0}}, write=False)
@@ -278,10 +267,6 @@ def test_zero_noise_is_bit_identical_to_the_code_without_noise(scheme, order):
                     write=False)
     assert frames_digest(plain) == frames_digest(zero) == frames_digest(seeded)
     assert plain.case.noise == zero.case.noise == OFF
-    versions = (np.__version__, __import__("scipy").__version__)
-    if versions != ("2.4.6", "1.17.1"):
-        pytest.skip(f"the recorded digests are of numpy 2.4.6, scipy 1.17.1, not {versions}")
-    assert frames_digest(plain) == BEFORE[(scheme, order)]
 
 
 def test_a_case_without_noise_writes_no_noise_section():

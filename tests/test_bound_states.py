@@ -135,17 +135,23 @@ def test_opposite_pair_is_a_stable_steady_state():
 
 
 @pytest.mark.slow
-def test_opposite_pair_at_the_next_lobe_has_the_laws_bond_stiffness():
-    """Section 2: seeded at 32.72, the steady pair is 32.09 apart (maxima) and its bond mode
-    (overlap 0.985) has lambda = -1.87e-4, the law's d(ddot)/dd = -1.36e-4 within 40 %."""
-    pde, U0, rho0 = _pair(32.7, -1, 20.0, 1.0)
+@pytest.mark.parametrize("seed,sign,d,d_tol,bond_lam,rel", [
+    (32.7, -1, 32.09, 0.02, -1.36e-4, 0.4),
+    (42.0, 1, 41.0, 0.05, -7.7e-5, 0.1)], ids=["opposite_next_lobe", "like_fourth_rest"])
+def test_far_pair_is_stable_with_the_laws_bond_stiffness(seed, sign, d, d_tol, bond_lam, rel):
+    """Sections 2 and 3, the pairs far apart. Opposite, seeded at 32.72: the steady pair is
+    32.09 apart (maxima) and its bond mode (overlap 0.985) has lambda = -1.87e-4, the law's
+    d(ddot)/dd = -1.36e-4 within 40 %. Like, seeded at 42.0 (the law's fourth rest
+    distance): a steady like pair about 41.0 apart, stable, with its bond mode (overlap
+    0.996) at -7.7e-5 (10 %)."""
+    pde, U0, rho0 = _pair(seed, sign, 20.0, 1.0)
     U, rho, res, _ = bs.relax(pde, U0, rho0)
-    pk = bs.peaks(pde, U, [(-16.35, 0.0), (16.35, 0.0)])
-    assert res < 1e-10 and pk[1, 0] - pk[0, 0] == pytest.approx(32.09, abs=0.02)
+    pk = bs.peaks(pde, U, [(-seed / 2, 0.0), (seed / 2, 0.0)])
+    assert res < 1e-10 and pk[1, 0] - pk[0, 0] == pytest.approx(d, abs=d_tol)
     lam, _, ov, _, largest = _verdict(pde, U, rho)
     bond = int(np.argmax(ov["bond"]))
     assert ov["bond"][bond] > 0.95 and largest < 0
-    assert lam[bond].real == pytest.approx(-1.36e-4, rel=0.4)
+    assert lam[bond].real == pytest.approx(bond_lam, rel=rel)
 
 
 @pytest.mark.slow
@@ -274,20 +280,6 @@ def test_four_coordinated_state_relaxes_to_a_stable_target():
     assert at(8.5, 8.5) == pytest.approx(at(12, 0), rel=0.02) and at(12, 0) > 0.45
     lam = st.eigenvalues(pde, U, rho, 8)
     assert np.all(np.abs(lam[:2]) < 1e-5) and np.all(lam[2:].real < -5e-4)
-
-
-@pytest.mark.slow
-def test_like_pair_at_the_laws_fourth_rest_distance_is_stable():
-    """Section 3: seeded at 42.0, a steady like pair about 41.0 apart (maxima), stable,
-    with its bond mode (overlap 0.996) at -7.7e-5."""
-    pde, U0, rho0 = _pair(42.0, 1, 20.0, 1.0)
-    U, rho, res, _ = bs.relax(pde, U0, rho0)
-    pk = bs.peaks(pde, U, [(-21.0, 0.0), (21.0, 0.0)])
-    assert res < 1e-10 and pk[1, 0] - pk[0, 0] == pytest.approx(41.0, abs=0.05)
-    lam, _, ov, _, largest = _verdict(pde, U, rho)
-    bond = int(np.argmax(ov["bond"]))
-    assert ov["bond"][bond] > 0.95 and largest < 0
-    assert lam[bond].real == pytest.approx(-7.7e-5, rel=0.1)
 
 
 @pytest.mark.slow

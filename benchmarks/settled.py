@@ -13,9 +13,8 @@ balance exactly at a steady state), so dt only changes the path, not the settled
 (``main`` runs P2 at h = 2 at dt = 2 beside dt = 4 to show it).
 
 The peak is the maximum of the finite-element field |psi_h| (not of the nodal values,
-which miss it where the mesh puts the oscillon's centre between nodes), found by
-Nelder-Mead on the polynomial of the element that holds the point; the elements there are
-straight (the curved ones are at the wall).
+which miss it where the mesh puts the oscillon's centre between nodes), the analysis' own
+``fem_granular.analysis.elements.fe_peak`` on the run's element lattice.
 
     python benchmarks/settled.py [p:h:dt ...]    # default: the table of docs/numerics.md,
                                                   # about 3 minutes of CPU
@@ -30,14 +29,13 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-import scipy.optimize as so
-from scipy.spatial import cKDTree
 
 from fem_granular import oscillon
+from fem_granular.analysis.elements import fe_peak as elements_fe_peak
+from fem_granular.analysis.elements import lattice_elements
 from fem_granular.case import load_case, with_overrides
 from fem_granular.controller import integrate
 from fem_granular.initial import equilibrium_rho
-from fem_granular.lagrange import space
 from fem_granular.simulation import Simulation, build
 from fem_granular.state import State
 
@@ -48,39 +46,14 @@ CHUNK, T_MIN, T_MAX, SETTLED = 200.0, 1000.0, 8000.0, 1e-7
 RUNS = ("2:2:4", "3:2:4", "4:2:4", "2:1:4", "3:1:4", "4:1:4", "2:2:2")
 
 
-def _reference(corners: np.ndarray, x: np.ndarray) -> tuple[float, np.ndarray]:
-    """How far ``x`` lies outside the straight triangle of ``corners`` (2, 3) (<= 0: inside)
-    and its reference coordinates there."""
-    v0, v1, v2 = corners.T
-    X = np.linalg.solve(np.column_stack([v1 - v0, v2 - v0]), x - v0)
-    return max(-X[0], -X[1], X.sum() - 1.0), X
-
-
 def fe_peak(sim: Simulation) -> Callable[[np.ndarray], float]:
-    """``psi -> max |psi_h|`` near the largest nodal value, on the mesh of ``sim``."""
-    ops = sim.ops
-    basis = space(sim.geometry, ops.order)
-    _, perm = cKDTree(basis.doflocs.T).query(ops.points)   # solver dof k is skfem's perm[k]
-    P, T = basis.mesh.p, basis.mesh.t
-    centres = P[:, T].mean(axis=1)
-
-    def peak(psi: np.ndarray) -> float:
-        dofs = np.empty(basis.N, complex)
-        dofs[perm] = psi
-        start = ops.points[int(np.argmax(np.abs(psi)))]
-        near = np.flatnonzero(np.hypot(*(centres - start[:, None])) < 3 * sim.case.mesh.h)
-
-        def value(x: np.ndarray) -> float:
-            fits = [(*_reference(P[:, T[:, e]], x), e) for e in near]
-            _, X, e = min(fits, key=lambda f: f[0])
-            phi = [basis.elem.lbasis(X[:, None], i)[0][0] for i in range(basis.Nbfun)]
-            return float(abs(np.dot(phi, dofs[basis.element_dofs[:, e]])))
-
-        res = so.minimize(lambda x: -value(x), start, method="Nelder-Mead",
-                          options={"xatol": 1e-9, "fatol": 1e-15})
-        return -float(res.fun)
-
-    return peak
+    """``psi -> max |psi_h|`` on the mesh of ``sim`` (at order 1 the nodal maximum, which
+    is a linear field's peak)."""
+    order = sim.ops.order
+    if order == 1:
+        return lambda psi: float(np.abs(psi).max())
+    elements = lattice_elements(sim.mesh.triangles, order)
+    return lambda psi: elements_fe_peak(psi, elements, order)
 
 
 def aitken(a: float, b: float, c: float) -> float:

@@ -56,8 +56,7 @@ def solve_all() -> dict:
         sim = st.start_simulation(case)[0]
         s = st.solve(sim.pde, sim.state.U, sim.state.rho, eigs=10, vectors=(order, h) == (3, 2.0))
         run = {"order": order, "h": h, "dofs": sim.pde.n_nodes, "residual": s.residual,
-               "peak": settled.fe_peak(sim)(s.psi) if order > 1 else s.psi_abs_max,
-               "eigenvalues": s.eigenvalues.real.tolist(),
+               "peak": settled.fe_peak(sim)(s.psi), "eigenvalues": s.eigenvalues.real.tolist(),
                "cpu_s": time.process_time() - t0}
         if s.eigenvectors is not None:
             v = s.eigenvectors[:, 5]                              # the first m = 2 eigenvector

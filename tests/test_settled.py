@@ -3,7 +3,7 @@ r"""The settled Fig. 2 oscillon of a disk of radius 40 against the exact finite-
 
 - The peak finder: on P2 elements a quadratic field is represented exactly, so the maximum
   of :math:`1 - |x - x_0|^2/4000` (positive on the disk) with :math:`x_0` between the nodes
-  must come out 1 (to Nelder-Mead's tolerance, 1e-12 here) where the nodal maximum is
+  must come out 1 (to the Newton steps' round-off, 1e-12 here) where the nodal maximum is
   below it.
 - P3 at h = 2 (1.3e4 dofs) is the cheapest setting that meets the target 1e-4 on a mesh
   no finer than h = 1: the settled peak (the Aitken limit of readings every 200 time units,

@@ -164,10 +164,8 @@ def _onto_extent(r: np.ndarray, extent: float) -> np.ndarray:
     radius lies on it only to rounding: on the R = 40 disk 5-7 % of them sit up to 7e-15
     beyond it, at every order and h. Read there, the seed had holes of one node
     (:math:`\psi = 0` among wall values of 0.58 at gamma = 1.81, where the profile has not
-    decayed at r = 40); their :math:`
-abla q` grows as the dof spacing shrinks, and the
-    explicit drift of the first multistep step drove :math:`
-ho` from 0.30 to -0.018 at
+    decayed at r = 40); their :math:`\nabla q` grows as the dof spacing shrinks, and the
+    explicit drift of the first multistep step drove :math:`\rho` from 0.30 to -0.018 at
     the wall at P3 h = 1 (``docs/numerics.md``).
     """
     return np.where(r <= extent * (1.0 + EXTENT_ROUNDING), np.minimum(r, extent), r)
